@@ -1,0 +1,1 @@
+"""The ground side: controller wiring, the Zenoh gateway process and the MAVLink vehicle."""

@@ -1,0 +1,1 @@
+"""The simulated quadrotor: dynamics (pure) and, with the processes issue, the Zenoh plant process."""

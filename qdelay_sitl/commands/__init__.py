@@ -1,0 +1,1 @@
+"""Subcommands of ``qdelay-sitl`` (one module each, discovered by ``qdelay_sitl.cli``)."""
