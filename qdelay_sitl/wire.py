@@ -1,0 +1,242 @@
+"""Versioned compact binary wire format for every sample that crosses Zenoh (issue 3).
+
+All integers and floats are little-endian. Every sample is ``HEADER + PAYLOAD``; the payload size is
+fixed by the kind, so a sample of the wrong length is malformed.
+
+Header (28 bytes, ``struct`` format ``<2sBBIIdQ``):
+
+====== ======= ===================================================================================
+offset type    field
+====== ======= ===================================================================================
+0      2 bytes magic ``b"QD"``
+2      u8      format version (``VERSION`` = 1; a decoder rejects any other version)
+3      u8      kind (``Kind``)
+4      u32     vehicle id hash: CRC-32 of the UTF-8 vehicle id (``vehicle_hash``)
+8      u32     sequence number. State: the plant's control-step counter. Rotor / outer command:
+               the sequence number of the state sample it answers (so the plant can match a
+               command to its state and count lost / duplicated / out-of-order commands).
+12     f64     sim time [s] of the sample (state: time of the state; command: time of the state
+               it was computed from)
+20     u64     sender's ``time.monotonic_ns()`` at send [ns] (comparable between processes on one
+               host only; diagnostics)
+====== ======= ===================================================================================
+
+Payloads (all ``f64`` unless said):
+
+- ``STATE`` (104 bytes): the 13-element state of ``qdelay_sitl.state``: p_enu [m], v_enu [m/s],
+  q_wxyz (body FLU -> world ENU), w_flu [rad/s].
+- ``ROTOR`` (32 bytes): four rotor speeds [rad/s], rotor order of ``qdelay_sitl.vehicle``.
+- ``OUTER`` (32 bytes): outer-loop command for ``split = "outer"``: thrust vector tau_p of eq (5) in
+  ENU [N] (3) and desired yaw psi_d [rad] (1); the onboard attitude loop forms the desired attitude
+  from them by eq (18), so the desired attitude is not sent twice.
+- ``LINK`` (68 bytes): link statistics of the command path, ``LinkStats`` (7 x u32 counters, u32
+  flags, 4 x f64 times [s]).
+
+Decoding is strict: wrong magic, version, kind, vehicle, length, or any non-finite number raises
+``WireError`` (a ``ValueError``) that says what was wrong. A receiver drops such a sample, counts it,
+and logs the first one (``DecodeCounter``); it never applies it.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import struct
+import time
+import zlib
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+
+MAGIC = b"QD"
+VERSION = 1
+
+_HEADER = struct.Struct("<2sBBIIdQ")
+HEADER_SIZE = _HEADER.size  # 28
+
+
+class Kind(IntEnum):
+    """Sample kinds of the wire format."""
+
+    STATE = 1
+    ROTOR = 2
+    OUTER = 3
+    LINK = 4
+
+
+_VEC = {
+    Kind.STATE: struct.Struct("<13d"),
+    Kind.ROTOR: struct.Struct("<4d"),
+    Kind.OUTER: struct.Struct("<4d"),
+}
+_LINK = struct.Struct("<8I4d")
+_PAYLOAD_SIZE = {**{k: s.size for k, s in _VEC.items()}, Kind.LINK: _LINK.size}
+
+FLAG_FAILSAFE = 1  # LinkStats.flags bit: the plant is in its command-loss failsafe
+
+
+class WireError(ValueError):
+    """A sample that cannot be decoded (the message says why)."""
+
+
+def vehicle_hash(vehicle_id: str) -> int:
+    """CRC-32 of the UTF-8 vehicle id: the 32-bit vehicle field of the header."""
+    return zlib.crc32(vehicle_id.encode("utf-8")) & 0xFFFFFFFF
+
+
+@dataclass(frozen=True)
+class LinkStats:
+    """Command-path statistics the plant publishes on ``qdelay/<vehicle>/link``.
+
+    Attributes:
+        received: commands decoded and accepted.
+        applied: commands that reached the motors (after the injected delay).
+        late: commands that arrived but were never applied because a newer one was applied first.
+        lost: command sequence numbers skipped (never arrived, counted when a later one arrives).
+        duplicated: commands whose sequence number had already arrived.
+        out_of_order: commands older than the newest one already received.
+        decode_errors: samples dropped because they failed to decode.
+        flags: bit field, ``FLAG_FAILSAFE``.
+        applied_delay_s: injected delay of the command applied now [s] (NaN before any).
+        age_last_s: state-to-command age of the last command (state sent -> command arrived) [s].
+        age_p50_s / age_p99_s: median / 99th percentile of that age over the run so far [s].
+    """
+
+    received: int = 0
+    applied: int = 0
+    late: int = 0
+    lost: int = 0
+    duplicated: int = 0
+    out_of_order: int = 0
+    decode_errors: int = 0
+    flags: int = 0
+    applied_delay_s: float = math.nan
+    age_last_s: float = math.nan
+    age_p50_s: float = math.nan
+    age_p99_s: float = math.nan
+
+
+@dataclass(frozen=True)
+class Message:
+    """A decoded sample. ``values`` holds the float payload (STATE/ROTOR/OUTER), ``link`` the LINK one."""
+
+    kind: Kind
+    vehicle: int
+    seq: int
+    t_s: float
+    stamp_ns: int
+    values: np.ndarray | None = None
+    link: LinkStats | None = None
+
+
+def _header(kind: Kind, vehicle: int, seq: int, t_s: float, stamp_ns: int | None) -> bytes:
+    if not math.isfinite(t_s):
+        raise ValueError(f"sim time must be finite, got {t_s!r}")
+    if stamp_ns is None:
+        stamp_ns = time.monotonic_ns()
+    return _HEADER.pack(MAGIC, VERSION, int(kind), vehicle & 0xFFFFFFFF, seq & 0xFFFFFFFF, t_s, stamp_ns)
+
+
+def _encode_vec(kind: Kind, vehicle: int, seq: int, t_s: float, values, stamp_ns: int | None) -> bytes:
+    fmt = _VEC[kind]
+    n = fmt.size // 8
+    arr = np.asarray(values, dtype=float).reshape(-1)
+    if arr.shape != (n,):
+        raise ValueError(f"{kind.name} payload needs {n} floats, got shape {np.shape(values)}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{kind.name} payload has a non-finite value: {arr.tolist()}")
+    return _header(kind, vehicle, seq, t_s, stamp_ns) + fmt.pack(*arr.tolist())
+
+
+def encode_state(vehicle: int, seq: int, t_s: float, x, stamp_ns: int | None = None) -> bytes:
+    """State sample: ``x`` is the (13,) state [SI units, see module doc]."""
+    return _encode_vec(Kind.STATE, vehicle, seq, t_s, x, stamp_ns)
+
+
+def encode_rotor(vehicle: int, seq: int, t_s: float, rotor_rad_s, stamp_ns: int | None = None) -> bytes:
+    """Rotor command sample: (4,) rotor speeds [rad/s]."""
+    return _encode_vec(Kind.ROTOR, vehicle, seq, t_s, rotor_rad_s, stamp_ns)
+
+
+def encode_outer(
+    vehicle: int, seq: int, t_s: float, thrust_enu_n, yaw_rad: float, stamp_ns: int | None = None
+) -> bytes:
+    """Outer command sample: thrust vector tau_p (3,) in ENU [N] and desired yaw [rad]."""
+    vals = np.concatenate([np.asarray(thrust_enu_n, dtype=float).reshape(-1), [float(yaw_rad)]])
+    return _encode_vec(Kind.OUTER, vehicle, seq, t_s, vals, stamp_ns)
+
+
+def encode_link(vehicle: int, seq: int, t_s: float, stats: LinkStats, stamp_ns: int | None = None) -> bytes:
+    """Link statistics sample (NaN allowed in the time fields: "not measured yet")."""
+    counts = [
+        stats.received,
+        stats.applied,
+        stats.late,
+        stats.lost,
+        stats.duplicated,
+        stats.out_of_order,
+        stats.decode_errors,
+        stats.flags,
+    ]
+    counts = [min(max(int(c), 0), 0xFFFFFFFF) for c in counts]
+    times = [stats.applied_delay_s, stats.age_last_s, stats.age_p50_s, stats.age_p99_s]
+    return _header(Kind.LINK, vehicle, seq, t_s, stamp_ns) + _LINK.pack(*counts, *map(float, times))
+
+
+def decode(buf, expect_kind: Kind | None = None, expect_vehicle: int | None = None) -> Message:
+    """Decode one sample; raise ``WireError`` naming what was wrong.
+
+    Args:
+        buf: bytes-like (``bytes``, ``memoryview``, or a ``zenoh.ZBytes``).
+        expect_kind: reject other kinds (or any of a tuple of kinds) when given.
+        expect_vehicle: reject samples of another vehicle hash when given.
+    """
+    if hasattr(buf, "to_bytes"):
+        buf = buf.to_bytes()
+    buf = bytes(buf)
+    if len(buf) < HEADER_SIZE:
+        raise WireError(f"sample too short: {len(buf)} bytes, header needs {HEADER_SIZE}")
+    magic, version, kind_raw, vehicle, seq, t_s, stamp_ns = _HEADER.unpack_from(buf)
+    if magic != MAGIC:
+        raise WireError(f"bad magic {magic!r}, expected {MAGIC!r}")
+    if version != VERSION:
+        raise WireError(f"unsupported wire version {version}, this build speaks {VERSION}")
+    try:
+        kind = Kind(kind_raw)
+    except ValueError:
+        raise WireError(f"unknown sample kind {kind_raw}") from None
+    if expect_kind is not None:
+        allowed = expect_kind if isinstance(expect_kind, tuple) else (expect_kind,)
+        if kind not in allowed:
+            raise WireError(f"unexpected kind {kind.name}, expected {'/'.join(k.name for k in allowed)}")
+    if expect_vehicle is not None and vehicle != expect_vehicle:
+        raise WireError(f"sample for vehicle hash {vehicle:#010x}, expected {expect_vehicle:#010x}")
+    size = len(buf) - HEADER_SIZE
+    if size != _PAYLOAD_SIZE[kind]:
+        raise WireError(f"{kind.name} payload is {size} bytes, expected {_PAYLOAD_SIZE[kind]}")
+    if not math.isfinite(t_s):
+        raise WireError(f"non-finite sim time {t_s!r}")
+    if kind == Kind.LINK:
+        fields = _LINK.unpack_from(buf, HEADER_SIZE)
+        return Message(kind, vehicle, seq, t_s, stamp_ns, link=LinkStats(*fields))
+    values = np.array(_VEC[kind].unpack_from(buf, HEADER_SIZE))
+    if not np.all(np.isfinite(values)):
+        raise WireError(f"{kind.name} payload has a non-finite value: {values.tolist()}")
+    return Message(kind, vehicle, seq, t_s, stamp_ns, values=values)
+
+
+class DecodeCounter:
+    """Counts samples that failed to decode; logs the first one of each key with the reason."""
+
+    def __init__(self, logger: logging.Logger) -> None:
+        self._log = logger
+        self.count = 0
+        self._seen: set[str] = set()
+
+    def failed(self, key: str, err: Exception) -> None:
+        """Record one dropped sample received on ``key``."""
+        self.count += 1
+        if key not in self._seen:
+            self._seen.add(key)
+            self._log.warning("dropped malformed sample on %s: %s (further ones only counted)", key, err)

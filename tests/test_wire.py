@@ -1,0 +1,116 @@
+"""Wire format: round trips, and every malformed sample raises WireError (never another exception)."""
+
+from __future__ import annotations
+
+import logging
+import math
+import struct
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from qdelay_sitl import wire
+
+finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
+u32 = st.integers(min_value=0, max_value=2**32 - 1)
+VH = wire.vehicle_hash("uav1")
+
+
+@given(seq=u32, t=finite, x=st.lists(finite, min_size=13, max_size=13))
+def test_state_round_trip_is_bit_exact(seq, t, x):
+    msg = wire.decode(wire.encode_state(VH, seq, t, x), expect_kind=wire.Kind.STATE, expect_vehicle=VH)
+    assert msg.kind == wire.Kind.STATE and msg.seq == seq and msg.vehicle == VH
+    assert msg.t_s == t or (t == 0.0 and msg.t_s == 0.0)
+    assert msg.values.tolist() == [float(v) for v in x]  # f64 on the wire: lossless
+
+
+@given(seq=u32, t=finite, w=st.lists(finite, min_size=4, max_size=4))
+def test_rotor_round_trip(seq, t, w):
+    msg = wire.decode(wire.encode_rotor(VH, seq, t, w))
+    assert msg.kind == wire.Kind.ROTOR and msg.values.tolist() == w
+
+
+def test_outer_round_trip_keeps_thrust_and_yaw():
+    buf = wire.encode_outer(VH, 7, 0.028, [0.1, -0.2, 11.8], 0.5)
+    msg = wire.decode(buf, expect_kind=(wire.Kind.ROTOR, wire.Kind.OUTER))
+    assert msg.kind == wire.Kind.OUTER
+    assert msg.values.tolist() == [0.1, -0.2, 11.8, 0.5]
+    assert len(buf) == wire.HEADER_SIZE + 32
+
+
+def test_link_round_trip_allows_nan_times():
+    stats = wire.LinkStats(received=10, applied=9, late=1, lost=2, duplicated=3, out_of_order=4,
+                           decode_errors=5, flags=wire.FLAG_FAILSAFE, applied_delay_s=0.2,
+                           age_last_s=math.nan, age_p50_s=1e-4, age_p99_s=3e-4)
+    msg = wire.decode(wire.encode_link(VH, 1, 2.0, stats))
+    assert msg.link.received == 10 and msg.link.flags == wire.FLAG_FAILSAFE
+    assert math.isnan(msg.link.age_last_s) and msg.link.age_p99_s == 3e-4
+
+
+def test_state_sample_is_compact():
+    assert len(wire.encode_state(VH, 0, 0.0, np.zeros(13))) == 28 + 104
+
+
+@pytest.mark.parametrize(
+    "mutate, reason",
+    [
+        (lambda b: b[:10], "too short"),
+        (lambda b: b"XX" + b[2:], "magic"),
+        (lambda b: b[:2] + bytes([2]) + b[3:], "version"),
+        (lambda b: b[:3] + bytes([99]) + b[4:], "kind"),
+        (lambda b: b[:-1], "payload"),
+        (lambda b: b + b"\0", "payload"),
+        (lambda b: b[:28] + struct.pack("<d", math.nan) + b[36:], "non-finite"),
+        (lambda b: b[:12] + struct.pack("<d", math.inf) + b[20:], "non-finite sim time"),
+    ],
+)
+def test_given_malformed_rotor_sample_when_decoded_then_wire_error_names_it(mutate, reason):
+    good = wire.encode_rotor(VH, 3, 0.1, [500.0, 500.0, 500.0, 500.0])
+    with pytest.raises(wire.WireError, match=reason):
+        wire.decode(mutate(good))
+
+
+def test_given_other_vehicle_or_kind_when_expected_then_rejected():
+    buf = wire.encode_rotor(wire.vehicle_hash("uav2"), 0, 0.0, np.ones(4))
+    with pytest.raises(wire.WireError, match="vehicle"):
+        wire.decode(buf, expect_vehicle=VH)
+    with pytest.raises(wire.WireError, match="unexpected kind"):
+        wire.decode(buf, expect_kind=wire.Kind.STATE)
+
+
+@given(st.binary(max_size=200))
+def test_arbitrary_bytes_decode_or_raise_wire_error(data):
+    try:
+        msg = wire.decode(data)
+    except wire.WireError:
+        return
+    assert msg.values is None or np.all(np.isfinite(msg.values))
+
+
+@given(st.integers(min_value=0, max_value=(28 + 32) * 8 - 1))
+def test_any_single_bit_flip_never_crashes_and_never_yields_nan(bit):
+    buf = bytearray(wire.encode_rotor(VH, 3, 0.1, [500.0, 501.0, 502.0, 503.0]))
+    buf[bit // 8] ^= 1 << (bit % 8)
+    try:
+        msg = wire.decode(bytes(buf))
+    except wire.WireError:
+        return
+    assert np.all(np.isfinite(msg.values))
+
+
+def test_encoder_refuses_nan_command():
+    with pytest.raises(ValueError, match="non-finite"):
+        wire.encode_rotor(VH, 0, 0.0, [1.0, math.nan, 1.0, 1.0])
+    with pytest.raises(ValueError, match="4 floats"):
+        wire.encode_rotor(VH, 0, 0.0, [1.0, 1.0])
+
+
+def test_decode_counter_logs_once_per_key_and_counts_all(caplog):
+    counter = wire.DecodeCounter(logging.getLogger("t"))
+    with caplog.at_level(logging.WARNING):
+        for _ in range(5):
+            counter.failed("qdelay/uav1/motors", wire.WireError("bad magic"))
+    assert counter.count == 5
+    assert sum("bad magic" in r.message for r in caplog.records) == 1
