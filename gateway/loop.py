@@ -1,0 +1,164 @@
+"""The gateway's pure core: a state sample in, a command out (no I/O, no clock).
+
+The process shell (``gateway/process.py``) feeds it decoded state samples from Zenoh and publishes what
+it returns. The reference comes from a ``ReferenceSource``: the scenario's trajectory by default; the
+MAVLink gateway (issue 4) can plug in a ground-station setpoint source with the same one-method
+protocol.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from qdelay_sitl.control.api import Controller, Reference
+from qdelay_sitl.wire import Kind
+
+
+class ReferenceSource(Protocol):
+    """Where the gateway's desired trajectory comes from."""
+
+    def reference(self, t_s: float) -> Reference:
+        """Desired position/velocity/acceleration (ENU) and yaw at sim time ``t_s`` [s]."""
+        ...
+
+
+class TrajectoryReference:
+    """Default ``ReferenceSource``: a scenario trajectory, any callable ``t_s -> Reference``."""
+
+    def __init__(self, fn: Callable[[float], Reference]) -> None:
+        self._fn = fn
+
+    def reference(self, t_s: float) -> Reference:
+        return self._fn(t_s)
+
+
+class ScenarioReference:
+    """Default ``ReferenceSource`` of a flight: the scenario's trajectory, sampled on the control grid
+    exactly as the in-process runner samples it (one vectorised evaluation over ``arange(K) * dt``), so
+    lockstep flights see bit-identical references. Off-grid times are evaluated directly."""
+
+    def __init__(self, scenario) -> None:
+        from qdelay_sitl.sitl_config import reference_grid
+        from qdelay_sitl.trajectories import TRAJECTORIES
+
+        self._fn = TRAJECTORIES[scenario.trajectory]
+        self._dt = scenario.control_dt_s
+        self._t, self._p, self._v, self._a, self._yaw = reference_grid(scenario)
+
+    def reference(self, t_s: float) -> Reference:
+        k = int(round(t_s / self._dt))
+        if 0 <= k < len(self._t) and abs(self._t[k] - t_s) <= 1e-9:
+            return Reference(self._p[k], self._v[k], self._a[k], float(self._yaw[k]))
+        p, v, a, yaw = self._fn(np.array([t_s]))
+        return Reference(p[0], v[0], a[0], float(yaw[0]))
+
+
+@dataclass(frozen=True)
+class Command:
+    """What the gateway sends for one state sample (``seq`` = that state's sequence number).
+
+    ``values``: (4,) rotor speeds [rad/s] for ``Kind.ROTOR``; (thrust_enu_n (3,) [N], yaw_rad) for
+    ``Kind.OUTER``.
+    """
+
+    kind: Kind
+    seq: int
+    t_s: float
+    values: np.ndarray
+
+
+@dataclass
+class GatewayLog:
+    """Per control step record of what the gateway computed (for ``fly`` results)."""
+
+    seq: list
+    t_s: list
+    p_ref_enu_m: list
+    yaw_ref_rad: list
+    k_hat_p: list
+    k_hat_q: list
+
+    @staticmethod
+    def empty() -> GatewayLog:
+        return GatewayLog([], [], [], [], [], [])
+
+    def as_arrays(self) -> dict[str, np.ndarray]:
+        return {
+            "seq": np.asarray(self.seq, dtype=np.int64),
+            "t_s": np.asarray(self.t_s, dtype=float),
+            "p_ref_enu_m": np.asarray(self.p_ref_enu_m, dtype=float).reshape(-1, 3),
+            "yaw_ref_rad": np.asarray(self.yaw_ref_rad, dtype=float),
+            "k_hat_p": np.asarray(self.k_hat_p, dtype=float),
+            "k_hat_q": np.asarray(self.k_hat_q, dtype=float),
+        }
+
+
+class GatewayCore:
+    """Runs the controller once per new state sample.
+
+    * ``split = "full"``: position + attitude loops + inverse mixer -> rotor speeds (``Kind.ROTOR``).
+    * ``split = "outer"``: position loop only -> thrust vector tau_p and psi_d (``Kind.OUTER``).
+
+    A state sample with the sequence number just answered (the plant re-sent it because our command was
+    lost) gets the same command again without running the controller twice: the adaptive gains advance
+    once per control step, which keeps lockstep runs deterministic. Older samples are ignored.
+    ``reset()`` starts over with a fresh controller (the plant restarted).
+    """
+
+    def __init__(
+        self,
+        make_controller: Callable[[], Controller],
+        reference: ReferenceSource,
+        split: str = "full",
+        record: bool = False,
+    ) -> None:
+        if split not in ("full", "outer"):
+            raise ValueError(f"split must be 'full' or 'outer', got {split!r}")
+        self._make = make_controller
+        self.reference = reference
+        self.split = split
+        self.record = record
+        self.log = GatewayLog.empty()
+        self.rejected_nonfinite = 0
+        self.reset()
+
+    def reset(self) -> None:
+        """Fresh controller (initial adaptive gains), forget the last answered sample."""
+        self.controller = self._make()
+        self._last: Command | None = None
+
+    def on_state(self, seq: int, t_s: float, x: np.ndarray) -> Command | None:
+        """The command for state ``x`` at sim time ``t_s`` [s], or None (stale sample / bad output)."""
+        last = self._last
+        if last is not None:
+            if seq == last.seq:
+                return last
+            if seq < last.seq:
+                return None
+        ref = self.reference.reference(t_s)
+        if self.split == "full":
+            rotor = np.asarray(self.controller.step(t_s, x, ref), dtype=float)
+            cmd = Command(Kind.ROTOR, seq, t_s, rotor)
+        else:
+            outer = self.controller.position(t_s, x, ref)
+            vals = np.concatenate([np.asarray(outer.thrust_enu_n, dtype=float), [float(outer.yaw_rad)]])
+            cmd = Command(Kind.OUTER, seq, t_s, vals)
+        if not np.all(np.isfinite(cmd.values)):
+            self.rejected_nonfinite += 1
+            return None
+        self._last = cmd
+        if self.record:
+            k_p, k_q = self.controller.gains
+            lg = self.log
+            lg.seq.append(seq)
+            lg.t_s.append(t_s)
+            lg.p_ref_enu_m.append(np.asarray(ref.p_enu, dtype=float).copy())
+            lg.yaw_ref_rad.append(float(ref.yaw_rad))
+            lg.k_hat_p.append(float(k_p))
+            lg.k_hat_q.append(float(k_q) if self.split == "full" else math.nan)
+        return cmd

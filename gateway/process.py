@@ -1,0 +1,155 @@
+"""``qdelay-gateway --config FILE``: the controller as a Zenoh process (issue 3).
+
+Subscribes to ``qdelay/<vehicle>/state``, runs the controller (``gateway/loop.py``) on every new state
+sample and publishes rotor speeds on ``.../motors`` (split "full") or tau_p and psi_d on ``.../outer``
+(split "outer"). Watches the plant's liveliness token ``.../alive/plant``: when it goes, the gateway stops
+commanding and says so; when it comes back it starts over with a fresh controller (resync) without a
+restart. The reference is the scenario's trajectory (``ScenarioReference``) until a ground station
+(issue 4) provides another ``ReferenceSource``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import zenoh
+
+from gateway.loop import GatewayCore, ScenarioReference
+from qdelay_sitl import keys, wire
+from qdelay_sitl.config import ConfigError
+from qdelay_sitl.control.api import Controller
+from qdelay_sitl.procutil import setup_logging, stop_event_on_signals
+from qdelay_sitl.scenarios import nominal_vehicle
+from qdelay_sitl.sitl_config import check_no_conflict, load_sitl_config
+from qdelay_sitl.zenoh_session import close_quietly, open_session
+
+
+class GatewayNode:
+    def __init__(self, cfg, scen, stop: threading.Event, log, reference=None) -> None:
+        self.cfg, self.scen, self.stop, self.log = cfg, scen, stop, log
+        ctrl_cfg = scen.controller if cfg.controller is None else scen.controller.with_kind(cfg.controller)
+        vn = nominal_vehicle(scen)
+        self.core = GatewayCore(
+            lambda: Controller.from_config(ctrl_cfg, vn, scen.control_dt_s),
+            reference if reference is not None else ScenarioReference(scen),
+            cfg.split,
+            record=cfg.gateway.log is not None,
+        )
+        self.vh = wire.vehicle_hash(cfg.vehicle_id)
+        self.lock = threading.Lock()
+        self.plant_alive = False
+        self.plant_seen = False
+        self.ignored_while_gone = 0
+        self.sent = 0
+        self.decode = wire.DecodeCounter(log)
+        self.pub = None
+
+    def _on_state(self, sample: zenoh.Sample) -> None:
+        try:
+            msg = wire.decode(sample.payload, expect_kind=wire.Kind.STATE, expect_vehicle=self.vh)
+        except wire.WireError as e:
+            with self.lock:
+                self.decode.failed(str(sample.key_expr), e)
+            return
+        with self.lock:
+            if not self.plant_alive:
+                self.ignored_while_gone += 1
+                return
+            cmd = self.core.on_state(msg.seq, msg.t_s, msg.values)
+            if cmd is None:
+                return
+            if cmd.kind == wire.Kind.ROTOR:
+                buf = wire.encode_rotor(self.vh, cmd.seq, cmd.t_s, cmd.values)
+            else:
+                buf = wire.encode_outer(self.vh, cmd.seq, cmd.t_s, cmd.values[0:3], cmd.values[3])
+            self.pub.put(buf)
+            self.sent += 1
+
+    def _on_plant_alive(self, sample: zenoh.Sample) -> None:
+        mono = time.monotonic()
+        with self.lock:
+            if sample.kind == zenoh.SampleKind.PUT:
+                if self.plant_alive:
+                    return
+                self.plant_alive = True
+                if self.plant_seen:
+                    self.core.reset()
+                    self.log.warning("plant back (mono %.6f): resync with a fresh controller", mono)
+                else:
+                    self.log.info("plant alive (mono %.6f)", mono)
+                self.plant_seen = True
+            else:
+                self.plant_alive = False
+                self.log.warning("plant liveliness lost (mono %.6f): stopped commanding", mono)
+
+    def run(self) -> int:
+        cfg = self.cfg
+        vid = cfg.vehicle_id
+        s = open_session(cfg.gateway.zenoh, listen=cfg.gateway.listen, connect=cfg.gateway.connect)
+        try:
+            self.pub = s.declare_publisher(keys.command(vid, cfg.split),
+                                           congestion_control=zenoh.CongestionControl.BLOCK, express=True)
+            s.liveliness().declare_subscriber(keys.alive(vid, "plant"),
+                                              zenoh.handlers.Callback(self._on_plant_alive), history=True)
+            s.declare_subscriber(keys.state(vid), zenoh.handlers.Callback(self._on_state, indirect=False))
+            token = s.liveliness().declare_token(keys.alive(vid, "gateway"))
+            self.log.info("gateway up: vehicle %s, scenario %s, controller %s, split %s",
+                          vid, self.scen.name, cfg.controller or self.scen.controller.kind, cfg.split)
+            while not self.stop.wait(0.1):
+                pass
+            token.undeclare()
+        finally:
+            close_quietly(s)
+        self.log.info("gateway stopped: %d commands sent, %d states ignored while the plant was gone, "
+                      "%d malformed samples dropped", self.sent, self.ignored_while_gone, self.decode.count)
+        self._write_log()
+        return 0
+
+    def _write_log(self) -> None:
+        path = self.cfg.gateway.log
+        if path is None:
+            return
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".tmp.npz")
+        meta = {"sent": self.sent, "decode_errors": self.decode.count, "split": self.cfg.split}
+        np.savez(tmp, **self.core.log.as_arrays(), meta=json.dumps(meta))
+        os.replace(tmp, path)
+        self.log.info("gateway log written to %s", path)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="qdelay-gateway", description="Controller over Zenoh (issue 3).")
+    p.add_argument("--config", type=Path, help="SITL config TOML (default configs/sitl/default.toml)")
+    p.add_argument("--scenario", help="override the config's scenario (name or TOML path)")
+    p.add_argument("--controller", help="override the controller kind (adaptive|nominal|lee)")
+    p.add_argument("--log-level", default="INFO")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    log = setup_logging("gateway", args.log_level)
+    stop = stop_event_on_signals()
+    try:
+        cfg, scen = load_sitl_config(args.config, scenario=args.scenario, controller=args.controller)
+        check_no_conflict(cfg)
+        node = GatewayNode(cfg, scen, stop, log)
+    except ConfigError as e:
+        log.error("bad configuration: %s", e)
+        return 2
+    try:
+        return node.run()
+    except Exception:
+        log.exception("gateway failed")
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

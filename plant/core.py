@@ -1,0 +1,196 @@
+"""The plant process's pure core: one vehicle, its command delay line and (split = "outer") the onboard
+attitude loop. No I/O, no clock: times are passed in.
+
+It mirrors ``qdelay_sitl.runner`` step for step so that a lockstep flight over Zenoh reproduces the
+in-process run (same kernels, same order, same floating-point expressions):
+
+1. control step k starts at t_k = k * control_dt; the state x(t_k) is sent (``state_for_step``);
+2. the command computed from it (seq k) is pushed into the delay line with send time t_k;
+3. the newest command arrived by t_k is applied (``DelayLine.pop_applied(t_k)``; the runner's
+   ``schedule`` is the same rule); before any arrived, the controller's trim is held: rotor speeds
+   for thrust m_hat g (split "full"), or tau_p = (0, 0, m_hat g), psi_d = initial yaw (split "outer");
+4. split "outer": the onboard attitude loop (16)-(27) and mixer (4) run on x(t_k) with the applied
+   (tau_p, psi_d) -- the network delay hits only the outer loop;
+5. ``substeps`` physics steps with the rotor command held (``plant_step``, RK4), at the runner's times
+   ``t_k + j dt`` (written as the runner writes them);
+6. logging every ``log_every`` control steps, of the state after step k (as the runner does);
+   a run that leaves the divergence bound stops.
+
+Realtime mode uses the same core with wall-clock arrival times and pops the delay line every physics
+step (``pop_every_substep``) so the injected delay is honoured to one physics step.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from plant.dynamics import Disturbance, hover_state, plant_params, plant_step
+from qdelay_sitl.control.api import Controller, OuterCommand
+from qdelay_sitl.delay import DelayLine, DelayProfile, profile_from_config
+from qdelay_sitl.scenarios import Scenario, nominal_vehicle
+from qdelay_sitl.sitl_config import reference_grid
+from qdelay_sitl.vehicle import vehicle_mixer
+
+
+@dataclass
+class PlantLog:
+    """Samples every ``log_every`` control steps (the runner's log grid)."""
+
+    step: list = field(default_factory=list)
+    p_enu_m: list = field(default_factory=list)
+    q_wxyz: list = field(default_factory=list)
+    rotor_rad_s: list = field(default_factory=list)
+    applied_seq: list = field(default_factory=list)
+    injected_delay_s: list = field(default_factory=list)
+    k_hat_q: list = field(default_factory=list)
+
+    def as_arrays(self) -> dict[str, np.ndarray]:
+        return {
+            "step": np.asarray(self.step, np.int64),
+            "p_enu_m": np.asarray(self.p_enu_m, float).reshape(-1, 3),
+            "q_wxyz": np.asarray(self.q_wxyz, float).reshape(-1, 4),
+            "rotor_rad_s": np.asarray(self.rotor_rad_s, float).reshape(-1, 4),
+            "applied_seq": np.asarray(self.applied_seq, np.int64),
+            "injected_delay_s": np.asarray(self.injected_delay_s, float),
+            "k_hat_q": np.asarray(self.k_hat_q, float),
+        }
+
+
+def scenario_disturbance(s: Scenario) -> Disturbance:
+    return Disturbance.paper() if s.disturbance == "paper" else Disturbance()
+
+
+def initial_hold(s: Scenario, split: str) -> np.ndarray:
+    """Command held before the first one arrives (the runner's ``hold0``)."""
+    vn = nominal_vehicle(s)
+    trim = np.array([s.controller.m_hat_kg * vn.gravity_m_s2, 0.0, 0.0, 0.0])
+    if split == "full":
+        return np.sqrt(np.clip(np.linalg.inv(vehicle_mixer(vn)) @ trim, 0.0, None))
+    return np.array([0.0, 0.0, trim[0], s.initial_yaw_rad])
+
+
+def initial_state(s: Scenario) -> tuple[np.ndarray, np.ndarray]:
+    """The runner's x0 (level, at the configured or the trajectory's start position, moving with the
+    configured or the trajectory's start velocity) and the reference positions of the control grid."""
+    _, ref_p, ref_v, _, _ = reference_grid(s)
+    p0 = s.initial_position_enu_m if s.initial_position_enu_m is not None else tuple(ref_p[0])
+    x0 = hover_state(p0, s.initial_yaw_rad)
+    x0[3:6] = s.initial_velocity_enu_m_s if s.initial_velocity_enu_m_s is not None else ref_v[0]
+    return x0, ref_p
+
+
+class PlantCore:
+    """One simulated vehicle fed by delayed commands (see module docstring for the step order)."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        split: str = "full",
+        command_profile: DelayProfile | None = None,
+        pop_every_substep: bool = False,
+        controller_kind: str | None = None,
+    ) -> None:
+        s = scenario
+        if split not in ("full", "outer"):
+            raise ValueError(f"split must be 'full' or 'outer', got {split!r}")
+        self.scenario = s
+        self.split = split
+        self.dtc = s.control_dt_s
+        self.dtp = s.physics_dt_s
+        self.substeps = s.substeps
+        self.k_steps = int(round(s.duration_s / self.dtc))
+        self.log_every = max(1, int(round(s.log_dt_s / self.dtc)))
+        self.pop_every_substep = pop_every_substep
+        self.x, self.ref_p = initial_state(s)
+        self.pp = plant_params([s.vehicle], [scenario_disturbance(s)])
+        self.hold0 = initial_hold(s, split)
+        self.rotor = self.hold0.copy() if split == "full" else np.zeros(4)
+        self.current = self.hold0.copy()
+        if command_profile is None:
+            command_profile = profile_from_config(s.delay, s.base_dir, source=s.source)
+        self.line = DelayLine(command_profile)
+        self.onboard: Controller | None = None
+        if split == "outer":
+            cfg = s.controller if controller_kind is None else s.controller.with_kind(controller_kind)
+            self.onboard = Controller.from_config(cfg, nominal_vehicle(s), self.dtc)
+        self.k = 0
+        self.stopped_at = -1
+        self.failsafe: np.ndarray | None = None  # rotor speeds forced by the watchdog, or None
+        self.log = PlantLog()
+        self._rotor_cmd = np.zeros(4)
+
+    @property
+    def t_s(self) -> float:
+        """Sim time of the current control step [s]."""
+        return self.k * self.dtc
+
+    @property
+    def done(self) -> bool:
+        return self.k >= self.k_steps or self.stopped_at >= 0
+
+    def push_command(self, seq: int, values: np.ndarray, t_arrival_s: float | None = None) -> bool:
+        """A command answering state ``seq`` (sent at ``seq * control_dt``) arrived at ``t_arrival_s``
+        (default: its send time, i.e. no transport, as in lockstep)."""
+        return self.line.push(seq, seq * self.dtc, np.array(values, dtype=float), t_arrival_s)
+
+    def _apply(self, t_now_s: float) -> None:
+        v = self.line.pop_applied(t_now_s)
+        if v is not None:
+            self.current = v
+
+    def _rotor_command(self) -> np.ndarray:
+        if self.failsafe is not None:
+            return self.failsafe
+        if self.split == "full":
+            self._rotor_cmd[:] = self.current
+        else:
+            c = self.current
+            self._rotor_cmd[:] = self.onboard.attitude(self.t_s, self.x, OuterCommand(c[0:3], c[3]))
+        return self._rotor_cmd
+
+    def begin_step(self, t_now_s: float | None = None) -> np.ndarray:
+        """Steps 3-4 of control step k: apply the newest arrived command; returns the rotor command."""
+        self._apply(self.t_s if t_now_s is None else t_now_s)
+        return self._rotor_command()
+
+    def physics(self, j: int, rotor_cmd: np.ndarray, t_now_s: float | None = None) -> np.ndarray:
+        """Physics sub-step ``j`` of control step k. With ``pop_every_substep`` (realtime, split
+        "full") the delay line is read again at ``t_now_s`` first; returns the command used."""
+        if j > 0 and self.pop_every_substep and self.split == "full" and t_now_s is not None:
+            self._apply(t_now_s)
+            rotor_cmd = self._rotor_command()
+        t = self.k * self.substeps * self.dtp
+        plant_step(self.x, self.rotor, rotor_cmd, t + j * self.dtp, self.dtp, self.pp, 0)
+        return rotor_cmd
+
+    def end_step(self) -> None:
+        """Step 6: divergence test, log, advance k."""
+        k = self.k
+        err = math.sqrt(float(np.sum((self.x[0:3] - self.ref_p[k]) ** 2)))
+        if not (err <= self.scenario.divergence_bound_m):
+            self.stopped_at = k
+        if k % self.log_every == 0:
+            lg = self.log
+            lg.step.append(k)
+            ok = self.stopped_at < 0
+            lg.p_enu_m.append(self.x[0:3].copy() if ok else np.full(3, np.nan))
+            lg.q_wxyz.append(self.x[6:10].copy() if ok else np.full(4, np.nan))
+            lg.rotor_rad_s.append(self.rotor.copy() if ok else np.full(4, np.nan))
+            st = self.line.stats
+            lg.applied_seq.append(st.last_seq if ok else -1)
+            lg.injected_delay_s.append(st.last_injected_delay_s if ok else math.nan)
+            lg.k_hat_q.append(self.onboard.gains[1] if (ok and self.onboard is not None) else math.nan)
+        self.k += 1
+
+    def step_lockstep(self) -> None:
+        """One whole control step in sim time (the command for step k must have been pushed)."""
+        cmd = self.begin_step()
+        for j in range(self.substeps):
+            self.physics(j, cmd)
+        self.end_step()
+
+    def state_for_step(self) -> np.ndarray:
+        return self.x.copy()

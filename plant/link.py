@@ -1,0 +1,112 @@
+"""Pure bookkeeping of the plant's command link: sequence tracking, arrival watchdog, age statistics.
+
+No clock and no I/O: callers pass times in. Used by ``plant/process.py`` in both lockstep (sim time
+for delays, wall time for the watchdog) and realtime (wall time throughout).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+# Age histogram bin edges [s]: 0 .. 10 ms in 0.1 ms steps, then coarse up to 1 s.
+AGE_BIN_EDGES_S = np.concatenate(
+    [np.arange(0.0, 0.0100001, 0.0001), [0.02, 0.05, 0.1, 0.2, 0.5, 1.0, math.inf]]
+)
+
+
+@dataclass
+class CommandTracker:
+    """Classifies command arrivals by sequence number (= the state seq they answer).
+
+    ``arrived(seq)`` returns True if the command is new and newest (use it), False if it is a duplicate or
+    older than one already received (drop it: a newer input is never replaced by an older one).
+    Lost = sequence numbers skipped; a skipped one that arrives later is re-counted as out of order.
+    """
+
+    highest: int = -1
+    received: int = 0
+    lost: int = 0
+    duplicated: int = 0
+    out_of_order: int = 0
+    _recent: set = field(default_factory=set)
+    _window: int = 4096
+
+    def arrived(self, seq: int) -> bool:
+        if seq in self._recent:
+            self.duplicated += 1
+            return False
+        self._recent.add(seq)
+        if len(self._recent) > 2 * self._window:
+            floor = self.highest - self._window
+            self._recent = {s for s in self._recent if s >= floor}
+        if seq < self.highest:
+            self.out_of_order += 1
+            self.lost = max(0, self.lost - 1)
+            return False
+        if self.highest >= 0:
+            self.lost += seq - self.highest - 1
+        self.highest = seq
+        self.received += 1
+        return True
+
+
+@dataclass
+class Watchdog:
+    """Command watchdog on *arrival* time (not application time, so long injected delays never trip it).
+
+    ``expired(now)`` is True once ``timeout_s`` passed since the last arrival (or since ``arm(now)``).
+    """
+
+    timeout_s: float
+    last_arrival_s: float = math.nan
+
+    def arm(self, now_s: float) -> None:
+        self.last_arrival_s = now_s
+
+    def arrived(self, now_s: float) -> None:
+        self.last_arrival_s = now_s
+
+    def expired(self, now_s: float) -> bool:
+        return math.isfinite(self.last_arrival_s) and now_s - self.last_arrival_s > self.timeout_s
+
+
+class AgeStats:
+    """State-to-command age: wall time from sending state ``seq`` to the arrival of command ``seq``."""
+
+    def __init__(self, capacity: int = 1 << 16) -> None:
+        self._sent: dict[int, float] = {}
+        self.counts = np.zeros(len(AGE_BIN_EDGES_S) - 1, dtype=np.int64)
+        self._samples = np.empty(capacity)
+        self._n = 0
+        self.last_s = math.nan
+
+    def sent(self, seq: int, now_s: float) -> None:
+        """State ``seq`` sent at ``now_s`` (first send counts; resends keep the first time)."""
+        self._sent.setdefault(seq, now_s)
+        if len(self._sent) > 4096:
+            for s in sorted(self._sent)[:2048]:
+                del self._sent[s]
+
+    def answered(self, seq: int, now_s: float) -> float:
+        """Command for ``seq`` arrived at ``now_s``; returns the age [s] (NaN if the state is unknown)."""
+        t0 = self._sent.pop(seq, None)
+        if t0 is None:
+            return math.nan
+        age = now_s - t0
+        self.last_s = age
+        self.counts[np.searchsorted(AGE_BIN_EDGES_S, age, side="right") - 1] += 1
+        if self._n == len(self._samples):
+            self._samples = np.concatenate([self._samples, np.empty(len(self._samples))])
+        self._samples[self._n] = age
+        self._n += 1
+        return age
+
+    @property
+    def samples(self) -> np.ndarray:
+        return self._samples[: self._n]
+
+    def percentile(self, q: float) -> float:
+        return float(np.percentile(self.samples, q)) if self._n else math.nan

@@ -1,0 +1,374 @@
+"""``qdelay-plant --config FILE``: the simulated quadrotor as a Zenoh process (issue 3).
+
+Publishes ``qdelay/<vehicle>/state`` once per control step, receives rotor commands (split "full") or
+outer commands (split "outer", attitude loop onboard) on ``.../motors`` / ``.../outer``, applies them
+through the delay line, declares ``.../alive/plant``, publishes ``.../link`` statistics, accepts a new
+delay profile on ``.../delay/set`` (TOML text of a profile table) while running.
+
+Modes:
+* ``lockstep``: control step k is simulated only once the command for state k arrived (the state is
+  re-sent every ``resend_s`` until it does); injected delay in sim time. Deterministic.
+* ``realtime``: physics paced by the wall clock (one RK4 step per ``physics_dt_s``); commands enter
+  the delay line at their measured arrival time, the injected delay adds on top, the line is read
+  every physics step (split "full") or control step (split "outer").
+
+The command watchdog runs on arrival times (wall clock), so long injected delays never trip it. When it
+expires the rotors go to the configured failsafe (realtime) and the plant says so; lockstep holds sim
+time instead (nothing to simulate without commands) and also reports it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import threading
+import time
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import zenoh
+
+from plant.core import PlantCore
+from plant.link import AGE_BIN_EDGES_S, AgeStats, CommandTracker, Watchdog
+from qdelay_sitl import keys, wire
+from qdelay_sitl.config import ConfigError
+from qdelay_sitl.delay import DelayLine, profile_from_config
+from qdelay_sitl.procutil import setup_logging, stop_event_on_signals
+from qdelay_sitl.sitl_config import check_no_conflict, load_sitl_config
+from qdelay_sitl.zenoh_session import close_quietly, open_session
+
+GATEWAY_WAIT_LOG_S = 5.0
+
+
+def _percentiles(a, qs=(50, 99)) -> list[float]:
+    a = np.asarray(a, float)
+    return [float(np.percentile(a, q)) if a.size else math.nan for q in qs]
+
+
+class PlantNode:
+    def __init__(self, cfg, scen, stop: threading.Event, log) -> None:
+        self.cfg, self.scen, self.stop, self.log = cfg, scen, stop, log
+        ps = cfg.plant
+        self.realtime = cfg.mode == "realtime"
+        cmd_profile = profile_from_config(scen.delay, scen.base_dir, source=scen.source)
+        if ps.delay_path == "state":
+            cmd_profile = None
+        self.core = PlantCore(scen, cfg.split, cmd_profile, pop_every_substep=self.realtime,
+                              controller_kind=cfg.controller)
+        if ps.delay_path == "state":
+            self.core.line = DelayLine(None)
+        self.state_line = None
+        if ps.delay_path in ("state", "both"):
+            self.state_line = DelayLine(
+                profile_from_config(ps.state_delay, cfg.source.resolve().parent, source=cfg.source,
+                                    key="plant.state_delay"))
+        self.vh = wire.vehicle_hash(cfg.vehicle_id)
+        self.cmd_kind = wire.Kind.ROTOR if cfg.split == "full" else wire.Kind.OUTER
+        v = scen.vehicle
+        self.failsafe_rotor = (np.full(4, v.rotor_speed_min_rad_s) if ps.failsafe == "cut"
+                               else np.full(4, v.hover_rotor_speed_rad_s))
+        self.lock = threading.Lock()
+        self.cv = threading.Condition(self.lock)
+        self.pending: dict[int, np.ndarray] = {}
+        self.tracker = CommandTracker()
+        self.watchdog = Watchdog(ps.watchdog_s)
+        self.ages = AgeStats()
+        self.decode = wire.DecodeCounter(log)
+        self.in_failsafe = False
+        self.failsafe_events = 0
+        self.gateway_alive = threading.Event()
+        self.t0 = time.monotonic()
+        self.delay_errors: list[float] = []
+        self.period_lateness: list[float] = []
+        self.state_intervals: list[float] = []
+        self._last_link = 0.0
+        self._link_seq = 0
+        self.session = None
+
+    # ---- Zenoh callbacks (Zenoh threads) -------------------------------------------------------------
+    def _on_command(self, sample: zenoh.Sample) -> None:
+        now = time.monotonic()
+        try:
+            msg = wire.decode(sample.payload, expect_kind=self.cmd_kind, expect_vehicle=self.vh)
+        except wire.WireError as e:
+            with self.lock:
+                self.decode.failed(str(sample.key_expr), e)
+            return
+        with self.cv:
+            self.watchdog.arrived(now)
+            if self.in_failsafe:
+                self.in_failsafe = False
+                self.core.failsafe = None
+                self.log.warning("commands resumed (seq %d): leaving failsafe", msg.seq)
+            self.ages.answered(msg.seq, now)
+            if not self.tracker.arrived(msg.seq):
+                return
+            if self.realtime:
+                self.core.push_command(msg.seq, msg.values, t_arrival_s=now - self.t0)
+            else:
+                self.pending[msg.seq] = msg.values
+                self.cv.notify()
+
+    def _on_gateway_alive(self, sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            self.gateway_alive.set()
+            self.log.info("gateway alive (%s)", sample.key_expr)
+        else:
+            self.gateway_alive.clear()
+            self.log.warning("gateway liveliness lost (%s)", sample.key_expr)
+
+    def _on_delay_set(self, sample: zenoh.Sample) -> None:
+        text = sample.payload.to_bytes().decode("utf-8", errors="replace")
+        try:
+            table = tomllib.loads(text)
+            prof = profile_from_config(table, self.cfg.source.resolve().parent,
+                                       source=str(sample.key_expr), key="delay")
+        except (tomllib.TOMLDecodeError, ConfigError) as e:
+            with self.lock:
+                self.decode.failed(str(sample.key_expr), e)
+            return
+        with self.lock:
+            self.core.line.profile = prof
+        self.log.info("delay profile changed: %s", prof.describe())
+
+    # ---- helpers ----------------------------------------------------------------------------------------
+    def _publish_state(self, now_wall: float) -> None:
+        core = self.core
+        k = core.k
+        x = core.state_for_step()
+        if self.state_line is not None:
+            t_line = now_wall - self.t0 if self.realtime else core.t_s
+            self.state_line.push(k, core.t_s, x, t_line)
+            delayed = self.state_line.pop_applied(t_line)
+            x = self._x_initial if delayed is None else delayed
+        self.state_pub.put(wire.encode_state(self.vh, k, core.t_s, x))
+        with self.lock:
+            self.ages.sent(k, now_wall)
+
+    def _check_watchdog(self, now_wall: float) -> None:
+        if not self.in_failsafe and self.watchdog.expired(now_wall):
+            self.in_failsafe = True
+            self.failsafe_events += 1
+            if self.realtime:
+                self.core.failsafe = self.failsafe_rotor
+            self.log.error(
+                "FAILSAFE: no command for %.3f s (watchdog %.3f s): rotors -> %s %s",
+                now_wall - self.watchdog.last_arrival_s, self.watchdog.timeout_s, self.cfg.plant.failsafe,
+                "(sim time held)" if not self.realtime else f"{self.failsafe_rotor[0]:.1f} rad/s",
+            )
+
+    def _link_stats(self) -> wire.LinkStats:
+        st = self.core.line.stats
+        return wire.LinkStats(
+            received=self.tracker.received, applied=st.applied, late=st.superseded,
+            lost=self.tracker.lost + st.lost, duplicated=self.tracker.duplicated + st.duplicated,
+            out_of_order=self.tracker.out_of_order + st.out_of_order, decode_errors=self.decode.count,
+            flags=wire.FLAG_FAILSAFE if self.in_failsafe else 0, applied_delay_s=st.last_injected_delay_s,
+            age_last_s=self.ages.last_s, age_p50_s=self.ages.percentile(50),
+            age_p99_s=self.ages.percentile(99),
+        )
+
+    def _maybe_link(self, now_wall: float, force: bool = False) -> None:
+        if force or now_wall - self._last_link >= 1.0 / self.cfg.plant.link_rate_hz:
+            self._last_link = now_wall
+            with self.lock:
+                stats = self._link_stats()
+            self.link_pub.put(wire.encode_link(self.vh, self._link_seq, self.core.t_s, stats))
+            self._link_seq += 1
+
+    def _wait_for_gateway(self) -> bool:
+        waited = 0.0
+        while not self.stop.is_set():
+            if self.gateway_alive.wait(0.1):
+                return True
+            waited += 0.1
+            if waited >= GATEWAY_WAIT_LOG_S:
+                self.log.info("waiting for the gateway (qdelay/%s/alive/gateway) ...", self.cfg.vehicle_id)
+                waited = 0.0
+        return False
+
+    # ---- loops ------------------------------------------------------------------------------------------
+    def _run_lockstep(self) -> None:
+        core = self.core
+        resend = self.cfg.plant.resend_s
+        now = time.monotonic()
+        self.watchdog.arm(now)
+        while not core.done and not self.stop.is_set():
+            k = core.k
+            now = time.monotonic()
+            self._publish_state(now)
+            with self.cv:
+                while k not in self.pending and not self.stop.is_set():
+                    if self.cv.wait(resend):
+                        continue
+                    now = time.monotonic()
+                    self._check_watchdog(now)
+                    self.cv.release()
+                    try:
+                        self._publish_state(now)  # command lost or gateway not listening yet: ask again
+                        self._maybe_link(now)
+                    finally:
+                        self.cv.acquire()
+                values = self.pending.pop(k, None)
+                for old in [s for s in self.pending if s < k]:
+                    del self.pending[old]
+            if values is None:
+                break
+            core.push_command(k, values)
+            core.step_lockstep()
+            self._maybe_link(time.monotonic())
+
+    def _run_realtime(self) -> None:
+        core = self.core
+        total = core.k_steps * core.substeps
+        dtp, sub = core.dtp, core.substeps
+        self.t0 = time.monotonic()
+        self.watchdog.arm(self.t0)
+        cmd = None
+        last_state_wall = math.nan
+        last_applied = -1
+        i = 0
+        while i < total and not core.done and not self.stop.is_set():
+            target = self.t0 + i * dtp
+            d = target - time.monotonic()
+            if d > 0:
+                time.sleep(d)
+            wall = time.monotonic()
+            now = wall - self.t0
+            j = i % sub
+            if j == 0:
+                self._publish_state(wall)
+                self.period_lateness.append(now - core.t_s)
+                if math.isfinite(last_state_wall):
+                    self.state_intervals.append(wall - last_state_wall)
+                last_state_wall = wall
+            with self.lock:
+                if j == 0:
+                    self._check_watchdog(wall)
+                    cmd = core.begin_step(now)
+                cmd = core.physics(j, cmd, now)
+                st = core.line.stats
+                if st.last_seq != last_applied and st.last_seq >= 0:
+                    last_applied = st.last_seq
+                    due = st.last_seq * core.dtc + st.last_delay_s
+                    self.delay_errors.append(now - due)
+                if j == sub - 1:
+                    core.end_step()
+            if j == sub - 1:
+                self._maybe_link(wall)
+            i += 1
+
+    def run(self) -> int:
+        cfg, log = self.cfg, self.log
+        vid = cfg.vehicle_id
+        self._x_initial = self.core.state_for_step()
+        self.session = open_session(cfg.plant.zenoh, listen=cfg.plant.listen, connect=cfg.plant.connect)
+        s = self.session
+        cc = zenoh.CongestionControl.BLOCK
+        try:
+            self.state_pub = s.declare_publisher(keys.state(vid), congestion_control=cc, express=True)
+            self.link_pub = s.declare_publisher(keys.link(vid), congestion_control=cc)
+            s.declare_subscriber(keys.command(vid, cfg.split),
+                                 zenoh.handlers.Callback(self._on_command, indirect=False))
+            s.declare_subscriber(keys.delay_set(vid), zenoh.handlers.Callback(self._on_delay_set))
+            s.liveliness().declare_subscriber(keys.alive(vid, "gateway"),
+                                              zenoh.handlers.Callback(self._on_gateway_alive), history=True)
+            token = s.liveliness().declare_token(keys.alive(vid, "plant"))
+            log.info("plant up: vehicle %s, scenario %s, mode %s, split %s, %d steps of %.4f s, delay %s",
+                     vid, self.scen.name, cfg.mode, cfg.split, self.core.k_steps, self.core.dtc,
+                     self.core.line.profile.describe() if self.core.line.profile else "none")
+            if not self._wait_for_gateway():
+                return 0
+            wall0, cpu0 = time.monotonic(), time.process_time()
+            if self.realtime:
+                self._run_realtime()
+            else:
+                self._run_lockstep()
+            wall, cpu = time.monotonic() - wall0, time.process_time() - cpu0
+            self._maybe_link(time.monotonic(), force=True)
+            self._report(wall, cpu)
+            token.undeclare()
+        finally:
+            close_quietly(s)
+        return 0
+
+    def _report(self, wall: float, cpu: float) -> None:
+        core, log = self.core, self.log
+        sim = core.k * core.dtc
+        with self.lock:
+            stats = self._link_stats()
+        age50, age99 = _percentiles(self.ages.samples)
+        err50, err99 = _percentiles(self.delay_errors)
+        iv = np.asarray(self.state_intervals) - core.dtc
+        jit50, jit99 = _percentiles(np.abs(iv))
+        meta = {
+            "mode": self.cfg.mode, "split": self.cfg.split, "scenario": self.scen.name,
+            "controller": self.cfg.controller or self.scen.controller.kind,
+            "steps": core.k, "k_steps": core.k_steps,
+            "complete": core.k >= core.k_steps or core.stopped_at >= 0,
+            "stopped_at_step": core.stopped_at, "log_every": core.log_every,
+            "sim_s": sim, "wall_s": wall, "cpu_s": cpu,
+            "realtime_factor": sim / wall if wall > 0 else math.nan,
+            "age_p50_s": age50, "age_p99_s": age99, "delay_error_p50_s": err50, "delay_error_p99_s": err99,
+            "period_jitter_p50_s": jit50, "period_jitter_p99_s": jit99,
+            "failsafe_events": self.failsafe_events,
+            "link": stats.__dict__,
+        }
+        log.info(
+            "flight %s: %d/%d steps, sim %.3f s in wall %.3f s (%.1fx), cpu %.3f s; age p50 %.3f ms"
+            " p99 %.3f ms; delay error p50 %.3f ms p99 %.3f ms; period jitter p50 %.3f ms p99 %.3f ms;"
+            " link %s",
+            "done" if meta["complete"] else "stopped", core.k, core.k_steps, sim, wall,
+            meta["realtime_factor"], cpu, 1e3 * age50, 1e3 * age99, 1e3 * err50, 1e3 * err99, 1e3 * jit50,
+            1e3 * jit99, stats,
+        )
+        path = self.cfg.plant.log
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            arrays = core.log.as_arrays()
+            tmp = path.with_name(path.name + ".tmp.npz")
+            np.savez(tmp, **arrays, ages_s=self.ages.samples, age_hist_counts=self.ages.counts,
+                     age_bin_edges_s=AGE_BIN_EDGES_S, delay_errors_s=np.asarray(self.delay_errors),
+                     state_intervals_s=np.asarray(self.state_intervals), meta=json.dumps(meta))
+            os.replace(tmp, path)
+            log.info("flight log written to %s", path)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="qdelay-plant", description="Simulated quadrotor over Zenoh (issue 3).")
+    p.add_argument("--config", type=Path, help="SITL config TOML (default configs/sitl/default.toml)")
+    p.add_argument("--scenario", help="override the config's scenario (name or TOML path)")
+    p.add_argument("--controller", help="override the controller kind (adaptive|nominal|lee)")
+    p.add_argument("--mode", choices=("lockstep", "realtime"), help="override the config's mode")
+    p.add_argument("--log-level", default="INFO")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    log = setup_logging("plant", args.log_level)
+    stop = stop_event_on_signals()
+    try:
+        cfg, scen = load_sitl_config(args.config, scenario=args.scenario, controller=args.controller,
+                                     mode=args.mode)
+        check_no_conflict(cfg)
+        node = PlantNode(cfg, scen, stop, log)
+    except ConfigError as e:
+        log.error("bad configuration: %s", e)
+        return 2
+    try:
+        return node.run()
+    except ConfigError as e:
+        log.error("bad configuration: %s", e)
+        return 2
+    except Exception:
+        log.exception("plant failed")
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,225 @@
+"""Configuration of the plant and gateway processes (issue 3), strict like every config here.
+
+A SITL config is a TOML file (``configs/sitl/*.toml``)::
+
+    scenario = "table1/0"            # name or TOML path (relative to this file) of what to fly
+    controller = "adaptive"          # optional: override the scenario's controller kind
+    vehicle_id = "uav1"              # key chunk of qdelay/<vehicle>/...
+    mode = "lockstep"                # "lockstep" | "realtime"
+    split = "full"                   # "full" | "outer"; default from the scenario's delay_on
+    [overrides]                      # merged over the scenario file (same keys), e.g.
+    duration_s = 10.0
+    sim = { control_dt_s = 0.004 }
+    [plant]
+    zenoh = "../zenoh/peer-plant.json5"   # relative to this file
+    listen = ["tcp/127.0.0.1:7451"]       # optional endpoint overrides
+    connect = ["tcp/127.0.0.1:7452"]
+    watchdog_s = 0.25                # command watchdog on arrival time, wall clock [s]
+    failsafe = "cut"                 # "cut": rotors to minimum speed | "hover": true hover speed
+    resend_s = 0.05                  # lockstep: re-send the state if no command came for this long [s]
+    link_rate_hz = 10.0              # link statistics publication rate (wall clock) [Hz]
+    delay_path = "command"           # "command" (eq 2) | "state" | "both"
+    state_delay = { kind = "constant", delay_s = 0.0 }   # profile of the state path
+    log = "plant.npz"                # optional: write the flight log here at exit
+    exit_when_done = true            # exit 0 after duration_s of sim time
+    [gateway]
+    zenoh = "../zenoh/peer-gateway.json5"
+    listen = [...]; connect = [...]; log = "gateway.npz"
+
+The scenario's own ``[sitl]`` table (if any) is the base and this file is merged over it, so a scenario
+can carry its process settings. Every key is checked; an unknown key is a ``ConfigError``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from qdelay_sitl.config import ConfigError, Section, load_toml
+from qdelay_sitl.keys import check_vehicle
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_CONFIG = REPO_ROOT / "configs" / "sitl" / "default.toml"
+SPLIT_FOR_DELAY_ON = {"all": "full", "position": "outer"}
+
+
+@dataclass(frozen=True)
+class PlantSettings:
+    zenoh: Path | None
+    listen: tuple[str, ...] | None
+    connect: tuple[str, ...] | None
+    watchdog_s: float
+    failsafe: str
+    resend_s: float
+    link_rate_hz: float
+    delay_path: str
+    state_delay: dict | None
+    log: Path | None
+    exit_when_done: bool
+
+
+@dataclass(frozen=True)
+class GatewaySettings:
+    zenoh: Path | None
+    listen: tuple[str, ...] | None
+    connect: tuple[str, ...] | None
+    log: Path | None
+
+
+@dataclass(frozen=True)
+class SitlConfig:
+    source: Path
+    scenario: str
+    controller: str | None
+    vehicle_id: str
+    mode: str
+    split: str
+    overrides: dict
+    plant: PlantSettings
+    gateway: GatewaySettings
+    scenario_obj: object = field(default=None, compare=False, repr=False)
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def _path(sec: Section, name: str, base: Path) -> Path | None:
+    v = sec.raw(name, None)
+    if v is None:
+        return None
+    if not isinstance(v, str):
+        raise sec.error(name, f"expected a path string, got {v!r}")
+    p = Path(v)
+    return p if p.is_absolute() else base / p
+
+
+def _endpoints(sec: Section, name: str) -> tuple[str, ...] | None:
+    v = sec.raw(name, None)
+    if v is None:
+        return None
+    if not isinstance(v, list) or not all(isinstance(e, str) for e in v):
+        raise sec.error(name, f"expected a list of endpoint strings, got {v!r}")
+    return tuple(v)
+
+
+def load_sitl_config(
+    path: str | Path | None = None,
+    *,
+    scenario: str | None = None,
+    controller: str | None = None,
+    mode: str | None = None,
+    extra: dict | None = None,
+):
+    """Load a SITL config and its scenario. Returns ``(SitlConfig, Scenario)``.
+
+    ``scenario`` / ``controller`` / ``mode`` override the file (command line); ``extra`` is merged over
+    the file's tables (used by ``fly`` and tests to set ports and log paths).
+
+    Raises:
+        ConfigError: naming the file and the key.
+    """
+    from qdelay_sitl.delay import profile_from_config
+    from qdelay_sitl.scenarios import load_scenario
+
+    src = Path(path) if path is not None else DEFAULT_CONFIG
+    data = load_toml(src)
+    if extra:
+        data = _merge(data, extra)
+    base = src.resolve().parent
+    if scenario is not None:
+        data["scenario"] = scenario
+    if controller is not None:
+        data["controller"] = controller
+    if mode is not None:
+        data["mode"] = mode
+    top = Section(data, src)
+    scen_name = top.string("scenario")
+    if scen_name.endswith(".toml") and not Path(scen_name).is_absolute() and not Path(scen_name).exists():
+        scen_name = str(base / scen_name)
+    ctrl_kind = top.string("controller", None) if top.has("controller") else None
+    overrides = top.raw("overrides", {})
+    if not isinstance(overrides, dict):
+        raise top.error("overrides", "expected a table")
+    scen = load_scenario(scen_name, controller_kind=ctrl_kind, overrides=overrides or None)
+    # the scenario's [sitl] table is the base; this file wins
+    merged = _merge(scen.sitl or {}, {k: v for k, v in data.items()})
+    sec = Section(merged, src)
+    sec.raw("scenario")
+    sec.raw("controller", None)
+    sec.raw("overrides", None)
+    vehicle_id = sec.string("vehicle_id", "uav1")
+    try:
+        check_vehicle(vehicle_id)
+    except ValueError as e:
+        raise sec.error("vehicle_id", str(e)) from None
+    run_mode = sec.string("mode", "lockstep", choices=("lockstep", "realtime"))
+    derived = SPLIT_FOR_DELAY_ON[scen.delay_on]
+    split = sec.string("split", derived, choices=("full", "outer"))
+    if split != derived:
+        raise sec.error(
+            "split",
+            f"split = {split!r} contradicts the scenario's delay_on = {scen.delay_on!r} "
+            f"(delay_on 'all' flies split 'full', 'position' flies 'outer')",
+        )
+    p = sec.table("plant")
+    plant = PlantSettings(
+        zenoh=_path(p, "zenoh", base),
+        listen=_endpoints(p, "listen"),
+        connect=_endpoints(p, "connect"),
+        watchdog_s=p.number("watchdog_s", 0.25, min=0.0, min_exclusive=True),
+        failsafe=p.string("failsafe", "cut", choices=("cut", "hover")),
+        resend_s=p.number("resend_s", 0.05, min=0.001),
+        link_rate_hz=p.number("link_rate_hz", 10.0, min=0.0, min_exclusive=True, max=1000.0),
+        delay_path=p.string("delay_path", "command", choices=("command", "state", "both")),
+        state_delay=p.raw("state_delay", None),
+        log=_path(p, "log", Path.cwd()),
+        exit_when_done=p.boolean("exit_when_done", True),
+    )
+    if plant.state_delay is not None:
+        if not isinstance(plant.state_delay, dict):
+            raise p.error("state_delay", "expected a delay profile table")
+        profile_from_config(plant.state_delay, base, source=src, key="plant.state_delay")
+    elif plant.delay_path in ("state", "both"):
+        raise p.error("state_delay", f"required when delay_path = {plant.delay_path!r}")
+    p.done()
+    g = sec.table("gateway")
+    gateway = GatewaySettings(
+        zenoh=_path(g, "zenoh", base),
+        listen=_endpoints(g, "listen"),
+        connect=_endpoints(g, "connect"),
+        log=_path(g, "log", Path.cwd()),
+    )
+    g.done()
+    sec.done()
+    cfg = SitlConfig(
+        source=src, scenario=scen_name, controller=ctrl_kind, vehicle_id=vehicle_id, mode=run_mode,
+        split=split, overrides=overrides, plant=plant, gateway=gateway, scenario_obj=scen,
+    )
+    return cfg, scen
+
+
+def check_no_conflict(cfg: SitlConfig) -> None:
+    """Sanity checks across sections (raise ``ConfigError``)."""
+    if cfg.plant.zenoh is not None and not cfg.plant.zenoh.is_file():
+        raise ConfigError(cfg.source, "plant.zenoh", f"file not found: {cfg.plant.zenoh}")
+    if cfg.gateway.zenoh is not None and not cfg.gateway.zenoh.is_file():
+        raise ConfigError(cfg.source, "gateway.zenoh", f"file not found: {cfg.gateway.zenoh}")
+
+
+def reference_grid(s):
+    """The runner's reference samples for scenario ``s``: the trajectory evaluated once, vectorised, over
+    ``t_k = arange(K) * control_dt`` (evaluating it the same way keeps lockstep bit-identical).
+
+    Returns ``(t_ctrl (K,), p (K,3), v (K,3), a (K,3), yaw (K,))`` [s, m, m/s, m/s^2, rad].
+    """
+    import numpy as np
+
+    from qdelay_sitl.trajectories import TRAJECTORIES
+
+    k_steps = int(round(s.duration_s / s.control_dt_s))
+    t_ctrl = np.arange(k_steps) * s.control_dt_s
+    return (t_ctrl, *TRAJECTORIES[s.trajectory](t_ctrl))

@@ -1,0 +1,116 @@
+"""Opening and closing Zenoh sessions from ``configs/zenoh/*.json5`` (issue 3).
+
+The JSON5 file gives mode (peer / client / router) and endpoints; callers may override the endpoints
+(tests pick free ports, the netns test points clients at a router). Multicast scouting is forced off
+unless the file turns it on explicitly: peers find each other only through configured endpoints, so
+two developers' runs on one machine never join each other's sessions.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+import zenoh
+
+from qdelay_sitl.config import ConfigError
+
+log = logging.getLogger(__name__)
+
+MODES = ("peer", "client", "router")
+
+
+def load_config(
+    path: str | Path | None = None,
+    *,
+    mode: str | None = None,
+    listen: Sequence[str] | None = None,
+    connect: Sequence[str] | None = None,
+) -> zenoh.Config:
+    """A ``zenoh.Config`` from a JSON5 file (or Zenoh's defaults), with optional overrides.
+
+    Raises:
+        ConfigError: missing or unreadable file, unknown keys (Zenoh rejects them), bad mode.
+    """
+    if path is None:
+        cfg = zenoh.Config()
+        where = "<default zenoh config>"
+    else:
+        p = Path(path)
+        where = str(p)
+        if not p.is_file():
+            raise ConfigError(p, None, "zenoh config file not found")
+        try:
+            cfg = zenoh.Config.from_file(str(p))
+        except Exception as e:  # zenoh raises ZError with the parser's message
+            raise ConfigError(p, None, f"invalid zenoh config: {e}") from None
+    try:
+        if mode is not None:
+            if mode not in MODES:
+                raise ConfigError(where, "mode", f"must be one of {MODES}, got {mode!r}")
+            cfg.insert_json5("mode", json.dumps(mode))
+        if listen is not None:
+            cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
+        if connect is not None:
+            cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
+        if json.loads(cfg.get_json("scouting/multicast/enabled")) is None:
+            cfg.insert_json5("scouting/multicast/enabled", "false")
+    except ConfigError:
+        raise
+    except Exception as e:
+        raise ConfigError(where, None, f"cannot apply overrides: {e}") from None
+    return cfg
+
+
+def describe(cfg: zenoh.Config) -> str:
+    """One line: mode, listen and connect endpoints (for logs)."""
+    mode = json.loads(cfg.get_json("mode")) or "peer"
+    lst = json.loads(cfg.get_json("listen/endpoints"))
+    if isinstance(lst, dict):
+        lst = lst.get(mode, [])
+    con = json.loads(cfg.get_json("connect/endpoints"))
+    return f"mode={mode} listen={lst} connect={con}"
+
+
+def open_session(
+    path: str | Path | None = None,
+    *,
+    mode: str | None = None,
+    listen: Sequence[str] | None = None,
+    connect: Sequence[str] | None = None,
+) -> zenoh.Session:
+    """Open a session (see ``load_config``). The caller must ``close()`` it (or use ``session``)."""
+    cfg = load_config(path, mode=mode, listen=listen, connect=connect)
+    log.info("opening zenoh session: %s", describe(cfg))
+    return zenoh.open(cfg)
+
+
+@contextlib.contextmanager
+def session(
+    path: str | Path | None = None,
+    *,
+    mode: str | None = None,
+    listen: Sequence[str] | None = None,
+    connect: Sequence[str] | None = None,
+) -> Iterator[zenoh.Session]:
+    """Context manager that opens a session and always closes it explicitly (a session left open can
+    keep the interpreter from exiting)."""
+    s = open_session(path, mode=mode, listen=listen, connect=connect)
+    try:
+        yield s
+    finally:
+        close_quietly(s)
+
+
+def close_quietly(s: zenoh.Session | None) -> None:
+    """Close ``s`` if open; log instead of raising (used on shutdown paths)."""
+    if s is None:
+        return
+    try:
+        if not s.is_closed():
+            s.close()
+    except Exception as e:  # pragma: no cover - shutdown path
+        log.warning("closing zenoh session failed: %s", e)

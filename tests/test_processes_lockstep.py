@@ -1,0 +1,44 @@
+"""Lockstep over real Zenoh between real plant and gateway processes equals the in-process runner."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from _proc_helpers import Procs, loopback_config
+
+from qdelay_sitl.runner import RunSpec, run_batch
+from qdelay_sitl.scenarios import load_scenario
+
+pytestmark = pytest.mark.timeout(120)
+
+
+@pytest.mark.parametrize(
+    "scenario, delay_on",
+    [("table1/0", "all"), ("table2/0.2", "position")],
+    ids=["split-full", "split-outer-0.2s-delay"],
+)
+def test_given_scenario_when_flown_lockstep_over_zenoh_then_trajectory_equals_in_process_run(
+    tmp_path, scenario, delay_on
+):
+    overrides = {"duration_s": 4.0, "delay_on": delay_on, "sim": {"control_dt_s": 0.004}}
+    cfg = loopback_config(tmp_path, "lock1", overrides, scenario=scenario, mode="lockstep")
+    with Procs(tmp_path) as procs:
+        gw = procs.gateway(cfg)
+        plant = procs.plant(cfg)
+        assert plant.wait_exit(90) == 0, plant.text
+        gw.wait_for("plant liveliness lost", 10)
+        gw.stop()
+        assert gw.p.returncode == 0, gw.text
+    log = np.load(tmp_path / "plant.npz")
+    meta = json.loads(str(log["meta"]))
+    assert meta["complete"] and meta["steps"] == 1000
+    ref = run_batch([RunSpec(load_scenario(scenario, overrides=overrides), "adaptive")])[0]
+    p = log["p_enu_m"]
+    assert p.shape == ref.p_enu_m.shape
+    assert np.max(np.abs(p - ref.p_enu_m)) <= 1e-9
+    gwlog = np.load(tmp_path / "gateway.npz")
+    np.testing.assert_allclose(gwlog["k_hat_p"][:: meta["log_every"]], ref.k_hat_p, rtol=0, atol=1e-12)
+    # it really moved (a plant that never received a command would not follow the reference)
+    assert np.ptp(p[:, 0]) > 0.5
