@@ -1,0 +1,282 @@
+"""Control laws as numba kernels on flat rows (see ``layout.py``): the paper's adaptive robust
+controller (eqs 5-27), its ``nominal`` baseline (du = 0) and the Lee SE(3) baseline.
+
+Split into a position loop (outer: state + reference -> tau_p (world ENU force) and psi_d) and an
+attitude loop (inner: state + tau_p + psi_d -> u1, tau_q -> rotor speeds through the inverse mixer (4)).
+Both loops are pure functions of (parameter row, state row, inputs); the state row is updated in place.
+
+Interpretation choices (the paper leaves these open or is ambiguous):
+* e_1q sign. Eq (16) as printed, ``vee(R_d^T R - R^T R_d)``, is "actual relative to desired"; with the
+  "+K" feedback of eq (21) it would be positive feedback. We use ``e_1q = vee(R^T R_d - R_d^T R)``
+  (desired minus actual, like e_1p = p_d - p) and ``e_1q_dot = R^T R_d w_d - w`` (eq 17 negated).
+  No factor 1/2, as printed.
+* s_dot in the sign test of (15)/(27): backward difference over one control period,
+  ``s^T s_dot ~ s_k . (s_k - s_{k-1}) / dt`` (only the sign is used). First step: s_dot = 0.
+* k_hat integration: explicit Euler over the control period; ``rate`` multiplies the +/-|s| branches
+  (extension named in the paper's Section 5; rate = 1 is eq 15/27 exactly); the gamma floor branch is
+  the paper's ``k_hat_dot = gamma``.
+* u1 from tau_p: projection on the current body z axis (``CP_THRUST_MODE`` 0, default) or the norm.
+* q_dd^d and w_d: zero, or a low-pass-filtered finite difference of R_d (``CP_RATES_MODE``).
+* ||tau_p|| = 0 (Assumption 3): keep the previous z_B, as the paper says; likewise x_B when
+  y_A x z_B vanishes.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from qdelay_sitl.control.layout import (
+    CP_ALPHA_P,
+    CP_ALPHA_Q,
+    CP_BTPP,
+    CP_BTPQ,
+    CP_CHAT,
+    CP_DT,
+    CP_G,
+    CP_GAMMA_P,
+    CP_GAMMA_Q,
+    CP_JHAT,
+    CP_K0_P,
+    CP_K0_Q,
+    CP_K1P,
+    CP_K1Q,
+    CP_K2P,
+    CP_K2Q,
+    CP_KIND,
+    CP_LEE_KR,
+    CP_LEE_KV,
+    CP_LEE_KW,
+    CP_LEE_KX,
+    CP_MHAT,
+    CP_MIXINV,
+    CP_OMEGA_P,
+    CP_OMEGA_Q,
+    CP_RATE_P,
+    CP_RATE_Q,
+    CP_RATES_MODE,
+    CP_RATES_TAU,
+    CP_THRUST_MODE,
+    CP_WMAX,
+    CP_WMIN,
+    CS_KP,
+    CS_KQ,
+    CS_P_INIT,
+    CS_Q_INIT,
+    CS_RD_PREV,
+    CS_SP_PREV,
+    CS_SQ_PREV,
+    CS_TAU,
+    CS_U1,
+    CS_WD,
+    CS_WD_DOT,
+    CS_XB_PREV,
+    CS_ZB_PREV,
+    KIND_LEE,
+    KIND_NOMINAL,
+)
+from qdelay_sitl.rotations import hat, quat_to_matrix, vee
+from qdelay_sitl.vehicle import rotor_speeds_from_wrench
+
+
+@njit(cache=True)
+def switching_term(s: np.ndarray, k_hat: float, alpha: float, omega: float) -> np.ndarray:
+    """eq (14)/(26): ``alpha k_hat s/|s|`` outside the boundary layer |s| >= omega, ``alpha k_hat s/omega``
+    inside it. Both branches agree at |s| = omega, so the term is continuous."""
+    ns = math.sqrt(s[0] ** 2 + s[1] ** 2 + s[2] ** 2)
+    den = ns if ns >= omega else omega
+    return alpha * k_hat * s / den
+
+
+@njit(cache=True)
+def adapt_gain(k_hat: float, s: np.ndarray, s_prev: np.ndarray, gamma: float, rate: float, dt: float) -> float:
+    """eq (15)/(27) integrated over one step: ``+|s|`` if s^T s_dot >= 0, ``-|s|`` if < 0 while
+    k_hat > gamma; ``gamma`` when k_hat <= gamma (the floor that keeps k_hat positive)."""
+    ns = math.sqrt(s[0] ** 2 + s[1] ** 2 + s[2] ** 2)
+    if k_hat > gamma:
+        sds = s[0] * (s[0] - s_prev[0]) + s[1] * (s[1] - s_prev[1]) + s[2] * (s[2] - s_prev[2])
+        k_dot = rate * ns if sds >= 0.0 else -rate * ns
+    else:
+        k_dot = gamma
+    return k_hat + k_dot * dt
+
+
+@njit(cache=True)
+def _finite_or_zero(v: np.ndarray) -> bool:
+    for i in range(v.shape[0]):
+        if not math.isfinite(v[i]):
+            return False
+    return True
+
+
+@njit(cache=True)
+def position_loop(
+    cp: np.ndarray, cs: np.ndarray, x: np.ndarray, p_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray
+) -> np.ndarray:
+    """Outer loop: returns tau_p (3,), the desired world-frame force [N] (eq 5; Lee: f_d).
+
+    ``cs`` (state row) is updated in place (k_hat_p, previous s_p).
+    """
+    kind = int(cp[CP_KIND])
+    g = cp[CP_G]
+    m_hat = cp[CP_MHAT]
+    e1 = p_d - x[0:3]  # e_1p = p_d - p
+    e1d = v_d - x[3:6]
+    tau_p = np.empty(3)
+    if kind == KIND_LEE:
+        kx, kv = cp[CP_LEE_KX], cp[CP_LEE_KV]
+        for i in range(3):
+            tau_p[i] = kx * e1[i] + kv * e1d[i] + m_hat * a_d[i]
+        tau_p[2] += m_hat * g
+        return tau_p
+    u = np.empty(3)
+    for i in range(3):
+        u[i] = a_d[i] + cp[CP_K1P + i] * e1[i] + cp[CP_K2P + i] * e1d[i]  # eq (7)
+    if kind != KIND_NOMINAL:
+        s = np.zeros(3)  # eq (13): s_p = B_p^T P_p e_p
+        for i in range(3):
+            acc = 0.0
+            for j in range(3):
+                acc += cp[CP_BTPP + 6 * i + j] * e1[j] + cp[CP_BTPP + 6 * i + 3 + j] * e1d[j]
+            s[i] = acc
+        if cs[CS_P_INIT] == 0.0:
+            cs[CS_KP] = cp[CP_K0_P]
+            cs[CS_SP_PREV : CS_SP_PREV + 3] = s
+            cs[CS_P_INIT] = 1.0
+        k_hat = cs[CS_KP]
+        du = switching_term(s, k_hat, cp[CP_ALPHA_P], cp[CP_OMEGA_P])  # eq (14)
+        u += du  # eq (6)
+        if _finite_or_zero(s):
+            cs[CS_KP] = adapt_gain(
+                k_hat, s, cs[CS_SP_PREV : CS_SP_PREV + 3], cp[CP_GAMMA_P], cp[CP_RATE_P], cp[CP_DT]
+            )  # eq (15)
+            cs[CS_SP_PREV : CS_SP_PREV + 3] = s
+    for i in range(3):
+        tau_p[i] = m_hat * u[i]  # eq (5)
+    tau_p[2] += m_hat * g
+    return tau_p
+
+
+@njit(cache=True)
+def desired_attitude(cs: np.ndarray, tau_p: np.ndarray, yaw_d: float) -> np.ndarray:
+    """eq (18): columns (x_B, y_B, z_B) of R_d from tau_p and psi_d, with the paper's fallback to the
+    previous z_B when |tau_p| = 0 (or is not finite)."""
+    n = math.sqrt(tau_p[0] ** 2 + tau_p[1] ** 2 + tau_p[2] ** 2)
+    zb = np.empty(3)
+    if n > 1e-9 and math.isfinite(n):
+        zb[:] = tau_p / n  # eq (18a)
+        cs[CS_ZB_PREV : CS_ZB_PREV + 3] = zb
+    else:
+        zb[:] = cs[CS_ZB_PREV : CS_ZB_PREV + 3]
+    ya = np.array([-math.sin(yaw_d), math.cos(yaw_d), 0.0])  # eq (18b)
+    xb = np.cross(ya, zb)
+    nx = math.sqrt(xb[0] ** 2 + xb[1] ** 2 + xb[2] ** 2)
+    if nx > 1e-9 and math.isfinite(nx):
+        xb = xb / nx  # eq (18c)
+        cs[CS_XB_PREV : CS_XB_PREV + 3] = xb
+    else:
+        xb = cs[CS_XB_PREV : CS_XB_PREV + 3].copy()
+    yb = np.cross(zb, xb)  # eq (18d)
+    rd = np.empty((3, 3))
+    for i in range(3):
+        rd[i, 0] = xb[i]
+        rd[i, 1] = yb[i]
+        rd[i, 2] = zb[i]
+    return rd
+
+
+@njit(cache=True)
+def _desired_rates(cp: np.ndarray, cs: np.ndarray, rd: np.ndarray) -> None:
+    """Update the filtered desired body rate and acceleration in ``cs`` from R_d's finite difference."""
+    dt = cp[CP_DT]
+    rd_prev = cs[CS_RD_PREV : CS_RD_PREV + 9].copy().reshape(3, 3)
+    if cp[CP_RATES_MODE] == 0.0 or cs[CS_Q_INIT] == 0.0:
+        cs[CS_WD : CS_WD + 3] = 0.0
+        cs[CS_WD_DOT : CS_WD_DOT + 3] = 0.0
+    else:
+        d = rd_prev.T @ rd
+        w_raw = vee(0.5 * (d - d.T)) / dt
+        a = dt / (cp[CP_RATES_TAU] + dt)
+        w_old = cs[CS_WD : CS_WD + 3].copy()
+        w_new = w_old + a * (w_raw - w_old)
+        acc_raw = (w_new - w_old) / dt
+        cs[CS_WD_DOT : CS_WD_DOT + 3] += a * (acc_raw - cs[CS_WD_DOT : CS_WD_DOT + 3])
+        cs[CS_WD : CS_WD + 3] = w_new
+    cs[CS_RD_PREV : CS_RD_PREV + 9] = rd.copy().reshape(9)
+
+
+@njit(cache=True)
+def attitude_loop(cp: np.ndarray, cs: np.ndarray, x: np.ndarray, tau_p: np.ndarray, yaw_d: float) -> np.ndarray:
+    """Inner loop: tau_p, psi_d -> rotor speeds (4,) [rad/s] through the inverse mixer (4), saturated.
+
+    Stores u1 [N] and tau_q [N m] in the state row (telemetry).
+    """
+    kind = int(cp[CP_KIND])
+    r = quat_to_matrix(x[6:10])
+    w = x[10:13]
+    rd = desired_attitude(cs, tau_p, yaw_d)
+    _desired_rates(cp, cs, rd)
+    wd = cs[CS_WD : CS_WD + 3]
+    wd_dot = cs[CS_WD_DOT : CS_WD_DOT + 3]
+    rtrd = r.T @ rd
+    if cp[CP_THRUST_MODE] == 0.0:
+        u1 = tau_p[0] * r[0, 2] + tau_p[1] * r[1, 2] + tau_p[2] * r[2, 2]  # tau_p . (R e3)
+    else:
+        u1 = math.sqrt(tau_p[0] ** 2 + tau_p[1] ** 2 + tau_p[2] ** 2)
+    if not math.isfinite(u1) or u1 < 0.0:
+        u1 = 0.0
+    jhat = cp[CP_JHAT : CP_JHAT + 3]
+    tau_q = np.empty(3)
+    if kind == KIND_LEE:
+        e_r = 0.5 * vee(rd.T @ r - r.T @ rd)  # Lee's e_R (actual relative to desired)
+        e_w = w - rtrd @ wd
+        jw = jhat * w
+        ff = hat(w) @ (rtrd @ wd) - rtrd @ wd_dot
+        for i in range(3):
+            tau_q[i] = -cp[CP_LEE_KR] * e_r[i] - cp[CP_LEE_KW] * e_w[i] - jhat[i] * ff[i]
+        tau_q += np.cross(w, jw)
+    else:
+        e1 = vee(r.T @ rd - rd.T @ r)  # -(eq 16): desired minus actual
+        e1d = rtrd @ wd - w  # -(eq 17)
+        qdd_d = rtrd @ wd_dot
+        u = np.empty(3)
+        for i in range(3):
+            u[i] = qdd_d[i] + cp[CP_K1Q + i] * e1[i] + cp[CP_K2Q + i] * e1d[i]  # eq (21)
+        if kind != KIND_NOMINAL:
+            s = np.zeros(3)  # eq (25)
+            for i in range(3):
+                acc = 0.0
+                for j in range(3):
+                    acc += cp[CP_BTPQ + 6 * i + j] * e1[j] + cp[CP_BTPQ + 6 * i + 3 + j] * e1d[j]
+                s[i] = acc
+            if cs[CS_Q_INIT] == 0.0:
+                cs[CS_KQ] = cp[CP_K0_Q]
+                cs[CS_SQ_PREV : CS_SQ_PREV + 3] = s
+            k_hat = cs[CS_KQ]
+            u += switching_term(s, k_hat, cp[CP_ALPHA_Q], cp[CP_OMEGA_Q])  # eq (26), (20)
+            if _finite_or_zero(s):
+                cs[CS_KQ] = adapt_gain(
+                    k_hat, s, cs[CS_SQ_PREV : CS_SQ_PREV + 3], cp[CP_GAMMA_Q], cp[CP_RATE_Q], cp[CP_DT]
+                )  # eq (27)
+                cs[CS_SQ_PREV : CS_SQ_PREV + 3] = s
+        chat = cp[CP_CHAT : CP_CHAT + 9].copy().reshape(3, 3)
+        tau_q[:] = jhat * u + chat @ w  # eq (19)
+    cs[CS_Q_INIT] = 1.0
+    cs[CS_U1] = u1
+    cs[CS_TAU : CS_TAU + 3] = tau_q
+    wrench = np.empty(4)
+    wrench[0] = u1
+    wrench[1:4] = tau_q
+    mixinv = cp[CP_MIXINV : CP_MIXINV + 16].copy().reshape(4, 4)
+    return rotor_speeds_from_wrench(mixinv, wrench, cp[CP_WMIN], cp[CP_WMAX])
+
+
+@njit(cache=True)
+def full_controller(
+    cp: np.ndarray, cs: np.ndarray, x: np.ndarray, p_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, yaw_d: float
+) -> np.ndarray:
+    """Position loop then attitude loop: state + reference -> rotor speeds (4,) [rad/s]."""
+    tau_p = position_loop(cp, cs, x, p_d, v_d, a_d)
+    return attitude_loop(cp, cs, x, tau_p, yaw_d)

@@ -1,0 +1,64 @@
+"""Flat layouts of controller parameters and controller state (one float64 row per run).
+
+Flat rows keep the numba kernels batchable (a (N, CP_DIM) matrix serves N runs) and let the same
+kernels run one vehicle in a process. Build parameter rows with ``params.controller_row``; never
+index these by hand outside ``qdelay_sitl.control``.
+"""
+
+# --- controller kind codes
+KIND_ADAPTIVE = 0
+KIND_NOMINAL = 1  # same laws with the switching term du = 0 (no eq 14/26 term, no adaptation)
+KIND_LEE = 2  # Lee, Leok, McClamroch 2010 geometric SE(3) tracking
+
+KIND_CODES = {"adaptive": KIND_ADAPTIVE, "nominal": KIND_NOMINAL, "lee": KIND_LEE}
+
+# --- parameter row
+CP_KIND = 0
+CP_DT = 1  # control period [s]
+CP_G = 2  # gravity [m/s^2]
+CP_MHAT = 3  # nominal mass m_hat [kg]
+CP_JHAT = 4  # (3,) nominal inertia diagonal J_hat [kg m^2]
+CP_CHAT = 7  # (9,) nominal Coriolis matrix C_hat (row major), constant
+CP_K1P = 16  # (3,) diag K_1p
+CP_K2P = 19  # (3,) diag K_2p
+CP_BTPP = 22  # (18,) B_p^T P_p (3x6, row major), eq (13)
+CP_ALPHA_P = 40
+CP_OMEGA_P = 41
+CP_GAMMA_P = 42
+CP_RATE_P = 43  # adaptation rate (extension; 1 = the paper's eq 15)
+CP_K0_P = 44  # initial k_hat_p
+CP_K1Q = 45  # (3,)
+CP_K2Q = 48  # (3,)
+CP_BTPQ = 51  # (18,) B_q^T P_q, eq (25)
+CP_ALPHA_Q = 69
+CP_OMEGA_Q = 70
+CP_GAMMA_Q = 71
+CP_RATE_Q = 72
+CP_K0_Q = 73
+CP_THRUST_MODE = 74  # 0: u1 = tau_p . (R e3) (projection), 1: u1 = |tau_p| (norm)
+CP_RATES_MODE = 75  # 0: desired body rate/acc = 0, 1: finite difference of R_d, low-pass filtered
+CP_RATES_TAU = 76  # filter time constant of the finite-differenced desired rates [s]
+CP_LEE_KX = 77
+CP_LEE_KV = 78
+CP_LEE_KR = 79
+CP_LEE_KW = 80
+CP_MIXINV = 81  # (16,) inverse of the nominal mixer (4), row major
+CP_WMIN = 97  # rotor speed limits [rad/s]
+CP_WMAX = 98
+CP_DIM = 99
+
+# --- state row
+CS_KP = 0  # k_hat_p
+CS_SP_PREV = 1  # (3,) previous s_p (for the sign of s^T s_dot, eq 15)
+CS_P_INIT = 4  # 1 once the position loop has run
+CS_KQ = 5  # k_hat_q
+CS_SQ_PREV = 6  # (3,)
+CS_Q_INIT = 9  # 1 once the attitude loop has run
+CS_ZB_PREV = 10  # (3,) last valid desired body z axis (fallback of eq 18 when |tau_p| = 0)
+CS_RD_PREV = 13  # (9,) previous R_d
+CS_WD = 22  # (3,) filtered desired body rate [rad/s]
+CS_WD_DOT = 25  # (3,) filtered desired body angular acceleration [rad/s^2]
+CS_XB_PREV = 28  # (3,) last valid desired body x axis
+CS_U1 = 31  # last thrust u1 [N] (telemetry)
+CS_TAU = 32  # (3,) last torques [N m] (telemetry)
+CS_DIM = 35

@@ -1,0 +1,233 @@
+"""Controller configuration -> flat parameter row (``layout.py``), with P from the Lyapunov equation.
+
+A controller TOML (``configs/controllers/*.toml``) looks like::
+
+    kind = "adaptive"            # adaptive | nominal | lee
+    m_hat_kg = 1.0               # nominal mass m_hat (eq 5)
+    j_hat_kg_m2 = [0.01, 0.01, 0.01]   # nominal inertia J_hat (eq 19), diagonal
+    c_hat = 0.0                  # nominal Coriolis matrix C_hat (eq 19), a number (times I) or 3x3 rows
+    thrust = "projection"        # u1 = tau_p . (R e3) | "norm": u1 = |tau_p|
+    desired_rates = "zero"       # "zero" | "finite_difference" (w_d, w_d_dot from R_d)
+    desired_rates_filter_s = 0.05
+    [position]                   # eqs (5)-(15)
+    k1 = [1, 1, 1]               # K_1p (diagonal)
+    k2 = [1, 1, 1]               # K_2p
+    q = [1, 1, 1, 1, 1, 1]       # Q_p (diagonal) of A_p^T P_p + P_p A_p = -Q_p
+    alpha = 2.0                  # alpha_p (> 1 in the proof, case 1)
+    omega = 0.05                 # boundary-layer width omega_p
+    gamma = 0.01                 # floor gamma_p
+    adapt_rate = 1.0             # extension: rate on the +/-|s| branches; 1 = eq (15)
+    k_hat0 = 0.01                # initial k_hat_p
+    [attitude]                   # eqs (16)-(27), same keys
+    [lee]                        # baseline gains (force per metre, etc.)
+    kx = 4.0
+    kv = 2.8
+    kr = 1.0
+    kw = 0.14
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import scipy.linalg
+
+from qdelay_sitl.config import Section, load_toml
+from qdelay_sitl.control.layout import (
+    CP_ALPHA_P,
+    CP_ALPHA_Q,
+    CP_BTPP,
+    CP_BTPQ,
+    CP_CHAT,
+    CP_DIM,
+    CP_DT,
+    CP_G,
+    CP_GAMMA_P,
+    CP_GAMMA_Q,
+    CP_JHAT,
+    CP_K0_P,
+    CP_K0_Q,
+    CP_K1P,
+    CP_K1Q,
+    CP_K2P,
+    CP_K2Q,
+    CP_KIND,
+    CP_LEE_KR,
+    CP_LEE_KV,
+    CP_LEE_KW,
+    CP_LEE_KX,
+    CP_MHAT,
+    CP_MIXINV,
+    CP_OMEGA_P,
+    CP_OMEGA_Q,
+    CP_RATE_P,
+    CP_RATE_Q,
+    CP_RATES_MODE,
+    CP_RATES_TAU,
+    CP_THRUST_MODE,
+    CP_WMAX,
+    CP_WMIN,
+    KIND_CODES,
+)
+from qdelay_sitl.vehicle import VehicleParams, vehicle_mixer
+
+KINDS = tuple(KIND_CODES)
+
+
+def lyapunov_p(k1: np.ndarray, k2: np.ndarray, q_diag: np.ndarray) -> np.ndarray:
+    """P > 0 solving ``A^T P + P A = -Q`` for ``A = A_1 + B_1 = [[0, I], [-K1, -K2]]`` (eqs 12-13, 24-25)."""
+    a = np.zeros((6, 6))
+    a[0:3, 3:6] = np.eye(3)
+    a[3:6, 0:3] = -np.diag(k1)
+    a[3:6, 3:6] = -np.diag(k2)
+    # scipy solves A X + X A^H = Q; with A -> A^T this is A^T P + P A = -Q.
+    p = scipy.linalg.solve_continuous_lyapunov(a.T, -np.diag(q_diag))
+    return 0.5 * (p + p.T)
+
+
+@dataclass(frozen=True)
+class LoopGains:
+    """Gains of one loop (position or attitude) of the adaptive controller."""
+
+    k1: tuple[float, float, float]
+    k2: tuple[float, float, float]
+    q: tuple[float, ...]
+    alpha: float
+    omega: float
+    gamma: float
+    adapt_rate: float
+    k_hat0: float
+
+    def btp(self) -> np.ndarray:
+        """B^T P (3x6): the rows of P that give s = B^T P e (eq 13 / 25)."""
+        return lyapunov_p(np.array(self.k1), np.array(self.k2), np.array(self.q))[3:6, :]
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Everything a controller needs besides the vehicle geometry; see the module docstring."""
+
+    kind: str
+    m_hat_kg: float
+    j_hat_kg_m2: tuple[float, float, float]
+    c_hat: tuple[float, ...]  # 9, row major
+    thrust: str
+    desired_rates: str
+    desired_rates_filter_s: float
+    position: LoopGains
+    attitude: LoopGains
+    lee_kx: float
+    lee_kv: float
+    lee_kr: float
+    lee_kw: float
+    source: str = "<defaults>"
+
+    def with_kind(self, kind: str) -> ControllerConfig:
+        from dataclasses import replace
+
+        if kind not in KINDS:
+            raise ValueError(f"controller kind must be one of {KINDS}, got {kind!r}")
+        return replace(self, kind=kind)
+
+    def as_dict(self) -> dict:
+        """Flat, human-readable parameter set (for reports and MAVLink parameters)."""
+        d = {
+            "kind": self.kind,
+            "m_hat_kg": self.m_hat_kg,
+            "j_hat_kg_m2": list(self.j_hat_kg_m2),
+            "c_hat": list(self.c_hat),
+            "thrust": self.thrust,
+            "desired_rates": self.desired_rates,
+        }
+        for name, g in (("position", self.position), ("attitude", self.attitude)):
+            for k, v in g.__dict__.items():
+                d[f"{name}.{k}"] = list(v) if isinstance(v, tuple) else v
+        d.update(lee_kx=self.lee_kx, lee_kv=self.lee_kv, lee_kr=self.lee_kr, lee_kw=self.lee_kw)
+        return d
+
+
+def _loop(sec: Section) -> LoopGains:
+    g = LoopGains(
+        k1=sec.vector("k1", 3, 1.0, min=0.0, min_exclusive=True),
+        k2=sec.vector("k2", 3, 1.0, min=0.0, min_exclusive=True),
+        q=sec.vector("q", 6, 1.0, min=0.0, min_exclusive=True),
+        alpha=sec.number("alpha", 2.0, min=0.0),
+        omega=sec.number("omega", 0.05, min=0.0, min_exclusive=True),
+        gamma=sec.number("gamma", 0.01, min=0.0, min_exclusive=True),
+        adapt_rate=sec.number("adapt_rate", 1.0, min=0.0),
+        k_hat0=sec.number("k_hat0", 0.01, min=0.0),
+    )
+    sec.done()
+    return g
+
+
+def controller_config_from_dict(data: dict, file: str | Path = "<config>") -> ControllerConfig:
+    """Parse a controller table (see module docstring); raises ``ConfigError`` naming file and key."""
+    sec = Section(data, file)
+    kind = sec.string("kind", "adaptive", choices=KINDS)
+    c_raw = sec.raw("c_hat", 0.0)
+    if isinstance(c_raw, int | float) and not isinstance(c_raw, bool):
+        c_hat = tuple(float(c_raw) * v for v in np.eye(3).ravel())
+    elif isinstance(c_raw, list) and len(c_raw) == 3 and all(isinstance(r, list) and len(r) == 3 for r in c_raw):
+        c_hat = tuple(float(v) for r in c_raw for v in r)
+    else:
+        raise sec.error("c_hat", f"expected a number or 3 rows of 3 numbers, got {c_raw!r}")
+    lee = sec.table("lee")
+    cfg = ControllerConfig(
+        kind=kind,
+        m_hat_kg=sec.number("m_hat_kg", 1.0, min=0.0, min_exclusive=True),
+        j_hat_kg_m2=sec.vector("j_hat_kg_m2", 3, 0.01, min=0.0, min_exclusive=True),
+        c_hat=c_hat,
+        thrust=sec.string("thrust", "projection", choices=("projection", "norm")),
+        desired_rates=sec.string("desired_rates", "zero", choices=("zero", "finite_difference")),
+        desired_rates_filter_s=sec.number("desired_rates_filter_s", 0.05, min=0.0),
+        position=_loop(sec.table("position")),
+        attitude=_loop(sec.table("attitude")),
+        lee_kx=lee.number("kx", 4.0, min=0.0),
+        lee_kv=lee.number("kv", 2.8, min=0.0),
+        lee_kr=lee.number("kr", 1.0, min=0.0),
+        lee_kw=lee.number("kw", 0.14, min=0.0),
+        source=str(file),
+    )
+    lee.done()
+    sec.done()
+    return cfg
+
+
+def load_controller_config(path: str | Path) -> ControllerConfig:
+    return controller_config_from_dict(load_toml(path), path)
+
+
+def controller_row(cfg: ControllerConfig, vehicle_nominal: VehicleParams, control_dt_s: float) -> np.ndarray:
+    """The flat parameter row for the numba kernels.
+
+    ``vehicle_nominal`` supplies what the controller knows of the airframe: gravity, mixer geometry
+    (l, C_T, C_M of eq 4) and rotor limits. Mass and inertia come from ``cfg`` (m_hat, J_hat), never
+    from the true vehicle.
+    """
+    cp = np.zeros(CP_DIM)
+    cp[CP_KIND] = KIND_CODES[cfg.kind]
+    cp[CP_DT] = control_dt_s
+    cp[CP_G] = vehicle_nominal.gravity_m_s2
+    cp[CP_MHAT] = cfg.m_hat_kg
+    cp[CP_JHAT : CP_JHAT + 3] = cfg.j_hat_kg_m2
+    cp[CP_CHAT : CP_CHAT + 9] = cfg.c_hat
+    for base, g in (
+        ((CP_K1P, CP_K2P, CP_BTPP, CP_ALPHA_P, CP_OMEGA_P, CP_GAMMA_P, CP_RATE_P, CP_K0_P), cfg.position),
+        ((CP_K1Q, CP_K2Q, CP_BTPQ, CP_ALPHA_Q, CP_OMEGA_Q, CP_GAMMA_Q, CP_RATE_Q, CP_K0_Q), cfg.attitude),
+    ):
+        k1, k2, btp, alpha, omega, gamma, rate, k0 = base
+        cp[k1 : k1 + 3] = g.k1
+        cp[k2 : k2 + 3] = g.k2
+        cp[btp : btp + 18] = g.btp().ravel()
+        cp[alpha], cp[omega], cp[gamma], cp[rate], cp[k0] = g.alpha, g.omega, g.gamma, g.adapt_rate, g.k_hat0
+    cp[CP_THRUST_MODE] = 0.0 if cfg.thrust == "projection" else 1.0
+    cp[CP_RATES_MODE] = 0.0 if cfg.desired_rates == "zero" else 1.0
+    cp[CP_RATES_TAU] = cfg.desired_rates_filter_s
+    cp[CP_LEE_KX], cp[CP_LEE_KV], cp[CP_LEE_KR], cp[CP_LEE_KW] = cfg.lee_kx, cfg.lee_kv, cfg.lee_kr, cfg.lee_kw
+    cp[CP_MIXINV : CP_MIXINV + 16] = np.linalg.inv(vehicle_mixer(vehicle_nominal)).ravel()
+    cp[CP_WMIN] = vehicle_nominal.rotor_speed_min_rad_s
+    cp[CP_WMAX] = vehicle_nominal.rotor_speed_max_rad_s
+    return cp
