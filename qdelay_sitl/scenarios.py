@@ -1,0 +1,229 @@
+"""Scenarios: what to fly, on which vehicle, with which delay and disturbance.
+
+Addressable by name (``table1/0.3`` -> ``configs/scenarios/table1/0.3.toml``) or by a TOML path. A
+scenario file may ``include`` another (path relative to itself); tables merge key by key, the
+including file wins. Keys (all checked, unknown keys are errors)::
+
+    include = "../paper_base.toml"   # paths in a file are relative to that file
+    name = "table2/0.2"          # defaults to the name it was addressed by
+    table = 2                    # the paper's table (0: not a paper row)
+    row = "0.2"
+    paper_rmse_m = [0.0570, 0.0829, 0.0844]
+    trajectory = "paper"         # qdelay_sitl.trajectories.TRAJECTORIES
+    vehicle = "../../vehicles/paper.toml"
+    controller = "../../controllers/paper.toml"
+    payload_kg = 0.0
+    disturbance = "none"         # "none" | "paper"
+    duration_s = 60.0
+    delay_on = "position"        # "all" (eq 2 literally: motor commands delayed) | "position"
+    [delay]                      # a delay profile table, see qdelay_sitl.delay.profile_from_config
+    kind = "constant"
+    delay_s = 0.2
+    [sim]
+    physics_dt_s = 0.001
+    control_dt_s = 0.001
+    log_dt_s = 0.01
+    [initial]
+    position_enu_m = [1.0, -1.0, 0.0]   # default: the trajectory's start p_d(0)
+    velocity_enu_m_s = [0.0, 0.0, 0.0]  # default: the trajectory's start v_d(0) (on the trajectory)
+    yaw_rad = 0.0
+    [metrics]
+    t_start_s = 0.0
+    divergence_bound_m = 10.0
+    [sitl]                       # read by the processes (issue 3), passed through untouched here
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from qdelay_sitl.config import ConfigError, Section, load_toml
+from qdelay_sitl.control.params import ControllerConfig, load_controller_config
+from qdelay_sitl.vehicle import VehicleParams
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+CONFIG_DIR = REPO_ROOT / "configs"
+SCENARIO_DIR = CONFIG_DIR / "scenarios"
+
+PAPER_ROWS = {
+    1: ("0", "0.3", "0.7"),
+    2: ("0", "0.2", "0.4", "variable"),
+    3: ("0", "0.2", "0.4", "variable"),
+}
+
+
+def paper_scenario_names() -> list[str]:
+    """The 11 rows of Tables 1-3, in the paper's order."""
+    return [f"table{t}/{r}" for t, rows in PAPER_ROWS.items() for r in rows]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A resolved scenario: every path loaded, every key checked."""
+
+    name: str
+    table: int
+    row: str
+    paper_rmse_m: tuple[float, float, float] | None
+    trajectory: str
+    vehicle: VehicleParams
+    controller: ControllerConfig
+    payload_kg: float
+    disturbance: str
+    duration_s: float
+    delay_on: str
+    delay: dict
+    physics_dt_s: float
+    control_dt_s: float
+    log_dt_s: float
+    initial_position_enu_m: tuple[float, float, float] | None
+    initial_yaw_rad: float
+    initial_velocity_enu_m_s: tuple[float, float, float] | None
+    metrics_t_start_s: float
+    divergence_bound_m: float
+    base_dir: Path
+    source: Path
+    sitl: dict = field(default_factory=dict)
+
+    @property
+    def substeps(self) -> int:
+        return int(round(self.control_dt_s / self.physics_dt_s))
+
+
+# Tables an including file replaces whole: a delay profile of another kind shares no keys.
+_REPLACED_TABLES = ("delay",)
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = copy.deepcopy(base)
+    for k, v in over.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict) and k not in _REPLACED_TABLES:
+            out[k] = _merge(out[k], v)
+        else:
+            out[k] = copy.deepcopy(v)
+    return out
+
+
+def _load_with_includes(path: Path, seen: tuple[Path, ...] = ()) -> dict:
+    path = path.resolve()
+    if path in seen:
+        raise ConfigError(path, "include", "include cycle")
+    data = load_toml(path)
+    # Paths are relative to the file that names them, so make them absolute before merging.
+    for key in ("vehicle", "controller"):
+        if isinstance(data.get(key), str):
+            data[key] = str((path.parent / data[key]).resolve())
+    if isinstance(data.get("delay"), dict) and isinstance(data["delay"].get("path"), str):
+        data["delay"]["path"] = str((path.parent / data["delay"]["path"]).resolve())
+    inc = data.pop("include", None)
+    if inc is None:
+        return data
+    if not isinstance(inc, str):
+        raise ConfigError(path, "include", f"expected a path string, got {inc!r}")
+    base = _load_with_includes((path.parent / inc), seen + (path,))
+    return _merge(base, data)
+
+
+def resolve_scenario_path(name_or_path: str) -> Path:
+    """``table1/0.3`` -> its TOML; an existing path is returned as is."""
+    p = Path(name_or_path)
+    if p.suffix == ".toml" and p.exists():
+        return p
+    cand = SCENARIO_DIR / f"{name_or_path}.toml"
+    if cand.exists():
+        return cand
+    known = ", ".join(paper_scenario_names())
+    raise ConfigError(name_or_path, None, f"no such scenario (names: {known}; or give a .toml path)")
+
+
+def load_vehicle(path: Path, payload_kg: float) -> VehicleParams:
+    """Read ``configs/vehicles/*.toml`` and add ``payload_kg`` (inertia scaled, see VehicleParams)."""
+    sec = Section(load_toml(path), path)
+    v = VehicleParams(
+        name=sec.string("name"),
+        mass_kg=sec.number("mass_kg", min=0.0, min_exclusive=True),
+        inertia_kg_m2=(0.0, 0.0, 0.0),
+        arm_length_m=sec.number("arm_length_m", min=0.0, min_exclusive=True),
+        thrust_coeff=sec.number("thrust_coeff", min=0.0, min_exclusive=True),
+        moment_coeff_m=sec.number("moment_coeff_m", min=0.0, min_exclusive=True),
+        rotor_speed_min_rad_s=sec.number("rotor_speed_min_rad_s", 0.0, min=0.0),
+        rotor_speed_max_rad_s=sec.number("rotor_speed_max_rad_s", min=0.0, min_exclusive=True),
+        rotor_time_constant_s=sec.number("rotor_time_constant_s", 0.0, min=0.0),
+        gravity_m_s2=sec.number("gravity_m_s2", 9.81, min=0.0),
+    )
+    ref = sec.table("inertia_reference", required=True)
+    ref_mass = ref.number("mass_kg", min=0.0, min_exclusive=True)
+    ref_j = ref.vector("inertia_kg_m2", 3, min=0.0, min_exclusive=True)
+    ref.done()
+    sec.done()
+    if v.rotor_speed_min_rad_s >= v.rotor_speed_max_rad_s:
+        raise ConfigError(path, "rotor_speed_min_rad_s", "must be below rotor_speed_max_rad_s")
+    return v.with_payload(payload_kg, ref_mass, ref_j)
+
+
+def load_scenario(name_or_path: str, *, controller_kind: str | None = None, overrides: dict | None = None) -> Scenario:
+    """Load and check a scenario. ``overrides`` is merged over the file (e.g. ``{"delay_on": "all"}``)."""
+    from qdelay_sitl.trajectories import TRAJECTORIES
+
+    path = resolve_scenario_path(name_or_path)
+    data = _load_with_includes(path)
+    if overrides:
+        data = _merge(data, overrides)
+    base = path.resolve().parent
+    sec = Section(data, path)
+    default_name = name_or_path if not name_or_path.endswith(".toml") else Path(name_or_path).stem
+    name = sec.string("name", default_name)
+    table = sec.integer("table", 0, min=0, max=3)
+    row = sec.string("row", name)
+    paper = sec.vector("paper_rmse_m", 3, None) if sec.has("paper_rmse_m") else None
+    if not sec.has("paper_rmse_m"):
+        sec.raw("paper_rmse_m", None)
+    trajectory = sec.string("trajectory", "paper", choices=tuple(TRAJECTORIES))
+    vehicle_path = base / sec.string("vehicle")
+    controller_path = base / sec.string("controller")
+    payload = sec.number("payload_kg", 0.0, min=0.0)
+    disturbance = sec.string("disturbance", "none", choices=("none", "paper"))
+    duration = sec.number("duration_s", 60.0, min=0.0, min_exclusive=True)
+    delay_on = sec.string("delay_on", "position", choices=("all", "position"))
+    delay = sec.raw("delay", {"kind": "constant", "delay_s": 0.0})
+    if not isinstance(delay, dict):
+        raise sec.error("delay", "expected a table")
+    simsec = sec.table("sim")
+    physics_dt = simsec.number("physics_dt_s", 0.001, min=1e-5, max=0.1)
+    control_dt = simsec.number("control_dt_s", 0.001, min=1e-5, max=0.5)
+    log_dt = simsec.number("log_dt_s", 0.01, min=1e-5)
+    simsec.done()
+    if abs(control_dt / physics_dt - round(control_dt / physics_dt)) > 1e-9 or control_dt < physics_dt:
+        raise ConfigError(path, "sim.control_dt_s", "must be a whole multiple of sim.physics_dt_s")
+    init = sec.table("initial")
+    pos0 = init.vector("position_enu_m", 3) if init.has("position_enu_m") else None
+    yaw0 = init.number("yaw_rad", 0.0)
+    vel0 = init.vector("velocity_enu_m_s", 3) if init.has("velocity_enu_m_s") else None
+    init.done()
+    met = sec.table("metrics")
+    t_start = met.number("t_start_s", 0.0, min=0.0)
+    bound = met.number("divergence_bound_m", 10.0, min=0.0, min_exclusive=True)
+    met.done()
+    sitl = sec.raw("sitl", {})
+    sec.done()
+    vehicle = load_vehicle(vehicle_path, payload)
+    ctrl = load_controller_config(controller_path)
+    if controller_kind is not None:
+        ctrl = ctrl.with_kind(controller_kind)
+    from qdelay_sitl.delay import profile_from_config
+
+    profile_from_config(delay, base, source=path)  # validate now: a broken delay table fails at load
+    return Scenario(
+        name=name, table=table, row=row, paper_rmse_m=paper, trajectory=trajectory, vehicle=vehicle,
+        controller=ctrl, payload_kg=payload, disturbance=disturbance, duration_s=duration, delay_on=delay_on,
+        delay=delay, physics_dt_s=physics_dt, control_dt_s=control_dt, log_dt_s=log_dt,
+        initial_position_enu_m=pos0, initial_yaw_rad=yaw0, initial_velocity_enu_m_s=vel0, metrics_t_start_s=t_start,
+        divergence_bound_m=bound, base_dir=base, source=path, sitl=sitl,
+    )
+
+
+def nominal_vehicle(s: Scenario) -> VehicleParams:
+    """What the controller knows of the airframe: geometry, C_T, C_M, rotor limits (not mass/inertia)."""
+    return s.vehicle
