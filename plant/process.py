@@ -61,6 +61,10 @@ class PlantNode:
                               controller_kind=cfg.controller)
         if ps.delay_path == "state":
             self.core.line = DelayLine(None)
+        # load the numba kernels now (a first call costs ~0.3 s), not inside the paced loop
+        warm = PlantCore(scen, cfg.split, None, controller_kind=cfg.controller)
+        warm.push_command(0, warm.hold0)
+        warm.step_lockstep()
         self.state_line = None
         if ps.delay_path in ("state", "both"):
             self.state_line = DelayLine(
@@ -88,6 +92,7 @@ class PlantNode:
         self._last_link = 0.0
         self._link_seq = 0
         self.session = None
+        self.handshake = False
 
     # ---- Zenoh callbacks (Zenoh threads) -------------------------------------------------------------
     def _on_command(self, sample: zenoh.Sample) -> None:
@@ -107,7 +112,7 @@ class PlantNode:
             self.ages.answered(msg.seq, now)
             if not self.tracker.arrived(msg.seq):
                 return
-            if self.realtime:
+            if self.realtime and not self.handshake:
                 self.core.push_command(msg.seq, msg.values, t_arrival_s=now - self.t0)
             else:
                 self.pending[msg.seq] = msg.values
@@ -222,7 +227,25 @@ class PlantNode:
             core.step_lockstep()
             self._maybe_link(time.monotonic())
 
+    def _handshake(self) -> bool:
+        """Realtime start: re-send state 0 until its command comes back, so the wall clock starts only
+        once the command path works end to end (routes between fresh sessions take a moment)."""
+        self.handshake = True
+        while not self.stop.is_set():
+            self._publish_state(time.monotonic())
+            with self.cv:
+                if self.cv.wait_for(lambda: 0 in self.pending, self.cfg.plant.resend_s):
+                    break
+        with self.cv:
+            self.handshake = False
+            self.pending.clear()
+            self.tracker = CommandTracker()
+            self.ages = AgeStats()
+        return not self.stop.is_set()
+
     def _run_realtime(self) -> None:
+        if not self._handshake():
+            return
         core = self.core
         total = core.k_steps * core.substeps
         dtp, sub = core.dtp, core.substeps
