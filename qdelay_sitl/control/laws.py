@@ -54,6 +54,8 @@ from qdelay_sitl.control.layout import (
     CP_MIXINV,
     CP_OMEGA_P,
     CP_OMEGA_Q,
+    CP_RATE_DOWN_P,
+    CP_RATE_DOWN_Q,
     CP_RATE_P,
     CP_RATE_Q,
     CP_RATES_MODE,
@@ -91,13 +93,20 @@ def switching_term(s: np.ndarray, k_hat: float, alpha: float, omega: float) -> n
 
 
 @njit(cache=True)
-def adapt_gain(k_hat: float, s: np.ndarray, s_prev: np.ndarray, gamma: float, rate: float, dt: float) -> float:
+def adapt_gain(
+    k_hat: float, s: np.ndarray, s_prev: np.ndarray, gamma: float, rate: float, dt: float, rate_down: float = -1.0
+) -> float:
     """eq (15)/(27) integrated over one step: ``+|s|`` if s^T s_dot >= 0, ``-|s|`` if < 0 while
-    k_hat > gamma; ``gamma`` when k_hat <= gamma (the floor that keeps k_hat positive)."""
+    k_hat > gamma; ``gamma`` when k_hat <= gamma (the floor that keeps k_hat positive).
+
+    Extension (the "tunable parameter in the adaptive laws" of the paper's Section 5): ``rate`` scales the
+    ``+|s|`` branch and ``rate_down`` the ``-|s|`` branch (``rate_down < 0`` means "same as rate").
+    ``rate = rate_down = 1`` is the paper's law exactly."""
     ns = math.sqrt(s[0] ** 2 + s[1] ** 2 + s[2] ** 2)
     if k_hat > gamma:
         sds = s[0] * (s[0] - s_prev[0]) + s[1] * (s[1] - s_prev[1]) + s[2] * (s[2] - s_prev[2])
-        k_dot = rate * ns if sds >= 0.0 else -rate * ns
+        down = rate if rate_down < 0.0 else rate_down
+        k_dot = rate * ns if sds >= 0.0 else -down * ns
     else:
         k_dot = gamma
     return k_hat + k_dot * dt
@@ -150,7 +159,7 @@ def position_loop(
         u += du  # eq (6)
         if _finite_or_zero(s):
             cs[CS_KP] = adapt_gain(
-                k_hat, s, cs[CS_SP_PREV : CS_SP_PREV + 3], cp[CP_GAMMA_P], cp[CP_RATE_P], cp[CP_DT]
+                k_hat, s, cs[CS_SP_PREV : CS_SP_PREV + 3], cp[CP_GAMMA_P], cp[CP_RATE_P], cp[CP_DT], cp[CP_RATE_DOWN_P]
             )  # eq (15)
             cs[CS_SP_PREV : CS_SP_PREV + 3] = s
     for i in range(3):
@@ -257,8 +266,9 @@ def attitude_loop(cp: np.ndarray, cs: np.ndarray, x: np.ndarray, tau_p: np.ndarr
             k_hat = cs[CS_KQ]
             u += switching_term(s, k_hat, cp[CP_ALPHA_Q], cp[CP_OMEGA_Q])  # eq (26), (20)
             if _finite_or_zero(s):
+                s_prev = cs[CS_SQ_PREV : CS_SQ_PREV + 3]
                 cs[CS_KQ] = adapt_gain(
-                    k_hat, s, cs[CS_SQ_PREV : CS_SQ_PREV + 3], cp[CP_GAMMA_Q], cp[CP_RATE_Q], cp[CP_DT]
+                    k_hat, s, s_prev, cp[CP_GAMMA_Q], cp[CP_RATE_Q], cp[CP_DT], cp[CP_RATE_DOWN_Q]
                 )  # eq (27)
                 cs[CS_SQ_PREV : CS_SQ_PREV + 3] = s
         chat = cp[CP_CHAT : CP_CHAT + 9].copy().reshape(3, 3)

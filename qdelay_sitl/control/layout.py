@@ -45,7 +45,9 @@ CP_LEE_KW = 80
 CP_MIXINV = 81  # (16,) inverse of the nominal mixer (4), row major
 CP_WMIN = 97  # rotor speed limits [rad/s]
 CP_WMAX = 98
-CP_DIM = 99
+CP_RATE_DOWN_P = 99  # rate on the -|s| branch of (15) (extension; = CP_RATE_P in the paper)
+CP_RATE_DOWN_Q = 100
+CP_DIM = 101
 
 # --- state row
 CS_KP = 0  # k_hat_p

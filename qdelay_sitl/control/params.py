@@ -16,7 +16,8 @@ A controller TOML (``configs/controllers/*.toml``) looks like::
     alpha = 2.0                  # alpha_p (> 1 in the proof, case 1)
     omega = 0.05                 # boundary-layer width omega_p
     gamma = 0.01                 # floor gamma_p
-    adapt_rate = 1.0             # extension: rate on the +/-|s| branches; 1 = eq (15)
+    adapt_rate = 1.0             # extension: rate on the +|s| branch; 1 = eq (15)
+    adapt_rate_down = -1.0       # extension: rate on the -|s| branch; -1 = same as adapt_rate (eq 15)
     k_hat0 = 0.01                # initial k_hat_p
     [attitude]                   # eqs (16)-(27), same keys
     [lee]                        # baseline gains (force per metre, etc.)
@@ -62,6 +63,8 @@ from qdelay_sitl.control.layout import (
     CP_MIXINV,
     CP_OMEGA_P,
     CP_OMEGA_Q,
+    CP_RATE_DOWN_P,
+    CP_RATE_DOWN_Q,
     CP_RATE_P,
     CP_RATE_Q,
     CP_RATES_MODE,
@@ -98,6 +101,7 @@ class LoopGains:
     omega: float
     gamma: float
     adapt_rate: float
+    adapt_rate_down: float
     k_hat0: float
 
     def btp(self) -> np.ndarray:
@@ -157,6 +161,7 @@ def _loop(sec: Section) -> LoopGains:
         omega=sec.number("omega", 0.05, min=0.0, min_exclusive=True),
         gamma=sec.number("gamma", 0.01, min=0.0, min_exclusive=True),
         adapt_rate=sec.number("adapt_rate", 1.0, min=0.0),
+        adapt_rate_down=sec.number("adapt_rate_down", -1.0, min=-1.0),
         k_hat0=sec.number("k_hat0", 0.01, min=0.0),
     )
     sec.done()
@@ -215,10 +220,13 @@ def controller_row(cfg: ControllerConfig, vehicle_nominal: VehicleParams, contro
     cp[CP_JHAT : CP_JHAT + 3] = cfg.j_hat_kg_m2
     cp[CP_CHAT : CP_CHAT + 9] = cfg.c_hat
     for base, g in (
-        ((CP_K1P, CP_K2P, CP_BTPP, CP_ALPHA_P, CP_OMEGA_P, CP_GAMMA_P, CP_RATE_P, CP_K0_P), cfg.position),
-        ((CP_K1Q, CP_K2Q, CP_BTPQ, CP_ALPHA_Q, CP_OMEGA_Q, CP_GAMMA_Q, CP_RATE_Q, CP_K0_Q), cfg.attitude),
+        ((CP_K1P, CP_K2P, CP_BTPP, CP_ALPHA_P, CP_OMEGA_P, CP_GAMMA_P, CP_RATE_P, CP_K0_P, CP_RATE_DOWN_P),
+         cfg.position),
+        ((CP_K1Q, CP_K2Q, CP_BTPQ, CP_ALPHA_Q, CP_OMEGA_Q, CP_GAMMA_Q, CP_RATE_Q, CP_K0_Q, CP_RATE_DOWN_Q),
+         cfg.attitude),
     ):
-        k1, k2, btp, alpha, omega, gamma, rate, k0 = base
+        k1, k2, btp, alpha, omega, gamma, rate, k0, rate_down = base
+        cp[rate_down] = g.adapt_rate_down
         cp[k1 : k1 + 3] = g.k1
         cp[k2 : k2 + 3] = g.k2
         cp[btp : btp + 18] = g.btp().ravel()

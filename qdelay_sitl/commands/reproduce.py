@@ -1,0 +1,20 @@
+"""``qdelay-sitl reproduce --out DIR``: all 11 rows of Tables 1-3 x 3 controllers x parameter variants."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("reproduce", help="run every row of the paper's Tables 1-3 and write a report")
+    p.add_argument("--out", type=Path, default=Path("results"), help="output directory (default: results)")
+    p.add_argument("--quick", action="store_true", help="5 s runs: a smoke test of the whole pipeline")
+    p.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from qdelay_sitl.experiments import reproduce
+
+    reproduce(args.out, quick=args.quick)
+    return 0

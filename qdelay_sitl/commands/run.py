@@ -1,0 +1,43 @@
+"""``qdelay-sitl run NAME [--controller K] [--delay-on all|position] --out DIR``: one scenario in-process."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("run", help="fly one scenario in-process (no network)")
+    p.add_argument("scenario", help="scenario name (e.g. table3/variable) or a TOML path")
+    p.add_argument("--controller", choices=("adaptive", "nominal", "lee"), default=None,
+                   help="controller kind (default: the scenario's)")
+    p.add_argument("--delay-on", choices=("all", "position"), default=None, help="override the scenario's")
+    p.add_argument("--duration", type=float, default=None, help="override the run length [s]")
+    p.add_argument("--out", type=Path, default=Path("out"), help="output directory")
+    p.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from qdelay_sitl import plots, report
+    from qdelay_sitl.config import ConfigError
+    from qdelay_sitl.runner import RunSpec, run_batch
+    from qdelay_sitl.scenarios import load_scenario
+
+    try:
+        s = load_scenario(args.scenario, overrides={"duration_s": args.duration} if args.duration else None)
+    except ConfigError as exc:
+        print(f"qdelay-sitl run: {exc}", file=sys.stderr)
+        return 2
+    kind = args.controller or s.controller.kind
+    res = run_batch([RunSpec(s, kind, args.delay_on)], progress=True)
+    args.out.mkdir(parents=True, exist_ok=True)
+    report.write_results_json(res, args.out / "results.json")
+    fig_dir = args.out / "figures"
+    fig_dir.mkdir(exist_ok=True)
+    plots.plot_all(res, fig_dir)
+    r = res[0]
+    paper = "" if r.paper_rmse_m is None else f" (paper {list(r.paper_rmse_m)})"
+    print(f"{r.scenario} {r.controller} delay_on={r.delay_on}: rmse_m={[round(v, 4) for v in r.rmse_m]}{paper}"
+          f"{' DIVERGED' if r.diverged else ''}")
+    return 0
