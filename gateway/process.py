@@ -27,7 +27,7 @@ from qdelay_sitl.config import ConfigError
 from qdelay_sitl.control.api import Controller
 from qdelay_sitl.procutil import setup_logging, stop_event_on_signals
 from qdelay_sitl.scenarios import nominal_vehicle
-from qdelay_sitl.sitl_config import check_no_conflict, load_sitl_config
+from qdelay_sitl.sitl_config import check_no_conflict, cli_overrides, load_sitl_config
 from qdelay_sitl.zenoh_session import close_quietly, open_session
 
 
@@ -42,6 +42,13 @@ class GatewayNode:
             cfg.split,
             record=cfg.gateway.log is not None,
         )
+        # load the numba kernels now (a first call can take seconds), before the token says "ready"
+        warm = Controller.from_config(ctrl_cfg, vn, scen.control_dt_s)
+        ref0 = self.core.reference.reference(0.0)
+        x0 = np.zeros(13)
+        x0[6] = 1.0
+        warm.step(0.0, x0, ref0)
+        warm.position(0.0, x0, ref0)
         self.vh = wire.vehicle_hash(cfg.vehicle_id)
         self.lock = threading.Lock()
         self.plant_alive = False
@@ -129,6 +136,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", type=Path, help="SITL config TOML (default configs/sitl/default.toml)")
     p.add_argument("--scenario", help="override the config's scenario (name or TOML path)")
     p.add_argument("--controller", help="override the controller kind (adaptive|nominal|lee)")
+    p.add_argument("--zenoh", type=Path, help="override the zenoh JSON5 of this process")
+    p.add_argument("--listen", action="append", metavar="ENDPOINT", help="override listen endpoints")
+    p.add_argument("--connect", action="append", metavar="ENDPOINT", help="override connect endpoints")
     p.add_argument("--log-level", default="INFO")
     return p
 
@@ -138,7 +148,8 @@ def main(argv: list[str] | None = None) -> int:
     log = setup_logging("gateway", args.log_level)
     stop = stop_event_on_signals()
     try:
-        cfg, scen = load_sitl_config(args.config, scenario=args.scenario, controller=args.controller)
+        cfg, scen = load_sitl_config(args.config, scenario=args.scenario, controller=args.controller,
+                                     extra=cli_overrides(args, "gateway"))
         check_no_conflict(cfg)
         node = GatewayNode(cfg, scen, stop, log)
     except ConfigError as e:

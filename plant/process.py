@@ -38,7 +38,7 @@ from qdelay_sitl import keys, wire
 from qdelay_sitl.config import ConfigError
 from qdelay_sitl.delay import DelayLine, profile_from_config
 from qdelay_sitl.procutil import setup_logging, stop_event_on_signals
-from qdelay_sitl.sitl_config import check_no_conflict, load_sitl_config
+from qdelay_sitl.sitl_config import check_no_conflict, cli_overrides, load_sitl_config
 from qdelay_sitl.zenoh_session import close_quietly, open_session
 
 GATEWAY_WAIT_LOG_S = 5.0
@@ -75,7 +75,7 @@ class PlantNode:
         v = scen.vehicle
         self.failsafe_rotor = (np.full(4, v.rotor_speed_min_rad_s) if ps.failsafe == "cut"
                                else np.full(4, v.hover_rotor_speed_rad_s))
-        self.lock = threading.Lock()
+        self.lock = threading.RLock()  # re-entered: a lockstep step runs inside the command callback
         self.cv = threading.Condition(self.lock)
         self.pending: dict[int, np.ndarray] = {}
         self.tracker = CommandTracker()
@@ -93,6 +93,7 @@ class PlantNode:
         self._link_seq = 0
         self.session = None
         self.handshake = False
+        self._progress = 0.0
 
     # ---- Zenoh callbacks (Zenoh threads) -------------------------------------------------------------
     def _on_command(self, sample: zenoh.Sample) -> None:
@@ -112,11 +113,13 @@ class PlantNode:
             self.ages.answered(msg.seq, now)
             if not self.tracker.arrived(msg.seq):
                 return
-            if self.realtime and not self.handshake:
-                self.core.push_command(msg.seq, msg.values, t_arrival_s=now - self.t0)
-            else:
+            if self.handshake:
                 self.pending[msg.seq] = msg.values
                 self.cv.notify()
+            elif self.realtime:
+                self.core.push_command(msg.seq, msg.values, t_arrival_s=now - self.t0)
+            else:
+                self._lockstep_advance(msg.seq, msg.values)
 
     def _on_gateway_alive(self, sample: zenoh.Sample) -> None:
         if sample.kind == zenoh.SampleKind.PUT:
@@ -197,35 +200,38 @@ class PlantNode:
         return False
 
     # ---- loops ------------------------------------------------------------------------------------------
+    def _lockstep_advance(self, seq: int, values: np.ndarray) -> None:
+        """Called with the lock held when the command for state ``seq`` arrives (Zenoh thread): simulate
+        control step k = seq and send the next state from right here, so a lockstep step costs no thread
+        hand-off (the main thread only re-sends and watches)."""
+        core = self.core
+        if seq != core.k or core.done or self.stop.is_set():
+            return
+        core.push_command(seq, values)
+        core.step_lockstep()
+        self._progress = time.monotonic()
+        if core.done:
+            self.cv.notify_all()
+            return
+        self._publish_state(self._progress)
+        self._maybe_link(self._progress)
+
     def _run_lockstep(self) -> None:
         core = self.core
         resend = self.cfg.plant.resend_s
         now = time.monotonic()
         self.watchdog.arm(now)
-        while not core.done and not self.stop.is_set():
-            k = core.k
-            now = time.monotonic()
+        with self.cv:
+            self._progress = now
             self._publish_state(now)
-            with self.cv:
-                while k not in self.pending and not self.stop.is_set():
-                    if self.cv.wait(resend):
-                        continue
-                    now = time.monotonic()
+            while not core.done and not self.stop.is_set():
+                k = core.k
+                self.cv.wait(resend)
+                now = time.monotonic()
+                if core.k == k and not core.done and now - self._progress >= resend:
                     self._check_watchdog(now)
-                    self.cv.release()
-                    try:
-                        self._publish_state(now)  # command lost or gateway not listening yet: ask again
-                        self._maybe_link(now)
-                    finally:
-                        self.cv.acquire()
-                values = self.pending.pop(k, None)
-                for old in [s for s in self.pending if s < k]:
-                    del self.pending[old]
-            if values is None:
-                break
-            core.push_command(k, values)
-            core.step_lockstep()
-            self._maybe_link(time.monotonic())
+                    self._publish_state(now)  # command lost or gateway not listening yet: ask again
+                    self._maybe_link(now)
 
     def _handshake(self) -> bool:
         """Realtime start: re-send state 0 until its command comes back, so the wall clock starts only
@@ -367,6 +373,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", help="override the config's scenario (name or TOML path)")
     p.add_argument("--controller", help="override the controller kind (adaptive|nominal|lee)")
     p.add_argument("--mode", choices=("lockstep", "realtime"), help="override the config's mode")
+    p.add_argument("--zenoh", type=Path, help="override the zenoh JSON5 of this process")
+    p.add_argument("--listen", action="append", metavar="ENDPOINT", help="override listen endpoints")
+    p.add_argument("--connect", action="append", metavar="ENDPOINT", help="override connect endpoints")
     p.add_argument("--log-level", default="INFO")
     return p
 
@@ -377,6 +386,7 @@ def main(argv: list[str] | None = None) -> int:
     stop = stop_event_on_signals()
     try:
         cfg, scen = load_sitl_config(args.config, scenario=args.scenario, controller=args.controller,
+                                     extra=cli_overrides(args, "plant"),
                                      mode=args.mode)
         check_no_conflict(cfg)
         node = PlantNode(cfg, scen, stop, log)

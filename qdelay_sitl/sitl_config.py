@@ -223,3 +223,45 @@ def reference_grid(s):
     k_steps = int(round(s.duration_s / s.control_dt_s))
     t_ctrl = np.arange(k_steps) * s.control_dt_s
     return (t_ctrl, *TRAJECTORIES[s.trajectory](t_ctrl))
+
+
+def cli_overrides(args, role: str) -> dict | None:
+    """``--zenoh/--listen/--connect`` of a process's command line as an ``extra`` table for ``role``.
+    ``--listen none`` clears the listen endpoints (a client through a router needs none)."""
+    t: dict = {}
+    if getattr(args, "zenoh", None) is not None:
+        t["zenoh"] = str(Path(args.zenoh).resolve())
+    if getattr(args, "listen", None):
+        t["listen"] = [] if args.listen == ["none"] else list(args.listen)
+    if getattr(args, "connect", None):
+        t["connect"] = list(args.connect)
+    return {role: t} if t else None
+
+
+def toml_value(v) -> str:
+    """A Python value as TOML (tables inline), for the derived configs ``fly`` and ``up`` write."""
+    import json
+
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {toml_value(x)}" for k, x in v.items()) + " }"
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str | Path):
+        return json.dumps(str(v))
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
+    if isinstance(v, int | float):
+        return repr(v)
+    raise TypeError(f"cannot write {v!r} as TOML")
+
+
+def dump_sitl_config(data: dict, path: Path) -> Path:
+    """Write a SITL config dict (top-level keys, then one table per dict value)."""
+    lines = [f"{k} = {toml_value(v)}" for k, v in data.items() if not isinstance(v, dict)]
+    for k, v in data.items():
+        if isinstance(v, dict):
+            lines.append(f"[{k}]")
+            lines += [f"{kk} = {toml_value(vv)}" for kk, vv in v.items()]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path

@@ -94,7 +94,7 @@ def test_given_realtime_flight_when_gateway_killed_or_silent_then_plant_watchdog
 
 def test_given_malformed_commands_when_received_then_dropped_counted_logged_once_and_flight_continues(tmp_path):
     cfg = loopback_config(tmp_path, "fault3", {"duration_s": 3.0, "delay_on": "all",
-                                               "sim": {"control_dt_s": 0.004}})
+                                               "sim": {"control_dt_s": 0.004}}, mode="realtime")
     with Procs(tmp_path) as procs:
         gw = procs.gateway(cfg)
         plant = procs.plant(cfg)

@@ -1,0 +1,116 @@
+"""``qdelay-sitl fly NAME``: fly one scenario through the plant and gateway processes over Zenoh and write
+what ``qdelay-sitl run`` writes (``results.json`` with one entry, PNG figures), plus the flight logs."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser("fly", help="fly one scenario through plant and gateway processes over Zenoh")
+    p.add_argument("name", help="scenario name (e.g. table2/0.2) or TOML path")
+    p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--controller", help="controller kind (adaptive|nominal|lee); default: the scenario's")
+    p.add_argument("--out", type=Path, required=True, help="output directory")
+    p.add_argument("--config", type=Path, help="SITL config TOML whose settings to use (ports are chosen fresh)")
+    p.add_argument("--duration", type=float, help="override the scenario's duration [s]")
+    p.add_argument("--control-dt", type=float, help="override the control period [s]")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.set_defaults(func=run)
+
+
+def _free_ports(n: int) -> list[int]:
+    import socket
+
+    socks = []
+    for _ in range(n):
+        s = socket.socket()
+        s.bind(("127.0.0.1", 0))
+        socks.append(s)
+    ports = [s.getsockname()[1] for s in socks]
+    for s in socks:
+        s.close()
+    return ports
+
+
+def derived_config(args, out: Path) -> Path:
+    """The SITL config this flight runs with: the user's (or none) + scenario, mode, fresh ports, logs."""
+    from qdelay_sitl.config import load_toml
+    from qdelay_sitl.sitl_config import REPO_ROOT, dump_sitl_config
+
+    data: dict = {}
+    if args.config is not None:
+        data = load_toml(args.config)
+        for sec in ("plant", "gateway"):
+            data.get(sec, {}).pop("zenoh", None)
+        if "state_delay" in data.get("plant", {}):
+            data["plant"]["state_delay"] = dict(data["plant"]["state_delay"])
+    name = args.name
+    data["scenario"] = str(Path(name).resolve()) if name.endswith(".toml") else name
+    data["mode"] = args.mode
+    if args.controller:
+        data["controller"] = args.controller
+    ov = dict(data.get("overrides", {}))
+    if args.duration is not None:
+        ov["duration_s"] = args.duration
+    if args.control_dt is not None:
+        ov["sim"] = {**ov.get("sim", {}), "control_dt_s": args.control_dt}
+    if ov:
+        data["overrides"] = ov
+    pp, gp = _free_ports(2)
+    z = REPO_ROOT / "configs" / "zenoh"
+    data["plant"] = {**data.get("plant", {}), "zenoh": str(z / "peer-plant.json5"),
+                     "listen": [f"tcp/127.0.0.1:{pp}"], "connect": [f"tcp/127.0.0.1:{gp}"],
+                     "log": str(out / "plant.npz"), "exit_when_done": True}
+    data["gateway"] = {**data.get("gateway", {}), "zenoh": str(z / "peer-gateway.json5"),
+                       "listen": [f"tcp/127.0.0.1:{gp}"], "connect": [f"tcp/127.0.0.1:{pp}"],
+                       "log": str(out / "gateway.npz")}
+    # keep top-level keys first so the file reads naturally
+    ordered = {k: v for k, v in data.items() if not isinstance(v, dict)}
+    ordered.update({k: v for k, v in data.items() if isinstance(v, dict)})
+    return dump_sitl_config(ordered, out / "sitl.toml")
+
+
+def run(args) -> int:
+    from qdelay_sitl.config import ConfigError
+    from qdelay_sitl.flight_result import result_from_logs
+    from qdelay_sitl.launcher import ChildSpec, Launcher
+    from qdelay_sitl.procutil import stop_event_on_signals
+    from qdelay_sitl.report import write_results_json
+    from qdelay_sitl.sitl_config import load_sitl_config
+
+    out: Path = args.out.resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        cfg_path = derived_config(args, out)
+        cfg, scen = load_sitl_config(cfg_path)
+    except ConfigError as e:
+        print(f"qdelay-sitl fly: {e}", file=sys.stderr)
+        return 2
+    for stale in ("plant.npz", "gateway.npz"):
+        (out / stale).unlink(missing_ok=True)
+    py = sys.executable
+    stop = stop_event_on_signals()
+    code = Launcher([
+        ChildSpec("gateway", [py, "-m", "gateway.process", "--config", str(cfg_path)]),
+        ChildSpec("plant", [py, "-m", "plant.process", "--config", str(cfg_path)], primary=True),
+    ], out=sys.stderr).run(stop)
+    if code != 0 or not (out / "plant.npz").exists():
+        print("qdelay-sitl fly: the flight did not complete (see the logs above)", file=sys.stderr)
+        return code or 1
+    controller = cfg.controller or scen.controller.kind
+    delay_on = scen.delay_on
+    res = result_from_logs(scen, controller, delay_on, out / "plant.npz", out / "gateway.npz", cfg.mode)
+    write_results_json([res], out / "results.json")
+    if not args.no_plots:
+        from qdelay_sitl.plots import plot_all
+
+        plot_all([res], out)
+    m = res.meta
+    print(f"{scen.name} {controller} {cfg.mode} split={cfg.split}: rmse_m = "
+          f"[{', '.join(f'{v:.4f}' for v in res.rmse_m)}] diverged={res.diverged}; "
+          f"{m['realtime_factor']:.1f}x real time; state->command age p50 "
+          f"{1e3 * m['state_to_command_age_p50_s']:.3f} ms p99 {1e3 * m['state_to_command_age_p99_s']:.3f} ms")
+    print(f"wrote {out / 'results.json'}")
+    return 0

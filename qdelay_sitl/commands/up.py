@@ -1,0 +1,55 @@
+"""``qdelay-sitl up``: start plant and gateway (and optionally a Zenoh router) with prefixed logs."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "up", help="start plant and gateway processes (and a Zenoh router with --router)",
+        description="Start qdelay-plant and qdelay-gateway with one SITL config, prefix their logs, stop all "
+        "children within 2 s on Ctrl-C / SIGTERM, exit non-zero if a child fails. Exits when the flight ends.",
+    )
+    p.add_argument("--config", type=Path, help="SITL config TOML (default configs/sitl/default.toml)")
+    p.add_argument("--scenario", help="scenario name or TOML path (its [sitl] table, if any, applies)")
+    p.add_argument("--mode", choices=("lockstep", "realtime"))
+    p.add_argument("--controller", help="controller kind (adaptive|nominal|lee)")
+    p.add_argument("--router", action="store_true",
+                   help="also run a Python Zenoh router; plant and gateway connect to it as clients")
+    p.add_argument("--router-endpoint", default="tcp/127.0.0.1:7447", help="router listen endpoint")
+    p.set_defaults(func=run)
+
+
+def children(args) -> list:
+    from qdelay_sitl.launcher import ChildSpec
+    from qdelay_sitl.sitl_config import REPO_ROOT
+
+    py = sys.executable
+    common: list[str] = []
+    if args.config is not None:
+        common += ["--config", str(Path(args.config).resolve())]
+    if args.scenario is not None:
+        scen = args.scenario
+        common += ["--scenario", str(Path(scen).resolve()) if scen.endswith(".toml") else scen]
+    if args.controller is not None:
+        common += ["--controller", args.controller]
+    specs = []
+    net: list[str] = []
+    if args.router:
+        specs.append(ChildSpec("router", [py, "-m", "qdelay_sitl.cli", "router", "--listen", args.router_endpoint]))
+        client = str(REPO_ROOT / "configs" / "zenoh" / "client.json5")
+        net = ["--zenoh", client, "--connect", args.router_endpoint, "--listen", "none"]
+    specs.append(ChildSpec("gateway", [py, "-m", "gateway.process", *common, *net]))
+    mode = ["--mode", args.mode] if args.mode else []
+    specs.append(ChildSpec("plant", [py, "-m", "plant.process", *common, *mode, *net], primary=True))
+    return specs
+
+
+def run(args) -> int:
+    from qdelay_sitl.launcher import Launcher
+    from qdelay_sitl.procutil import stop_event_on_signals
+
+    stop = stop_event_on_signals()
+    return Launcher(children(args)).run(stop)
