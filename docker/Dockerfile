@@ -1,0 +1,32 @@
+# qdelay-sitl image: plant and gateway processes (console scripts qdelay-plant, qdelay-gateway, qdelay-sitl).
+# Build from the repository root (the compose file does this):
+#   docker build -f docker/Dockerfile -t qdelay-sitl .
+# Configs are not baked in: the compose file mounts ../configs read-only at /opt/qdelay-sitl/configs and
+# every command names its config files by absolute path (an installed package has no repo around it, so
+# scenario *names* such as "table2/0.2" would not resolve; scenario TOML paths do).
+FROM python:3.11-slim
+
+ENV PYTHONUNBUFFERED=1 \
+    PYTHONDONTWRITEBYTECODE=1 \
+    PIP_NO_CACHE_DIR=1 \
+    PIP_DISABLE_PIP_VERSION_CHECK=1
+
+# Non-root user; numba's and matplotlib's caches go to its home (site-packages is not writable by it).
+RUN useradd --create-home --uid 1000 --user-group --shell /usr/sbin/nologin qdelay
+ENV NUMBA_CACHE_DIR=/home/qdelay/.cache/numba \
+    MPLCONFIGDIR=/home/qdelay/.cache/matplotlib
+
+# Only what the build needs (see Dockerfile.dockerignore), then a regular (non-editable) install.
+WORKDIR /tmp/qdelay-sitl-src
+COPY pyproject.toml README.md ./
+COPY qdelay_sitl ./qdelay_sitl
+COPY plant ./plant
+COPY gateway ./gateway
+RUN pip install . \
+    && cd / && rm -rf /tmp/qdelay-sitl-src
+
+RUN mkdir -p /opt/qdelay-sitl/configs
+WORKDIR /opt/qdelay-sitl
+USER qdelay
+
+CMD ["qdelay-sitl", "--help"]
