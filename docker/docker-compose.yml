@@ -1,0 +1,133 @@
+# SITL in containers: a Zenoh router (zenohd), the plant and the gateway as separate containers talking
+# over Zenoh, MAVLink for a ground station on the host. See README "SITL with docker compose".
+#
+#   docker compose -f docker/docker-compose.yml --profile delay-0.2 up --build
+#
+# Pick exactly one delay profile (delay-0, delay-0.2, delay-0.4, delay-variable): each starts its own
+# plant + gateway pair on vehicle uav1 and publishes the same MAVLink ports, so two profiles at once would
+# fight over both. The router has no profile and starts with any of them.
+# Validated without a Docker engine by tests/test_docker_compose.py (Compose v2 binary from compose-go).
+name: qdelay-sitl
+
+# Shared by every plant and gateway service.
+x-sitl: &sitl
+  build:
+    context: ..
+    dockerfile: docker/Dockerfile
+  image: qdelay-sitl:0.1.0
+  init: true
+  restart: "no"
+  stop_signal: SIGTERM          # both processes shut down cleanly on SIGTERM within ~2 s
+  stop_grace_period: 10s
+  depends_on:
+    router:
+      condition: service_healthy
+  volumes:
+    - ../configs:/opt/qdelay-sitl/configs:ro
+  environment:
+    QDELAY_HEALTH_ROUTER: tcp/router:7447
+
+# Healthcheck of our services: a short-lived Zenoh client asks the router whether the process's
+# liveliness token (qdelay/<vehicle>/alive/<role>, declared once the process is up) is present.
+x-alive-check: &alive_check >-
+  import json,os,sys,zenoh;
+  c=zenoh.Config();
+  c.insert_json5('mode','"client"');
+  c.insert_json5('connect/endpoints',json.dumps([os.environ.get('QDELAY_HEALTH_ROUTER','tcp/router:7447')]));
+  c.insert_json5('scouting/multicast/enabled','false');
+  s=zenoh.open(c);
+  r=list(s.liveliness().get(sys.argv[1],timeout=2.0));
+  s.close();
+  sys.exit(0 if any(x.ok is not None for x in r) else 1)
+
+x-plant: &plant
+  <<: *sitl
+  healthcheck:
+    test: ["CMD", "python", "-c", *alive_check, "qdelay/uav1/alive/plant"]
+    interval: 10s
+    timeout: 8s
+    retries: 3
+    start_period: 60s           # numba compiles the kernels before the token is declared
+
+x-gateway: &gateway
+  <<: *sitl
+  # MAVLink for a ground station on the host. With the gateway listening in the container
+  # (udpin:0.0.0.0:14550 / udpin:0.0.0.0:14540) these published ports let QGroundControl and
+  # MAVSDK on the host reach it at 127.0.0.1:14550 / :14540. Alternatively the gateway sends to the
+  # host (udpout:host.docker.internal:14550, PX4's default arrangement): extra_hosts makes that name
+  # resolve on Linux too; then drop the 14550 mapping, or it occupies QGroundControl's own listening port.
+  ports:
+    - "127.0.0.1:14550:14550/udp"
+    - "127.0.0.1:14540:14540/udp"
+  extra_hosts:
+    - "host.docker.internal:host-gateway"
+  healthcheck:
+    test: ["CMD", "python", "-c", *alive_check, "qdelay/uav1/alive/gateway"]
+    interval: 10s
+    timeout: 8s
+    retries: 3
+    start_period: 60s
+
+services:
+  router:
+    image: eclipse/zenoh:1.10.2   # same version as the eclipse-zenoh pin in pyproject.toml
+    command: ["-l", "tcp/0.0.0.0:7447", "--rest-http-port", "8000", "--no-multicast-scouting"]
+    init: true
+    restart: unless-stopped
+    ports:
+      - "127.0.0.1:7447:7447/tcp"   # host-side Zenoh clients (e.g. qdelay-sitl relay, your own tools)
+      - "127.0.0.1:8000:8000/tcp"   # REST: curl 'http://127.0.0.1:8000/qdelay/**'
+    healthcheck:
+      test: ["CMD", "wget", "-q", "-O", "/dev/null", "http://127.0.0.1:8000/@/*/router"]
+      interval: 5s
+      timeout: 3s
+      retries: 5
+      start_period: 5s
+
+  # --- profile delay-0: no injected delay (Table 2, row 0) ---
+  plant:
+    <<: *plant
+    profiles: ["delay-0"]
+    command: ["qdelay-plant", "--config", "/opt/qdelay-sitl/configs/sitl/docker.toml",
+              "--scenario", "/opt/qdelay-sitl/configs/scenarios/table2/0.toml"]
+  gateway:
+    <<: *gateway
+    profiles: ["delay-0"]
+    command: ["qdelay-gateway", "--config", "/opt/qdelay-sitl/configs/sitl/docker.toml",
+              "--scenario", "/opt/qdelay-sitl/configs/scenarios/table2/0.toml"]
+
+  # --- profile delay-0.2: constant 0.2 s (Table 2, row 0.2) ---
+  plant-delay-0.2:
+    <<: *plant
+    profiles: ["delay-0.2"]
+    command: ["qdelay-plant", "--config", "/opt/qdelay-sitl/configs/sitl/docker.toml",
+              "--scenario", "/opt/qdelay-sitl/configs/scenarios/table2/0.2.toml"]
+  gateway-delay-0.2:
+    <<: *gateway
+    profiles: ["delay-0.2"]
+    command: ["qdelay-gateway", "--config", "/opt/qdelay-sitl/configs/sitl/docker.toml",
+              "--scenario", "/opt/qdelay-sitl/configs/scenarios/table2/0.2.toml"]
+
+  # --- profile delay-0.4: constant 0.4 s (Table 2, row 0.4) ---
+  plant-delay-0.4:
+    <<: *plant
+    profiles: ["delay-0.4"]
+    command: ["qdelay-plant", "--config", "/opt/qdelay-sitl/configs/sitl/docker.toml",
+              "--scenario", "/opt/qdelay-sitl/configs/scenarios/table2/0.4.toml"]
+  gateway-delay-0.4:
+    <<: *gateway
+    profiles: ["delay-0.4"]
+    command: ["qdelay-gateway", "--config", "/opt/qdelay-sitl/configs/sitl/docker.toml",
+              "--scenario", "/opt/qdelay-sitl/configs/scenarios/table2/0.4.toml"]
+
+  # --- profile delay-variable: the paper's variable delay, 0-0.8 s (Table 2, row variable) ---
+  plant-delay-variable:
+    <<: *plant
+    profiles: ["delay-variable"]
+    command: ["qdelay-plant", "--config", "/opt/qdelay-sitl/configs/sitl/docker.toml",
+              "--scenario", "/opt/qdelay-sitl/configs/scenarios/table2/variable.toml"]
+  gateway-delay-variable:
+    <<: *gateway
+    profiles: ["delay-variable"]
+    command: ["qdelay-gateway", "--config", "/opt/qdelay-sitl/configs/sitl/docker.toml",
+              "--scenario", "/opt/qdelay-sitl/configs/scenarios/table2/variable.toml"]
