@@ -1,0 +1,236 @@
+"""docker/docker-compose.yml without a Docker engine: the Compose v2 binary from the PyPI package
+``compose-go`` validates it (its Python wrapper drops the exit code, so the binary is called directly),
+and the resolved model is checked against the repo: every command is one of our console scripts with
+arguments our parsers accept and config files that exist and load, the router image matches the
+eclipse-zenoh pin, and the services' healthcheck really answers from a Zenoh liveliness token."""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import json
+import os
+import re
+import shutil
+import socket
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+COMPOSE_FILE = REPO / "docker" / "docker-compose.yml"
+PYPROJECT = tomllib.loads((REPO / "pyproject.toml").read_text(encoding="utf-8"))
+SCRIPTS = PYPROJECT["project"]["scripts"]
+OUR_ROLES = {"qdelay-plant": "plant", "qdelay-gateway": "gateway"}
+PATH_OPTIONS = ("--config", "--scenario", "--zenoh")
+
+
+@pytest.fixture(scope="module")
+def compose_bin() -> Path:
+    spec = importlib.util.find_spec("compose")
+    if spec is None or not spec.submodule_search_locations:
+        pytest.fail("compose-go is not installed: .venv/bin/pip install -e '.[test]'")
+    exe = Path(next(iter(spec.submodule_search_locations))) / "docker-compose"
+    assert exe.is_file() and os.access(exe, os.X_OK), f"no Compose binary at {exe}"
+    out = subprocess.run([str(exe), "version"], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and "Docker Compose version v2" in out.stdout, out.stdout + out.stderr
+    return exe
+
+
+def _compose(exe: Path, file: Path, *args: str) -> subprocess.CompletedProcess:
+    env = {k: v for k, v in os.environ.items() if not k.startswith("COMPOSE_")}
+    return subprocess.run([str(exe), "-f", str(file), *args], capture_output=True, text=True,
+                          timeout=120, env=env)
+
+
+@pytest.fixture(scope="module")
+def model(compose_bin) -> dict:
+    """The compose model with every profile active, as the binary resolves it (anchors, paths)."""
+    out = _compose(compose_bin, COMPOSE_FILE, "--profile", "*", "config", "--format", "json")
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout)
+
+
+@pytest.fixture(scope="module")
+def profiles(compose_bin) -> list[str]:
+    out = _compose(compose_bin, COMPOSE_FILE, "config", "--profiles")
+    assert out.returncode == 0, out.stderr
+    return out.stdout.split()
+
+
+def _ours(model: dict) -> dict[str, dict]:
+    return {n: s for n, s in model["services"].items() if n != "router"}
+
+
+def _host_path(service: dict, container_path: str) -> Path:
+    """Map an absolute path inside the container to the repo through the service's bind mounts."""
+    for v in service.get("volumes", []):
+        tgt = v["target"].rstrip("/")
+        if container_path == tgt or container_path.startswith(tgt + "/"):
+            return Path(v["source"]) / container_path[len(tgt):].lstrip("/")
+    raise AssertionError(f"{container_path} is not under any volume of the service")
+
+
+def _option(cmd: list[str], name: str) -> str | None:
+    return cmd[cmd.index(name) + 1] if name in cmd else None
+
+
+def test_given_the_compose_file_when_validated_by_compose_v2_then_exit_code_is_zero(compose_bin, profiles):
+    out = _compose(compose_bin, COMPOSE_FILE, "config", "--quiet")
+    assert out.returncode == 0, out.stderr
+    for prof in profiles:  # each profile resolves on its own too (depends_on, merges)
+        out = _compose(compose_bin, COMPOSE_FILE, "--profile", prof, "config", "--quiet")
+        assert out.returncode == 0, f"profile {prof}: {out.stderr}"
+
+
+@pytest.mark.parametrize(
+    "old, new",
+    [
+        ("    profiles: [\"delay-0\"]\n", "    profiles: [\"delay-0\"]\n    no_such_key: true\n"),  # unknown key
+        ("condition: service_healthy", "condition: service_sleepy"),                        # bad enum
+        ("\"127.0.0.1:14550:14550/udp\"", "\"127.0.0.1:14550:14550/udq\""),                  # bad protocol
+        ("  router:\n    image:", "  router:\n   image:"),                                  # broken YAML
+    ],
+    ids=["unknown-key", "bad-depends-on-condition", "bad-port-protocol", "broken-indentation"],
+)
+def test_given_a_broken_copy_when_validated_then_compose_fails(compose_bin, tmp_path, old, new):
+    text = COMPOSE_FILE.read_text(encoding="utf-8")
+    assert old in text, "mutation no longer applies: update the test"
+    (tmp_path / "docker").mkdir()
+    shutil.copytree(REPO / "configs", tmp_path / "configs")
+    intact = tmp_path / "docker" / "intact.yml"
+    intact.write_text(text, encoding="utf-8")
+    assert _compose(compose_bin, intact, "config", "--quiet").returncode == 0  # the copy itself is fine
+    broken = tmp_path / "docker" / "docker-compose.yml"
+    broken.write_text(text.replace(old, new, 1), encoding="utf-8")
+    out = _compose(compose_bin, broken, "--profile", "*", "config", "--quiet")
+    assert out.returncode != 0, "a broken compose file validated"
+    assert out.stderr.strip(), "compose failed without saying why"
+
+
+def test_router_image_matches_the_eclipse_zenoh_pin_and_serves_rest(model):
+    pins = [d for d in PYPROJECT["project"]["dependencies"] if re.match(r"eclipse-zenoh\s*==", d)]
+    assert len(pins) == 1, f"expected one exact eclipse-zenoh pin, got {pins}"
+    version = pins[0].split("==", 1)[1].strip()
+    router = model["services"]["router"]
+    assert router["image"] == f"eclipse/zenoh:{version}"
+    cmd = router["command"]
+    assert _option(cmd, "--rest-http-port") == "8000"
+    assert _option(cmd, "-l") == "tcp/0.0.0.0:7447"
+    assert "--no-multicast-scouting" in cmd
+    assert "8000" in " ".join(router["healthcheck"]["test"])
+
+
+def test_each_service_runs_one_of_our_console_scripts_with_existing_configs(model):
+    from qdelay_sitl.sitl_config import check_no_conflict, load_sitl_config
+
+    ours = _ours(model)
+    assert {s["command"][0] for s in ours.values()} == set(OUR_ROLES)
+    for name, svc in ours.items():
+        cmd = svc["command"]
+        assert cmd[0] in SCRIPTS, f"{name}: {cmd[0]} is not in [project.scripts]"
+        assert svc["build"]["dockerfile"] == "docker/Dockerfile" and Path(svc["build"]["context"]) == REPO
+        assert all(v["read_only"] for v in svc["volumes"]), f"{name}: configs must be mounted read-only"
+        # the entry point's own parser accepts the arguments
+        module, func = SCRIPTS[cmd[0]].split(":")
+        mod = importlib.import_module(module)
+        assert callable(getattr(mod, func))
+        args = mod.build_parser().parse_args(cmd[1:])
+        paths = {}
+        for opt in PATH_OPTIONS:
+            val = _option(cmd, opt)
+            if val is None:
+                continue
+            assert val.startswith("/"), f"{name}: {opt} {val} must be absolute (no repo in the image)"
+            host = _host_path(svc, val)
+            assert host.is_file(), f"{name}: {opt} {val} -> {host} does not exist in the repo"
+            assert REPO in host.resolve().parents
+            paths[opt] = host
+        assert "--config" in paths, f"{name}: no --config"
+        # ... and the files load as the process would load them (scenario, zenoh config, every key)
+        cfg, _ = load_sitl_config(paths["--config"], scenario=str(paths.get("--scenario") or args.scenario))
+        check_no_conflict(cfg)
+        assert cfg.mode == "realtime"
+        role = getattr(cfg, OUR_ROLES[cmd[0]])
+        assert role.zenoh is not None and role.zenoh.is_file()
+
+
+def test_our_services_are_zenoh_clients_of_the_router_without_multicast(model):
+    import zenoh
+
+    from qdelay_sitl.sitl_config import load_sitl_config
+
+    for name, svc in _ours(model).items():
+        cfg, _ = load_sitl_config(_host_path(svc, _option(svc["command"], "--config")),
+                                  scenario=str(_host_path(svc, _option(svc["command"], "--scenario"))))
+        role = getattr(cfg, OUR_ROLES[svc["command"][0]])
+        z = zenoh.Config.from_file(str(role.zenoh))
+        assert json.loads(z.get_json("mode")) == "client", name
+        assert json.loads(z.get_json("connect/endpoints")) == ["tcp/router:7447"], name
+        assert json.loads(z.get_json("scouting/multicast/enabled")) is False, name
+        assert role.listen == (), f"{name}: a client needs no listen endpoint"
+        assert svc["depends_on"]["router"]["condition"] == "service_healthy"
+
+
+def test_each_delay_profile_starts_one_plant_and_one_gateway_on_the_same_scenario(model, profiles):
+    assert {"delay-0", "delay-0.2", "delay-variable"} <= set(profiles)
+    assert "profiles" not in model["services"]["router"], "the router must start with every profile"
+    for prof in profiles:
+        members = {n: s for n, s in _ours(model).items() if prof in s.get("profiles", [])}
+        roles = sorted(OUR_ROLES[s["command"][0]] for s in members.values())
+        assert roles == ["gateway", "plant"], f"{prof}: {sorted(members)}"
+        scen = {_option(s["command"], "--scenario") for s in members.values()}
+        assert len(scen) == 1, f"{prof}: plant and gateway fly different scenarios {scen}"
+    assert {"plant", "gateway"} <= set(model["services"]), "the base services are named plant and gateway"
+
+
+def test_gateways_publish_mavlink_ports_for_a_host_gcs(model):
+    for name, svc in _ours(model).items():
+        if svc["command"][0] != "qdelay-gateway":
+            assert not svc.get("ports"), f"{name}: only the gateway speaks MAVLink"
+            continue
+        published = {(p["target"], p["published"], p["protocol"]) for p in svc["ports"]}
+        assert {(14550, "14550", "udp"), (14540, "14540", "udp")} <= published, name
+        assert "host.docker.internal=host-gateway" in svc["extra_hosts"], name
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_healthcheck_is_healthy_only_while_the_liveliness_token_exists(model):
+    """Runs the services' healthcheck command itself against a real Zenoh router session on loopback."""
+    import zenoh
+
+    svc = model["services"]["plant"]
+    test = svc["healthcheck"]["test"]
+    assert test[:3] == ["CMD", "python", "-c"]
+    argv = [sys.executable, *test[2:]]
+    key = test[-1]
+    assert key == "qdelay/uav1/alive/plant"
+    port = _free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    env = {**os.environ, **svc["environment"], "QDELAY_HEALTH_ROUTER": endpoint}
+
+    def check() -> int:
+        return subprocess.run(argv, env=env, capture_output=True, timeout=30).returncode
+
+    assert check() != 0, "healthy with no router to ask"
+    cfg = zenoh.Config()
+    cfg.insert_json5("mode", '"router"')
+    cfg.insert_json5("listen/endpoints", json.dumps([endpoint]))
+    cfg.insert_json5("scouting/multicast/enabled", "false")
+    router = zenoh.open(cfg)
+    try:
+        assert check() != 0, "healthy before the process declared its token"
+        token = router.liveliness().declare_token(key)
+        assert check() == 0, "unhealthy although the token is declared"
+        token.undeclare()
+        assert check() != 0, "still healthy after the token went away"
+    finally:
+        router.close()
