@@ -13,7 +13,8 @@ ENV PYTHONUNBUFFERED=1 \
 
 # Non-root user; numba's and matplotlib's caches go to its home (site-packages is not writable by it).
 RUN useradd --create-home --uid 1000 --user-group --shell /usr/sbin/nologin qdelay
-ENV NUMBA_CACHE_DIR=/home/qdelay/.cache/numba \
+ENV QDELAY_SITL_CONFIG_DIR=/opt/qdelay-sitl/configs \
+    NUMBA_CACHE_DIR=/home/qdelay/.cache/numba \
     MPLCONFIGDIR=/home/qdelay/.cache/matplotlib
 
 # Only what the build needs (see Dockerfile.dockerignore), then a regular (non-editable) install.

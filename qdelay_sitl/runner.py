@@ -75,7 +75,9 @@ def _simulate(
         for k in range(k_begin, k_end):
             if stopped_at[n] < 0:
                 if delay_on[n] == 0:
-                    ring[k % ring.shape[0]] = full_controller(cp[n], cs[n], xn, ref_p[k], ref_v[k], ref_a[k], ref_yaw[k])
+                    ring[k % ring.shape[0]] = full_controller(
+                        cp[n], cs[n], xn, ref_p[k], ref_v[k], ref_a[k], ref_yaw[k]
+                    )
                 else:
                     tau = position_loop(cp[n], cs[n], xn, ref_p[k], ref_v[k], ref_a[k])
                     ring[k % ring.shape[0], 0:3] = tau

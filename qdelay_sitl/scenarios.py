@@ -36,6 +36,7 @@ including file wins. Keys (all checked, unknown keys are errors)::
 from __future__ import annotations
 
 import copy
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -43,8 +44,19 @@ from qdelay_sitl.config import ConfigError, Section, load_toml
 from qdelay_sitl.control.params import ControllerConfig, load_controller_config
 from qdelay_sitl.vehicle import VehicleParams
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
-CONFIG_DIR = REPO_ROOT / "configs"
+
+def _config_dir() -> Path:
+    """Where ``configs/`` lives: ``$QDELAY_SITL_CONFIG_DIR``, else the source checkout's, else ``./configs``
+    (a non-editable install, e.g. the Docker image, has no checkout beside the package)."""
+    env = os.environ.get("QDELAY_SITL_CONFIG_DIR")
+    if env:
+        return Path(env).resolve()
+    checkout = Path(__file__).resolve().parent.parent / "configs"
+    return checkout if checkout.is_dir() else (Path.cwd() / "configs").resolve()
+
+
+CONFIG_DIR = _config_dir()
+REPO_ROOT = CONFIG_DIR.parent
 SCENARIO_DIR = CONFIG_DIR / "scenarios"
 
 PAPER_ROWS = {

@@ -37,8 +37,8 @@ from pathlib import Path
 
 from qdelay_sitl.config import ConfigError, Section, load_toml
 from qdelay_sitl.keys import check_vehicle
+from qdelay_sitl.scenarios import REPO_ROOT  # one definition of where configs live
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_CONFIG = REPO_ROOT / "configs" / "sitl" / "default.toml"
 SPLIT_FOR_DELAY_ON = {"all": "full", "position": "outer"}
 
