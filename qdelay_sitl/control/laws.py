@@ -179,6 +179,8 @@ def desired_attitude(cs: np.ndarray, tau_p: np.ndarray, yaw_d: float) -> np.ndar
         cs[CS_ZB_PREV : CS_ZB_PREV + 3] = zb
     else:
         zb[:] = cs[CS_ZB_PREV : CS_ZB_PREV + 3]
+        if zb[0] == 0.0 and zb[1] == 0.0 and zb[2] == 0.0:
+            zb[2] = 1.0  # no valid z_B yet (first call): level
     ya = np.array([-math.sin(yaw_d), math.cos(yaw_d), 0.0])  # eq (18b)
     xb = np.cross(ya, zb)
     nx = math.sqrt(xb[0] ** 2 + xb[1] ** 2 + xb[2] ** 2)
@@ -187,6 +189,9 @@ def desired_attitude(cs: np.ndarray, tau_p: np.ndarray, yaw_d: float) -> np.ndar
         cs[CS_XB_PREV : CS_XB_PREV + 3] = xb
     else:
         xb = cs[CS_XB_PREV : CS_XB_PREV + 3].copy()
+        if xb[0] == 0.0 and xb[1] == 0.0 and xb[2] == 0.0:
+            xb[0] = math.cos(yaw_d)  # no valid x_B yet (first call): the desired heading
+            xb[1] = math.sin(yaw_d)
     yb = np.cross(zb, xb)  # eq (18d)
     rd = np.empty((3, 3))
     for i in range(3):
