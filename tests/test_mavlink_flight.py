@@ -164,7 +164,13 @@ def test_px4_takeoff_default_altitude_then_hold_then_land_and_auto_disarm():
     assert fm.land(f.t, f.x).accepted
     f.run(4.0)
     assert fm.landed_state in (LandedState.LANDING, LandedState.IN_AIR) or f.x[2] < 0.5
-    f.run(6.0 + fm.settings.disarm_after_land_s)
+    for _ in range(100):
+        if fm.landed_state == LandedState.ON_GROUND:
+            break
+        f.run(0.1)
+    f.run(0.5)
+    assert fm.landed_state == LandedState.ON_GROUND and fm.armed and f.refs[-1] is None  # idle until disarm
+    f.run(fm.settings.disarm_after_land_s)
     assert not fm.armed and f.x[2] == 0.0
     events = [t for _, t in fm.drain_events()]
     assert "Takeoff complete" in events and "Landing detected" in events and "Disarmed after landing" in events

@@ -56,9 +56,7 @@ def test_body_vector_maps_consistently_through_both_frame_pairs(q, v_flu):
 
 @given(angle)
 def test_yaw_round_trip_and_level_attitude_heading(yaw_enu):
-    assert math.isclose(
-        math.cos(fr.yaw_enu_from_ned(fr.yaw_ned_from_enu(yaw_enu)) - yaw_enu), 1.0, abs_tol=1e-12
-    )
+    assert math.isclose(math.cos(fr.yaw_enu_from_ned(fr.yaw_ned_from_enu(yaw_enu)) - yaw_enu), 1.0, abs_tol=1e-12)
     q = fr.quat_from_euler(0.0, 0.0, yaw_enu)
     roll, pitch, yaw_ned = fr.euler_from_quat(fr.quat_ned_frd_from_enu_flu(q))
     assert abs(roll) < 1e-9 and abs(pitch) < 1e-9

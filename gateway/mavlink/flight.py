@@ -45,6 +45,7 @@ FENCE_NONE, FENCE_WARN, FENCE_HOLD, FENCE_RTL, FENCE_LAND = 0, 1, 2, 3, 5  # PX4
 IN_AIR_HEIGHT_M = 0.3  # above ground height at arming: in air
 LAND_DETECT_SPEED_M_S = 0.15
 LAND_DETECT_TIME_S = 0.8
+LAND_LEAD_M = 0.15  # landing reference at most this far below the vehicle [m]
 
 
 class LandedState(IntEnum):
@@ -496,15 +497,29 @@ class FlightManager:
         self._update_landed(t_s, x)
         if not self.armed:
             return None
+        if self._landed_t is not None:
+            # landed, waiting for COM_DISARM_LAND: motors idle (off) so that nothing pushes on the
+            # ground and the adaptive gains cannot wind up; a new climb target resumes control
+            if not self._wants_up():
+                self._last_ref = None
+                return None
+            self._landed_t = None
+            self.landed_state = LandedState.TAKEOFF
         self._mode_logic(t_s, x)
         if not self.armed:
             return None
         self._check_fence(t_s, x)
-        p, v, a, yaw = self._shaper.step(t_s, dt)
-        if self.mode == Mode.LAND or self._shaper.v_down_override is not None:
-            # keep the descending reference at most 0.3 m below the vehicle (no wind-up on the ground)
-            if p[2] < x[2] - 0.3:
-                self._shaper.v_target[2] = 0.0
+        sh = self._shaper
+        if sh.v_down_override is not None and sh.kind == sh.VELOCITY:
+            # landing: descend, but keep the reference at most LAND_LEAD_M below the vehicle, so that
+            # on the ground it pushes only a little (no adaptive-gain wind-up)
+            sh.v_target[2] = -self.settings.land_speed_m_s
+        p, v, a, yaw = sh.step(t_s, dt)
+        if sh.v_down_override is not None and sh.kind == sh.VELOCITY and p[2] < x[2] - LAND_LEAD_M:
+            # the vehicle stopped (touchdown): the reference waits LAND_LEAD_M below it
+            p[2] = sh.p[2] = float(x[2]) - LAND_LEAD_M
+            v[2] = sh.v[2] = 0.0
+            a[2] = sh.a[2] = 0.0
         self._last_ref = Reference(p_enu=p, v_enu=v, a_enu=a, yaw_rad=yaw)
         return self._last_ref
 
@@ -530,8 +545,12 @@ class FlightManager:
             elif not self._wants_up() and height < 0.1:
                 self.landed_state = LandedState.ON_GROUND
         elif ls in (LandedState.IN_AIR, LandedState.LANDING):
-            descending = self._shaper.v_down_override is not None
-            if descending and abs(float(x[5])) < LAND_DETECT_SPEED_M_S and speed < 2 * LAND_DETECT_SPEED_M_S:
+            # landed: told to descend, the reference is below the vehicle, and the vehicle does not move
+            # (or: descending and back at the height of the ground it took off from)
+            descending = self._shaper.v_down_override is not None and self._shaper.p[2] < x[2] - 0.05
+            still = abs(float(x[5])) < LAND_DETECT_SPEED_M_S and speed < 2 * LAND_DETECT_SPEED_M_S
+            at_ground = height < 0.05 and abs(float(x[5])) < 2 * LAND_DETECT_SPEED_M_S
+            if descending and (still or at_ground):
                 if self._land_since is None:
                     self._land_since = t_s
                 elif t_s - self._land_since >= LAND_DETECT_TIME_S:

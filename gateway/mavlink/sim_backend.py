@@ -1,0 +1,135 @@
+"""In-process ``VehicleBackend``: the lead's ``Plant`` and ``Controller`` stepped in real time beside a
+``MavlinkVehicle``, without Zenoh (tests and benchmarks; the real gateway process owns its loop).
+
+Loop per control tick (``control_dt_s``): ``vehicle.poll(now)`` -> ``apply_reference`` computes the
+rotor command with ``Controller.step`` (no delay line here) -> the plant advances ``control_dt_s``
+with that command held. Disarmed (reference None) means rotors at zero and the controller reset, so
+adaptive gains do not wind up on the ground.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from gateway.mavlink.backend import BackendSnapshot
+from plant.dynamics import Plant, hover_state
+from qdelay_sitl.control.api import Controller, Reference
+from qdelay_sitl.control.params import load_controller_config
+from qdelay_sitl.scenarios import load_vehicle
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+class InProcessBackend:
+    """Plant + controller in this process (``VehicleBackend``).
+
+    Args:
+        vehicle_path / controller_path: TOML configs (defaults: the paper's vehicle and controller).
+        payload_kg: payload added to the true vehicle (the controller keeps its nominal m_hat).
+        control_dt_s / physics_dt_s: control period and RK4 step [s].
+        x0: initial state (default: at rest on the ground at the origin).
+    """
+
+    def __init__(
+        self,
+        vehicle_path: str | Path | None = None,
+        controller_path: str | Path | None = None,
+        payload_kg: float = 0.0,
+        control_dt_s: float = 0.005,
+        physics_dt_s: float = 0.001,
+        x0: np.ndarray | None = None,
+    ) -> None:
+        vpath = Path(vehicle_path or REPO / "configs/vehicles/paper.toml")
+        cpath = Path(controller_path or REPO / "configs/controllers/paper.toml")
+        self.vehicle = load_vehicle(vpath, payload_kg)
+        self.cfg = load_controller_config(cpath)
+        self.control_dt_s = control_dt_s
+        self.substeps = max(1, int(round(control_dt_s / physics_dt_s)))
+        self.plant = Plant(self.vehicle, None, hover_state() if x0 is None else x0, physics_dt_s, ground_z_m=0.0)
+        self.ctrl = Controller.from_config(self.cfg, self.vehicle, control_dt_s)
+        self.rotor = np.zeros(4)
+        self.ref: Reference | None = None
+        self.plant_alive = True
+        self.state_age_s = 0.0
+        self.link_delay_s = 0.0
+        self.t_rotor_out: float | None = None  # perf_counter() when the last rotor command was computed
+        self._lock = threading.Lock()
+
+    # ------------------------------------------------------------------ VehicleBackend
+    def snapshot(self, now_s: float) -> BackendSnapshot:
+        return BackendSnapshot(
+            t_s=self.plant.t_s,
+            x=self.plant.x.copy(),
+            state_age_s=self.state_age_s,
+            plant_alive=self.plant_alive,
+            rotor_rad_s=self.rotor.copy(),
+            rotor_max_rad_s=self.vehicle.rotor_speed_max_rad_s,
+            k_hat=self.ctrl.gains,
+            link_delay_s=self.link_delay_s,
+        )
+
+    def apply_reference(self, now_s: float, ref: Reference | None) -> None:
+        self.ref = ref
+        if ref is None:
+            self.rotor = np.zeros(4)
+            self.ctrl.reset()
+        else:
+            self.rotor = np.asarray(self.ctrl.step(self.plant.t_s, self.plant.x, ref), dtype=float)
+        self.t_rotor_out = time.perf_counter()
+
+    def controller_config(self):
+        return self.ctrl.cfg
+
+    def set_controller_config(self, cfg) -> None:
+        self.ctrl.set_config(cfg)
+
+    # ------------------------------------------------------------------ stepping
+    def advance(self) -> None:
+        """One control period of physics with the current rotor command held."""
+        for _ in range(self.substeps):
+            self.plant.step(self.rotor)
+
+
+class SimLoop:
+    """Runs vehicle + backend in real time in a thread (``start`` / ``stop``), like the gateway loop.
+
+    ``speed`` > 1 runs sim time faster than the wall clock (the vehicle still sees wall time)."""
+
+    def __init__(self, vehicle, backend: InProcessBackend, speed: float = 1.0) -> None:
+        self.vehicle, self.backend, self.speed = vehicle, backend, speed
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.overruns = 0
+        self.ticks = 0
+
+    def start(self) -> SimLoop:
+        self._thread = threading.Thread(target=self._run, name="sim-loop", daemon=True)
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        period = self.backend.control_dt_s / self.speed
+        next_t = time.monotonic()
+        while not self._stop.is_set():
+            now = time.monotonic()
+            self.vehicle.poll(now)
+            self.backend.advance()
+            self.ticks += 1
+            next_t += period
+            wait = next_t - time.monotonic()
+            if wait > 0:
+                self._stop.wait(wait)
+            else:
+                self.overruns += 1
+                if wait < -0.5:
+                    next_t = time.monotonic()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
