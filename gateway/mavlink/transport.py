@@ -201,6 +201,10 @@ class Link:
             self._count_bad(f"parser exception: {exc}")
             parser.buf = bytearray()
             parser.buf_index = 0
+        if self.kind != "tcpin" and parser.buf_len() > 0:
+            # a datagram carries whole frames: bytes left over are a truncated frame
+            self._count_bad("truncated frame")
+            self._parsers[peer] = self._new_mav(None)
         for m in msgs:
             if isinstance(m, mavlink.MAVLink_bad_data):
                 reason = str(getattr(m, "reason", "bad data"))

@@ -812,7 +812,7 @@ class MavlinkVehicle:
             if frame not in GLOBAL_FRAMES_AMSL + GLOBAL_FRAMES_REL:
                 return [], 2  # UNSUPPORTED_FRAME
             alt = it.z + (home_amsl if frame in GLOBAL_FRAMES_REL else 0.0)
-            if not all(math.isfinite(v) for v in (alt, it.param1, it.param4)):
+            if not (math.isfinite(alt) and math.isfinite(it.param1)):  # yaw (param4) NaN = keep
                 return [], 5  # INVALID
             here = it.x == 0 and it.y == 0
             if here:
