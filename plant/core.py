@@ -27,12 +27,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from plant.dynamics import Disturbance, hover_state, plant_params, plant_step
+from plant.dynamics import Disturbance, plant_params, plant_step
 from qdelay_sitl.control.api import Controller, OuterCommand
 from qdelay_sitl.delay import DelayLine, DelayProfile, profile_from_config
+from qdelay_sitl.runner import initial_hold
+from qdelay_sitl.runner import initial_state as runner_initial_state
 from qdelay_sitl.scenarios import Scenario, nominal_vehicle
 from qdelay_sitl.sitl_config import reference_grid
-from qdelay_sitl.vehicle import vehicle_mixer
 
 
 @dataclass
@@ -63,23 +64,14 @@ def scenario_disturbance(s: Scenario) -> Disturbance:
     return Disturbance.paper() if s.disturbance == "paper" else Disturbance()
 
 
-def initial_hold(s: Scenario, split: str) -> np.ndarray:
-    """Command held before the first one arrives (the runner's ``hold0``)."""
-    vn = nominal_vehicle(s)
-    trim = np.array([s.controller.m_hat_kg * vn.gravity_m_s2, 0.0, 0.0, 0.0])
-    if split == "full":
-        return np.sqrt(np.clip(np.linalg.inv(vehicle_mixer(vn)) @ trim, 0.0, None))
-    return np.array([0.0, 0.0, trim[0], s.initial_yaw_rad])
+SPLIT_DELAY_ON = {"full": "all", "outer": "position"}  # the runner's name for where the delay acts
 
 
 def initial_state(s: Scenario) -> tuple[np.ndarray, np.ndarray]:
-    """The runner's x0 (level, at the configured or the trajectory's start position, moving with the
-    configured or the trajectory's start velocity) and the reference positions of the control grid."""
+    """The runner's x0 (``qdelay_sitl.runner.initial_state``) and the reference positions of the
+    control grid (for the divergence test)."""
     _, ref_p, ref_v, _, _ = reference_grid(s)
-    p0 = s.initial_position_enu_m if s.initial_position_enu_m is not None else tuple(ref_p[0])
-    x0 = hover_state(p0, s.initial_yaw_rad)
-    x0[3:6] = s.initial_velocity_enu_m_s if s.initial_velocity_enu_m_s is not None else ref_v[0]
-    return x0, ref_p
+    return runner_initial_state(s, ref_p0_enu_m=ref_p[0], ref_v0_enu_m_s=ref_v[0]), ref_p
 
 
 class PlantCore:
@@ -106,7 +98,8 @@ class PlantCore:
         self.pop_every_substep = pop_every_substep
         self.x, self.ref_p = initial_state(s)
         self.pp = plant_params([s.vehicle], [scenario_disturbance(s)])
-        self.hold0 = initial_hold(s, split)
+        ctrl_cfg = s.controller if controller_kind is None else s.controller.with_kind(controller_kind)
+        self.hold0 = initial_hold(s, ctrl_cfg, SPLIT_DELAY_ON[split])
         self.rotor = self.hold0.copy() if split == "full" else np.zeros(4)
         self.current = self.hold0.copy()
         if command_profile is None:
@@ -114,8 +107,7 @@ class PlantCore:
         self.line = DelayLine(command_profile)
         self.onboard: Controller | None = None
         if split == "outer":
-            cfg = s.controller if controller_kind is None else s.controller.with_kind(controller_kind)
-            self.onboard = Controller.from_config(cfg, nominal_vehicle(s), self.dtc)
+            self.onboard = Controller.from_config(ctrl_cfg, nominal_vehicle(s), self.dtc)
         self.k = 0
         self.stopped_at = -1
         self.failsafe: np.ndarray | None = None  # rotor speeds forced by the watchdog, or None

@@ -25,7 +25,7 @@ from numba import njit, prange
 from plant.dynamics import Disturbance, PlantParams, hover_state, plant_params, plant_step
 from qdelay_sitl.control.laws import attitude_loop, full_controller, position_loop
 from qdelay_sitl.control.layout import CS_DIM, CS_KP, CS_KQ
-from qdelay_sitl.control.params import controller_row
+from qdelay_sitl.control.params import ControllerConfig, controller_row
 from qdelay_sitl.metrics import diverged as diverged_metric
 from qdelay_sitl.metrics import rmse_per_axis
 from qdelay_sitl.results import RunResult
@@ -134,6 +134,44 @@ def _disturbance(name: str) -> Disturbance:
     return Disturbance.paper() if name == "paper" else Disturbance()
 
 
+def initial_state(
+    scenario: Scenario,
+    *,
+    ref_p0_enu_m: np.ndarray | None = None,
+    ref_v0_enu_m_s: np.ndarray | None = None,
+) -> np.ndarray:
+    """Initial state x0 (13,) of a run: level at the initial yaw, at the configured position or the
+    reference's start position [m], moving with the configured velocity or the reference's start
+    velocity [m/s] (so a run starts on its trajectory).
+
+    ``ref_p0_enu_m`` / ``ref_v0_enu_m_s``: the reference at t = 0 when the caller has it already;
+    otherwise the trajectory is evaluated over the whole control grid, exactly as ``run_batch`` does
+    (vectorised evaluation, so the first sample is bit-identical).
+    """
+    s = scenario
+    if ref_p0_enu_m is None or ref_v0_enu_m_s is None:
+        k_steps = int(round(s.duration_s / s.control_dt_s))
+        ref_p, ref_v, _, _ = TRAJECTORIES[s.trajectory](np.arange(k_steps) * s.control_dt_s)
+        ref_p0_enu_m, ref_v0_enu_m_s = ref_p[0], ref_v[0]
+    p0 = s.initial_position_enu_m if s.initial_position_enu_m is not None else tuple(ref_p0_enu_m)
+    x0 = hover_state(p0, s.initial_yaw_rad)
+    x0[3:6] = s.initial_velocity_enu_m_s if s.initial_velocity_enu_m_s is not None else ref_v0_enu_m_s
+    return x0
+
+
+def initial_hold(scenario: Scenario, controller_cfg: ControllerConfig, delay_on: str) -> np.ndarray:
+    """Command held before the first one arrives: the controller's trim (thrust m_hat g, level, zero
+    torques; the paper leaves this open). ``delay_on = "all"``: (4,) rotor speeds [rad/s] through the
+    inverse mixer (4); ``"position"``: (tau_p = (0, 0, m_hat g) [N], psi_d = initial yaw [rad])."""
+    s = scenario
+    code = DELAY_ON_CODES[delay_on]
+    vn = nominal_vehicle(s)
+    trim = np.array([controller_cfg.m_hat_kg * vn.gravity_m_s2, 0.0, 0.0, 0.0])
+    if code == 0:
+        return np.sqrt(np.clip(np.linalg.inv(vehicle_mixer(vn)) @ trim, 0.0, None))
+    return np.array([0.0, 0.0, trim[0], s.initial_yaw_rad])
+
+
 def run_batch(specs: list[RunSpec], *, progress: bool = False) -> list[RunResult]:
     """Run all ``specs`` in one batch. They must share duration, control step and physics step."""
     from qdelay_sitl.delay import profile_from_config, schedule
@@ -167,18 +205,11 @@ def run_batch(specs: list[RunSpec], *, progress: bool = False) -> list[RunResult
         vn = nominal_vehicle(s)
         vehicles.append(s.vehicle)
         dists.append(_disturbance(s.disturbance))
-        p0 = s.initial_position_enu_m if s.initial_position_enu_m is not None else tuple(ref_p[0])
-        x0 = hover_state(p0, s.initial_yaw_rad)
-        x0[3:6] = s.initial_velocity_enu_m_s if s.initial_velocity_enu_m_s is not None else ref_v[0]
-        x0s.append(x0)
+        x0s.append(initial_state(s, ref_p0_enu_m=ref_p[0], ref_v0_enu_m_s=ref_v[0]))
         rows.append(controller_row(cfg, vn, dtc))
         code = DELAY_ON_CODES[sp.effective_delay_on]
         codes.append(code)
-        trim = np.array([cfg.m_hat_kg * vn.gravity_m_s2, 0.0, 0.0, 0.0])
-        if code == 0:
-            hold0.append(np.sqrt(np.clip(np.linalg.inv(vehicle_mixer(vn)) @ trim, 0.0, None)))
-        else:
-            hold0.append(np.array([0.0, 0.0, trim[0], s.initial_yaw_rad]))
+        hold0.append(initial_hold(s, cfg, sp.effective_delay_on))
         bounds.append(s.divergence_bound_m)
         prof = profile_from_config(s.delay, s.base_dir, source=s.source)
         delays.append(prof.delays_s(t_ctrl, seq))
