@@ -45,6 +45,8 @@ FENCE_NONE, FENCE_WARN, FENCE_HOLD, FENCE_RTL, FENCE_LAND = 0, 1, 2, 3, 5  # PX4
 IN_AIR_HEIGHT_M = 0.3  # above ground height at arming: in air
 LAND_DETECT_SPEED_M_S = 0.15
 LAND_DETECT_TIME_S = 0.8
+LAND_CONTACT_HEIGHT_M = 0.1  # within this of the take-off ground height: touchdown [m]
+LAND_CONTACT_TIME_S = 0.2
 LAND_LEAD_M = 0.15  # landing reference at most this far below the vehicle [m]
 
 
@@ -183,6 +185,7 @@ class FlightManager:
         self._pending_takeoff_alt: float | None = None
         self._rtl_phase = ""
         self._land_since: float | None = None
+        self._contact_since: float | None = None
         self._landed_t: float | None = None
         self._fence_breached = False
         self._health_lost = False
@@ -431,7 +434,7 @@ class FlightManager:
             xy = sh.p_target if sh.kind == sh.POSITION else sh.stopping_point()
         sh.fly_velocity([0.0, 0.0, -self.settings.land_speed_m_s], xy_hold=xy)
         self._shaper.v_down_override = self.settings.land_speed_m_s
-        self._land_since = None
+        self._land_since = self._contact_since = None
         if self.in_air:
             self.landed_state = LandedState.LANDING
 
@@ -545,22 +548,25 @@ class FlightManager:
             elif not self._wants_up() and height < 0.1:
                 self.landed_state = LandedState.ON_GROUND
         elif ls in (LandedState.IN_AIR, LandedState.LANDING):
-            # landed: told to descend, the reference is below the vehicle, and the vehicle does not move
-            # (or: descending and back at the height of the ground it took off from)
+            # landed when told to descend with the reference below the vehicle, and either back at the
+            # height of the ground it took off from for LAND_CONTACT_TIME_S (touchdown on flat ground:
+            # decided fast, because the adaptive gains wind up while the ground blocks the descent), or
+            # not moving for LAND_DETECT_TIME_S (ground at another height)
             descending = self._shaper.v_down_override is not None and self._shaper.p[2] < x[2] - 0.05
             still = abs(float(x[5])) < LAND_DETECT_SPEED_M_S and speed < 2 * LAND_DETECT_SPEED_M_S
-            at_ground = height < 0.05 and abs(float(x[5])) < 2 * LAND_DETECT_SPEED_M_S
-            if descending and (still or at_ground):
-                if self._land_since is None:
-                    self._land_since = t_s
-                elif t_s - self._land_since >= LAND_DETECT_TIME_S:
-                    self.landed_state = LandedState.ON_GROUND
-                    self._landed_t = t_s
-                    self.ground_z_m = float(x[2])
-                    self._shaper.reset([x[0], x[1], x[2]], self._shaper.yaw)
-                    self._event(SEV_INFO, "Landing detected")
-            else:
-                self._land_since = None
+            contact = descending and height < LAND_CONTACT_HEIGHT_M
+            self._contact_since = None if not contact else (t_s if self._contact_since is None else self._contact_since)
+            moving = not (descending and still)
+            self._land_since = None if moving else (t_s if self._land_since is None else self._land_since)
+            if (self._contact_since is not None and t_s - self._contact_since >= LAND_CONTACT_TIME_S) or (
+                self._land_since is not None and t_s - self._land_since >= LAND_DETECT_TIME_S
+            ):
+                self.landed_state = LandedState.ON_GROUND
+                self._landed_t = t_s
+                self._land_since = self._contact_since = None
+                self.ground_z_m = min(self.ground_z_m, float(x[2])) if contact else float(x[2])
+                self._shaper.reset([x[0], x[1], x[2]], self._shaper.yaw)
+                self._event(SEV_INFO, "Landing detected")
         if self._landed_t is not None and self.landed_state == LandedState.ON_GROUND:
             if t_s - self._landed_t >= self.settings.disarm_after_land_s:
                 self._landed_t = None

@@ -363,7 +363,7 @@ class MavlinkVehicle:
         fm = self.manager
         x = self._x()
         if c == M.MAV_CMD_COMPONENT_ARM_DISARM:
-            force = int(round(p[1])) == FORCE_MAGIC
+            force = _int(p[1]) == FORCE_MAGIC
             if p[0] >= 0.5:
                 if x is None:
                     return Outcome(DENIED, "Arming denied: no vehicle state")
@@ -396,7 +396,7 @@ class MavlinkVehicle:
         if c == M.MAV_CMD_DO_SET_HOME:
             return self._set_home(p, x)
         if c == M.MAV_CMD_REQUEST_MESSAGE:
-            return self._request_message(int(p[0]), now, after)
+            return self._request_message(_int(p[0], -1), now, after)
         if c == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             return self._request_message(148, now, after)
         if c == M.MAV_CMD_REQUEST_PROTOCOL_VERSION:
@@ -404,9 +404,9 @@ class MavlinkVehicle:
         if c == M.MAV_CMD_GET_HOME_POSITION:
             return self._request_message(242, now, after)
         if c == M.MAV_CMD_SET_MESSAGE_INTERVAL:
-            return self._set_interval(link, int(p[0]), p[1], now)
+            return self._set_interval(link, _int(p[0], -1), p[1], now)
         if c == M.MAV_CMD_GET_MESSAGE_INTERVAL:
-            mid = int(p[0])
+            mid = _int(p[0], -1)
             slot = self._sched[id(link)].get(mid)
             iv = -1 if slot is None or slot[0] == math.inf else int(slot[0] * 1e6)
             after.append(M.MAVLink_message_interval_message(mid, iv if Telemetry.supports(mid) else 0))
@@ -428,10 +428,10 @@ class MavlinkVehicle:
 
     def _mode_from_command(self, p) -> Mode | None:
         if self.identity == Identity.ARDUPILOT:
-            return mode_from_ardupilot(int(p[1]))
-        if not int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return mode_from_ardupilot(_int(p[1], -1))
+        if not _int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return None
-        return mode_from_px4(int(p[1]), int(p[2]))
+        return mode_from_px4(_int(p[1], -1), _int(p[2]))
 
     def _reposition(self, msg, p, is_int: bool, now: float, x) -> Outcome:
         if x is None:
@@ -447,7 +447,7 @@ class MavlinkVehicle:
         alt = alt if math.isfinite(alt) else cur_alt
         target = self.geo.enu_from_global(lat, lon, alt)
         yaw = None if not math.isfinite(p[3]) else frames.yaw_enu_from_ned(math.radians(p[3]))
-        change_mode = bool(int(p[1]) & 1) if math.isfinite(p[1]) else False
+        change_mode = bool(_int(p[1]) & 1)
         return self.manager.reposition(now, x, target, yaw, change_mode or self.identity == Identity.PX4)
 
     def _set_home(self, p, x) -> Outcome:
@@ -847,6 +847,11 @@ class MavlinkVehicle:
     def _on_timesync(self, link, peer, msg, now) -> None:
         if msg.tc1 == 0:
             link.send(M.MAVLink_timesync_message(int(now * 1e9), msg.ts1), peer)
+
+
+def _int(v: float, default: int = 0) -> int:
+    """A command parameter as an integer; NaN / Inf (MAVSDK sends NaN for unused ones) -> ``default``."""
+    return int(round(v)) if math.isfinite(v) and abs(v) < 2**31 else default
 
 
 def _yaw_enu(x: np.ndarray) -> float:
