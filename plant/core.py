@@ -125,8 +125,14 @@ class PlantCore:
 
     def push_command(self, seq: int, values: np.ndarray, t_arrival_s: float | None = None) -> bool:
         """A command answering state ``seq`` (sent at ``seq * control_dt``) arrived at ``t_arrival_s``
-        (default: its send time, i.e. no transport, as in lockstep)."""
-        return self.line.push(seq, seq * self.dtc, np.array(values, dtype=float), t_arrival_s)
+        (default: its send time, i.e. no transport, as in lockstep). A kept command that the profile
+        duplicates is offered a second time, as the relay does: the copy is counted, never applied."""
+        v = np.array(values, dtype=float)
+        accepted = self.line.push(seq, seq * self.dtc, v, t_arrival_s)
+        prof = self.line.profile
+        if accepted and prof is not None and bool(np.any(prof.duplicated(seq))):
+            self.line.push(seq, seq * self.dtc, v, t_arrival_s)
+        return accepted
 
     def _apply(self, t_now_s: float) -> None:
         v = self.line.pop_applied(t_now_s)
