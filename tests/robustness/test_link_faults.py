@@ -155,6 +155,7 @@ def test_given_link_fault_profile_when_flown_then_bounded_or_failsafe_no_nan_and
         exp["lost"] = int(profile.lost(seq).sum())
         assert link["lost"] == exp["lost"], (figures, exp)
     record("link_fault", case=case.name, mode=case.mode, controller=case.controller, delay=case.delay,
-           outcome=out, link=figures, expected=exp, wire_commands=c.commands, wire_states=c.states,
+           outcome=out, link=figures, expected=exp, transport_lost=link["lost"] - exp["lost"],
+           wire_commands=c.commands, wire_states=c.states,
            nonfinite=c.commands_nonfinite + c.states_nonfinite + out["log_nonfinite"],
            crashed=code != 0)
