@@ -19,6 +19,12 @@ from qdelay_sitl.control.api import Controller, Reference
 from qdelay_sitl.wire import Kind
 
 
+def _all_finite(v: np.ndarray) -> bool:
+    """True if every entry of the small float vector ``v`` is finite (a finite sum proves it; only an
+    overflowing sum needs the entry-by-entry look). Cheaper than ``np.all(np.isfinite(v))`` per step."""
+    return math.isfinite(sum(v.tolist())) or bool(np.all(np.isfinite(v)))
+
+
 class ReferenceSource(Protocol):
     """Where the gateway's desired trajectory comes from."""
 
@@ -142,23 +148,26 @@ class GatewayCore:
                 return None
         ref = self.reference.reference(t_s)
         if self.split == "full":
-            rotor = np.asarray(self.controller.step(t_s, x, ref), dtype=float)
-            cmd = Command(Kind.ROTOR, seq, t_s, rotor)
+            vals = np.asarray(self.controller.step(t_s, x, ref), dtype=float)
+            kind = Kind.ROTOR
         else:
             outer = self.controller.position(t_s, x, ref)
-            vals = np.concatenate([np.asarray(outer.thrust_enu_n, dtype=float), [float(outer.yaw_rad)]])
-            cmd = Command(Kind.OUTER, seq, t_s, vals)
-        if not np.all(np.isfinite(cmd.values)):
+            vals = np.empty(4)
+            vals[0:3] = outer.thrust_enu_n
+            vals[3] = outer.yaw_rad
+            kind = Kind.OUTER
+        if not _all_finite(vals):
             self.rejected_nonfinite += 1
             return None
+        cmd = Command(kind, seq, t_s, vals)
         self._last = cmd
         if self.record:
             k_p, k_q = self.controller.gains
             lg = self.log
             lg.seq.append(seq)
             lg.t_s.append(t_s)
-            lg.p_ref_enu_m.append(np.asarray(ref.p_enu, dtype=float).copy())
+            lg.p_ref_enu_m.append(np.array(ref.p_enu, dtype=float))
             lg.yaw_ref_rad.append(float(ref.yaw_rad))
-            lg.k_hat_p.append(float(k_p))
-            lg.k_hat_q.append(float(k_q) if self.split == "full" else math.nan)
+            lg.k_hat_p.append(k_p)
+            lg.k_hat_q.append(k_q if self.split == "full" else math.nan)
         return cmd

@@ -26,8 +26,9 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
-from plant.dynamics import Disturbance, plant_params, plant_step
+from plant.dynamics import Disturbance, PlantParams, plant_params, plant_step
 from qdelay_sitl.control.api import Controller, OuterCommand
 from qdelay_sitl.delay import DelayLine, DelayProfile, profile_from_config
 from qdelay_sitl.runner import initial_hold
@@ -74,6 +75,72 @@ def initial_state(s: Scenario) -> tuple[np.ndarray, np.ndarray]:
     return runner_initial_state(s, ref_p0_enu_m=ref_p[0], ref_v0_enu_m_s=ref_v[0]), ref_p
 
 
+@njit(cache=True)
+def _physics_substeps(
+    x: np.ndarray, rotor: np.ndarray, rotor_cmd: np.ndarray, k: int, substeps: int, dt: float,
+    pp: PlantParams, ref_p_k: np.ndarray,
+) -> float:
+    """The ``substeps`` physics steps of control step ``k`` with ``rotor_cmd`` held, written as the
+    runner's kernel writes them (same times ``k * substeps * dt + j * dt``, same order, so bit-identical),
+    in one call instead of one dispatch per step. Returns the distance to ``ref_p_k`` [m] afterwards,
+    summed as the runner sums it (NaN if the state went non-finite)."""
+    t = k * substeps * dt
+    for j in range(substeps):
+        plant_step(x, rotor, rotor_cmd, t + j * dt, dt, pp, 0)
+    err = 0.0
+    for i in range(3):
+        err += (x[i] - ref_p_k[i]) ** 2
+    return math.sqrt(err)
+
+
+class GridProfile:
+    """A ``DelayProfile`` with its delays, losses and duplicates evaluated once, vectorised, on the
+    control grid (seq k sent at ``k * control_dt``, as the plant sends them), as the runner evaluates it.
+
+    ``DelayLine.push`` and ``push_command`` ask the profile about one sample at a time; answering from
+    the table costs a slice instead of a profile evaluation per command (~15 us a step). Any other
+    (seq, time) goes to the profile; everything else (``describe``, ``max_delay_s``, ...) is the
+    wrapped profile's.
+    """
+
+    def __init__(self, profile: DelayProfile, k_steps: int, control_dt_s: float) -> None:
+        self.profile = profile
+        seq = np.arange(k_steps)
+        self._t = (seq * control_dt_s).tolist()
+        self._h = np.asarray(profile.delays_s(seq * control_dt_s, seq), dtype=np.float64)
+        self._lost = np.asarray(profile.lost(seq), dtype=bool)
+        self._dup = np.asarray(profile.duplicated(seq), dtype=bool)
+        self._n = k_steps
+
+    def _one(self, seq) -> int:
+        """The grid index of a one-sample query (a (1,) array or a scalar), else -1."""
+        if isinstance(seq, np.ndarray):
+            if seq.shape != (1,):
+                return -1
+            seq = seq[0]
+        k = int(seq)
+        return k if 0 <= k < self._n else -1
+
+    def delays_s(self, t_send_s, seq) -> np.ndarray:
+        k = self._one(seq)
+        if k >= 0 and isinstance(t_send_s, np.ndarray) and t_send_s.shape == (1,) and t_send_s[0] == self._t[k]:
+            return self._h[k : k + 1]
+        return self.profile.delays_s(t_send_s, seq)
+
+    def lost(self, seq) -> np.ndarray:
+        k = self._one(seq)
+        return self._lost[k : k + 1] if k >= 0 and isinstance(seq, np.ndarray) else self.profile.lost(seq)
+
+    def duplicated(self, seq) -> np.ndarray:
+        k = self._one(seq)
+        if k < 0:
+            return self.profile.duplicated(seq)
+        return self._dup[k : k + 1] if isinstance(seq, np.ndarray) else self._dup[k]
+
+    def __getattr__(self, name: str):
+        return getattr(self.profile, name)
+
+
 class PlantCore:
     """One simulated vehicle fed by delayed commands (see module docstring for the step order)."""
 
@@ -104,7 +171,8 @@ class PlantCore:
         self.current = self.hold0.copy()
         if command_profile is None:
             command_profile = profile_from_config(s.delay, s.base_dir, source=s.source)
-        self.line = DelayLine(command_profile)
+        self.line = DelayLine(None)
+        self.set_profile(command_profile)
         self.onboard: Controller | None = None
         if split == "outer":
             self.onboard = Controller.from_config(ctrl_cfg, nominal_vehicle(s), self.dtc)
@@ -113,6 +181,16 @@ class PlantCore:
         self.failsafe: np.ndarray | None = None  # rotor speeds forced by the watchdog, or None
         self.log = PlantLog()
         self._rotor_cmd = np.zeros(4)
+
+    def set_profile(self, profile: DelayProfile | None) -> None:
+        """Change the injected command delay (also while running); None = no injected delay."""
+        self.line.profile = None if profile is None else GridProfile(profile, self.k_steps, self.dtc)
+
+    @property
+    def profile(self) -> DelayProfile | None:
+        """The injected command-delay profile (None: none)."""
+        p = self.line.profile
+        return p.profile if isinstance(p, GridProfile) else p
 
     @property
     def t_s(self) -> float:
@@ -130,7 +208,7 @@ class PlantCore:
         v = np.array(values, dtype=float)
         accepted = self.line.push(seq, seq * self.dtc, v, t_arrival_s)
         prof = self.line.profile
-        if accepted and prof is not None and bool(np.any(prof.duplicated(seq))):
+        if accepted and prof is not None and prof.duplicated(seq).any():
             self.line.push(seq, seq * self.dtc, v, t_arrival_s)
         return accepted
 
@@ -164,11 +242,14 @@ class PlantCore:
         plant_step(self.x, self.rotor, rotor_cmd, t + j * self.dtp, self.dtp, self.pp, 0)
         return rotor_cmd
 
-    def end_step(self) -> None:
-        """Step 6: divergence test, log, advance k."""
+    def end_step(self, err_m: float | None = None) -> None:
+        """Step 6: divergence test (``err_m``: distance to the reference, if already computed), log,
+        advance k."""
         k = self.k
-        err = math.sqrt(float(np.sum((self.x[0:3] - self.ref_p[k]) ** 2)))
-        if not (err <= self.scenario.divergence_bound_m):
+        if err_m is None:
+            d = self.x[0:3] - self.ref_p[k]
+            err_m = math.sqrt(float(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]))
+        if not (err_m <= self.scenario.divergence_bound_m):
             self.stopped_at = k
         if k % self.log_every == 0:
             lg = self.log
@@ -186,9 +267,9 @@ class PlantCore:
     def step_lockstep(self) -> None:
         """One whole control step in sim time (the command for step k must have been pushed)."""
         cmd = self.begin_step()
-        for j in range(self.substeps):
-            self.physics(j, cmd)
-        self.end_step()
+        err = _physics_substeps(self.x, self.rotor, cmd, self.k, self.substeps, self.dtp, self.pp,
+                                self.ref_p[self.k])
+        self.end_step(err)
 
     def state_for_step(self) -> np.ndarray:
         return self.x.copy()

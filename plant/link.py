@@ -6,6 +6,7 @@ for delays, wall time for the watchdog) and realtime (wall time throughout).
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass, field
 
@@ -79,6 +80,7 @@ class AgeStats:
     def __init__(self, capacity: int = 1 << 16) -> None:
         self._sent: dict[int, float] = {}
         self.counts = np.zeros(len(AGE_BIN_EDGES_S) - 1, dtype=np.int64)
+        self._edges = AGE_BIN_EDGES_S.tolist()  # bisect on a list: no numpy call per sample
         self._samples = np.empty(capacity)
         self._n = 0
         self.last_s = math.nan
@@ -97,7 +99,7 @@ class AgeStats:
             return math.nan
         age = now_s - t0
         self.last_s = age
-        self.counts[np.searchsorted(AGE_BIN_EDGES_S, age, side="right") - 1] += 1
+        self.counts[bisect.bisect_right(self._edges, age) - 1] += 1
         if self._n == len(self._samples):
             self._samples = np.concatenate([self._samples, np.empty(len(self._samples))])
         self._samples[self._n] = age

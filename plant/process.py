@@ -140,7 +140,7 @@ class PlantNode:
                 self.decode.failed(str(sample.key_expr), e)
             return
         with self.lock:
-            self.core.line.profile = prof
+            self.core.set_profile(prof)
         self.log.info("delay profile changed: %s", prof.describe())
 
     # ---- helpers ----------------------------------------------------------------------------------------
@@ -309,7 +309,7 @@ class PlantNode:
             token = s.liveliness().declare_token(keys.alive(vid, "plant"))
             log.info("plant up: vehicle %s, scenario %s, mode %s, split %s, %d steps of %.4f s, delay %s",
                      vid, self.scen.name, cfg.mode, cfg.split, self.core.k_steps, self.core.dtc,
-                     self.core.line.profile.describe() if self.core.line.profile else "none")
+                     self.core.profile.describe() if self.core.profile else "none")
             if not self._wait_for_gateway():
                 return 0
             wall0, cpu0 = time.monotonic(), time.process_time()

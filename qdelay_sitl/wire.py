@@ -138,15 +138,34 @@ def _header(kind: Kind, vehicle: int, seq: int, t_s: float, stamp_ns: int | None
     return _HEADER.pack(MAGIC, VERSION, int(kind), vehicle & 0xFFFFFFFF, seq & 0xFFFFFFFF, t_s, stamp_ns)
 
 
+# Header and float payload as one struct per kind: one pack / unpack per sample (the per-step path).
+_FULL = {k: struct.Struct(_HEADER.format + v.format[1:]) for k, v in _VEC.items()}
+_FULL_BY_CODE = {int(k): (k, f, f.size - HEADER_SIZE) for k, f in _FULL.items()}
+_PREFIX = MAGIC + bytes([VERSION])
+
+
+def _all_finite(vals: list[float]) -> bool:
+    """True if every value is finite. A finite sum proves it (NaN and inf propagate); only a sum that
+    overflowed needs the value-by-value look."""
+    return math.isfinite(sum(vals)) or all(map(math.isfinite, vals))
+
+
 def _encode_vec(kind: Kind, vehicle: int, seq: int, t_s: float, values, stamp_ns: int | None) -> bytes:
-    fmt = _VEC[kind]
-    n = fmt.size // 8
-    arr = np.asarray(values, dtype=float).reshape(-1)
+    full = _FULL[kind]
+    n = (full.size - HEADER_SIZE) // 8
+    arr = np.asarray(values, dtype=float)
     if arr.shape != (n,):
-        raise ValueError(f"{kind.name} payload needs {n} floats, got shape {np.shape(values)}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{kind.name} payload has a non-finite value: {arr.tolist()}")
-    return _header(kind, vehicle, seq, t_s, stamp_ns) + fmt.pack(*arr.tolist())
+        arr = arr.reshape(-1)
+        if arr.shape != (n,):
+            raise ValueError(f"{kind.name} payload needs {n} floats, got shape {np.shape(values)}")
+    vals = arr.tolist()
+    if not _all_finite(vals):
+        raise ValueError(f"{kind.name} payload has a non-finite value: {vals}")
+    if not math.isfinite(t_s):
+        raise ValueError(f"sim time must be finite, got {t_s!r}")
+    if stamp_ns is None:
+        stamp_ns = time.monotonic_ns()
+    return full.pack(MAGIC, VERSION, kind.value, vehicle & 0xFFFFFFFF, seq & 0xFFFFFFFF, t_s, stamp_ns, *vals)
 
 
 def encode_state(vehicle: int, seq: int, t_s: float, x, stamp_ns: int | None = None) -> bytes:
@@ -195,6 +214,17 @@ def decode(buf, expect_kind: Kind | None = None, expect_vehicle: int | None = No
     if hasattr(buf, "to_bytes"):
         buf = buf.to_bytes()
     buf = bytes(buf)
+    # Fast path for a well-formed float sample (one unpack); anything it does not accept goes through
+    # the checks below, which say what was wrong.
+    fast = _FULL_BY_CODE.get(buf[3]) if len(buf) > 3 else None
+    if fast is not None and len(buf) == fast[1].size and buf[:3] == _PREFIX:
+        kind = fast[0]
+        if expect_kind is None or kind == expect_kind or (isinstance(expect_kind, tuple) and kind in expect_kind):
+            fields = fast[1].unpack(buf)
+            vals = fields[7:]
+            if ((expect_vehicle is None or fields[3] == expect_vehicle) and math.isfinite(fields[5])
+                    and _all_finite(vals)):
+                return Message(kind, fields[3], fields[4], fields[5], fields[6], values=np.array(vals))
     if len(buf) < HEADER_SIZE:
         raise WireError(f"sample too short: {len(buf)} bytes, header needs {HEADER_SIZE}")
     magic, version, kind_raw, vehicle, seq, t_s, stamp_ns = _HEADER.unpack_from(buf)
