@@ -17,7 +17,12 @@ in-process run (same kernels, same order, same floating-point expressions):
    a run that leaves the divergence bound stops.
 
 Realtime mode uses the same core with wall-clock arrival times and pops the delay line every physics
-step (``pop_every_substep``) so the injected delay is honoured to one physics step.
+step (``pop_every_substep``) so the injected delay is honoured to one physics step. In split "outer"
+the onboard attitude loop then ticks when a new outer command is applied (at that physics step, on
+the state of that moment) instead of waiting for the next control step, and otherwise at the latest
+1.5 control periods after its previous tick (commands late or lost), so it keeps the control rate on
+average and its adaptive law integrates once per period as designed; the outer command's delay error
+drops from up to one control period to one physics step. Lockstep is unchanged (steps 1-6).
 """
 
 from __future__ import annotations
@@ -181,6 +186,10 @@ class PlantCore:
         self.failsafe: np.ndarray | None = None  # rotor speeds forced by the watchdog, or None
         self.log = PlantLog()
         self._rotor_cmd = np.zeros(4)
+        self._applied_n = 0  # line.stats.applied at the last look: a change = a new command applied
+        # realtime split "outer": physics steps since the onboard loop's last tick, and the most it waits
+        self._tick_timeout = self.substeps + (self.substeps + 1) // 2
+        self._since_tick = self._tick_timeout  # the first step ticks (on the held trim)
 
     def set_profile(self, profile: DelayProfile | None) -> None:
         """Change the injected command delay (also while running); None = no injected delay."""
@@ -212,10 +221,15 @@ class PlantCore:
             self.line.push(seq, seq * self.dtc, v, t_arrival_s)
         return accepted
 
-    def _apply(self, t_now_s: float) -> None:
+    def _apply(self, t_now_s: float) -> bool:
+        """Pop the delay line at ``t_now_s``; True if a new command became the applied one."""
         v = self.line.pop_applied(t_now_s)
         if v is not None:
             self.current = v
+        n = self.line.stats.applied
+        fresh = n != self._applied_n
+        self._applied_n = n
+        return fresh
 
     def _rotor_command(self) -> np.ndarray:
         if self.failsafe is not None:
@@ -225,21 +239,33 @@ class PlantCore:
         else:
             c = self.current
             self._rotor_cmd[:] = self.onboard.attitude(self.t_s, self.x, OuterCommand(c[0:3], c[3]))
+            self._since_tick = 0
         return self._rotor_cmd
+
+    def _event_ticks(self) -> bool:
+        """Realtime split "outer": the onboard loop ticks on a new command, not on the control grid."""
+        return self.pop_every_substep and self.split == "outer"
 
     def begin_step(self, t_now_s: float | None = None) -> np.ndarray:
         """Steps 3-4 of control step k: apply the newest arrived command; returns the rotor command."""
-        self._apply(self.t_s if t_now_s is None else t_now_s)
+        fresh = self._apply(self.t_s if t_now_s is None else t_now_s)
+        if self._event_ticks() and not fresh and self._since_tick < self._tick_timeout:
+            return self._rotor_cmd if self.failsafe is None else self.failsafe
         return self._rotor_command()
 
     def physics(self, j: int, rotor_cmd: np.ndarray, t_now_s: float | None = None) -> np.ndarray:
-        """Physics sub-step ``j`` of control step k. With ``pop_every_substep`` (realtime, split
-        "full") the delay line is read again at ``t_now_s`` first; returns the command used."""
-        if j > 0 and self.pop_every_substep and self.split == "full" and t_now_s is not None:
-            self._apply(t_now_s)
-            rotor_cmd = self._rotor_command()
+        """Physics sub-step ``j`` of control step k. With ``pop_every_substep`` (realtime) the delay line
+        is read again at ``t_now_s`` first (split "outer": a new command ticks the onboard loop on the
+        current state); returns the command used."""
+        if j > 0 and self.pop_every_substep and t_now_s is not None:
+            fresh = self._apply(t_now_s)
+            if self.split == "full" or fresh or self._since_tick >= self._tick_timeout:
+                rotor_cmd = self._rotor_command()
+            elif self.failsafe is not None:
+                rotor_cmd = self.failsafe
         t = self.k * self.substeps * self.dtp
         plant_step(self.x, self.rotor, rotor_cmd, t + j * self.dtp, self.dtp, self.pp, 0)
+        self._since_tick += 1
         return rotor_cmd
 
     def end_step(self, err_m: float | None = None) -> None:
