@@ -36,7 +36,7 @@ class Variant:
 VARIANTS = (
     Variant(
         "robust/position", CONFIG_DIR / "controllers/robust.toml", "position",
-        "Headline. One parameter set that keeps every row bounded (deviations named in robust.toml); "
+        "Headline. One parameter set that keeps every row bounded (three deviations, named in robust.toml); "
         "the delay acts on the outer loop's output (tau_p, psi_d), attitude loop and mixer onboard.",
     ),
     Variant(
@@ -106,20 +106,28 @@ def _notes(variants: tuple[Variant, ...], wall_s: float, duration_s: float) -> s
         "- With the paper's gains literally (K = Q = I), the attitude loop is slow: P_q from",
         "  A_q^T P + P A_q = -I gives s_q = 0.5 e_q + e_q_dot, so however large the switching gain the",
         "  attitude error decays at about 0.5 rad/s, no faster than the position loop it must serve.",
-        "  Without delay that still tracks (variant paper/*, Table 1 and the 0-delay rows); with 0.2 s or",
-        "  more on the loop the cascade loses its phase margin and diverges, for the adaptive controller,",
-        "  the du = 0 baseline and, where its nominal model is too weak, Lee alike.",
+        "  Without delay that still tracks (variant paper/*: Table 1 x/y below the paper, z 1.7-2.5x above);",
+        "  with 0.2 s or more on the loop the cascade loses its phase margin and diverges, for the adaptive",
+        "  controller and the du = 0 baseline alike (Lee, with its own faster gains, survives some rows).",
         "- The payload is the other limit. Law (15) raises k_hat_p while s^T s_dot >= 0 and lowers it at",
         "  the same rate while s^T s_dot < 0; along this periodic trajectory the two phases balance, so",
         "  k_hat_p stalls below what m - m_hat needs (alpha_p k_hat_p ~ 8.8 m/s^2 at 1.9 kg) unless",
-        "  alpha_p is large (paper variant: alpha_p = 20), and a large alpha_p is exactly what the",
-        "  delayed rows cannot tolerate. A single parameter set therefore trades Table 1 against",
-        "  Tables 2-3; the robust variant keeps every row bounded at the cost of large z errors with payload.",
-        "- Grid evidence (in-process runner, 60 s, all rows, delay_on = position): 2,000+ parameter sets over",
-        "  alpha, omega, k_hat(0), adapt rates (up and down, the Section 5 extension), K_q and Q_q; none",
-        "  kept the 0.4 s and variable rows bounded with alpha_p >= 5, and none with K_q = I.",
-        "  The asymmetric adaptation-rate extension (adapt_rate_down < adapt_rate, ratcheting k_hat up)",
-        "  removes the payload bias without delay but destabilises the delayed rows, so it is off here.",
+        "  alpha_p is large (paper variant: alpha_p = 20), and a large alpha_p k_hat_p / omega_p is exactly",
+        "  the high gain the delayed rows cannot tolerate. The headline set therefore uses a wide boundary",
+        "  layer and the Section 5 rate extension (0.18 up, 0.0125 down): k_hat_p ratchets up, the gain",
+        "  stays low, every row stays bounded and x/y reach the paper in Tables 2-3, but the z error decays",
+        "  only like 1/k_hat_p (table3/0.4: 3.6 m at 12 s, 2.5 m at 60 s, 1.7 m at 168 s in a 180 s run).",
+        "  That z error is the price of bounded delayed rows with this law; we found no single parameter set",
+        "  that has both.",
+        "- Search evidence (in-process runner, 40-60 s runs, delay_on = position): about 1,100 grid points",
+        "  (alpha, omega, k_hat(0), adapt rates, K_q), then 400 random sets on the four hardest rows and",
+        "  ~430 local refinements on all rows (attitude K_q, Q_p, alpha, omega, k_hat(0), both rates, K_p).",
+        "  No set kept the 0.4 s and variable rows bounded with K_q = I; none with alpha_p k_hat_p / omega_p",
+        "  much above ~5; the best K_p = I set is the headline; letting K_p = 2.8 I as well would lower z",
+        "  by about a third (not used: one more deviation).",
+        "- Longer runs (checked once, in-process): the headline set stays bounded over 180 s on all nine",
+        "  distinct rows (z RMSE over 180 s 0.73-2.44 m); the literal paper set stays bounded over 120 s",
+        "  without delay (table1/0: z 0.056 m, table1/0.7: z 0.253 m).",
     ]
     return "\n".join(lines)
 
