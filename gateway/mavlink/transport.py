@@ -81,7 +81,7 @@ def parse_url(url: str) -> tuple[str, str, int]:
         port = int(parts[2])
     except ValueError:
         raise ValueError(f"link URL port must be an integer, got {url!r}") from None
-    if not 0 < port < 65536:
+    if not (0 if parts[0] != "udpout" else 1) <= port < 65536:  # udpin/tcpin port 0: the OS picks one
         raise ValueError(f"link URL port out of range in {url!r}")
     return parts[0], parts[1], port
 
