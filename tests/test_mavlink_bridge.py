@@ -1,0 +1,65 @@
+"""GatewayBridge joins the issue-3 GatewayCore (real controller) and the MAVLink vehicle: references,
+motors-off, gains, freshness and live retune flow the way the gateway process will drive them."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from gateway.loop import GatewayCore
+from gateway.mavlink.bridge import GatewayBridge
+from gateway.mavlink.config import MavlinkConfig
+from gateway.mavlink.vehicle import MavlinkVehicle
+from plant.dynamics import Plant, hover_state
+from qdelay_sitl.control.api import Controller
+from qdelay_sitl.control.params import load_controller_config
+from qdelay_sitl.vehicle import VehicleParams
+
+VEH = VehicleParams("t", 1.2, (0.0149, 0.0149, 0.0171), 0.24, 1e-5, 0.016, 0.0, 1100.0)
+DT = 0.004
+
+
+def test_bridge_drives_core_from_mavlink_flight_manager():
+    cfg = load_controller_config(Path(__file__).resolve().parents[1] / "configs/controllers/paper.toml")
+    bridge = GatewayBridge(VEH.rotor_speed_max_rad_s)
+    core = GatewayCore(lambda: Controller.from_config(cfg, VEH, DT), bridge, "full")
+    bridge.attach(core)
+    vehicle = MavlinkVehicle(MavlinkConfig(links=("udpin:127.0.0.1:0",)), bridge)
+    plant = Plant(VEH, None, hover_state(), 0.001, ground_z_m=0.0)
+    try:
+        assert vehicle.poll(0.0) is None and bridge.snapshot(0.0) is None  # nothing known yet
+        bridge.plant_alive = True
+        seq, now = 0, 0.0
+        armed_seen = False
+
+        def step():
+            nonlocal seq, now
+            seq += 1
+            now += DT
+            bridge.on_state(plant.t_s, plant.x, now)
+            vehicle.poll(now)
+            rotor = np.zeros(4)
+            if not bridge.motors_off:
+                rotor = core.on_state(seq, plant.t_s, plant.x).values
+                bridge.on_command(rotor)
+            for _ in range(4):
+                plant.step(rotor)
+
+        step()
+        assert bridge.motors_off  # disarmed
+        fm = vehicle.manager
+        assert fm.arm(now, plant.x, vehicle._health).accepted
+        assert fm.takeoff(now, plant.x, vehicle._health, 2.0).accepted
+        for _ in range(int(8.0 / DT)):
+            step()
+            armed_seen |= not bridge.motors_off
+        assert armed_seen and abs(plant.x[2] - 2.0) < 0.15
+        snap = bridge.snapshot(now)
+        assert snap.k_hat == core.controller.gains and snap.k_hat[0] > 0 and snap.state_age_s == 0.0
+        assert np.any(snap.rotor_rad_s > 100)
+        assert bridge.snapshot(now + 1.0).state_age_s == 1.0  # freshness is measured on the gateway clock
+        vehicle.params.set("QD_P_ALPHA", 21.0)  # live retune reaches the core's controller
+        assert core.controller.cfg.position.alpha == 21.0
+    finally:
+        vehicle.close()
