@@ -169,7 +169,7 @@ LIMIT_PARAMS: tuple[tuple[ParamSpec, str], ...] = (
     (ParamSpec("MPC_ACC_HOR_MAX", 2.0, 0.1, 20.0, doc="shaper horizontal accel [m/s^2]"), "a_xy_max_m_s2"),
     (ParamSpec("MPC_ACC_VERT_MAX", 2.0, 0.1, 20.0, doc="shaper vertical accel [m/s^2]"), "a_z_max_m_s2"),
     (ParamSpec("QD_SHAPE_BW", 2.0, 0.1, 20.0, doc="shaper bandwidth c [rad/s]"), "bandwidth_rad_s"),
-    (ParamSpec("QD_YAWRATE_MAX", 1.0, 0.05, 10.0, doc="shaper yaw rate [rad/s]"), "yaw_rate_max_rad_s"),
+    (ParamSpec("QD_YAWRATE_MAX", 0.3, 0.05, 10.0, doc="shaper yaw rate [rad/s]"), "yaw_rate_max_rad_s"),
 )
 
 

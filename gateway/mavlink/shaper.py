@@ -44,7 +44,9 @@ class ShaperLimits:
     a_xy_max_m_s2: float = 2.0
     a_z_max_m_s2: float = 2.0
     bandwidth_rad_s: float = 2.0
-    yaw_rate_max_rad_s: float = 1.0
+    # 0.3 rad/s: the paper controller's yaw loop (K = I) lags ~1 s; a 90 deg turn at 1 rad/s while
+    # translating made the vehicle diverge in our runs, at 0.2-0.3 rad/s it tracks (errors < 0.7 m)
+    yaw_rate_max_rad_s: float = 0.3
     hold_extrapolation_s: float = 0.5
 
 
