@@ -268,3 +268,36 @@ def test_qgc_connect_then_arm_takeoff_offboard_land_disarm(sim, identity):
     assert len(acks) == vehicle.stats.commands == vehicle.stats.acks
     time.sleep(1.0)  # disarmed on the ground stays there
     assert backend.plant.x[2] == pytest.approx(0.0, abs=0.02)
+
+
+def test_qgc_go_to_is_do_reposition_as_command_int_and_flies_there_in_hold(sim):
+    vehicle, backend, gcs = sim(Identity.PX4)
+    home_amsl = gcs.wait("GLOBAL_POSITION_INT").alt / 1000.0
+    assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+    assert gcs.command(M.MAV_CMD_NAV_TAKEOFF, -1, 0, 0, math.nan, math.nan, math.nan, home_amsl + 2.0) == 0
+    hold = custom_mode(Identity.PX4, Mode.HOLD)
+    gcs.wait("HEARTBEAT", lambda m: m.custom_mode == hold, timeout=15.0)  # takeoff complete
+    lat, lon, _ = vehicle.geo.global_from_enu([1.0, -1.0, 0.0])
+    gcs.send(
+        M.MAVLink_command_int_message(
+            1,
+            1,
+            M.MAV_FRAME_GLOBAL_INT,
+            M.MAV_CMD_DO_REPOSITION,
+            0,
+            0,
+            -1,
+            1,
+            0,
+            math.nan,
+            int(round(lat * 1e7)),
+            int(round(lon * 1e7)),
+            home_amsl + 2.5,
+        )  # fmt: skip
+    )
+    assert gcs.wait("COMMAND_ACK", lambda m: m.command == M.MAV_CMD_DO_REPOSITION).result == 0
+    gcs.wait("LOCAL_POSITION_NED", lambda m: math.dist((m.y, m.x, -m.z), (1.0, -1.0, 2.5)) < 0.3, timeout=20.0)
+    assert vehicle.manager.mode == Mode.HOLD
+    assert gcs.command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH) == M.MAV_RESULT_ACCEPTED
+    rtl = custom_mode(Identity.PX4, Mode.RTL)
+    gcs.wait("HEARTBEAT", lambda m: m.custom_mode == rtl)

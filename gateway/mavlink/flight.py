@@ -517,10 +517,12 @@ class FlightManager:
             # landing: descend, but keep the reference at most LAND_LEAD_M below the vehicle, so that
             # on the ground it pushes only a little (no adaptive-gain wind-up)
             sh.v_target[2] = -self.settings.land_speed_m_s
+        z_prev = float(sh.p[2])
         p, v, a, yaw = sh.step(t_s, dt)
         if sh.v_down_override is not None and sh.kind == sh.VELOCITY and p[2] < x[2] - LAND_LEAD_M:
-            # the vehicle stopped (touchdown): the reference waits LAND_LEAD_M below it
-            p[2] = sh.p[2] = float(x[2]) - LAND_LEAD_M
+            # the vehicle stopped (touchdown): the reference waits LAND_LEAD_M below it, and never rises
+            # (a vehicle climbing away must not drag its landing reference up)
+            p[2] = sh.p[2] = min(z_prev, float(x[2]) - LAND_LEAD_M)
             v[2] = sh.v[2] = 0.0
             a[2] = sh.a[2] = 0.0
         self._last_ref = Reference(p_enu=p, v_enu=v, a_enu=a, yaw_rad=yaw)
