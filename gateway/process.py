@@ -23,6 +23,7 @@ import zenoh
 
 from gateway.loop import GatewayCore, ScenarioReference
 from qdelay_sitl import keys, wire
+from qdelay_sitl.affinity import colocate_lockstep
 from qdelay_sitl.config import ConfigError
 from qdelay_sitl.control.api import Controller
 from qdelay_sitl.procutil import setup_logging, stop_event_on_signals
@@ -100,6 +101,7 @@ class GatewayNode:
         cfg = self.cfg
         vid = cfg.vehicle_id
         s = open_session(cfg.gateway.zenoh, listen=cfg.gateway.listen, connect=cfg.gateway.connect)
+        colocate_lockstep(cfg.lockstep_cpu, vid, cfg.mode, self.log)  # with the plant, on one CPU
         try:
             self.pub = s.declare_publisher(keys.command(vid, cfg.split),
                                            congestion_control=zenoh.CongestionControl.BLOCK, express=True)

@@ -35,6 +35,7 @@ import zenoh
 from plant.core import PlantCore
 from plant.link import AGE_BIN_EDGES_S, AgeStats, CommandTracker, Watchdog
 from qdelay_sitl import keys, wire
+from qdelay_sitl.affinity import colocate_lockstep
 from qdelay_sitl.config import ConfigError
 from qdelay_sitl.delay import DelayLine, profile_from_config
 from qdelay_sitl.procutil import setup_logging, stop_event_on_signals
@@ -297,6 +298,7 @@ class PlantNode:
         self._x_initial = self.core.state_for_step()
         self.session = open_session(cfg.plant.zenoh, listen=cfg.plant.listen, connect=cfg.plant.connect)
         s = self.session
+        colocate_lockstep(cfg.lockstep_cpu, vid, cfg.mode, log)  # with the gateway, on one CPU
         cc = zenoh.CongestionControl.BLOCK
         try:
             self.state_pub = s.declare_publisher(keys.state(vid), congestion_control=cc, express=True)

@@ -7,6 +7,8 @@ A SITL config is a TOML file (``configs/sitl/*.toml``)::
     vehicle_id = "uav1"              # key chunk of qdelay/<vehicle>/...
     mode = "lockstep"                # "lockstep" | "realtime"
     split = "full"                   # "full" | "outer"; default from the scenario's delay_on
+    lockstep_cpu = "auto"            # lockstep: plant and gateway on one CPU ("auto" | CPU number | "off";
+                                     # see qdelay_sitl.affinity)
     [overrides]                      # merged over the scenario file (same keys), e.g.
     duration_s = 10.0
     sim = { control_dt_s = 0.004 }
@@ -77,6 +79,7 @@ class SitlConfig:
     overrides: dict
     plant: PlantSettings
     gateway: GatewaySettings
+    lockstep_cpu: str | int = "auto"
     scenario_obj: object = field(default=None, compare=False, repr=False)
 
 
@@ -165,6 +168,9 @@ def load_sitl_config(
             f"split = {split!r} contradicts the scenario's delay_on = {scen.delay_on!r} "
             f"(delay_on 'all' flies split 'full', 'position' flies 'outer')",
         )
+    lockstep_cpu = sec.raw("lockstep_cpu", "auto")
+    if not (lockstep_cpu in ("auto", "off") or (type(lockstep_cpu) is int and lockstep_cpu >= 0)):
+        raise sec.error("lockstep_cpu", f'expected "auto", "off" or a CPU number >= 0, got {lockstep_cpu!r}')
     p = sec.table("plant")
     plant = PlantSettings(
         zenoh=_path(p, "zenoh", base),
@@ -197,7 +203,8 @@ def load_sitl_config(
     sec.done()
     cfg = SitlConfig(
         source=src, scenario=scen_name, controller=ctrl_kind, vehicle_id=vehicle_id, mode=run_mode,
-        split=split, overrides=overrides, plant=plant, gateway=gateway, scenario_obj=scen,
+        split=split, overrides=overrides, plant=plant, gateway=gateway, lockstep_cpu=lockstep_cpu,
+        scenario_obj=scen,
     )
     return cfg, scen
 

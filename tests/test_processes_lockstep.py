@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -42,3 +43,6 @@ def test_given_scenario_when_flown_lockstep_over_zenoh_then_trajectory_equals_in
     np.testing.assert_allclose(gwlog["k_hat_p"][:: meta["log_every"]], ref.k_hat_p, rtol=0, atol=1e-12)
     # it really moved (a plant that never received a command would not follow the reference)
     assert np.ptp(p[:, 0]) > 0.5
+    # both processes pinned themselves to one and the same CPU (lockstep_cpu = "auto")
+    cpus = [re.search(r"threads pinned to CPU (\d+)", t) for t in (plant.text, gw.text)]
+    assert all(cpus) and cpus[0].group(1) == cpus[1].group(1), (plant.text, gw.text)
