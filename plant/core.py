@@ -169,7 +169,9 @@ class PlantCore:
         self.log_every = max(1, int(round(s.log_dt_s / self.dtc)))
         self.pop_every_substep = pop_every_substep
         self.x, self.ref_p = initial_state(s)
-        self.pp = plant_params([s.vehicle], [scenario_disturbance(s)])
+        self.pp = plant_params(
+            [s.vehicle], [scenario_disturbance(s)], [math.nan if s.ground_z_m is None else s.ground_z_m]
+        )
         ctrl_cfg = s.controller if controller_kind is None else s.controller.with_kind(controller_kind)
         self.hold0 = initial_hold(s, ctrl_cfg, SPLIT_DELAY_ON[split])
         self.rotor = self.hold0.copy() if split == "full" else np.zeros(4)

@@ -224,7 +224,9 @@ def run_batch(specs: list[RunSpec], *, progress: bool = False) -> list[RunResult
     rotor = np.array(hold0) * 0.0
     for i, code in enumerate(codes):
         rotor[i] = hold0[i] if code == 0 else 0.0
-    pp = plant_params(vehicles, dists)
+    pp = plant_params(
+        vehicles, dists, [math.nan if sp.scenario.ground_z_m is None else sp.scenario.ground_z_m for sp in specs]
+    )
     cp = np.array(rows)
     cs = np.zeros((n, CS_DIM))
     log_p = np.zeros((n, n_log, 3))

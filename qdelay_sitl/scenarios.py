@@ -15,6 +15,7 @@ including file wins. Keys (all checked, unknown keys are errors)::
     payload_kg = 0.0
     disturbance = "none"         # "none" | "paper"
     duration_s = 60.0
+    ground_z_m = 0.0             # optional flat ground [m] (absent: no ground, as in the paper runs)
     delay_on = "position"        # "all" (eq 2 literally: motor commands delayed) | "position"
     [delay]                      # a delay profile table, see qdelay_sitl.delay.profile_from_config
     kind = "constant"
@@ -98,6 +99,7 @@ class Scenario:
     base_dir: Path
     source: Path
     sitl: dict = field(default_factory=dict)
+    ground_z_m: float | None = None
 
     @property
     def substeps(self) -> int:
@@ -199,6 +201,7 @@ def load_scenario(name_or_path: str, *, controller_kind: str | None = None, over
     disturbance = sec.string("disturbance", "none", choices=("none", "paper"))
     duration = sec.number("duration_s", 60.0, min=0.0, min_exclusive=True)
     delay_on = sec.string("delay_on", "position", choices=("all", "position"))
+    ground = sec.number("ground_z_m") if sec.has("ground_z_m") else None
     delay = sec.raw("delay", {"kind": "constant", "delay_s": 0.0})
     if not isinstance(delay, dict):
         raise sec.error("delay", "expected a table")
@@ -232,7 +235,7 @@ def load_scenario(name_or_path: str, *, controller_kind: str | None = None, over
         controller=ctrl, payload_kg=payload, disturbance=disturbance, duration_s=duration, delay_on=delay_on,
         delay=delay, physics_dt_s=physics_dt, control_dt_s=control_dt, log_dt_s=log_dt,
         initial_position_enu_m=pos0, initial_yaw_rad=yaw0, initial_velocity_enu_m_s=vel0, metrics_t_start_s=t_start,
-        divergence_bound_m=bound, base_dir=base, source=path, sitl=sitl,
+        divergence_bound_m=bound, base_dir=base, source=path, sitl=sitl, ground_z_m=ground,
     )
 
 
