@@ -4,8 +4,9 @@ Subscribes to ``qdelay/<vehicle>/state``, runs the controller (``gateway/loop.py
 sample and publishes rotor speeds on ``.../motors`` (split "full") or tau_p and psi_d on ``.../outer``
 (split "outer"). Watches the plant's liveliness token ``.../alive/plant``: when it goes, the gateway stops
 commanding and says so; when it comes back it starts over with a fresh controller (resync) without a
-restart. The reference is the scenario's trajectory (``ScenarioReference``) until a ground station
-(issue 4) provides another ``ReferenceSource``.
+restart. The reference is the scenario's trajectory (``ScenarioReference``), or, with
+``[gateway] mavlink = "px4" | "ardupilot"`` (realtime only), a ground station's through the MAVLink vehicle
+(``gateway/mavlink_side.py``: QGroundControl, MAVSDK, MAVProxy; .tlog beside the plant's log).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import numpy as np
 import zenoh
 
 from gateway.loop import GatewayCore, ScenarioReference
+from gateway.mavlink_side import MavlinkSide
 from qdelay_sitl import keys, wire
 from qdelay_sitl.affinity import colocate_lockstep
 from qdelay_sitl.config import ConfigError
@@ -37,12 +39,16 @@ class GatewayNode:
         self.cfg, self.scen, self.stop, self.log = cfg, scen, stop, log
         ctrl_cfg = scen.controller if cfg.controller is None else scen.controller.with_kind(cfg.controller)
         vn = nominal_vehicle(scen)
-        self.core = GatewayCore(
-            lambda: Controller.from_config(ctrl_cfg, vn, scen.control_dt_s),
-            reference if reference is not None else ScenarioReference(scen),
-            cfg.split,
-            record=cfg.gateway.log is not None,
-        )
+        bridge = MavlinkSide.make_bridge(vn) if cfg.gateway.mavlink != "off" else None
+
+        def make_controller() -> Controller:  # a resync keeps live MAVLink retunes (bridge's config)
+            live = bridge.controller_config() if bridge is not None else None
+            return Controller.from_config(live if live is not None else ctrl_cfg, vn, scen.control_dt_s)
+
+        if reference is None:
+            reference = bridge if bridge is not None else ScenarioReference(scen)
+        self.core = GatewayCore(make_controller, reference, cfg.split, record=cfg.gateway.log is not None)
+        self.mav = MavlinkSide(cfg, self.core, bridge, vn, log) if bridge is not None else None
         # load the numba kernels now (a first call can take seconds), before the token says "ready"
         warm = Controller.from_config(ctrl_cfg, vn, scen.control_dt_s)
         ref0 = self.core.reference.reference(0.0)
@@ -70,7 +76,10 @@ class GatewayNode:
             if not self.plant_alive:
                 self.ignored_while_gone += 1
                 return
-            cmd = self.core.on_state(msg.seq, msg.t_s, msg.values)
+            if self.mav is not None:
+                cmd = self.mav.command(msg)
+            else:
+                cmd = self.core.on_state(msg.seq, msg.t_s, msg.values)
             if cmd is None:
                 return
             if cmd.kind == wire.Kind.ROTOR:
@@ -80,6 +89,15 @@ class GatewayNode:
             self.pub.put(buf)
             self.sent += 1
 
+    def _on_link(self, sample: zenoh.Sample) -> None:
+        try:
+            msg = wire.decode(sample.payload, expect_kind=wire.Kind.LINK, expect_vehicle=self.vh)
+        except wire.WireError as e:
+            with self.lock:
+                self.decode.failed(str(sample.key_expr), e)
+            return
+        self.mav.on_link(msg)
+
     def _on_plant_alive(self, sample: zenoh.Sample) -> None:
         mono = time.monotonic()
         with self.lock:
@@ -87,6 +105,8 @@ class GatewayNode:
                 if self.plant_alive:
                     return
                 self.plant_alive = True
+                if self.mav is not None:
+                    self.mav.set_plant_alive(True)
                 if self.plant_seen:
                     self.core.reset()
                     self.log.warning("plant back (mono %.6f): resync with a fresh controller", mono)
@@ -95,6 +115,8 @@ class GatewayNode:
                 self.plant_seen = True
             else:
                 self.plant_alive = False
+                if self.mav is not None:
+                    self.mav.set_plant_alive(False)
                 self.log.warning("plant liveliness lost (mono %.6f): stopped commanding", mono)
 
     def run(self) -> int:
@@ -109,6 +131,10 @@ class GatewayNode:
                                               zenoh.handlers.Callback(self._on_plant_alive), history=True)
             s.declare_subscriber(keys.state(vid), zenoh.handlers.Callback(self._on_state, indirect=False))
             token = s.liveliness().declare_token(keys.alive(vid, "gateway"))
+            if self.mav is not None:
+                s.declare_subscriber(keys.link(vid), zenoh.handlers.Callback(self._on_link))
+                self.mav.start()
+                self.log.info("%s", self.mav.describe)
             self.log.info("gateway up: vehicle %s, scenario %s, controller %s, split %s",
                           vid, self.scen.name, cfg.controller or self.scen.controller.kind, cfg.split)
             while not self.stop.wait(0.1):
@@ -117,6 +143,8 @@ class GatewayNode:
         finally:
             close_quietly(s)
         self.log.info("gateway stopped: %d commands sent, %d states ignored while the plant was gone, "
+            if self.mav is not None:
+                self.mav.close()  # flushes the .tlog
                       "%d malformed samples dropped", self.sent, self.ignored_while_gone, self.decode.count)
         self._write_log()
         return 0
@@ -139,9 +167,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", help="override the config's scenario (name or TOML path)")
     p.add_argument("--controller", help="override the controller kind (adaptive|nominal|lee)")
     p.add_argument("--zenoh", type=Path, help="override the zenoh JSON5 of this process")
+    p.add_argument("--mode", choices=("lockstep", "realtime"), help="override the config's mode")
     p.add_argument("--listen", action="append", metavar="ENDPOINT", help="override listen endpoints")
     p.add_argument("--connect", action="append", metavar="ENDPOINT", help="override connect endpoints")
     p.add_argument("--log-level", default="INFO")
+    p.add_argument("--mavlink", choices=("px4", "ardupilot", "off"), help="override [gateway] mavlink")
+    p.add_argument("--mavlink-link", action="append", metavar="URL",
+                   help="override the MAVLink links (e.g. udpout:127.0.0.1:14550; repeat for several)")
+    p.add_argument("--out", type=Path, help="write gateway.npz and mavlink.tlog in this directory")
     return p
 
 
@@ -151,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
     stop = stop_event_on_signals()
     try:
         cfg, scen = load_sitl_config(args.config, scenario=args.scenario, controller=args.controller,
-                                     extra=cli_overrides(args, "gateway"))
+                                     extra=cli_overrides(args, "gateway"), mode=args.mode)
         check_no_conflict(cfg)
         node = GatewayNode(cfg, scen, stop, log)
     except ConfigError as e:

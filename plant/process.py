@@ -379,6 +379,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--listen", action="append", metavar="ENDPOINT", help="override listen endpoints")
     p.add_argument("--connect", action="append", metavar="ENDPOINT", help="override connect endpoints")
     p.add_argument("--log-level", default="INFO")
+    p.add_argument("--out", type=Path, help="write the flight log (plant.npz) in this directory")
     return p
 
 

@@ -27,6 +27,17 @@ A SITL config is a TOML file (``configs/sitl/*.toml``)::
     [gateway]
     zenoh = "../zenoh/peer-gateway.json5"
     listen = [...]; connect = [...]; log = "gateway.npz"
+    mavlink = "off"                  # "px4" | "ardupilot" | "off": serve MAVLink to ground stations
+                                     # (issue 4); needs mode = "realtime" (a GCS flies on the wall clock)
+    mavlink_config = "../mavlink/px4.toml"   # optional (relative to this file); default
+                                     # configs/mavlink/<identity>.toml; its identity is overridden by mavlink
+    mavlink_links = ["udpout:127.0.0.1:14550", "udpout:127.0.0.1:14540"]   # optional endpoint overrides
+    mavlink_tlog = "mavlink.tlog"    # optional (relative to the working directory); default: mavlink.tlog
+                                     # beside [plant] log (the ground truth); none when neither is set
+
+``mavlink`` is "off" unless set: paper-trajectory flights (lockstep or realtime) take their reference
+from the scenario. The ``sitl`` scenario (``configs/scenarios/sitl.toml``) turns it on (px4) and
+realtime mode in its ``[sitl]`` table, so ``qdelay-sitl up`` serves a ground station by default.
 
 The scenario's own ``[sitl]`` table (if any) is the base and this file is merged over it, so a scenario
 can carry its process settings. Every key is checked; an unknown key is a ``ConfigError``.
@@ -66,6 +77,13 @@ class GatewaySettings:
     listen: tuple[str, ...] | None
     connect: tuple[str, ...] | None
     log: Path | None
+    mavlink: str = "off"
+    mavlink_config: Path | None = None
+    mavlink_links: tuple[str, ...] | None = None
+    mavlink_tlog: Path | None = None
+
+
+MAVLINK_IDENTITIES = ("px4", "ardupilot", "off")
 
 
 @dataclass(frozen=True)
@@ -193,11 +211,26 @@ def load_sitl_config(
         raise p.error("state_delay", f"required when delay_path = {plant.delay_path!r}")
     p.done()
     g = sec.table("gateway")
+    mav = g.string("mavlink", "off", choices=MAVLINK_IDENTITIES)
+    if mav != "off" and run_mode != "realtime":
+        raise g.error("mavlink", f"mavlink = {mav!r} needs mode = \"realtime\" (a ground station flies on "
+                                 f"the wall clock; lockstep flies the scenario's trajectory), got mode = "
+                                 f"{run_mode!r}; set mavlink = \"off\" or mode = \"realtime\"")
+    mav_links = _endpoints(g, "mavlink_links")
+    if mav_links is not None and not mav_links:
+        raise g.error("mavlink_links", "expected at least one link URL (omit the key for the defaults)")
+    tlog = _path(g, "mavlink_tlog", Path.cwd())
+    if tlog is None and plant.log is not None:
+        tlog = plant.log.parent / "mavlink.tlog"
     gateway = GatewaySettings(
         zenoh=_path(g, "zenoh", base),
         listen=_endpoints(g, "listen"),
         connect=_endpoints(g, "connect"),
         log=_path(g, "log", Path.cwd()),
+        mavlink=mav,
+        mavlink_config=_path(g, "mavlink_config", base),
+        mavlink_links=mav_links,
+        mavlink_tlog=tlog,
     )
     g.done()
     sec.done()
@@ -215,6 +248,9 @@ def check_no_conflict(cfg: SitlConfig) -> None:
         raise ConfigError(cfg.source, "plant.zenoh", f"file not found: {cfg.plant.zenoh}")
     if cfg.gateway.zenoh is not None and not cfg.gateway.zenoh.is_file():
         raise ConfigError(cfg.source, "gateway.zenoh", f"file not found: {cfg.gateway.zenoh}")
+    mc = cfg.gateway.mavlink_config
+    if cfg.gateway.mavlink != "off" and mc is not None and not mc.is_file():
+        raise ConfigError(cfg.source, "gateway.mavlink_config", f"file not found: {mc}")
 
 
 def reference_grid(s):
@@ -233,8 +269,10 @@ def reference_grid(s):
 
 
 def cli_overrides(args, role: str) -> dict | None:
-    """``--zenoh/--listen/--connect`` of a process's command line as an ``extra`` table for ``role``.
-    ``--listen none`` clears the listen endpoints (a client through a router needs none)."""
+    """``--zenoh/--listen/--connect/--out`` (and the gateway's ``--mavlink/--mavlink-link``) of a
+    process's command line as an ``extra`` table for ``role``. ``--listen none`` clears the listen
+    endpoints (a client through a router needs none); ``--out DIR`` puts the role's log in DIR
+    (``plant.npz`` / ``gateway.npz``, and the gateway's ``mavlink.tlog`` beside them)."""
     t: dict = {}
     if getattr(args, "zenoh", None) is not None:
         t["zenoh"] = str(Path(args.zenoh).resolve())
@@ -242,6 +280,16 @@ def cli_overrides(args, role: str) -> dict | None:
         t["listen"] = [] if args.listen == ["none"] else list(args.listen)
     if getattr(args, "connect", None):
         t["connect"] = list(args.connect)
+    out = getattr(args, "out", None)
+    if out is not None:  # one output directory: ground truth, controller log and .tlog side by side
+        out = Path(out).resolve()
+        t["log"] = str(out / f"{role}.npz")
+        if role == "gateway":
+            t["mavlink_tlog"] = str(out / "mavlink.tlog")
+    if role == "gateway" and getattr(args, "mavlink", None) is not None:
+        t["mavlink"] = args.mavlink
+    if role == "gateway" and getattr(args, "mavlink_link", None):
+        t["mavlink_links"] = list(args.mavlink_link)
     return {role: t} if t else None
 
 

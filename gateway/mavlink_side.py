@@ -1,0 +1,154 @@
+"""The gateway process's MAVLink side (issue 4): ``[gateway] mavlink = "px4" | "ardupilot"`` in the SITL
+config turns the Zenoh gateway into a vehicle that ground stations fly.
+
+Wiring (``gateway/mavlink/bridge.py`` describes the protocol): the ``GatewayBridge`` is the
+``ReferenceSource`` of the ``GatewayCore`` and the ``VehicleBackend`` of the ``MavlinkVehicle``. Per state
+sample ``MavlinkSide.command`` feeds the state to the bridge, polls the vehicle (MAVLink in/out, this
+tick's reference) and then either runs the controller or, when the flight manager gives no reference
+(disarmed, or landed waiting to disarm), answers with a motors-off command:
+
+* split ``"full"``: zero rotor speeds;
+* split ``"outer"``: tau_p = 0 and psi_d = the current yaw (the onboard attitude loop's eq (18) then keeps
+  the last z_B and its thrust u1 is zero, so the rotors sit at their floor).
+
+Motors off also resets the gateway controller's adaptive state (gains back to their initial values,
+gains and live retunes kept), as the in-process backend does, so k_hat does not wind up on the ground
+between flights. The plant must still get an answer to every state: in realtime its start handshake
+and its command watchdog wait for one.
+
+``link_delay_s`` (NAMED_VALUE_FLOAT ``QD_DELAY``) is the loop delay the controller lives with, from the
+plant's LINK statistics: measured state -> command age of the last command plus the injected delay of
+the command applied now.
+
+Telemetry of the motor outputs in split ``"outer"``: the gateway does not see the onboard loop's rotor
+speeds, so SERVO_OUTPUT_RAW shows each rotor's equal share of |tau_p| (omega = sqrt(|tau_p| / (4 k_f)),
+saturated): an estimate, labelled as such here.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from gateway.loop import Command, GatewayCore
+from gateway.mavlink.bridge import GatewayBridge
+from gateway.mavlink.config import config_from_dict
+from gateway.mavlink.transport import parse_url
+from gateway.mavlink.vehicle import MavlinkVehicle
+from qdelay_sitl import wire
+from qdelay_sitl.config import ConfigError, load_toml
+from qdelay_sitl.scenarios import REPO_ROOT
+from qdelay_sitl.vehicle import VehicleParams
+
+MAVLINK_CONFIGS = REPO_ROOT / "configs" / "mavlink"
+POLL_RATE_HZ = 50.0  # the vehicle's own thread: heartbeats and GCS traffic while no state arrives
+
+
+def _yaw_enu(x: np.ndarray) -> float:
+    """Yaw [rad, ENU, from +x] of the body->world quaternion x[6:10] (w, x, y, z)."""
+    w, qx, qy, qz = x[6], x[7], x[8], x[9]
+    return math.atan2(2.0 * (w * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+
+
+def mavlink_config(cfg):
+    """The ``MavlinkConfig`` of SITL config ``cfg``: the MAVLink file (``gateway.mavlink_config`` or
+    ``configs/mavlink/<identity>.toml``) with identity, links and .tlog path from the SITL config.
+
+    Raises:
+        ConfigError: naming the SITL config key (links) or the MAVLink file and key (everything else).
+    """
+    g = cfg.gateway
+    path = g.mavlink_config or MAVLINK_CONFIGS / f"{g.mavlink}.toml"
+    data = load_toml(path)
+    data["identity"] = g.mavlink
+    if g.mavlink_links is not None:
+        for i, url in enumerate(g.mavlink_links):
+            try:
+                parse_url(url)
+            except ValueError as exc:
+                raise ConfigError(cfg.source, f"gateway.mavlink_links[{i}]", str(exc)) from None
+        data["links"] = list(g.mavlink_links)
+    if g.mavlink_tlog is not None:
+        data["tlog"] = {**data.get("tlog", {}), "path": str(g.mavlink_tlog)}
+    return config_from_dict(data, path)
+
+
+class MavlinkSide:
+    """Bridge + MAVLink vehicle of one gateway process (see the module docstring).
+
+    Args:
+        cfg: the SITL config (``cfg.gateway.mavlink`` != "off").
+        core: the process's ``GatewayCore``, built with ``bridge`` as its reference source.
+        bridge: the ``GatewayBridge`` (``make_bridge``) the core's controller factory reads.
+        vehicle_nominal: the controller's airframe (rotor limits and thrust coefficient for telemetry).
+    """
+
+    def __init__(self, cfg, core: GatewayCore, bridge: GatewayBridge, vehicle_nominal: VehicleParams,
+                 log) -> None:
+        self.cfg, self.core, self.bridge, self.log = cfg, core, bridge, log
+        self.split = core.split
+        self.kind = wire.Kind.ROTOR if self.split == "full" else wire.Kind.OUTER
+        self.k_f = float(vehicle_nominal.thrust_coeff)
+        self.w_min = float(vehicle_nominal.rotor_speed_min_rad_s)
+        self.w_max = float(vehicle_nominal.rotor_speed_max_rad_s)
+        self.motors_were_off = True
+        self.off_commands = 0
+        bridge.attach(core)
+        mc = mavlink_config(cfg)
+        try:
+            self.vehicle = MavlinkVehicle(mc, bridge)  # after attach: binds the QD_* controller parameters
+        except OSError as exc:
+            raise ConfigError(cfg.source, "gateway.mavlink_links", f"cannot open a MAVLink link: {exc}") from None
+        self.describe = (f"MAVLink {mc.identity.value} sysid {mc.sysid} on {', '.join(mc.links)}"
+                         f"{'; tlog ' + mc.tlog_path if mc.tlog_path else ''}")
+
+    @staticmethod
+    def make_bridge(vehicle_nominal: VehicleParams) -> GatewayBridge:
+        return GatewayBridge(vehicle_nominal.rotor_speed_max_rad_s)
+
+    def start(self) -> None:
+        self.vehicle.start(rate_hz=POLL_RATE_HZ)
+
+    def close(self) -> None:
+        """Stop the vehicle's thread, close the sockets, flush the .tlog."""
+        self.vehicle.close()
+
+    def set_plant_alive(self, alive: bool) -> None:
+        self.bridge.plant_alive = alive
+
+    def on_link(self, msg: wire.Message) -> None:
+        """A decoded LINK sample: the loop delay for telemetry."""
+        st = msg.link
+        injected = st.applied_delay_s if math.isfinite(st.applied_delay_s) else 0.0
+        self.bridge.link_delay_s = st.age_last_s + injected if math.isfinite(st.age_last_s) else math.nan
+
+    def command(self, msg: wire.Message) -> Command | None:
+        """The command answering state sample ``msg`` (None: the controller gave nothing usable)."""
+        b = self.bridge
+        now = time.monotonic()
+        b.on_state(msg.t_s, msg.values, now)
+        self.vehicle.poll(now)
+        if b.motors_off:
+            if not self.motors_were_off:
+                self.core.controller.reset()  # fresh adaptive state for the next flight, tuning kept
+                self.motors_were_off = True
+            if self.kind == wire.Kind.ROTOR:
+                vals = np.zeros(4)
+            else:
+                vals = np.array([0.0, 0.0, 0.0, _yaw_enu(msg.values)])
+            b.on_command(np.zeros(4))
+            self.off_commands += 1
+            return Command(self.kind, msg.seq, msg.t_s, vals)
+        self.motors_were_off = False
+        cmd = self.core.on_state(msg.seq, msg.t_s, msg.values)
+        if cmd is not None:
+            b.on_command(cmd.values if self.kind == wire.Kind.ROTOR else self._rotor_estimate(cmd.values))
+        return cmd
+
+    def _rotor_estimate(self, outer: np.ndarray) -> np.ndarray:
+        """Equal share of |tau_p| per rotor [rad/s] (telemetry only: the onboard loop mixes the torques)."""
+        t = math.sqrt(float(outer[0] ** 2 + outer[1] ** 2 + outer[2] ** 2))
+        w = math.sqrt(max(t, 0.0) / (4.0 * self.k_f)) if self.k_f > 0 else 0.0
+        return np.full(4, min(max(w, self.w_min), self.w_max))
