@@ -1,0 +1,217 @@
+"""What one SITL instance of the pytest kit flies, and the config files it writes for it (pure, plus
+writing two small TOML files into the test's own directory).
+
+``SitlOptions`` names a scenario (by name, e.g. ``table2/0.2`` / ``sitl``, or a TOML path) and what a
+test changes about it: payload, delay profile, controller kind, mode, duration, MAVLink identity. From
+them ``write_configs`` writes
+
+* ``scenario.toml``: an overlay that ``include``\\ s the chosen scenario and replaces only the keys the
+  options set (``payload_kg``, ``[delay]``, ``duration_s``, ``[sim] control_dt_s``, ...), and
+* ``sitl.toml``: the process config (``qdelay_sitl.sitl_config``): that overlay, the mode, the
+  controller kind, plant and gateway as Zenoh peers on fresh loopback ports, flight logs in the same
+  directory,
+
+and loads both with the strict loaders, so a typo in a delay table fails in the test with the file and
+the key named, before any process starts.
+"""
+
+from __future__ import annotations
+
+import socket
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+from qdelay_sitl.scenarios import CONFIG_DIR, resolve_scenario_path
+from qdelay_sitl.sitl_config import dump_sitl_config, load_sitl_config, toml_value
+
+MODES = ("lockstep", "realtime")
+IDENTITIES = ("px4", "ardupilot", "off")
+CONTROLLERS = ("adaptive", "nominal", "lee")
+ZENOH_DIR = CONFIG_DIR / "zenoh"
+
+
+@dataclass(frozen=True)
+class SitlOptions:
+    """Parameters of one SITL instance (every field optional; ``None`` keeps the scenario's value).
+
+    Attributes:
+        scenario: scenario name (``"sitl"``, ``"table2/0.2"``, ...) or a scenario TOML path.
+        payload_kg: payload added to the true vehicle [kg] (the controller keeps its nominal mass).
+        delay: a ``[delay]`` profile table (``qdelay_sitl.delay.from_config``), e.g.
+            ``{"kind": "constant", "delay_s": 0.2}`` or ``{"kind": "paper_variable", "jitter": {...},
+            "loss": {"probability": 0.1}}``; replaces the scenario's whole table.
+        mode: ``"lockstep"`` (sim time, deterministic) or ``"realtime"`` (wall clock). Default: realtime
+            with MAVLink (a ground station lives in wall time), lockstep without.
+        controller: controller kind ``adaptive`` | ``nominal`` | ``lee``.
+        controller_config: path of a controller TOML (``configs/controllers/*.toml``, e.g. ``robust.toml``)
+            replacing the scenario's parameter set.
+        identity: ``"px4"`` | ``"ardupilot"``: the gateway speaks MAVLink as this autopilot and the
+            handle gets a connected client; ``"off"``: no MAVLink (the scenario's built-in trajectory);
+            ``None``: the scenario's choice (a ``[sitl.gateway] mavlink`` key), no client.
+        vehicle: path of a vehicle TOML (``configs/vehicles/*.toml``) replacing the scenario's.
+        duration_s: simulated flight length [s].
+        control_dt_s: control period [s] (default 0.004, as ``configs/sitl/default.toml``).
+        delay_on: ``"all"`` (motor commands delayed, eq (2)) | ``"position"`` (outer loop delayed).
+        vehicle_id: the Zenoh key chunk ``qdelay/<vehicle_id>/...``.
+        scenario_overrides: any other scenario keys, merged over the scenario (tables key by key).
+        plant / gateway: extra keys of the SITL config's ``[plant]`` / ``[gateway]`` tables.
+    """
+
+    scenario: str | Path = "sitl"
+    payload_kg: float | None = None
+    delay: dict | None = None
+    mode: str | None = None
+    controller: str | None = None
+    controller_config: str | Path | None = None
+    identity: str | None = None
+    vehicle: str | Path | None = None
+    duration_s: float | None = None
+    control_dt_s: float | None = 0.004
+    delay_on: str | None = None
+    vehicle_id: str = "uav1"
+    scenario_overrides: dict = field(default_factory=dict)
+    plant: dict = field(default_factory=dict)
+    gateway: dict = field(default_factory=dict)
+
+    @property
+    def run_mode(self) -> str | None:
+        """The mode to write: the given one; realtime with MAVLink; else None (the scenario's ``[sitl]``
+        table or the SITL default, lockstep)."""
+        if self.mode is not None:
+            return self.mode
+        return "realtime" if self.identity not in (None, "off") else None
+
+    def check(self) -> SitlOptions:
+        """Raise ``ValueError`` naming the bad field; returns self."""
+        if self.mode is not None and self.mode not in MODES:
+            raise ValueError(f"sitl mode must be one of {MODES}, got {self.mode!r}")
+        if self.identity is not None and self.identity not in IDENTITIES:
+            raise ValueError(f"sitl identity must be one of {IDENTITIES} or None, got {self.identity!r}")
+        if self.controller is not None and self.controller not in CONTROLLERS:
+            raise ValueError(f"sitl controller must be one of {CONTROLLERS}, got {self.controller!r}")
+        if self.delay is not None and not isinstance(self.delay, dict):
+            raise ValueError(f"sitl delay must be a profile table (dict), got {self.delay!r}")
+        for name in ("payload_kg", "duration_s", "control_dt_s"):
+            v = getattr(self, name)
+            if v is not None and (isinstance(v, bool) or not isinstance(v, int | float)):
+                raise ValueError(f"sitl {name} must be a number, got {v!r}")
+        return self
+
+    def with_(self, **kw) -> SitlOptions:
+        return replace(self, **kw)
+
+
+def free_ports(n: int) -> list[int]:
+    """``n`` distinct TCP ports free on 127.0.0.1 right now (bound together, then released)."""
+    socks = []
+    try:
+        for _ in range(n):
+            s = socket.socket()
+            s.bind(("127.0.0.1", 0))
+            socks.append(s)
+        return [s.getsockname()[1] for s in socks]
+    finally:
+        for s in socks:
+            s.close()
+
+
+def _abs(p: str | Path) -> str:
+    return str(Path(p).expanduser().resolve())
+
+
+def _delay_table(delay: dict) -> dict:
+    """The delay table with a relative trace ``path`` made absolute against the caller's cwd."""
+    out = dict(delay)
+    if isinstance(out.get("path"), str):
+        out["path"] = _abs(out["path"])
+    base = out.get("base")
+    if isinstance(base, dict) and isinstance(base.get("path"), str):
+        out["base"] = {**base, "path": _abs(base["path"])}
+    return out
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def scenario_overlay(opts: SitlOptions) -> dict:
+    """The overlay scenario as a dict: ``include`` of the chosen scenario plus the changed keys."""
+    src = resolve_scenario_path(str(opts.scenario))
+    name = Path(opts.scenario).stem if str(opts.scenario).endswith(".toml") else str(opts.scenario)
+    data: dict = {"include": _abs(src), "name": name}
+    if opts.payload_kg is not None:
+        data["payload_kg"] = float(opts.payload_kg)
+    if opts.duration_s is not None:
+        data["duration_s"] = float(opts.duration_s)
+    if opts.delay_on is not None:
+        data["delay_on"] = opts.delay_on
+    if opts.vehicle is not None:
+        data["vehicle"] = _abs(opts.vehicle)
+    if opts.controller_config is not None:
+        data["controller"] = _abs(opts.controller_config)
+    data = _merge(data, opts.scenario_overrides)
+    if opts.delay is not None:
+        data["delay"] = _delay_table(opts.delay)
+    if opts.control_dt_s is not None:
+        data["sim"] = {**data.get("sim", {}), "control_dt_s": float(opts.control_dt_s)}
+    return data
+
+
+def dump_toml(data: dict, path: Path) -> Path:
+    """Top-level keys, then one ``[table]`` per dict value (nested dicts inline)."""
+    lines = [f"{k} = {toml_value(v)}" for k, v in data.items() if not isinstance(v, dict)]
+    for k, v in data.items():
+        if isinstance(v, dict):
+            lines.append(f"[{k}]")
+            lines += [f"{kk} = {toml_value(vv)}" for kk, vv in v.items()]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
+
+
+@dataclass(frozen=True)
+class Written:
+    """The files of one instance and what the strict loaders made of them."""
+
+    directory: Path
+    scenario_path: Path
+    config_path: Path
+    plant_log: Path
+    gateway_log: Path
+    endpoints: tuple[str, str]  # (plant listen, gateway listen)
+    cfg: object  # qdelay_sitl.sitl_config.SitlConfig
+    scenario: object  # qdelay_sitl.scenarios.Scenario
+
+
+def write_configs(opts: SitlOptions, directory: Path, gateway_extra: dict | None = None) -> Written:
+    """Write ``scenario.toml`` and ``sitl.toml`` into ``directory`` and load them.
+
+    Args:
+        gateway_extra: keys merged into ``[gateway]`` (the MAVLink wiring puts its option here).
+
+    Raises:
+        ConfigError: a bad option value, naming the written file and the key.
+        ValueError: a bad option type (``SitlOptions.check``).
+    """
+    opts.check()
+    directory = Path(directory).resolve()
+    directory.mkdir(parents=True, exist_ok=True)
+    scen_path = dump_toml(scenario_overlay(opts), directory / "scenario.toml")
+    pp, gp = free_ports(2)
+    plant_ep, gw_ep = f"tcp/127.0.0.1:{pp}", f"tcp/127.0.0.1:{gp}"
+    plant_log, gw_log = directory / "plant.npz", directory / "gateway.npz"
+    top: dict = {"scenario": str(scen_path), "vehicle_id": opts.vehicle_id}
+    if opts.run_mode is not None:
+        top["mode"] = opts.run_mode
+    if opts.controller is not None:
+        top["controller"] = opts.controller
+    plant = {"zenoh": str(ZENOH_DIR / "peer-plant.json5"), "listen": [plant_ep], "connect": [gw_ep],
+             "log": str(plant_log), "exit_when_done": True, **opts.plant}
+    gateway = {"zenoh": str(ZENOH_DIR / "peer-gateway.json5"), "listen": [gw_ep], "connect": [plant_ep],
+               "log": str(gw_log), **opts.gateway, **(gateway_extra or {})}
+    cfg_path = dump_sitl_config({**top, "plant": plant, "gateway": gateway}, directory / "sitl.toml")
+    cfg, scen = load_sitl_config(cfg_path)
+    return Written(directory, scen_path, cfg_path, plant_log, gw_log, (plant_ep, gw_ep), cfg, scen)
