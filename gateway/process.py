@@ -122,7 +122,8 @@ class GatewayNode:
     def run(self) -> int:
         cfg = self.cfg
         vid = cfg.vehicle_id
-        s = open_session(cfg.gateway.zenoh, listen=cfg.gateway.listen, connect=cfg.gateway.connect)
+        s = open_session(cfg.gateway.zenoh, listen=cfg.gateway.listen, connect=cfg.gateway.connect,
+                         low_latency=cfg.mode == "lockstep")
         colocate_lockstep(cfg.lockstep_cpu, vid, cfg.mode, self.log)  # with the plant, on one CPU
         try:
             self.pub = s.declare_publisher(keys.command(vid, cfg.split),
@@ -130,11 +131,11 @@ class GatewayNode:
             s.liveliness().declare_subscriber(keys.alive(vid, "plant"),
                                               zenoh.handlers.Callback(self._on_plant_alive), history=True)
             s.declare_subscriber(keys.state(vid), zenoh.handlers.Callback(self._on_state, indirect=False))
-            token = s.liveliness().declare_token(keys.alive(vid, "gateway"))
             if self.mav is not None:
                 s.declare_subscriber(keys.link(vid), zenoh.handlers.Callback(self._on_link))
                 self.mav.start()
                 self.log.info("%s", self.mav.describe)
+            token = s.liveliness().declare_token(keys.alive(vid, "gateway"))
             self.log.info("gateway up: vehicle %s, scenario %s, controller %s, split %s",
                           vid, self.scen.name, cfg.controller or self.scen.controller.kind, cfg.split)
             while not self.stop.wait(0.1):
@@ -142,9 +143,9 @@ class GatewayNode:
             token.undeclare()
         finally:
             close_quietly(s)
-        self.log.info("gateway stopped: %d commands sent, %d states ignored while the plant was gone, "
             if self.mav is not None:
                 self.mav.close()  # flushes the .tlog
+        self.log.info("gateway stopped: %d commands sent, %d states ignored while the plant was gone, "
                       "%d malformed samples dropped", self.sent, self.ignored_while_gone, self.decode.count)
         self._write_log()
         return 0
@@ -166,15 +167,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", type=Path, help="SITL config TOML (default configs/sitl/default.toml)")
     p.add_argument("--scenario", help="override the config's scenario (name or TOML path)")
     p.add_argument("--controller", help="override the controller kind (adaptive|nominal|lee)")
-    p.add_argument("--zenoh", type=Path, help="override the zenoh JSON5 of this process")
     p.add_argument("--mode", choices=("lockstep", "realtime"), help="override the config's mode")
+    p.add_argument("--zenoh", type=Path, help="override the zenoh JSON5 of this process")
     p.add_argument("--listen", action="append", metavar="ENDPOINT", help="override listen endpoints")
     p.add_argument("--connect", action="append", metavar="ENDPOINT", help="override connect endpoints")
-    p.add_argument("--log-level", default="INFO")
     p.add_argument("--mavlink", choices=("px4", "ardupilot", "off"), help="override [gateway] mavlink")
     p.add_argument("--mavlink-link", action="append", metavar="URL",
                    help="override the MAVLink links (e.g. udpout:127.0.0.1:14550; repeat for several)")
     p.add_argument("--out", type=Path, help="write gateway.npz and mavlink.tlog in this directory")
+    p.add_argument("--log-level", default="INFO")
     return p
 
 

@@ -296,7 +296,8 @@ class PlantNode:
         cfg, log = self.cfg, self.log
         vid = cfg.vehicle_id
         self._x_initial = self.core.state_for_step()
-        self.session = open_session(cfg.plant.zenoh, listen=cfg.plant.listen, connect=cfg.plant.connect)
+        self.session = open_session(cfg.plant.zenoh, listen=cfg.plant.listen, connect=cfg.plant.connect,
+                                    low_latency=not self.realtime)
         s = self.session
         colocate_lockstep(cfg.lockstep_cpu, vid, cfg.mode, log)  # with the gateway, on one CPU
         cc = zenoh.CongestionControl.BLOCK
@@ -378,8 +379,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--zenoh", type=Path, help="override the zenoh JSON5 of this process")
     p.add_argument("--listen", action="append", metavar="ENDPOINT", help="override listen endpoints")
     p.add_argument("--connect", action="append", metavar="ENDPOINT", help="override connect endpoints")
-    p.add_argument("--log-level", default="INFO")
     p.add_argument("--out", type=Path, help="write the flight log (plant.npz) in this directory")
+    p.add_argument("--log-level", default="INFO")
     return p
 
 

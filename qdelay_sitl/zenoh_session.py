@@ -4,6 +4,14 @@ The JSON5 file gives mode (peer / client / router) and endpoints; callers may ov
 (tests pick free ports, the netns test points clients at a router). Multicast scouting is forced off
 unless the file turns it on explicitly: peers find each other only through configured endpoints, so
 two developers' runs on one machine never join each other's sessions.
+
+``low_latency=True`` switches on Zenoh's low-latency unicast transport (no batching, no fragmentation:
+a sample must fit one batch, ~64 KB; QoS off, which it requires), unless the file already sets
+``transport/unicast/lowlatency``. The plant and the gateway ask for it in lockstep only, where it
+raised the real-time factor 13.9x -> 16.2x (medians of 6 interleaved 20 s flights, processes
+co-located). Realtime stays on the default transport: its control-period jitter p99 went 0.1-4 ms
+from run to run here in every build, too noisy to show that low latency does it no harm. A peer
+without it still connects to one with it (tested with a ping-pong).
 """
 
 from __future__ import annotations
@@ -29,6 +37,7 @@ def load_config(
     mode: str | None = None,
     listen: Sequence[str] | None = None,
     connect: Sequence[str] | None = None,
+    low_latency: bool = False,
 ) -> zenoh.Config:
     """A ``zenoh.Config`` from a JSON5 file (or Zenoh's defaults), with optional overrides.
 
@@ -58,6 +67,9 @@ def load_config(
             cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
         if json.loads(cfg.get_json("scouting/multicast/enabled")) is None:
             cfg.insert_json5("scouting/multicast/enabled", "false")
+        if low_latency and not json.loads(cfg.get_json("transport/unicast/lowlatency")):
+            cfg.insert_json5("transport/unicast/lowlatency", "true")
+            cfg.insert_json5("transport/unicast/qos/enabled", "false")
     except ConfigError:
         raise
     except Exception as e:
@@ -72,7 +84,8 @@ def describe(cfg: zenoh.Config) -> str:
     if isinstance(lst, dict):
         lst = lst.get(mode, [])
     con = json.loads(cfg.get_json("connect/endpoints"))
-    return f"mode={mode} listen={lst} connect={con}"
+    ll = " lowlatency" if json.loads(cfg.get_json("transport/unicast/lowlatency")) else ""
+    return f"mode={mode} listen={lst} connect={con}{ll}"
 
 
 def open_session(
@@ -81,9 +94,10 @@ def open_session(
     mode: str | None = None,
     listen: Sequence[str] | None = None,
     connect: Sequence[str] | None = None,
+    low_latency: bool = False,
 ) -> zenoh.Session:
     """Open a session (see ``load_config``). The caller must ``close()`` it (or use ``session``)."""
-    cfg = load_config(path, mode=mode, listen=listen, connect=connect)
+    cfg = load_config(path, mode=mode, listen=listen, connect=connect, low_latency=low_latency)
     log.info("opening zenoh session: %s", describe(cfg))
     return zenoh.open(cfg)
 
