@@ -75,7 +75,10 @@ class MavlinkPilot:
 
     def __init__(self, conn, identity: str, truth: Callable, commanded: CommandedPath,
                  check: Callable[[], None] = lambda: None) -> None:
+        from pymavlink import mavutil
+
         self.conn, self.identity, self._truth, self.commanded, self._check = conn, identity, truth, commanded, check
+        self.M = mavutil.mavlink  # the dialect module the connection speaks (MAVLink 2, ardupilotmega)
         self.target_system = conn.target_system or 1
         self.target_component = 1
         self.statustexts: list[str] = []
@@ -90,7 +93,7 @@ class MavlinkPilot:
     def _heartbeat(self, now: float) -> None:
         if now - self._last_hb_sent >= 1.0:
             self._last_hb_sent = now
-            m = self.conn.mavlink
+            m = self.M
             self.mav.heartbeat_send(m.MAV_TYPE_GCS, m.MAV_AUTOPILOT_INVALID, 0, 0, m.MAV_STATE_ACTIVE)
 
     def pump(self, duration_s: float = 0.0) -> list:
@@ -139,7 +142,7 @@ class MavlinkPilot:
 
     def require(self, cmd: int, *params: float, what: str, timeout_s: float = 3.0) -> None:
         r = self.command(cmd, *params, timeout_s=timeout_s)
-        if r != self.conn.mavlink.MAV_RESULT_ACCEPTED:
+        if r != self.M.MAV_RESULT_ACCEPTED:
             raise PilotError(f"{what} refused (MAV_RESULT {r}); vehicle said: {self.statustexts[-3:]}")
 
     # ------------------------------------------------------------------ state
@@ -153,7 +156,7 @@ class MavlinkPilot:
 
     @property
     def armed(self) -> bool:
-        return bool(self.heartbeat().base_mode & self.conn.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        return bool(self.heartbeat().base_mode & self.M.MAV_MODE_FLAG_SAFETY_ARMED)
 
     def wait_mode(self, name: str, timeout_s: float = 10.0) -> None:
         """Wait for a HEARTBEAT in mode ``name`` (case-insensitive, e.g. ``"Hold"``, ``"GUIDED"``)."""
@@ -162,13 +165,13 @@ class MavlinkPilot:
                           and mode_name(self.identity, m.custom_mode).lower() == want, timeout_s, f"mode {name}")
 
     def wait_armed(self, armed: bool = True, timeout_s: float = 5.0) -> None:
-        flag = self.conn.mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        flag = self.M.MAV_MODE_FLAG_SAFETY_ARMED
         self.wait_message("HEARTBEAT", lambda m: m.get_srcComponent() == 1 and bool(m.base_mode & flag) == armed,
                           timeout_s, "armed" if armed else "disarmed")
 
     def wait_landed(self, timeout_s: float = 30.0, disarmed: bool = True) -> None:
         """Wait for EXTENDED_SYS_STATE landed_state ON_GROUND (and, by default, the auto-disarm)."""
-        on_ground = self.conn.mavlink.MAV_LANDED_STATE_ON_GROUND
+        on_ground = self.M.MAV_LANDED_STATE_ON_GROUND
         end = time.monotonic() + timeout_s
         self.wait_message("EXTENDED_SYS_STATE", lambda m: m.landed_state == on_ground, timeout_s, "landed")
         if disarmed:
@@ -181,11 +184,11 @@ class MavlinkPilot:
             if key not in _PX4_BY_NAME:
                 raise ValueError(f"PX4 modes: {sorted(_PX4_MODES.values())}, got {name!r}")
             main, sub = _PX4_BY_NAME[key]
-            self.require(self.conn.mavlink.MAV_CMD_DO_SET_MODE, 1, main, sub, what=f"mode {name}")
+            self.require(self.M.MAV_CMD_DO_SET_MODE, 1, main, sub, what=f"mode {name}")
         else:
             if key not in _ARDUPILOT_BY_NAME:
                 raise ValueError(f"ArduPilot modes: {sorted(_ARDUPILOT_MODES.values())}, got {name!r}")
-            self.require(self.conn.mavlink.MAV_CMD_DO_SET_MODE, 1, _ARDUPILOT_BY_NAME[key], what=f"mode {name}")
+            self.require(self.M.MAV_CMD_DO_SET_MODE, 1, _ARDUPILOT_BY_NAME[key], what=f"mode {name}")
         self.wait_mode(name, timeout_s)
 
     # ------------------------------------------------------------------ flying
@@ -195,7 +198,7 @@ class MavlinkPilot:
         if self.identity == "ardupilot" and self.mode != "GUIDED":
             self.set_mode("GUIDED")
         # pre-arm checks need a fresh state: retry until the vehicle accepts or time runs out
-        m = self.conn.mavlink
+        m = self.M
         while True:
             r = self.command(m.MAV_CMD_COMPONENT_ARM_DISARM, 1, timeout_s=max(1.0, end - time.monotonic()))
             if r == m.MAV_RESULT_ACCEPTED:
@@ -214,7 +217,7 @@ class MavlinkPilot:
         (PX4: and the vehicle is back in Hold, as PX4 does when a takeoff completes)."""
         if not (math.isfinite(alt_m) and alt_m > 0):
             raise ValueError(f"takeoff altitude must be a positive number of metres, got {alt_m!r}")
-        m = self.conn.mavlink
+        m = self.M
         end = time.monotonic() + timeout_s
         if self.identity == "px4":
             nan = math.nan
@@ -227,7 +230,7 @@ class MavlinkPilot:
 
     def land(self) -> None:
         """NAV_LAND (returns once accepted; ``wait_landed`` waits for the touchdown)."""
-        self.require(self.conn.mavlink.MAV_CMD_NAV_LAND, what="land")
+        self.require(self.M.MAV_CMD_NAV_LAND, what="land")
 
     def _wait_truth(self, pred, end: float, what: str) -> None:
         while True:
@@ -245,7 +248,7 @@ class MavlinkPilot:
 
     def send_setpoint(self, p_enu, yaw_enu_rad: float, v_enu=None) -> None:
         """One SET_POSITION_TARGET_LOCAL_NED (position + yaw, and velocity feed-forward when given)."""
-        m = self.conn.mavlink
+        m = self.M
         x, y, z = ned_from_enu(p_enu)
         vx, vy, vz = ned_from_enu(v_enu) if v_enu is not None else (0.0, 0.0, 0.0)
         mask = MASK_POSITION_YAW if v_enu is None else MASK_POSITION_VELOCITY_YAW
