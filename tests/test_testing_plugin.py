@@ -275,3 +275,33 @@ def test_assert_tracks_failure_message_says_what_did_not_track(tmp_path):
     assert res.returncode == 1, res.stdout
     assert "the vehicle did not track: x " in res.stdout
     assert "against the 'paper' trajectory of table2/0.2" in res.stdout
+
+
+EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "test_latency_example.py"
+
+
+def test_the_documented_example_passes_as_a_users_ci_would_run_it(tmp_path):
+    """Given the README's example file copied as is, when pytest runs it in a fresh directory, then it passes
+    (real plant and gateway, 0.2 s injected delay, MAVLink arm/takeoff/setpoints/land) and leaves nothing."""
+    res = run_inner(tmp_path, EXAMPLE.read_text(), timeout_s=90.0)
+    assert res.returncode == 0 and "1 passed" in res.stdout, res.stdout
+
+
+def test_ardupilot_identity_flies_guided_setpoints_through_the_kit(tmp_path):
+    """Given the ArduPilot identity, when the kit arms (GUIDED), takes off and flies two setpoints, then the
+    vehicle tracks them and lands; nothing is left running."""
+    res = run_inner(tmp_path, """
+        import pytest
+
+        @pytest.mark.timeout(70)
+        @pytest.mark.sitl(scenario="sitl", identity="ardupilot", delay={"kind": "constant", "delay_s": 0.1})
+        def test_guided(sitl):
+            sitl.arm()
+            sitl.wait_mode("GUIDED", timeout_s=5.0)
+            sitl.takeoff(2.0)
+            sitl.fly_setpoints([(0.0, 0.0, 0.0, 2.0, 0.0), (5.0, 1.0, -1.0, 2.0, 0.0)], hold_last_s=5.0)
+            sitl.assert_tracks(rmse_below=0.3, settle_s=3.0)
+            sitl.land()
+            sitl.wait_landed(timeout_s=30.0)
+    """, timeout_s=100.0)
+    assert res.returncode == 0 and "1 passed" in res.stdout, res.stdout
