@@ -104,19 +104,6 @@ def _check_logs(out: Path, gcs_sysid: int) -> dict:
     return {"tlog_messages": len(msgs), "from_gcs": len(from_gcs), "truth": p_true}
 
 
-TRUE_MASS_KG = 1.2  # configs/vehicles/paper.toml; robust.toml's m_hat is the paper's 1.0 kg
-
-
-def _set_true_mass(gcs: udp.Gcs) -> None:
-    """Tune m_hat to the true mass live (QGC's parameter editor: PARAM_SET, echoed). With robust.toml's
-    m_hat = 1.0 kg the vehicle hovers ~0.85 m below a 2.5 m takeoff target here (its boundary layer
-    omega_p = 9.3 keeps k_hat_p from ratcheting on a 2 N weight error) and the takeoff never completes;
-    that is the controller's behaviour, reported, not the link's."""
-    gcs.send(M.MAVLink_param_set_message(1, 1, b"QD_M_HAT", TRUE_MASS_KG, M.MAV_PARAM_TYPE_REAL32))
-    echo = gcs.wait("PARAM_VALUE", lambda m: m.param_id == "QD_M_HAT")
-    assert echo.param_value == pytest.approx(TRUE_MASS_KG)
-
-
 def _fly_over_processes(gcs: udp.Gcs, identity: Identity, info: dict) -> dict:
     """Arm -> takeoff -> offboard circle -> land -> disarm, observed through MAVLink only."""
     home_amsl = info["global"].alt / 1000.0
@@ -188,7 +175,6 @@ def test_given_sitl_up_when_qgc_style_client_flies_over_zenoh_then_it_lands_disa
             gcs.wait("HEARTBEAT", timeout=30.0)
             up.wait_for(r"\[gateway\] .*MAVLink " + identity.value, 5)
             info = udp.qgc_connect(gcs, identity)
-            _set_true_mass(gcs)
             figures = _fly_over_processes(gcs, identity, info)
             acks = [m for _, m in gcs.log if m.get_type() == "COMMAND_ACK"]
             sent = {(m.command) for m in acks}
@@ -223,7 +209,6 @@ async def _mavsdk_mission(drone, log: list) -> None:
         20.0,
     )
     log.append(("health", health))
-    await drone.param.set_param_float("QD_M_HAT", TRUE_MASS_KG)  # see _set_true_mass
     await drone.action.set_takeoff_altitude(3.0)  # PARAM_SET MIS_TAKEOFF_ALT
     await drone.action.arm()
     await _first(drone.telemetry.armed(), lambda a: a, 5.0)
