@@ -26,7 +26,7 @@ PAPER_BASE = REPO / "configs" / "scenarios" / "paper_base.toml"
 _HDR = struct.Struct("<2sBBIIdQ")
 
 
-def write_scenario(tmp: Path, delay: dict, *, duration_s: float = 8.0, controller: str = "robust",
+def write_scenario(tmp: Path, delay: dict, *, duration_s: float = 8.0, controller: str = "lowgain",
                    delay_on: str = "all", control_dt_s: float = 0.004, name: str = "scenario") -> Path:
     """A scenario TOML in ``tmp`` on the paper's base with the given ``[delay]`` table (relative trace
     paths resolve against ``tmp``)."""

@@ -36,7 +36,7 @@ class Case:
     name: str
     delay: dict
     mode: str = "lockstep"
-    controller: str = "robust"
+    controller: str = "lowgain"  # survives lossy motor-command links; robust.toml does not (burst_loss)
     duration_s: float = 8.0
     trace: str | None = None
     may_leave_bound: bool = False  # the flight may stop at the divergence bound (it must say so)
