@@ -3,7 +3,9 @@
 #
 #   docker compose -f docker/docker-compose.yml --profile delay-0.2 up --build
 #
-# Pick exactly one delay profile (delay-0, delay-0.2, delay-0.4, delay-variable): each starts its own
+# Pick exactly one profile: gcs, gcs-delay-0.2, gcs-delay-variable (a ground-station session: landed,
+# disarmed, MAVLink on 14550/14540) or delay-0, delay-0.2, delay-0.4, delay-variable (the Table 2 flight,
+# no MAVLink). Each starts its own
 # plant + gateway pair on vehicle uav1 and publishes the same MAVLink ports, so two profiles at once would
 # fight over both. The router has no profile and starts with any of them.
 # Validated without a Docker engine by tests/test_docker_compose.py (Compose v2 binary from compose-go).
@@ -131,3 +133,39 @@ services:
     profiles: ["delay-variable"]
     command: ["qdelay-gateway", "--config", "/opt/qdelay-sitl/configs/sitl/docker.toml",
               "--scenario", "/opt/qdelay-sitl/configs/scenarios/table2/variable.toml"]
+
+  # --- profile gcs: ground-station session (vehicle landed and disarmed; fly it from QGroundControl) ---
+  plant-gcs:
+    <<: *plant
+    profiles: ["gcs"]
+    command: ["qdelay-plant", "--config", "/opt/qdelay-sitl/configs/sitl/docker-gcs.toml",
+              "--scenario", "/opt/qdelay-sitl/configs/scenarios/sitl.toml"]
+  gateway-gcs:
+    <<: *gateway
+    profiles: ["gcs"]
+    command: ["qdelay-gateway", "--config", "/opt/qdelay-sitl/configs/sitl/docker-gcs.toml",
+              "--scenario", "/opt/qdelay-sitl/configs/scenarios/sitl.toml"]
+
+  # --- profile gcs-delay-0.2: ground-station session (vehicle landed and disarmed; fly it from QGroundControl) ---
+  plant-gcs-delay-0.2:
+    <<: *plant
+    profiles: ["gcs-delay-0.2"]
+    command: ["qdelay-plant", "--config", "/opt/qdelay-sitl/configs/sitl/docker-gcs.toml",
+              "--scenario", "/opt/qdelay-sitl/configs/scenarios/sitl_delay_0.2.toml"]
+  gateway-gcs-delay-0.2:
+    <<: *gateway
+    profiles: ["gcs-delay-0.2"]
+    command: ["qdelay-gateway", "--config", "/opt/qdelay-sitl/configs/sitl/docker-gcs.toml",
+              "--scenario", "/opt/qdelay-sitl/configs/scenarios/sitl_delay_0.2.toml"]
+
+  # --- profile gcs-delay-variable: ground-station session (vehicle landed and disarmed; fly it from QGroundControl) ---
+  plant-gcs-delay-variable:
+    <<: *plant
+    profiles: ["gcs-delay-variable"]
+    command: ["qdelay-plant", "--config", "/opt/qdelay-sitl/configs/sitl/docker-gcs.toml",
+              "--scenario", "/opt/qdelay-sitl/configs/scenarios/sitl_delay_variable.toml"]
+  gateway-gcs-delay-variable:
+    <<: *gateway
+    profiles: ["gcs-delay-variable"]
+    command: ["qdelay-gateway", "--config", "/opt/qdelay-sitl/configs/sitl/docker-gcs.toml",
+              "--scenario", "/opt/qdelay-sitl/configs/scenarios/sitl_delay_variable.toml"]
