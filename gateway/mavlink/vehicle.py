@@ -217,6 +217,13 @@ class MavlinkVehicle:
     def close(self) -> None:
         """Stop the thread, close the sockets, flush the .tlog."""
         self.stop()
+        if self.links:  # once: the totals a GCS session's tlog and robustness checks compare against
+            st = [link.stats for link in self.links]
+            log.info("MAVLink stopped: %d messages received, %d sent, %d malformed, %d signature rejected, "
+                     "%d unknown ids; tlog %s records", sum(s.rx_messages for s in st),
+                     sum(s.tx_messages for s in st), sum(s.malformed for s in st),
+                     sum(s.signature_rejected for s in st), sum(s.unknown_ids for s in st),
+                     "no" if self.tlog is None else self.tlog.count)
         for link in self.links:
             link.close()
         self.links = []
