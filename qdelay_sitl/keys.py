@@ -6,6 +6,8 @@
 ``qdelay/<vehicle>/alive/<role>``  liveliness token of each process (role: plant, gateway)
 ``qdelay/<vehicle>/link``          plant -> anyone, wire ``LINK`` statistics
 ``qdelay/<vehicle>/delay/set``     anyone -> plant: a new delay profile as TOML text (changes it live)
+``qdelay/<vehicle>/onboard/config``  gateway -> plant, wire ``ONBOARD_CONFIG`` (split = "outer")
+``qdelay/<vehicle>/onboard/status``  plant -> gateway, wire ``ONBOARD_STATUS`` (split = "outer")
 """
 
 from __future__ import annotations
@@ -60,3 +62,11 @@ def link(vehicle: str) -> str:
 
 def delay_set(vehicle: str) -> str:
     return f"{base(vehicle)}/delay/set"
+
+
+def onboard_config(vehicle: str) -> str:
+    return f"{base(vehicle)}/onboard/config"
+
+
+def onboard_status(vehicle: str) -> str:
+    return f"{base(vehicle)}/onboard/status"

@@ -31,6 +31,22 @@ Payloads (all ``f64`` unless said):
   from them by eq (18), so the desired attitude is not sent twice.
 - ``LINK`` (68 bytes): link statistics of the command path, ``LinkStats`` (7 x u32 counters, u32
   flags, 4 x f64 times [s]).
+- ``ONBOARD_CONFIG`` (12 + 8 n bytes), gateway -> plant, split "outer": the attitude-loop parameters the
+  gateway wants onboard, ``OnboardConfig``: u32 flags (``CONFIG_RESET``: also reset the onboard
+  adaptive state; other bits must be 0), u32 layout id and u32 n of ``qdelay_sitl.control.onboard``,
+  then n x f64, the attitude section of the gateway's parameter row. The header's seq is the
+  gateway's config generation (1, 2, ...; a re-send keeps it), t_s the sim time of the newest state the
+  gateway had. The decoder checks that the length matches n (n <= ``MAX_SECTION``); the plant checks
+  layout id, n and ranges (``onboard.check_section``).
+- ``ONBOARD_STATUS`` (48 bytes), plant -> gateway, split "outer": what the onboard loop does,
+  ``OnboardStatus``: u32 generation of the last config applied (0: none yet), u32 config samples
+  dropped, k_hat_q (f64, eq 27) and the four actual rotor speeds [rad/s] (f64). Header seq: the plant's
+  control step; t_s its sim time.
+
+Versions: ``ONBOARD_CONFIG`` and ``ONBOARD_STATUS`` were added to version 1 without a bump: the layout of
+every earlier kind is unchanged and they travel on their own keys, so a peer that predates them never
+meets them (it would say "unknown sample kind"); a gateway whose plant sends no status falls back to
+its own estimates.
 
 Decoding is strict: wrong magic, version, kind, vehicle, length, or any non-finite number raises
 ``WireError`` (a ``ValueError``) that says what was wrong. A receiver drops such a sample, counts it,
@@ -63,6 +79,8 @@ class Kind(IntEnum):
     ROTOR = 2
     OUTER = 3
     LINK = 4
+    ONBOARD_CONFIG = 5
+    ONBOARD_STATUS = 6
 
 
 _VEC = {
@@ -71,9 +89,14 @@ _VEC = {
     Kind.OUTER: struct.Struct("<4d"),
 }
 _LINK = struct.Struct("<8I4d")
-_PAYLOAD_SIZE = {**{k: s.size for k, s in _VEC.items()}, Kind.LINK: _LINK.size}
+_CONFIG_HEAD = struct.Struct("<3I")
+_STATUS = struct.Struct("<2I5d")
+_PAYLOAD_SIZE = {**{k: s.size for k, s in _VEC.items()}, Kind.LINK: _LINK.size, Kind.ONBOARD_STATUS: _STATUS.size}
+MAX_SECTION = 1024  # most f64 values an ONBOARD_CONFIG may carry
 
 FLAG_FAILSAFE = 1  # LinkStats.flags bit: the plant is in its command-loss failsafe
+CONFIG_RESET = 1  # OnboardConfig.flags bit: reset the onboard adaptive state when applying
+_CONFIG_FLAGS = CONFIG_RESET
 
 
 class WireError(ValueError):
@@ -118,8 +141,41 @@ class LinkStats:
 
 
 @dataclass(frozen=True)
+class OnboardConfig:
+    """Attitude-loop parameters for the plant's onboard loop (split "outer"), ``qdelay/<v>/onboard/config``.
+
+    Attributes:
+        values: (n,) attitude section of a parameter row (``qdelay_sitl.control.onboard``), SI units.
+        layout_id: ``onboard.LAYOUT_ID`` of the sender's build.
+        reset: also reset the onboard adaptive state (k_hat_q, filters) when applying.
+    """
+
+    values: np.ndarray
+    layout_id: int
+    reset: bool = False
+
+
+@dataclass(frozen=True)
+class OnboardStatus:
+    """What the onboard attitude loop does, ``qdelay/<v>/onboard/status`` (plant -> gateway).
+
+    Attributes:
+        config_seq: generation of the last onboard config applied (0: none yet).
+        config_rejected: onboard config samples dropped so far (malformed or refused).
+        k_hat_q: onboard adaptive gain k_hat_q of eq (27).
+        rotor_rad_s: (4,) actual rotor speeds [rad/s] (rotor order of ``qdelay_sitl.vehicle``).
+    """
+
+    config_seq: int
+    config_rejected: int
+    k_hat_q: float
+    rotor_rad_s: np.ndarray
+
+
+@dataclass(frozen=True)
 class Message:
-    """A decoded sample. ``values`` holds the float payload (STATE/ROTOR/OUTER), ``link`` the LINK one."""
+    """A decoded sample. ``values`` holds the float payload (STATE/ROTOR/OUTER), ``link`` the LINK one,
+    ``config`` the ONBOARD_CONFIG one, ``status`` the ONBOARD_STATUS one."""
 
     kind: Kind
     vehicle: int
@@ -128,6 +184,8 @@ class Message:
     stamp_ns: int
     values: np.ndarray | None = None
     link: LinkStats | None = None
+    config: OnboardConfig | None = None
+    status: OnboardStatus | None = None
 
 
 def _header(kind: Kind, vehicle: int, seq: int, t_s: float, stamp_ns: int | None) -> bytes:
@@ -203,6 +261,49 @@ def encode_link(vehicle: int, seq: int, t_s: float, stats: LinkStats, stamp_ns: 
     return _header(Kind.LINK, vehicle, seq, t_s, stamp_ns) + _LINK.pack(*counts, *map(float, times))
 
 
+def encode_onboard_config(vehicle: int, seq: int, t_s: float, config: OnboardConfig,
+                          stamp_ns: int | None = None) -> bytes:
+    """Onboard config sample (``seq``: the sender's config generation); every value must be finite."""
+    vals = np.asarray(config.values, dtype=float).reshape(-1).tolist()
+    if not 0 < len(vals) <= MAX_SECTION:
+        raise ValueError(f"ONBOARD_CONFIG carries 1..{MAX_SECTION} values, got {len(vals)}")
+    if not _all_finite(vals):
+        raise ValueError(f"ONBOARD_CONFIG payload has a non-finite value: {vals}")
+    flags = CONFIG_RESET if config.reset else 0
+    return (_header(Kind.ONBOARD_CONFIG, vehicle, seq, t_s, stamp_ns)
+            + _CONFIG_HEAD.pack(flags, config.layout_id & 0xFFFFFFFF, len(vals))
+            + struct.pack(f"<{len(vals)}d", *vals))
+
+
+def encode_onboard_status(vehicle: int, seq: int, t_s: float, status: OnboardStatus,
+                          stamp_ns: int | None = None) -> bytes:
+    """Onboard status sample (``seq``: the plant's control step); k_hat_q and rotor speeds finite."""
+    floats = [float(status.k_hat_q), *np.asarray(status.rotor_rad_s, dtype=float).reshape(-1).tolist()]
+    if len(floats) != 5:
+        raise ValueError(f"ONBOARD_STATUS needs 4 rotor speeds, got {len(floats) - 1}")
+    if not _all_finite(floats):
+        raise ValueError(f"ONBOARD_STATUS payload has a non-finite value: {floats}")
+    counts = [min(max(int(c), 0), 0xFFFFFFFF) for c in (status.config_seq, status.config_rejected)]
+    return _header(Kind.ONBOARD_STATUS, vehicle, seq, t_s, stamp_ns) + _STATUS.pack(*counts, *floats)
+
+
+def _decode_config(buf: bytes, size: int) -> OnboardConfig:
+    if size < _CONFIG_HEAD.size:
+        raise WireError(f"ONBOARD_CONFIG payload is {size} bytes, needs at least {_CONFIG_HEAD.size}")
+    flags, layout_id, n = _CONFIG_HEAD.unpack_from(buf, HEADER_SIZE)
+    if not 0 < n <= MAX_SECTION:
+        raise WireError(f"ONBOARD_CONFIG says {n} values, allowed 1..{MAX_SECTION}")
+    if size != _CONFIG_HEAD.size + 8 * n:
+        raise WireError(f"ONBOARD_CONFIG payload is {size} bytes, {n} values need {_CONFIG_HEAD.size + 8 * n}")
+    if flags & ~_CONFIG_FLAGS:
+        raise WireError(f"ONBOARD_CONFIG has unknown flag bits {flags & ~_CONFIG_FLAGS:#x}")
+    values = np.array(struct.unpack_from(f"<{n}d", buf, HEADER_SIZE + _CONFIG_HEAD.size))
+    if not np.all(np.isfinite(values)):
+        bad = int(np.flatnonzero(~np.isfinite(values))[0])
+        raise WireError(f"ONBOARD_CONFIG payload has a non-finite value at {bad}: {values[bad]!r}")
+    return OnboardConfig(values, layout_id, bool(flags & CONFIG_RESET))
+
+
 def decode(buf, expect_kind: Kind | None = None, expect_vehicle: int | None = None) -> Message:
     """Decode one sample; raise ``WireError`` naming what was wrong.
 
@@ -243,10 +344,20 @@ def decode(buf, expect_kind: Kind | None = None, expect_vehicle: int | None = No
     if expect_vehicle is not None and vehicle != expect_vehicle:
         raise WireError(f"sample for vehicle hash {vehicle:#010x}, expected {expect_vehicle:#010x}")
     size = len(buf) - HEADER_SIZE
+    if kind == Kind.ONBOARD_CONFIG:
+        if not math.isfinite(t_s):
+            raise WireError(f"non-finite sim time {t_s!r}")
+        return Message(kind, vehicle, seq, t_s, stamp_ns, config=_decode_config(buf, size))
     if size != _PAYLOAD_SIZE[kind]:
         raise WireError(f"{kind.name} payload is {size} bytes, expected {_PAYLOAD_SIZE[kind]}")
     if not math.isfinite(t_s):
         raise WireError(f"non-finite sim time {t_s!r}")
+    if kind == Kind.ONBOARD_STATUS:
+        cseq, rejected, *floats = _STATUS.unpack_from(buf, HEADER_SIZE)
+        if not all(map(math.isfinite, floats)):
+            raise WireError(f"ONBOARD_STATUS payload has a non-finite value: {floats}")
+        status = OnboardStatus(cseq, rejected, floats[0], np.array(floats[1:5]))
+        return Message(kind, vehicle, seq, t_s, stamp_ns, status=status)
     if kind == Kind.LINK:
         fields = _LINK.unpack_from(buf, HEADER_SIZE)
         return Message(kind, vehicle, seq, t_s, stamp_ns, link=LinkStats(*fields))

@@ -114,3 +114,80 @@ def test_decode_counter_logs_once_per_key_and_counts_all(caplog):
             counter.failed("qdelay/uav1/motors", wire.WireError("bad magic"))
     assert counter.count == 5
     assert sum("bad magic" in r.message for r in caplog.records) == 1
+
+
+# ---- onboard attitude config (gateway -> plant) and onboard status (plant -> gateway), split "outer"
+section_values = st.lists(finite, min_size=1, max_size=64)
+
+
+@given(seq=u32, t=finite, vals=section_values, reset=st.booleans(), layout=u32)
+def test_onboard_config_round_trip_is_bit_exact(seq, t, vals, reset, layout):
+    cfg = wire.OnboardConfig(np.array(vals), layout, reset)
+    buf = wire.encode_onboard_config(VH, seq, t, cfg)
+    msg = wire.decode(buf, expect_kind=wire.Kind.ONBOARD_CONFIG, expect_vehicle=VH)
+    assert msg.kind == wire.Kind.ONBOARD_CONFIG and msg.seq == seq
+    assert msg.config.values.tolist() == [float(v) for v in vals]
+    assert msg.config.reset is reset and msg.config.layout_id == layout
+    assert len(buf) == wire.HEADER_SIZE + 12 + 8 * len(vals)
+
+
+def test_onboard_status_round_trip():
+    st_ = wire.OnboardStatus(config_seq=4, config_rejected=2, k_hat_q=0.125, rotor_rad_s=np.array([1.0, 2, 3, 4]))
+    buf = wire.encode_onboard_status(VH, 99, 1.5, st_)
+    msg = wire.decode(buf, expect_kind=wire.Kind.ONBOARD_STATUS, expect_vehicle=VH)
+    assert msg.seq == 99 and msg.t_s == 1.5 and len(buf) == wire.HEADER_SIZE + 48
+    s = msg.status
+    assert (s.config_seq, s.config_rejected, s.k_hat_q) == (4, 2, 0.125)
+    assert s.rotor_rad_s.tolist() == [1.0, 2.0, 3.0, 4.0]
+
+
+def test_onboard_samples_refuse_to_encode_non_finite_values():
+    with pytest.raises(ValueError, match="non-finite"):
+        wire.encode_onboard_config(VH, 1, 0.0, wire.OnboardConfig(np.array([1.0, math.nan]), 0))
+    with pytest.raises(ValueError, match="non-finite"):
+        wire.encode_onboard_status(VH, 1, 0.0, wire.OnboardStatus(1, 0, math.inf, np.zeros(4)))
+    with pytest.raises(ValueError, match="1..1024"):
+        wire.encode_onboard_config(VH, 1, 0.0, wire.OnboardConfig(np.array([]), 0))
+
+
+def _good_config() -> bytes:
+    return wire.encode_onboard_config(VH, 3, 0.5, wire.OnboardConfig(np.array([1.0, 2.0, 3.0]), 7, True))
+
+
+@pytest.mark.parametrize(
+    "mutate, reason",
+    [
+        (lambda b: b[:30], "needs at least 12"),
+        (lambda b: b[:-8], "3 values need 36"),
+        (lambda b: b + bytes(8), "3 values need 36"),
+        (lambda b: b[:36] + struct.pack("<I", 0) + b[40:], "says 0 values"),
+        (lambda b: b[:36] + struct.pack("<I", 5000) + b[40:], "says 5000 values"),
+        (lambda b: b[:28] + struct.pack("<I", 3) + b[32:], "unknown flag bits"),
+        (lambda b: b[:48] + struct.pack("<d", math.nan) + b[56:], "non-finite value at 1"),
+        (lambda b: b[:12] + struct.pack("<d", math.inf) + b[20:], "non-finite sim time"),
+        (lambda b: b[:2] + bytes([2]) + b[3:], "version"),
+    ],
+)
+def test_given_malformed_onboard_config_when_decoded_then_wire_error_names_it(mutate, reason):
+    good = _good_config()
+    assert wire.decode(good).config.values.tolist() == [1.0, 2.0, 3.0]
+    with pytest.raises(wire.WireError, match=reason):
+        wire.decode(mutate(good))
+
+
+@pytest.mark.parametrize(
+    "mutate, reason",
+    [
+        (lambda b: b[:-1], "ONBOARD_STATUS payload is 47 bytes"),
+        (lambda b: b[:36] + struct.pack("<d", math.nan) + b[44:], "non-finite"),
+    ],
+)
+def test_given_malformed_onboard_status_when_decoded_then_wire_error_names_it(mutate, reason):
+    good = wire.encode_onboard_status(VH, 1, 0.0, wire.OnboardStatus(1, 0, 0.5, np.full(4, 400.0)))
+    with pytest.raises(wire.WireError, match=reason):
+        wire.decode(mutate(good))
+
+
+def test_onboard_config_is_not_taken_for_a_command():
+    with pytest.raises(wire.WireError, match="unexpected kind ONBOARD_CONFIG"):
+        wire.decode(_good_config(), expect_kind=(wire.Kind.ROTOR, wire.Kind.OUTER))

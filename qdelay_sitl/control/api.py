@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from qdelay_sitl.control import onboard
 from qdelay_sitl.control.laws import attitude_loop, full_controller, position_loop
 from qdelay_sitl.control.layout import CS_DIM, CS_KP, CS_KQ, CS_TAU, CS_U1
 from qdelay_sitl.control.params import ControllerConfig, controller_row
@@ -69,6 +70,17 @@ class Controller:
         """Live retune (MAVLink PARAM_SET): new gains, adaptive state kept."""
         self.cfg = cfg
         self.row = controller_row(cfg, self.vehicle_nominal, self.control_dt_s)
+
+    @property
+    def attitude_section(self) -> np.ndarray:
+        """The attitude-loop entries of the parameter row (``onboard.section``), e.g. to send onboard."""
+        return onboard.section(self.row)
+
+    def set_attitude_section(self, values, layout_id: int = onboard.LAYOUT_ID) -> None:
+        """Live retune of the attitude loop only (the plant's onboard loop in split "outer"): checked
+        first (``onboard.check_section``; ``ValueError`` changes nothing), adaptive state kept. ``cfg``
+        stays the configuration the controller was built from."""
+        self.row = onboard.with_section(self.row, onboard.check_section(values, layout_id))
 
     def position(self, t_s: float, x: np.ndarray, ref: Reference) -> OuterCommand:
         tau = position_loop(self.row, self.state, np.asarray(x, np.float64), ref.p_enu, ref.v_enu, ref.a_enu)
