@@ -6,7 +6,10 @@ in-process run (same kernels, same order, same floating-point expressions):
 
 1. control step k starts at t_k = k * control_dt; the state x(t_k) is sent (``state_for_step``);
 2. the command computed from it (seq k) is pushed into the delay line with send time t_k;
-3. the newest command arrived by t_k is applied (``DelayLine.pop_applied(t_k)``; the runner's
+3. split "outer": an onboard attitude config the gateway sent (``offer_onboard_config``, already
+   checked) is written into the onboard loop's parameter row, and its adaptive state reset if the
+   config says so -- only here, at the start of a control step, never in the middle of one;
+   then the newest command arrived by t_k is applied (``DelayLine.pop_applied(t_k)``; the runner's
    ``schedule`` is the same rule); before any arrived, the controller's trim is held: rotor speeds
    for thrust m_hat g (split "full"), or tau_p = (0, 0, m_hat g), psi_d = initial yaw (split "outer");
 4. split "outer": the onboard attitude loop (16)-(27) and mixer (4) run on x(t_k) with the applied
@@ -34,12 +37,14 @@ import numpy as np
 from numba import njit
 
 from plant.dynamics import Disturbance, PlantParams, plant_params, plant_step
+from qdelay_sitl.control import onboard as onboard_section
 from qdelay_sitl.control.api import Controller, OuterCommand
 from qdelay_sitl.delay import DelayLine, DelayProfile, profile_from_config
 from qdelay_sitl.runner import initial_hold
 from qdelay_sitl.runner import initial_state as runner_initial_state
 from qdelay_sitl.scenarios import Scenario, nominal_vehicle
 from qdelay_sitl.sitl_config import reference_grid
+from qdelay_sitl.wire import OnboardConfig, OnboardStatus
 
 
 @dataclass
@@ -183,6 +188,10 @@ class PlantCore:
         self.onboard: Controller | None = None
         if split == "outer":
             self.onboard = Controller.from_config(ctrl_cfg, nominal_vehicle(s), self.dtc)
+        self.onboard_config_seq = 0  # generation of the last onboard config applied (0: none)
+        self.onboard_configs_applied = 0
+        self._staged: tuple[int, OnboardConfig] | None = None
+        self.events: list[str] = []  # what the core did that the shell should log (drained by it)
         self.k = 0
         self.stopped_at = -1
         self.failsafe: np.ndarray | None = None  # rotor speeds forced by the watchdog, or None
@@ -223,6 +232,37 @@ class PlantCore:
             self.line.push(seq, seq * self.dtc, v, t_arrival_s)
         return accepted
 
+    def offer_onboard_config(self, seq: int, config: OnboardConfig) -> None:
+        """Stage an onboard attitude config (generation ``seq``) for the next control-step boundary.
+
+        Raises:
+            ValueError: not split "outer", or the section is wrong (layout, length, non-finite, out of
+                range; ``onboard.check_section`` says which entry). Nothing is staged or changed.
+        """
+        if self.onboard is None:
+            raise ValueError('onboard attitude config needs split "outer"')
+        values = onboard_section.check_section(config.values, config.layout_id)
+        self._staged = (int(seq), OnboardConfig(values, config.layout_id, config.reset))
+
+    def _apply_onboard_config(self) -> None:
+        seq, cfg = self._staged
+        self._staged = None
+        old = self.onboard.attitude_section
+        self.onboard.set_attitude_section(cfg.values, cfg.layout_id)
+        if cfg.reset:
+            self.onboard.reset()
+        self.onboard_config_seq = seq
+        self.onboard_configs_applied += 1
+        reset = " with adaptive-state reset" if cfg.reset else ""
+        self.events.append(f"onboard attitude config #{seq} applied at step {self.k}{reset}: "
+                           f"{onboard_section.changes(old, self.onboard.attitude_section)}")
+
+    def onboard_status(self, config_rejected: int = 0) -> OnboardStatus:
+        """The onboard loop's status for the gateway (split "outer"): last config applied, k_hat_q of
+        eq (27) and the actual rotor speeds [rad/s]."""
+        k_q = self.onboard.gains[1] if self.onboard is not None else 0.0
+        return OnboardStatus(self.onboard_config_seq, config_rejected, k_q, self.rotor.copy())
+
     def _apply(self, t_now_s: float) -> bool:
         """Pop the delay line at ``t_now_s``; True if a new command became the applied one."""
         v = self.line.pop_applied(t_now_s)
@@ -250,6 +290,8 @@ class PlantCore:
 
     def begin_step(self, t_now_s: float | None = None) -> np.ndarray:
         """Steps 3-4 of control step k: apply the newest arrived command; returns the rotor command."""
+        if self._staged is not None:
+            self._apply_onboard_config()
         fresh = self._apply(self.t_s if t_now_s is None else t_now_s)
         if self._event_ticks() and not fresh and self._since_tick < self._tick_timeout:
             return self._rotor_cmd if self.failsafe is None else self.failsafe

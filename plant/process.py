@@ -3,7 +3,11 @@
 Publishes ``qdelay/<vehicle>/state`` once per control step, receives rotor commands (split "full") or
 outer commands (split "outer", attitude loop onboard) on ``.../motors`` / ``.../outer``, applies them
 through the delay line, declares ``.../alive/plant``, publishes ``.../link`` statistics, accepts a new
-delay profile on ``.../delay/set`` (TOML text of a profile table) while running.
+delay profile on ``.../delay/set`` (TOML text of a profile table) while running. Split "outer": takes
+the attitude-loop parameters the gateway sends on ``.../onboard/config`` (checked, applied at the next
+control-step boundary; a bad sample is dropped, counted and logged once) and publishes the onboard
+loop's status (config applied, k_hat_q, actual rotor speeds) on ``.../onboard/status`` at
+``ONBOARD_STATUS_RATE_HZ`` (wall clock).
 
 Modes:
 * ``lockstep``: control step k is simulated only once the command for state k arrived (the state is
@@ -43,6 +47,7 @@ from qdelay_sitl.sitl_config import check_no_conflict, cli_overrides, load_sitl_
 from qdelay_sitl.zenoh_session import close_quietly, open_session
 
 GATEWAY_WAIT_LOG_S = 5.0
+ONBOARD_STATUS_RATE_HZ = 50.0  # onboard status publication rate (wall clock), split "outer"
 
 
 def _percentiles(a, qs=(50, 99)) -> list[float]:
@@ -83,6 +88,10 @@ class PlantNode:
         self.watchdog = Watchdog(ps.watchdog_s)
         self.ages = AgeStats()
         self.decode = wire.DecodeCounter(log)
+        self.config_refused = wire.DecodeCounter(log)  # onboard configs that decoded but were refused
+        self.config_rejected = 0  # onboard config samples dropped (malformed or refused)
+        self._last_status = 0.0
+        self.status_pub = None
         self.in_failsafe = False
         self.failsafe_events = 0
         self.gateway_alive = threading.Event()
@@ -144,6 +153,22 @@ class PlantNode:
             self.core.set_profile(prof)
         self.log.info("delay profile changed: %s", prof.describe())
 
+    def _on_onboard_config(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        try:
+            msg = wire.decode(sample.payload, expect_kind=wire.Kind.ONBOARD_CONFIG, expect_vehicle=self.vh)
+        except wire.WireError as e:
+            with self.lock:
+                self.decode.failed(key, e)
+                self.config_rejected += 1
+            return
+        with self.lock:
+            try:
+                self.core.offer_onboard_config(msg.seq, msg.config)
+            except ValueError as e:
+                self.config_refused.failed(key, ValueError(f"onboard config #{msg.seq} refused, not applied: {e}"))
+                self.config_rejected += 1
+
     # ---- helpers ----------------------------------------------------------------------------------------
     def _publish_state(self, now_wall: float) -> None:
         core = self.core
@@ -189,6 +214,24 @@ class PlantNode:
             self.link_pub.put(wire.encode_link(self.vh, self._link_seq, self.core.t_s, stats))
             self._link_seq += 1
 
+    def _maybe_status(self, now_wall: float) -> None:
+        """Split "outer": the onboard loop's status for the gateway, at ``ONBOARD_STATUS_RATE_HZ``."""
+        if self.status_pub is None or now_wall - self._last_status < 1.0 / ONBOARD_STATUS_RATE_HZ:
+            return
+        self._last_status = now_wall
+        with self.lock:
+            status = self.core.onboard_status(self.config_rejected)
+            k, t = self.core.k, self.core.t_s
+        try:
+            self.status_pub.put(wire.encode_onboard_status(self.vh, k, t, status))
+        except ValueError:  # a diverged run: nothing finite to report (the divergence test stops it)
+            pass
+
+    def _log_events(self) -> None:
+        for text in self.core.events:
+            self.log.info("%s", text)
+        self.core.events.clear()
+
     def _wait_for_gateway(self) -> bool:
         waited = 0.0
         while not self.stop.is_set():
@@ -210,12 +253,15 @@ class PlantNode:
             return
         core.push_command(seq, values)
         core.step_lockstep()
+        if core.events:
+            self._log_events()
         self._progress = time.monotonic()
         if core.done:
             self.cv.notify_all()
             return
         self._publish_state(self._progress)
         self._maybe_link(self._progress)
+        self._maybe_status(self._progress)
 
     def _run_lockstep(self) -> None:
         core = self.core
@@ -280,6 +326,8 @@ class PlantNode:
                 if j == 0:
                     self._check_watchdog(wall)
                     cmd = core.begin_step(now)
+                    if core.events:
+                        self._log_events()
                 cmd = core.physics(j, cmd, now)
                 st = core.line.stats
                 if st.last_seq != last_applied and st.last_seq >= 0:
@@ -290,6 +338,7 @@ class PlantNode:
                     core.end_step()
             if j == sub - 1:
                 self._maybe_link(wall)
+                self._maybe_status(wall)
             i += 1
 
     def run(self) -> int:
@@ -307,6 +356,9 @@ class PlantNode:
             s.declare_subscriber(keys.command(vid, cfg.split),
                                  zenoh.handlers.Callback(self._on_command, indirect=False))
             s.declare_subscriber(keys.delay_set(vid), zenoh.handlers.Callback(self._on_delay_set))
+            if cfg.split == "outer":
+                self.status_pub = s.declare_publisher(keys.onboard_status(vid), congestion_control=cc)
+                s.declare_subscriber(keys.onboard_config(vid), zenoh.handlers.Callback(self._on_onboard_config))
             s.liveliness().declare_subscriber(keys.alive(vid, "gateway"),
                                               zenoh.handlers.Callback(self._on_gateway_alive), history=True)
             token = s.liveliness().declare_token(keys.alive(vid, "plant"))
@@ -348,15 +400,18 @@ class PlantNode:
             "age_p50_s": age50, "age_p99_s": age99, "delay_error_p50_s": err50, "delay_error_p99_s": err99,
             "period_jitter_p50_s": jit50, "period_jitter_p99_s": jit99,
             "failsafe_events": self.failsafe_events,
+            "onboard_config_seq": core.onboard_config_seq,
+            "onboard_configs_applied": core.onboard_configs_applied,
+            "onboard_config_rejected": self.config_rejected,
             "link": stats.__dict__,
         }
         log.info(
             "flight %s: %d/%d steps, sim %.3f s in wall %.3f s (%.1fx), cpu %.3f s; age p50 %.3f ms"
             " p99 %.3f ms; delay error p50 %.3f ms p99 %.3f ms; period jitter p50 %.3f ms p99 %.3f ms;"
-            " link %s",
+            " onboard configs applied %d (last #%d), dropped %d; link %s",
             "done" if meta["complete"] else "stopped", core.k, core.k_steps, sim, wall,
             meta["realtime_factor"], cpu, 1e3 * age50, 1e3 * age99, 1e3 * err50, 1e3 * err99, 1e3 * jit50,
-            1e3 * jit99, stats,
+            1e3 * jit99, core.onboard_configs_applied, core.onboard_config_seq, self.config_rejected, stats,
         )
         path = self.cfg.plant.log
         if path is not None:
