@@ -13,16 +13,21 @@ tick's reference) and then either runs the controller or, when the flight manage
 
 Motors off also resets the gateway controller's adaptive state (gains back to their initial values,
 gains and live retunes kept), as the in-process backend does, so k_hat does not wind up on the ground
-between flights. The plant must still get an answer to every state: in realtime its start handshake
-and its command watchdog wait for one.
+between flights. In split ``"outer"`` it also asks the plant to reset the onboard attitude loop's
+adaptive state (``gateway/onboard.py``: an ONBOARD_CONFIG with the reset flag), and again when the
+motors come back on: the onboard loop keeps running on the ground (tau_p = 0), so without the second
+reset k_hat_q would start a flight with whatever it gathered while landed. The plant must still get an
+answer to every state: in realtime its start handshake and its command watchdog wait for one.
 
 ``link_delay_s`` (NAMED_VALUE_FLOAT ``QD_DELAY``) is the loop delay the controller lives with, from the
 plant's LINK statistics: measured state -> command age of the last command plus the injected delay of
 the command applied now.
 
-Telemetry of the motor outputs in split ``"outer"``: the gateway does not see the onboard loop's rotor
-speeds, so SERVO_OUTPUT_RAW shows each rotor's equal share of |tau_p| (omega = sqrt(|tau_p| / (4 k_f)),
-saturated): an estimate, labelled as such here.
+Telemetry in split ``"outer"``: the plant reports the onboard loop's k_hat_q and the actual rotor
+speeds (ONBOARD_STATUS, ~50 Hz); NAMED_VALUE_FLOAT ``k_hat_q``, SERVO_OUTPUT_RAW and
+ACTUATOR_OUTPUT_STATUS show them while that status is fresh. Only a plant that sends no status (an
+older build) leaves the gateway with its estimate: each rotor's equal share of |tau_p|
+(omega = sqrt(|tau_p| / (4 k_f)), saturated) and its own (unused) k_hat_q.
 """
 
 from __future__ import annotations
@@ -37,6 +42,7 @@ from gateway.mavlink.bridge import GatewayBridge
 from gateway.mavlink.config import config_from_dict
 from gateway.mavlink.transport import parse_url
 from gateway.mavlink.vehicle import MavlinkVehicle
+from gateway.onboard import OnboardSync
 from qdelay_sitl import wire
 from qdelay_sitl.config import ConfigError, load_toml
 from qdelay_sitl.scenarios import REPO_ROOT
@@ -83,11 +89,15 @@ class MavlinkSide:
         core: the process's ``GatewayCore``, built with ``bridge`` as its reference source.
         bridge: the ``GatewayBridge`` (``make_bridge``) the core's controller factory reads.
         vehicle_nominal: the controller's airframe (rotor limits and thrust coefficient for telemetry).
+        onboard: split "outer": the process's ``OnboardSync`` (motors off/on ask it for a reset; its
+            status feeds telemetry).
     """
 
     def __init__(self, cfg, core: GatewayCore, bridge: GatewayBridge, vehicle_nominal: VehicleParams,
-                 log) -> None:
+                 log, onboard: OnboardSync | None = None) -> None:
         self.cfg, self.core, self.bridge, self.log = cfg, core, bridge, log
+        self.onboard = onboard
+        bridge.onboard = onboard
         self.split = core.split
         self.kind = wire.Kind.ROTOR if self.split == "full" else wire.Kind.OUTER
         self.k_f = float(vehicle_nominal.thrust_coeff)
@@ -134,6 +144,8 @@ class MavlinkSide:
             if not self.motors_were_off:
                 self.core.controller.reset()  # fresh adaptive state for the next flight, tuning kept
                 self.motors_were_off = True
+                if self.onboard is not None:
+                    self.onboard.request("motors off", reset=True)
             if self.kind == wire.Kind.ROTOR:
                 vals = np.zeros(4)
             else:
@@ -141,6 +153,8 @@ class MavlinkSide:
             b.on_command(np.zeros(4))
             self.off_commands += 1
             return Command(self.kind, msg.seq, msg.t_s, vals)
+        if self.motors_were_off and self.onboard is not None:
+            self.onboard.request("motors on", reset=True)
         self.motors_were_off = False
         cmd = self.core.on_state(msg.seq, msg.t_s, msg.values)
         if cmd is not None:

@@ -7,6 +7,11 @@ commanding and says so; when it comes back it starts over with a fresh controlle
 restart. The reference is the scenario's trajectory (``ScenarioReference``), or, with
 ``[gateway] mavlink = "px4" | "ardupilot"`` (realtime only), a ground station's through the MAVLink vehicle
 (``gateway/mavlink_side.py``: QGroundControl, MAVSDK, MAVProxy; .tlog beside the plant's log).
+
+Split "outer": the attitude loop runs onboard in the plant, so the gateway publishes its controller's
+attitude parameters on ``.../onboard/config`` (``gateway/onboard.py`` says when: (re)sync, retune,
+motors off/on with an adaptive-state reset, re-send while the plant reports an older generation) and
+reads the onboard loop's status (k_hat_q, actual rotor speeds) on ``.../onboard/status`` for MAVLink.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ import zenoh
 
 from gateway.loop import GatewayCore, ScenarioReference
 from gateway.mavlink_side import MavlinkSide
+from gateway.onboard import OnboardSync
 from qdelay_sitl import keys, wire
 from qdelay_sitl.affinity import colocate_lockstep
 from qdelay_sitl.config import ConfigError
@@ -39,6 +45,7 @@ class GatewayNode:
         self.cfg, self.scen, self.stop, self.log = cfg, scen, stop, log
         ctrl_cfg = scen.controller if cfg.controller is None else scen.controller.with_kind(cfg.controller)
         vn = nominal_vehicle(scen)
+        self.onboard = OnboardSync() if cfg.split == "outer" else None
         bridge = MavlinkSide.make_bridge(vn) if cfg.gateway.mavlink != "off" else None
 
         def make_controller() -> Controller:  # a resync keeps live MAVLink retunes (bridge's config)
@@ -48,7 +55,7 @@ class GatewayNode:
         if reference is None:
             reference = bridge if bridge is not None else ScenarioReference(scen)
         self.core = GatewayCore(make_controller, reference, cfg.split, record=cfg.gateway.log is not None)
-        self.mav = MavlinkSide(cfg, self.core, bridge, vn, log) if bridge is not None else None
+        self.mav = MavlinkSide(cfg, self.core, bridge, vn, log, self.onboard) if bridge is not None else None
         # load the numba kernels now (a first call can take seconds), before the token says "ready"
         warm = Controller.from_config(ctrl_cfg, vn, scen.control_dt_s)
         ref0 = self.core.reference.reference(0.0)
@@ -64,6 +71,9 @@ class GatewayNode:
         self.sent = 0
         self.decode = wire.DecodeCounter(log)
         self.pub = None
+        self.config_pub = None
+        self.configs_sent = 0
+        self._t_s = 0.0  # sim time of the newest state (stamps onboard config samples)
 
     def _on_state(self, sample: zenoh.Sample) -> None:
         try:
@@ -88,6 +98,35 @@ class GatewayNode:
                 buf = wire.encode_outer(self.vh, cmd.seq, cmd.t_s, cmd.values[0:3], cmd.values[3])
             self.pub.put(buf)
             self.sent += 1
+            self._t_s = msg.t_s
+            if self.onboard is not None:
+                self._sync_onboard(time.monotonic())
+
+    def _sync_onboard(self, now_mono: float) -> None:
+        """Publish the onboard attitude config if ``OnboardSync`` says so (lock held)."""
+        out = self.onboard.poll(self.core.controller.row, now_mono)
+        if out is None:
+            return
+        try:
+            buf = wire.encode_onboard_config(self.vh, out.seq, self._t_s, out.config)
+        except ValueError as e:  # cannot happen with a checked config; never send a bad one
+            self.log.error("onboard config #%d not sent: %s", out.seq, e)
+            return
+        self.config_pub.put(buf)
+        self.configs_sent += 1
+        self.log.info("onboard attitude config #%d sent%s (%s)", out.seq,
+                      " with adaptive-state reset" if out.config.reset else "", out.reason)
+
+    def _on_onboard_status(self, sample: zenoh.Sample) -> None:
+        now = time.monotonic()
+        try:
+            msg = wire.decode(sample.payload, expect_kind=wire.Kind.ONBOARD_STATUS, expect_vehicle=self.vh)
+        except wire.WireError as e:
+            with self.lock:
+                self.decode.failed(str(sample.key_expr), e)
+            return
+        with self.lock:
+            self.onboard.on_status(msg.status, now)
 
     def _on_link(self, sample: zenoh.Sample) -> None:
         try:
@@ -104,14 +143,17 @@ class GatewayNode:
             if sample.kind == zenoh.SampleKind.PUT:
                 if self.plant_alive:
                     return
-                self.plant_alive = True
-                if self.mav is not None:
-                    self.mav.set_plant_alive(True)
                 if self.plant_seen:
                     self.core.reset()
                     self.log.warning("plant back (mono %.6f): resync with a fresh controller", mono)
                 else:
                     self.log.info("plant alive (mono %.6f)", mono)
+                if self.onboard is not None:  # before the first command of this sync
+                    self.onboard.request("resync" if self.plant_seen else "sync", reset=self.plant_seen)
+                    self._sync_onboard(mono)
+                self.plant_alive = True
+                if self.mav is not None:
+                    self.mav.set_plant_alive(True)
                 self.plant_seen = True
             else:
                 self.plant_alive = False
@@ -128,6 +170,10 @@ class GatewayNode:
         try:
             self.pub = s.declare_publisher(keys.command(vid, cfg.split),
                                            congestion_control=zenoh.CongestionControl.BLOCK, express=True)
+            if self.onboard is not None:
+                self.config_pub = s.declare_publisher(keys.onboard_config(vid),
+                                                      congestion_control=zenoh.CongestionControl.BLOCK)
+                s.declare_subscriber(keys.onboard_status(vid), zenoh.handlers.Callback(self._on_onboard_status))
             s.liveliness().declare_subscriber(keys.alive(vid, "plant"),
                                               zenoh.handlers.Callback(self._on_plant_alive), history=True)
             s.declare_subscriber(keys.state(vid), zenoh.handlers.Callback(self._on_state, indirect=False))
@@ -146,7 +192,8 @@ class GatewayNode:
             if self.mav is not None:
                 self.mav.close()  # flushes the .tlog
         self.log.info("gateway stopped: %d commands sent, %d states ignored while the plant was gone, "
-                      "%d malformed samples dropped", self.sent, self.ignored_while_gone, self.decode.count)
+                      "%d malformed samples dropped, %d onboard configs sent", self.sent,
+                      self.ignored_while_gone, self.decode.count, self.configs_sent)
         self._write_log()
         return 0
 

@@ -20,6 +20,8 @@ control step. The process only forwards what it already has::
 
     # plant liveliness callback: bridge.plant_alive = True / False
     # link statistics (wire LINK samples): bridge.link_delay_s = measured command-path delay [s]
+    # split "outer", onboard status (wire ONBOARD_STATUS): bridge.onboard = gateway.onboard.OnboardSync
+    #   (its fresh status gives the onboard k_hat_q and the actual rotor speeds to telemetry)
     # heartbeats while no state arrives: vehicle.start(rate_hz=50) runs poll in a thread (poll is locked)
     # shutdown: vehicle.close()
 
@@ -50,6 +52,7 @@ class GatewayBridge:
         self._arrived_mono = -math.inf
         self._rotor = np.zeros(4)
         self._ref: Reference | None = None
+        self.onboard = None  # split "outer": an OnboardSync whose status(now) is the onboard loop's
 
     def attach(self, core) -> None:
         """The ``GatewayCore`` whose controller gives k_hat and takes live retunes."""
@@ -85,12 +88,17 @@ class GatewayBridge:
         gains = (0.0, 0.0)
         if self.core is not None:
             gains = self.core.controller.gains
+        rotor = self._rotor if self._ref is not None else np.zeros(4)
+        onboard = self.onboard.status(now_s) if self.onboard is not None else None
+        if onboard is not None:  # split "outer": what the onboard loop really does
+            gains = (gains[0], onboard.k_hat_q)
+            rotor = onboard.rotor_rad_s
         return BackendSnapshot(
             t_s=self._t_s,
             x=self._x,
             state_age_s=max(0.0, now_s - self._arrived_mono),
             plant_alive=self.plant_alive,
-            rotor_rad_s=self._rotor if self._ref is not None else np.zeros(4),
+            rotor_rad_s=rotor,
             rotor_max_rad_s=self.rotor_max_rad_s,
             k_hat=gains,
             link_delay_s=self.link_delay_s,
