@@ -113,9 +113,13 @@ def test_given_link_fault_profile_when_flown_then_bounded_or_failsafe_no_nan_and
     assert out["log_nonfinite"] == 0
     assert link["decode_errors"] == 0
 
-    # bounded, or the plant recorded why not
+    # bounded, or in failsafe (the rule: "stays bounded or enters its failsafe"; a realtime run on a
+    # starved machine can trip the command watchdog, and with failsafe = "cut" the vehicle then falls out of
+    # the bound), or the plant recorded why not
     if out["stopped_at_step"] >= 0:
-        assert case.may_leave_bound, f"left the divergence bound: {out}"
+        assert case.may_leave_bound or out["failsafe_events"] > 0, f"left the divergence bound: {out}"
+        if out["failsafe_events"] > 0:
+            assert "FAILSAFE" in plant.text
         assert re.search(rf"flight \w+: {out['stopped_at_step'] + 1}/{out['k_steps']} steps", plant.text)
     elif out["failsafe_events"]:
         assert "FAILSAFE" in plant.text
