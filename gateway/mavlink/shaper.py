@@ -15,8 +15,8 @@ continuous (bounded jerk), ``v`` and ``a`` stay within the limits (``a`` is a fi
 saturated signal; ``v`` may exceed its limit by the ~0.5 % overshoot of the inner loop, damping 0.87).
 Horizontal limits act on the norm of the horizontal vector, vertical ones separately (up / down).
 
-Full (p, v, a) setpoints are passed through unchanged (extrapolated at constant acceleration until
-the next one, at most ``hold_extrapolation_s``); the shaper state follows them so that a later switch
+Full (p, v, a) setpoints are passed through, v and a saturated at the limits (extrapolated at constant
+acceleration until the next one, at most ``hold_extrapolation_s``); the shaper state follows them so that a later switch
 to shaping is continuous. Yaw slews to its target at no more than ``yaw_rate_max_rad_s``.
 """
 
@@ -126,11 +126,16 @@ class SetpointShaper:
         """Use a full (p, v, a) setpoint as is (a = 0 when only p and v are given)."""
         self.kind = self.PASSTHROUGH
         self._pt_t0 = t_s
-        self._pt = (
-            np.array(p_enu, dtype=float),
-            np.array(v_enu, dtype=float),
-            np.zeros(3) if a_enu is None else np.array(a_enu, dtype=float),
-        )
+        lim = self.limits
+        v = np.array(v_enu, dtype=float)
+        a = np.zeros(3) if a_enu is None else np.array(a_enu, dtype=float)
+        # within the speed / acceleration limits (as PX4 constrains offboard setpoints): a finite but
+        # absurd feedforward (1e38 m/s) would otherwise fly as is and be extrapolated into the position
+        _sat_xy(v, lim.v_xy_max_m_s)
+        v[2] = min(lim.v_up_max_m_s, max(-lim.v_down_max_m_s, v[2]))
+        _sat_xy(a, lim.a_xy_max_m_s2)
+        a[2] = min(lim.a_z_max_m_s2, max(-lim.a_z_max_m_s2, a[2]))
+        self._pt = (np.array(p_enu, dtype=float), v, a)
         self._set_yaw(yaw_rad, yaw_rate_rad_s)
 
     def _set_yaw(self, yaw_rad, yaw_rate_rad_s) -> None:
