@@ -1,6 +1,7 @@
 """Run the robustness suite (``tests/robustness``) and print its figures: link-fault cases flown, crashes,
 NaN/Inf commands, messages lost / duplicated / reordered against the configured profiles, fault detection
-and resync times, SIGTERM exit times, config-error exits.
+and resync times, SIGTERM exit times, config-error exits, and the MAVLink side (frames fuzzed and flooded
+against a live gateway, offboard-loss and geofence failsafes, signing rejections, tlog vs counted messages).
 
     .venv/bin/python benchmarks/robustness_summary.py              # run the suite, then summarise
     .venv/bin/python benchmarks/robustness_summary.py --from DIR   # summarise JSONs a run wrote to DIR
@@ -84,10 +85,38 @@ def summarise(docs: list[dict]) -> int:
         progs = sorted({d["program"] for d in cfgs})
         for p in progs:
             print(f"   {p:<16} {', '.join(sorted(d['case'] for d in cfgs if d['program'] == p))}")
+    fuzz = by.get("mavlink_fuzz", [])
+    mav_bad = 0
+    for d in fuzz:
+        g = d["gateway"]
+        mav_bad += d["crashes"] + d["nonfinite_commands"]
+        print(f"\n== MAVLink fuzz against a live gateway: {d['frames_fuzzed']} frames fuzzed "
+              f"({', '.join(f'{k} {v}' for k, v in d['by_category'].items())}), then a flood of "
+              f"{d['flood_sent']} in {d['flood_s']:.1f} s")
+        print(f"   crashes: {d['crashes']}    NaN/Inf commands: {d['nonfinite_commands']} of "
+              f"{d['commands_checked']} on the wire    heartbeat largest gap {d['heartbeat_max_gap_s']:.2f} s "
+              f"({d['heartbeats_during_flood']} during the flood)    RSS {d['rss_kb'][0] / 1024:.1f} -> "
+              f"{d['rss_kb'][2] / 1024:.1f} MB")
+        print(f"   gateway counted: {g['received']} received, {g['malformed']} malformed, {g['unknown_ids']} "
+              f"unknown ids, {d['acks']} acks (one per command addressed to it)")
+    for d in by.get("mavlink_failsafe", []):
+        mav_bad += d["nonfinite_commands"]
+        print(f"\n== GCS loss in Offboard -> Hold after {_ms(d['offboard_loss_s']).strip()} (COM_OF_LOSS_T "
+              f"{d['com_of_loss_t_s']} s); geofence breach detected in {_ms(d['fence_detect_s']).strip()} -> "
+              f"{d['fence_action']}, disarmed at home {d['rtl_to_disarmed_s']:.1f} s later")
+    for d in by.get("mavlink_signing", []):
+        mav_bad += d["nonfinite_commands"] + (d["unsigned_sent"] + d["wrong_key_sent"] - d["rejected"])
+        print(f"\n== signing required: {d['unsigned_sent']} unsigned + {d['wrong_key_sent']} wrong-key messages, "
+              f"{d['rejected']} rejected and counted; the signed GCS flew to {d['signed_flight_alt_m']:.2f} m "
+              f"and landed")
+    for d in by.get("mavlink_sigterm", []):
+        print(f"\n== SIGTERM mid-flight with MAVLink: exit codes {d['exit_codes']} after "
+              f"{_ms(d['exit_s']).strip()}; tlog {d['tlog_records']} messages = {d['gateway_received']} "
+              f"received + {d['gateway_sent']} sent; flight log {d['plant_steps']} steps")
     det = [d["detect_s"] for d in faults]
     if det:
         print(f"\nfault detection: median {_ms(statistics.median(det)).strip()}, worst {_ms(max(det)).strip()}")
-    return crashes + nan
+    return crashes + nan + mav_bad
 
 
 def main() -> int:
