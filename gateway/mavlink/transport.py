@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 import socket
 import struct
 import time
@@ -222,7 +223,9 @@ class Link:
 
     def _count_bad(self, reason: str) -> None:
         self.stats.malformed += 1
-        key = reason.split(" in msgID")[0][:60]
+        # one log line per kind of fault, not per byte value: "invalid incompat_flags 0xa5" and "... 0x3c" are
+        # the same fault (a fuzzer or a noisy link would otherwise log hundreds of variants)
+        key = re.sub(r"0x[0-9a-fA-F]+|\d+", "#", reason.split(" in msgID")[0])[:60]
         first = key not in self.stats.reasons
         self.stats.reasons[key] = self.stats.reasons.get(key, 0) + 1
         if first:
