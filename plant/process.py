@@ -42,7 +42,7 @@ from qdelay_sitl import keys, wire
 from qdelay_sitl.affinity import colocate_lockstep
 from qdelay_sitl.config import ConfigError
 from qdelay_sitl.delay import DelayLine, profile_from_config
-from qdelay_sitl.procutil import setup_logging, stop_event_on_signals
+from qdelay_sitl.procutil import add_process_arguments, setup_logging, stop_event_on_signals
 from qdelay_sitl.sitl_config import check_no_conflict, cli_overrides, load_sitl_config
 from qdelay_sitl.zenoh_session import close_quietly, open_session
 
@@ -427,15 +427,8 @@ class PlantNode:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="qdelay-plant", description="Simulated quadrotor over Zenoh (issue 3).")
-    p.add_argument("--config", type=Path, help="SITL config TOML (default configs/sitl/default.toml)")
-    p.add_argument("--scenario", help="override the config's scenario (name or TOML path)")
-    p.add_argument("--controller", help="override the controller kind (adaptive|nominal|lee)")
-    p.add_argument("--mode", choices=("lockstep", "realtime"), help="override the config's mode")
-    p.add_argument("--zenoh", type=Path, help="override the zenoh JSON5 of this process")
-    p.add_argument("--listen", action="append", metavar="ENDPOINT", help="override listen endpoints")
-    p.add_argument("--connect", action="append", metavar="ENDPOINT", help="override connect endpoints")
+    add_process_arguments(p)
     p.add_argument("--out", type=Path, help="write the flight log (plant.npz) in this directory")
-    p.add_argument("--log-level", default="INFO")
     return p
 
 

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import argparse
 import logging
 import signal
 import sys
 import threading
+from pathlib import Path
 
 
 def setup_logging(role: str, level: str = "INFO") -> logging.Logger:
@@ -29,3 +31,15 @@ def stop_event_on_signals() -> threading.Event:
     signal.signal(signal.SIGINT, _handler)
     signal.signal(signal.SIGTERM, _handler)
     return ev
+
+
+def add_process_arguments(p: argparse.ArgumentParser) -> None:
+    """The command-line options ``qdelay-plant`` and ``qdelay-gateway`` share (config, overrides, endpoints)."""
+    p.add_argument("--config", type=Path, help="SITL config TOML (default configs/sitl/default.toml)")
+    p.add_argument("--scenario", help="override the config's scenario (name or TOML path)")
+    p.add_argument("--controller", help="override the controller kind (adaptive|nominal|lee)")
+    p.add_argument("--mode", choices=("lockstep", "realtime"), help="override the config's mode")
+    p.add_argument("--zenoh", type=Path, help="override the zenoh JSON5 of this process")
+    p.add_argument("--listen", action="append", metavar="ENDPOINT", help="override listen endpoints")
+    p.add_argument("--connect", action="append", metavar="ENDPOINT", help="override connect endpoints")
+    p.add_argument("--log-level", default="INFO")

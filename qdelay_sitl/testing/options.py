@@ -22,7 +22,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from qdelay_sitl.scenarios import CONFIG_DIR, resolve_scenario_path
-from qdelay_sitl.sitl_config import dump_sitl_config, load_sitl_config, toml_value
+from qdelay_sitl.sitl_config import dump_sitl_config, load_sitl_config
 
 MODES = ("lockstep", "realtime")
 IDENTITIES = ("px4", "ardupilot", "off")
@@ -160,18 +160,6 @@ def scenario_overlay(opts: SitlOptions) -> dict:
     return data
 
 
-def dump_toml(data: dict, path: Path) -> Path:
-    """Top-level keys, then one ``[table]`` per dict value (nested dicts inline)."""
-    lines = [f"{k} = {toml_value(v)}" for k, v in data.items() if not isinstance(v, dict)]
-    for k, v in data.items():
-        if isinstance(v, dict):
-            lines.append(f"[{k}]")
-            lines += [f"{kk} = {toml_value(vv)}" for kk, vv in v.items()]
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    return path
-
-
 @dataclass(frozen=True)
 class Written:
     """The files of one instance and what the strict loaders made of them."""
@@ -199,7 +187,7 @@ def write_configs(opts: SitlOptions, directory: Path, gateway_extra: dict | None
     opts.check()
     directory = Path(directory).resolve()
     directory.mkdir(parents=True, exist_ok=True)
-    scen_path = dump_toml(scenario_overlay(opts), directory / "scenario.toml")
+    scen_path = dump_sitl_config(scenario_overlay(opts), directory / "scenario.toml")
     pp, gp = free_ports(2)
     plant_ep, gw_ep = f"tcp/127.0.0.1:{pp}", f"tcp/127.0.0.1:{gp}"
     plant_log, gw_log = directory / "plant.npz", directory / "gateway.npz"
