@@ -75,12 +75,18 @@ class GatewayNode:
         self.configs_sent = 0
         self._t_s = 0.0  # sim time of the newest state (stamps onboard config samples)
 
-    def _on_state(self, sample: zenoh.Sample) -> None:
+    def _decode(self, sample: zenoh.Sample, kind: wire.Kind) -> wire.Message | None:
+        """Decode ``sample`` as ``kind`` of this vehicle; a bad sample is counted (logged once) and gives None."""
         try:
-            msg = wire.decode(sample.payload, expect_kind=wire.Kind.STATE, expect_vehicle=self.vh)
+            return wire.decode(sample.payload, expect_kind=kind, expect_vehicle=self.vh)
         except wire.WireError as e:
             with self.lock:
                 self.decode.failed(str(sample.key_expr), e)
+            return None
+
+    def _on_state(self, sample: zenoh.Sample) -> None:
+        msg = self._decode(sample, wire.Kind.STATE)
+        if msg is None:
             return
         with self.lock:
             if not self.plant_alive:
@@ -119,21 +125,15 @@ class GatewayNode:
 
     def _on_onboard_status(self, sample: zenoh.Sample) -> None:
         now = time.monotonic()
-        try:
-            msg = wire.decode(sample.payload, expect_kind=wire.Kind.ONBOARD_STATUS, expect_vehicle=self.vh)
-        except wire.WireError as e:
-            with self.lock:
-                self.decode.failed(str(sample.key_expr), e)
+        msg = self._decode(sample, wire.Kind.ONBOARD_STATUS)
+        if msg is None:
             return
         with self.lock:
             self.onboard.on_status(msg.status, now)
 
     def _on_link(self, sample: zenoh.Sample) -> None:
-        try:
-            msg = wire.decode(sample.payload, expect_kind=wire.Kind.LINK, expect_vehicle=self.vh)
-        except wire.WireError as e:
-            with self.lock:
-                self.decode.failed(str(sample.key_expr), e)
+        msg = self._decode(sample, wire.Kind.LINK)
+        if msg is None:
             return
         self.mav.on_link(msg)
 

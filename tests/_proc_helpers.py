@@ -6,7 +6,6 @@ in ``finally`` (SIGTERM, then SIGKILL after 2 s) so no test leaves a process beh
 
 from __future__ import annotations
 
-import json
 import os
 import re
 import signal
@@ -15,6 +14,8 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+
+from qdelay_sitl.sitl_config import toml_value  # one TOML writer for configs the tests derive
 
 REPO = Path(__file__).resolve().parent.parent
 PY = sys.executable
@@ -31,18 +32,6 @@ def free_ports(n: int) -> list[int]:
     for s in socks:
         s.close()
     return ports
-
-
-def toml_value(v) -> str:
-    if isinstance(v, dict):
-        return "{ " + ", ".join(f"{k} = {toml_value(x)}" for k, x in v.items()) + " }"
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str | Path):
-        return json.dumps(str(v))
-    if isinstance(v, list | tuple):
-        return "[" + ", ".join(toml_value(x) for x in v) + "]"
-    return repr(v)
 
 
 def write_sitl_config(path: Path, top: dict, overrides: dict, plant: dict, gateway: dict) -> Path:
