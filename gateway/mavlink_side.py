@@ -45,10 +45,9 @@ from gateway.mavlink.vehicle import MavlinkVehicle
 from gateway.onboard import OnboardSync
 from qdelay_sitl import wire
 from qdelay_sitl.config import ConfigError, load_toml
-from qdelay_sitl.scenarios import REPO_ROOT
+from qdelay_sitl.config_paths import config_file
 from qdelay_sitl.vehicle import VehicleParams
 
-MAVLINK_CONFIGS = REPO_ROOT / "configs" / "mavlink"
 POLL_RATE_HZ = 50.0  # the vehicle's own thread: heartbeats and GCS traffic while no state arrives
 
 
@@ -66,7 +65,7 @@ def mavlink_config(cfg):
         ConfigError: naming the SITL config key (links) or the MAVLink file and key (everything else).
     """
     g = cfg.gateway
-    path = g.mavlink_config or MAVLINK_CONFIGS / f"{g.mavlink}.toml"
+    path = g.mavlink_config or config_file(f"mavlink/{g.mavlink}.toml")
     data = load_toml(path)
     data["identity"] = g.mavlink
     if g.mavlink_links is not None:

@@ -15,40 +15,45 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from qdelay_sitl.config_paths import config_file
 from qdelay_sitl.control.params import load_controller_config
 from qdelay_sitl.results import RunResult
 from qdelay_sitl.runner import RunSpec, run_batch
-from qdelay_sitl.scenarios import CONFIG_DIR, load_scenario, paper_scenario_names
+from qdelay_sitl.scenarios import load_scenario, paper_scenario_names
 
 CONTROLLERS = ("adaptive", "nominal", "lee")
 
 
 @dataclass(frozen=True)
 class Variant:
-    """A parameter file and where the delay acts."""
+    """A parameter file (``controllers/<controller>.toml``, through the config layers) and where the delay acts."""
 
     label: str
-    controller_file: Path
+    controller: str
     delay_on: str
     description: str
+
+    @property
+    def controller_file(self) -> Path:
+        return config_file(f"controllers/{self.controller}.toml")
 
 
 VARIANTS = (
     Variant(
-        "robust/position", CONFIG_DIR / "controllers/robust.toml", "position",
+        "robust/position", "robust", "position",
         "Headline. One parameter set that keeps every row bounded (three deviations, named in robust.toml); "
         "the delay acts on the outer loop's output (tau_p, psi_d), attitude loop and mixer onboard.",
     ),
     Variant(
-        "paper/all", CONFIG_DIR / "controllers/paper.toml", "all",
+        "paper/all", "paper", "all",
         "The paper literally: K = Q = I, laws (15)/(27) at rate 1, eq (2) with the motor commands delayed.",
     ),
     Variant(
-        "paper/position", CONFIG_DIR / "controllers/paper.toml", "position",
+        "paper/position", "paper", "position",
         "The paper's gains with the delay on the outer loop only.",
     ),
     Variant(
-        "robust/all", CONFIG_DIR / "controllers/robust.toml", "all",
+        "robust/all", "robust", "all",
         "The robust set with eq (2) literally (motor commands delayed).",
     ),
 )
@@ -99,7 +104,7 @@ def _notes(variants: tuple[Variant, ...], wall_s: float, duration_s: float) -> s
         "",
         "## Variants",
         "",
-        *(f"- `{v.label}`: {v.description} (`{v.controller_file.relative_to(CONFIG_DIR.parent)}`)" for v in variants),
+        *(f"- `{v.label}`: {v.description} (`configs/controllers/{v.controller}.toml`)" for v in variants),
         "",
         "## What we found, and why cells miss the paper",
         "",
@@ -136,11 +141,11 @@ def reproduce(out_dir: Path, quick: bool = False, progress: bool = True) -> dict
     """Run everything, print the tables, write results.json, report.md and figures into ``out_dir``."""
     from qdelay_sitl import plots, report
 
-    out_dir.mkdir(parents=True, exist_ok=True)
     duration = 5.0 if quick else None
     t0 = time.perf_counter()
-    by_variant = run_variants(duration_s=duration, progress=progress)
+    by_variant = run_variants(duration_s=duration, progress=progress)  # a bad config stops here, nothing written
     wall = time.perf_counter() - t0
+    out_dir.mkdir(parents=True, exist_ok=True)
     head = VARIANTS[0].label
     headline = by_variant[head]
     report.write_results_json(headline, out_dir / "results.json")

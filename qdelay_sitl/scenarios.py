@@ -1,17 +1,20 @@
 """Scenarios: what to fly, on which vehicle, with which delay and disturbance.
 
-Addressable by name (``table1/0.3`` -> ``configs/scenarios/table1/0.3.toml``) or by a TOML path. A
-scenario file may ``include`` another (path relative to itself); tables merge key by key, the
-including file wins. Keys (all checked, unknown keys are errors)::
+Addressable by name (``table1/0.3`` -> ``configs/scenarios/table1/0.3.toml``, looked up as
+``qdelay_sitl.config_paths`` says: ``$QDELAY_SITL_CONFIG_DIR``, ``./configs``, the shipped configs) or by a
+TOML path. A scenario file may ``include`` another; tables merge key by key, the including file wins.
+``include``, ``vehicle`` and ``controller`` take a path ending in ``.toml`` (relative to the file that
+names it) or a name (``include = "table2/0.2"``, ``vehicle = "paper"``, ``controller = "robust"``), so a
+scenario of one's own can build on a shipped one. Keys (all checked, unknown keys are errors)::
 
-    include = "../paper_base.toml"   # paths in a file are relative to that file
+    include = "../paper_base.toml"   # or a scenario name: include = "table2/0.2"
     name = "table2/0.2"          # defaults to the name it was addressed by
     table = 2                    # the paper's table (0: not a paper row)
     row = "0.2"
     paper_rmse_m = [0.0570, 0.0829, 0.0844]
     trajectory = "paper"         # qdelay_sitl.trajectories.TRAJECTORIES
-    vehicle = "../../vehicles/paper.toml"
-    controller = "../../controllers/paper.toml"
+    vehicle = "../../vehicles/paper.toml"       # or a name: vehicle = "paper"
+    controller = "../../controllers/paper.toml" # or a name: controller = "robust"
     payload_kg = 0.0
     disturbance = "none"         # "none" | "paper"
     duration_s = 60.0
@@ -37,26 +40,17 @@ including file wins. Keys (all checked, unknown keys are errors)::
 from __future__ import annotations
 
 import copy
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from qdelay_sitl import config_paths
 from qdelay_sitl.config import ConfigError, Section, load_toml
 from qdelay_sitl.control.params import ControllerConfig, load_controller_config
 from qdelay_sitl.vehicle import VehicleParams
 
-
-def _config_dir() -> Path:
-    """Where ``configs/`` lives: ``$QDELAY_SITL_CONFIG_DIR``, else the source checkout's, else ``./configs``
-    (a non-editable install, e.g. the Docker image, has no checkout beside the package)."""
-    env = os.environ.get("QDELAY_SITL_CONFIG_DIR")
-    if env:
-        return Path(env).resolve()
-    checkout = Path(__file__).resolve().parent.parent / "configs"
-    return checkout if checkout.is_dir() else (Path.cwd() / "configs").resolve()
-
-
-CONFIG_DIR = _config_dir()
+# The shipped configs (package data). Lookups go through ``config_paths`` (layers over these); the
+# constants stay for callers that join paths of shipped files (REPO_ROOT / "configs" / ... still works).
+CONFIG_DIR = config_paths.shipped_dir()
 REPO_ROOT = CONFIG_DIR.parent
 SCENARIO_DIR = CONFIG_DIR / "scenarios"
 
@@ -120,36 +114,65 @@ def _merge(base: dict, over: dict) -> dict:
     return out
 
 
+def _ref(base_dir: Path, value: str, kind: str) -> str:
+    """A file reference in a scenario: a ``.toml`` path (relative to ``base_dir``) or a name of ``kind``.
+
+    Raises:
+        ConfigError: the file does not exist / the name is unknown (message starts with ``value``).
+    """
+    try:
+        if not value.endswith(".toml"):
+            return str(config_paths.resolve(kind, value))
+        p = config_paths.resolve_relative(base_dir, value)
+    except ConfigError as e:
+        raise ConfigError(e.file, e.key, f"{value}: {e.message}") from None
+    if not p.is_file():
+        raise ConfigError(p, None, f"{value}: file not found ({p})")
+    return str(p)
+
+
+def _ref_key(sec: Section, key: str, base_dir: Path, kind: str) -> Path:
+    value = sec.string(key)
+    try:
+        return Path(_ref(base_dir, value, kind))
+    except ConfigError as e:
+        raise sec.error(key, e.message) from None
+
+
 def _load_with_includes(path: Path, seen: tuple[Path, ...] = ()) -> dict:
     path = path.resolve()
     if path in seen:
         raise ConfigError(path, "include", "include cycle")
     data = load_toml(path)
     # Paths are relative to the file that names them, so make them absolute before merging.
-    for key in ("vehicle", "controller"):
+    for key, kind in (("vehicle", "vehicles"), ("controller", "controllers")):
         if isinstance(data.get(key), str):
-            data[key] = str((path.parent / data[key]).resolve())
+            try:
+                data[key] = _ref(path.parent, data[key], kind)
+            except ConfigError as e:
+                raise ConfigError(path, key, e.message) from None  # the file and key that name it
     if isinstance(data.get("delay"), dict) and isinstance(data["delay"].get("path"), str):
-        data["delay"]["path"] = str((path.parent / data["delay"]["path"]).resolve())
+        data["delay"]["path"] = str(config_paths.resolve_relative(path.parent, data["delay"]["path"]))
     inc = data.pop("include", None)
     if inc is None:
         return data
     if not isinstance(inc, str):
-        raise ConfigError(path, "include", f"expected a path string, got {inc!r}")
-    base = _load_with_includes((path.parent / inc), seen + (path,))
+        raise ConfigError(path, "include", f"expected a scenario name or a .toml path, got {inc!r}")
+    try:
+        inc_path = Path(_ref(path.parent, inc, "scenarios"))
+    except ConfigError as e:
+        raise ConfigError(path, "include", e.message) from None
+    base = _load_with_includes(inc_path, seen + (path,))
     return _merge(base, data)
 
 
 def resolve_scenario_path(name_or_path: str) -> Path:
-    """``table1/0.3`` -> its TOML; an existing path is returned as is."""
-    p = Path(name_or_path)
-    if p.suffix == ".toml" and p.exists():
-        return p
-    cand = SCENARIO_DIR / f"{name_or_path}.toml"
-    if cand.exists():
-        return cand
-    known = ", ".join(paper_scenario_names())
-    raise ConfigError(name_or_path, None, f"no such scenario (names: {known}; or give a .toml path)")
+    """``table1/0.3`` -> its TOML (through the config layers); a ``.toml`` path is returned as is.
+
+    Raises:
+        ConfigError: no such file or name (the message lists the known names).
+    """
+    return config_paths.resolve("scenarios", name_or_path, what="scenario")
 
 
 def load_vehicle(path: Path, payload_kg: float) -> VehicleParams:
@@ -195,8 +218,9 @@ def load_scenario(name_or_path: str, *, controller_kind: str | None = None, over
     if not sec.has("paper_rmse_m"):
         sec.raw("paper_rmse_m", None)
     trajectory = sec.string("trajectory", "paper", choices=tuple(TRAJECTORIES))
-    vehicle_path = base / sec.string("vehicle")
-    controller_path = base / sec.string("controller")
+    # names or paths (already absolute unless an override gave one relative to this file)
+    vehicle_path = _ref_key(sec, "vehicle", base, "vehicles")
+    controller_path = _ref_key(sec, "controller", base, "controllers")
     payload = sec.number("payload_kg", 0.0, min=0.0)
     disturbance = sec.string("disturbance", "none", choices=("none", "paper"))
     duration = sec.number("duration_s", 60.0, min=0.0, min_exclusive=True)

@@ -48,11 +48,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from qdelay_sitl import config_paths
 from qdelay_sitl.config import ConfigError, Section, load_toml
 from qdelay_sitl.keys import check_vehicle
-from qdelay_sitl.scenarios import REPO_ROOT  # one definition of where configs live
+from qdelay_sitl.scenarios import REPO_ROOT  # noqa: F401 - kept for callers that import it from here
 
-DEFAULT_CONFIG = REPO_ROOT / "configs" / "sitl" / "default.toml"
+DEFAULT_CONFIG = "default"  # sitl/default.toml through the config layers (qdelay_sitl.config_paths)
 SPLIT_FOR_DELAY_ON = {"all": "full", "position": "outer"}
 
 
@@ -108,14 +109,28 @@ def _merge(base: dict, over: dict) -> dict:
     return out
 
 
-def _path(sec: Section, name: str, base: Path) -> Path | None:
+def _path(sec: Section, name: str, base: Path, layered: bool = False) -> Path | None:
+    """A path key; relative to ``base``, through the config layers when ``layered`` (a file's references)."""
     v = sec.raw(name, None)
     if v is None:
         return None
     if not isinstance(v, str):
         raise sec.error(name, f"expected a path string, got {v!r}")
     p = Path(v)
+    if layered:
+        return config_paths.resolve_relative(base, p)
     return p if p.is_absolute() else base / p
+
+
+def resolve_sitl_config(name_or_path: str | Path | None) -> Path:
+    """A SITL config by name (``gcs`` -> ``sitl/gcs.toml`` through the config layers) or ``.toml`` path;
+    None is ``default``.
+
+    Raises:
+        ConfigError: no such file or name.
+    """
+    return config_paths.resolve("sitl", DEFAULT_CONFIG if name_or_path is None else name_or_path,
+                                what="SITL config")
 
 
 def _endpoints(sec: Section, name: str) -> tuple[str, ...] | None:
@@ -146,7 +161,7 @@ def load_sitl_config(
     from qdelay_sitl.delay import profile_from_config
     from qdelay_sitl.scenarios import load_scenario
 
-    src = Path(path) if path is not None else DEFAULT_CONFIG
+    src = resolve_sitl_config(path)
     data = load_toml(src)
     if extra:
         data = _merge(data, extra)
@@ -160,7 +175,7 @@ def load_sitl_config(
     top = Section(data, src)
     scen_name = top.string("scenario")
     if scen_name.endswith(".toml") and not Path(scen_name).is_absolute() and not Path(scen_name).exists():
-        scen_name = str(base / scen_name)
+        scen_name = str(config_paths.resolve_relative(base, scen_name))
     ctrl_kind = top.string("controller", None) if top.has("controller") else None
     overrides = top.raw("overrides", {})
     if not isinstance(overrides, dict):
@@ -191,7 +206,7 @@ def load_sitl_config(
         raise sec.error("lockstep_cpu", f'expected "auto", "off" or a CPU number >= 0, got {lockstep_cpu!r}')
     p = sec.table("plant")
     plant = PlantSettings(
-        zenoh=_path(p, "zenoh", base),
+        zenoh=_path(p, "zenoh", base, layered=True),
         listen=_endpoints(p, "listen"),
         connect=_endpoints(p, "connect"),
         watchdog_s=p.number("watchdog_s", 0.25, min=0.0, min_exclusive=True),
@@ -223,12 +238,12 @@ def load_sitl_config(
     if tlog is None and plant.log is not None:
         tlog = plant.log.parent / "mavlink.tlog"
     gateway = GatewaySettings(
-        zenoh=_path(g, "zenoh", base),
+        zenoh=_path(g, "zenoh", base, layered=True),
         listen=_endpoints(g, "listen"),
         connect=_endpoints(g, "connect"),
         log=_path(g, "log", Path.cwd()),
         mavlink=mav,
-        mavlink_config=_path(g, "mavlink_config", base),
+        mavlink_config=_path(g, "mavlink_config", base, layered=True),
         mavlink_links=mav_links,
         mavlink_tlog=tlog,
     )

@@ -17,11 +17,10 @@ import numpy as np
 
 from gateway.mavlink.backend import BackendSnapshot
 from plant.dynamics import Plant, hover_state
+from qdelay_sitl.config_paths import config_file
 from qdelay_sitl.control.api import Controller, Reference
 from qdelay_sitl.control.params import load_controller_config
 from qdelay_sitl.scenarios import load_vehicle
-
-REPO = Path(__file__).resolve().parents[2]
 
 
 class InProcessBackend:
@@ -43,8 +42,8 @@ class InProcessBackend:
         physics_dt_s: float = 0.001,
         x0: np.ndarray | None = None,
     ) -> None:
-        vpath = Path(vehicle_path or REPO / "configs/vehicles/paper.toml")
-        cpath = Path(controller_path or REPO / "configs/controllers/sitl.toml")  # what GCS sessions fly
+        vpath = Path(vehicle_path or config_file("vehicles/paper.toml"))
+        cpath = Path(controller_path or config_file("controllers/sitl.toml"))  # what GCS sessions fly
         self.vehicle = load_vehicle(vpath, payload_kg)
         self.cfg = load_controller_config(cpath)
         self.control_dt_s = control_dt_s

@@ -13,7 +13,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     p.add_argument("--controller", help="controller kind (adaptive|nominal|lee); default: the scenario's")
     p.add_argument("--out", type=Path, required=True, help="output directory")
-    p.add_argument("--config", type=Path, help="SITL config TOML whose settings to use (ports are chosen fresh)")
+    p.add_argument("--config", help="SITL config (name or TOML path) whose settings to use (ports are chosen fresh)")
     p.add_argument("--duration", type=float, help="override the scenario's duration [s]")
     p.add_argument("--control-dt", type=float, help="override the control period [s]")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
@@ -37,11 +37,12 @@ def _free_ports(n: int) -> list[int]:
 def derived_config(args, out: Path) -> Path:
     """The SITL config this flight runs with: the user's (or none) + scenario, mode, fresh ports, logs."""
     from qdelay_sitl.config import load_toml
-    from qdelay_sitl.sitl_config import REPO_ROOT, dump_sitl_config
+    from qdelay_sitl.config_paths import config_file
+    from qdelay_sitl.sitl_config import dump_sitl_config, resolve_sitl_config
 
     data: dict = {}
     if args.config is not None:
-        data = load_toml(args.config)
+        data = load_toml(resolve_sitl_config(args.config))
         for sec in ("plant", "gateway"):
             data.get(sec, {}).pop("zenoh", None)
         if "state_delay" in data.get("plant", {}):
@@ -59,11 +60,10 @@ def derived_config(args, out: Path) -> Path:
     if ov:
         data["overrides"] = ov
     pp, gp = _free_ports(2)
-    z = REPO_ROOT / "configs" / "zenoh"
-    data["plant"] = {**data.get("plant", {}), "zenoh": str(z / "peer-plant.json5"),
+    data["plant"] = {**data.get("plant", {}), "zenoh": str(config_file("zenoh/peer-plant.json5")),
                      "listen": [f"tcp/127.0.0.1:{pp}"], "connect": [f"tcp/127.0.0.1:{gp}"],
                      "log": str(out / "plant.npz"), "exit_when_done": True}
-    data["gateway"] = {**data.get("gateway", {}), "zenoh": str(z / "peer-gateway.json5"),
+    data["gateway"] = {**data.get("gateway", {}), "zenoh": str(config_file("zenoh/peer-gateway.json5")),
                        "listen": [f"tcp/127.0.0.1:{gp}"], "connect": [f"tcp/127.0.0.1:{pp}"],
                        "log": str(out / "gateway.npz")}
     # keep top-level keys first so the file reads naturally
@@ -80,9 +80,12 @@ def run(args) -> int:
     from qdelay_sitl.report import write_results_json
     from qdelay_sitl.sitl_config import load_sitl_config
 
+    from qdelay_sitl.scenarios import resolve_scenario_path
+
     out: Path = args.out.resolve()
-    out.mkdir(parents=True, exist_ok=True)
     try:
+        resolve_scenario_path(args.name)  # a scenario that cannot be found stops before anything is written
+        out.mkdir(parents=True, exist_ok=True)
         cfg_path = derived_config(args, out)
         cfg, scen = load_sitl_config(cfg_path)
     except ConfigError as e:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 
@@ -14,7 +15,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from qdelay_sitl.config import ConfigError
     from qdelay_sitl.experiments import reproduce
 
-    reproduce(args.out, quick=args.quick)
+    try:
+        reproduce(args.out, quick=args.quick)
+    except ConfigError as exc:  # every config is loaded before the batch starts and before anything is written
+        print(f"qdelay-sitl reproduce: {exc}", file=sys.stderr)
+        return 2
     return 0

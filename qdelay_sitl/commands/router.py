@@ -5,27 +5,26 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from qdelay_sitl.sitl_config import REPO_ROOT
-
-DEFAULT = REPO_ROOT / "configs" / "zenoh" / "router.json5"
+DEFAULT = "zenoh/router.json5"  # through the config layers (qdelay_sitl.config_paths)
 
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("router", help="run a Zenoh router (Python session in router mode)")
-    p.add_argument("--config", type=Path, default=DEFAULT, help="zenoh JSON5 (default configs/zenoh/router.json5)")
+    p.add_argument("--config", type=Path, help="zenoh JSON5 (default: the shipped zenoh/router.json5)")
     p.add_argument("--listen", action="append", metavar="ENDPOINT", help="override listen endpoints")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     from qdelay_sitl.config import ConfigError
+    from qdelay_sitl.config_paths import config_file
     from qdelay_sitl.procutil import setup_logging, stop_event_on_signals
     from qdelay_sitl.zenoh_session import close_quietly, open_session
 
     log = setup_logging("router")
     stop = stop_event_on_signals()
     try:
-        s = open_session(args.config, mode="router", listen=args.listen)
+        s = open_session(args.config or config_file(DEFAULT), mode="router", listen=args.listen)
     except ConfigError as e:
         log.error("%s", e)
         return 2

@@ -1,6 +1,6 @@
 """``qdelay-sitl up``: start plant and gateway (and optionally a Zenoh router) with prefixed logs.
 
-Without ``--config`` it brings up a ground-station session (``configs/sitl/gcs.toml``): the ``sitl``
+Without ``--config`` it brings up a ground-station session (SITL config ``gcs``): the ``sitl``
 scenario in real time, the vehicle landed and disarmed at the origin, the gateway serving MAVLink
 (``--identity px4`` by default, or ``ardupilot``) to ``udpout:127.0.0.1:14550`` (QGroundControl) and
 ``udpout:127.0.0.1:14540`` (MAVSDK), ground truth and .tlog in ``out/sitl/`` (``--out`` to move them).
@@ -11,9 +11,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from qdelay_sitl.sitl_config import REPO_ROOT
-
-GCS_CONFIG = REPO_ROOT / "configs" / "sitl" / "gcs.toml"
+GCS_CONFIG = "gcs"  # sitl/gcs.toml through the config layers (qdelay_sitl.config_paths)
 
 
 def add_parser(subparsers) -> None:
@@ -22,8 +20,9 @@ def add_parser(subparsers) -> None:
         description="Start qdelay-plant and qdelay-gateway with one SITL config, prefix their logs, stop all "
         "children within 2 s on Ctrl-C / SIGTERM, exit non-zero if a child fails. Exits when the flight ends.",
     )
-    p.add_argument("--config", type=Path,
-                   help="SITL config TOML (default configs/sitl/gcs.toml: a ground-station session)")
+    p.add_argument("--config",
+                   help="SITL config: a name (gcs, default, ...) or a TOML path (default gcs: a ground-station "
+                   "session)")
     p.add_argument("--scenario", help="scenario name or TOML path (its [sitl] table, if any, applies)")
     p.add_argument("--mode", choices=("lockstep", "realtime"))
     p.add_argument("--controller", help="controller kind (adaptive|nominal|lee)")
@@ -40,11 +39,12 @@ def add_parser(subparsers) -> None:
 
 
 def children(args) -> list:
+    from qdelay_sitl.config_paths import config_file
     from qdelay_sitl.launcher import ChildSpec
-    from qdelay_sitl.sitl_config import REPO_ROOT
+    from qdelay_sitl.sitl_config import resolve_sitl_config
 
     py = sys.executable
-    config = Path(args.config) if args.config is not None else GCS_CONFIG
+    config = resolve_sitl_config(args.config if args.config is not None else GCS_CONFIG)
     common: list[str] = ["--config", str(config.resolve())]
     if args.scenario is not None:
         scen = args.scenario
@@ -64,16 +64,49 @@ def children(args) -> list:
     net: list[str] = []
     if args.router:
         specs.append(ChildSpec("router", [py, "-m", "qdelay_sitl.cli", "router", "--listen", args.router_endpoint]))
-        client = str(REPO_ROOT / "configs" / "zenoh" / "client.json5")
+        client = str(config_file("zenoh/client.json5"))
         net = ["--zenoh", client, "--connect", args.router_endpoint, "--listen", "none"]
     specs.append(ChildSpec("gateway", [py, "-m", "gateway.process", *common, *mav, *net]))
     specs.append(ChildSpec("plant", [py, "-m", "plant.process", *common, *net], primary=True))
     return specs
 
 
+def check_configs(specs) -> None:
+    """Load the plant's and the gateway's SITL config from their own command lines, as each will at start,
+    so a config that cannot be found or does not load is one clear error of ``up`` (exit 2) instead of
+    two failing children.
+
+    Raises:
+        ConfigError: naming the file and the key.
+    """
+    import argparse
+
+    from qdelay_sitl.procutil import add_process_arguments
+    from qdelay_sitl.sitl_config import check_no_conflict, cli_overrides, load_sitl_config
+
+    parser = argparse.ArgumentParser(add_help=False)
+    add_process_arguments(parser)
+    parser.add_argument("--out", type=Path)
+    parser.add_argument("--mavlink")
+    parser.add_argument("--mavlink-link", action="append")
+    for spec in specs:
+        if spec.name in ("plant", "gateway"):
+            a, _ = parser.parse_known_args(spec.argv[3:])  # after [python, -m, module]
+            cfg, _ = load_sitl_config(a.config, scenario=a.scenario, controller=a.controller,
+                                      extra=cli_overrides(a, spec.name), mode=a.mode)
+            check_no_conflict(cfg)
+
+
 def run(args) -> int:
+    from qdelay_sitl.config import ConfigError
     from qdelay_sitl.launcher import Launcher
     from qdelay_sitl.procutil import stop_event_on_signals
 
+    try:
+        specs = children(args)
+        check_configs(specs)  # nothing starts with a config that cannot be found or does not load
+    except ConfigError as e:
+        print(f"qdelay-sitl up: {e}", file=sys.stderr)
+        return 2
     stop = stop_event_on_signals()
-    return Launcher(children(args)).run(stop)
+    return Launcher(specs).run(stop)

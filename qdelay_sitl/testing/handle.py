@@ -24,7 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from qdelay_sitl import keys, wire
-from qdelay_sitl.testing.options import ZENOH_DIR, SitlOptions, Written, write_configs
+from qdelay_sitl.config_paths import config_file
+from qdelay_sitl.testing.options import SitlOptions, Written, write_configs
 from qdelay_sitl.testing.processes import Child, ProcessError, python_module, tail
 from qdelay_sitl.testing.tracking import CommandedPath, TrackingReport, check_tracks, tracking_report
 from qdelay_sitl.testing.truth import Observer, Truth
@@ -107,7 +108,8 @@ class Sitl:
             f = self.files
             for stale in (f.plant_log, f.gateway_log):
                 stale.unlink(missing_ok=True)
-            self.observer = Observer(ZENOH_DIR / "peer-plant.json5", list(f.endpoints), self.options.vehicle_id).open()
+            self.observer = Observer(config_file("zenoh/peer-plant.json5"), list(f.endpoints),
+                                     self.options.vehicle_id).open()
             cfg = ["--config", str(f.config_path)]
             self.gateway = Child("gateway", python_module("gateway.process", *cfg), f.directory / "gateway.log")
             self.plant = Child("plant", python_module("plant.process", *cfg), f.directory / "plant.log")

@@ -21,13 +21,13 @@ import socket
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from qdelay_sitl.scenarios import CONFIG_DIR, resolve_scenario_path
+from qdelay_sitl.config_paths import config_file
+from qdelay_sitl.scenarios import resolve_scenario_path
 from qdelay_sitl.sitl_config import dump_sitl_config, load_sitl_config
 
 MODES = ("lockstep", "realtime")
 IDENTITIES = ("px4", "ardupilot", "off")
 CONTROLLERS = ("adaptive", "nominal", "lee")
-ZENOH_DIR = CONFIG_DIR / "zenoh"
 
 
 @dataclass(frozen=True)
@@ -43,12 +43,12 @@ class SitlOptions:
         mode: ``"lockstep"`` (sim time, deterministic) or ``"realtime"`` (wall clock). Default: realtime
             with MAVLink (a ground station lives in wall time), lockstep without.
         controller: controller kind ``adaptive`` | ``nominal`` | ``lee``.
-        controller_config: path of a controller TOML (``configs/controllers/*.toml``, e.g. ``robust.toml``)
-            replacing the scenario's parameter set.
+        controller_config: a controller parameter set replacing the scenario's: a shipped name (``"robust"``,
+            ``"sitl"``, ``"lowgain"``: ``configs/controllers/<name>.toml``) or a TOML path of your own.
         identity: ``"px4"`` | ``"ardupilot"``: the gateway speaks MAVLink as this autopilot and the
             handle gets a connected client; ``"off"``: no MAVLink (the scenario's built-in trajectory);
             ``None``: the scenario's choice (a ``[sitl.gateway] mavlink`` key), no client.
-        vehicle: path of a vehicle TOML (``configs/vehicles/*.toml``) replacing the scenario's.
+        vehicle: a vehicle replacing the scenario's: a shipped name (``"paper"``) or a TOML path.
         duration_s: simulated flight length [s].
         control_dt_s: control period [s] (default 0.004, as ``configs/sitl/default.toml``).
         delay_on: ``"all"`` (motor commands delayed, eq (2)) | ``"position"`` (outer loop delayed).
@@ -119,6 +119,11 @@ def _abs(p: str | Path) -> str:
     return str(Path(p).expanduser().resolve())
 
 
+def _ref(p: str | Path) -> str:
+    """A config reference: a ``.toml`` path made absolute (the caller's cwd), a name kept for the loader."""
+    return _abs(p) if str(p).endswith(".toml") else str(p)
+
+
 def _delay_table(delay: dict) -> dict:
     """The delay table with a relative trace ``path`` made absolute against the caller's cwd."""
     out = dict(delay)
@@ -149,9 +154,9 @@ def scenario_overlay(opts: SitlOptions) -> dict:
     if opts.delay_on is not None:
         data["delay_on"] = opts.delay_on
     if opts.vehicle is not None:
-        data["vehicle"] = _abs(opts.vehicle)
+        data["vehicle"] = _ref(opts.vehicle)
     if opts.controller_config is not None:
-        data["controller"] = _abs(opts.controller_config)
+        data["controller"] = _ref(opts.controller_config)
     data = _merge(data, opts.scenario_overrides)
     if opts.delay is not None:
         data["delay"] = _delay_table(opts.delay)
@@ -196,9 +201,9 @@ def write_configs(opts: SitlOptions, directory: Path, gateway_extra: dict | None
         top["mode"] = opts.run_mode
     if opts.controller is not None:
         top["controller"] = opts.controller
-    plant = {"zenoh": str(ZENOH_DIR / "peer-plant.json5"), "listen": [plant_ep], "connect": [gw_ep],
+    plant = {"zenoh": str(config_file("zenoh/peer-plant.json5")), "listen": [plant_ep], "connect": [gw_ep],
              "log": str(plant_log), "exit_when_done": True, **opts.plant}
-    gateway = {"zenoh": str(ZENOH_DIR / "peer-gateway.json5"), "listen": [gw_ep], "connect": [plant_ep],
+    gateway = {"zenoh": str(config_file("zenoh/peer-gateway.json5")), "listen": [gw_ep], "connect": [plant_ep],
                "log": str(gw_log), **opts.gateway, **(gateway_extra or {})}
     cfg_path = dump_sitl_config({**top, "plant": plant, "gateway": gateway}, directory / "sitl.toml")
     cfg, scen = load_sitl_config(cfg_path)
