@@ -19,7 +19,7 @@ from qdelay_sitl.sitl_config import toml_value  # one TOML writer for configs th
 
 REPO = Path(__file__).resolve().parent.parent
 PY = sys.executable
-ZENOH = REPO / "configs" / "zenoh"
+ZENOH = REPO / "qdelay_sitl" / "configs" / "zenoh"
 
 
 def free_ports(n: int) -> list[int]:

@@ -348,7 +348,7 @@ def test_profile_csv_round_trips_through_the_trace_reader(tmp_path):
 
 
 def test_example_trace_makes_samples_overtake():
-    profile = profile_from_config({"kind": "trace", "path": "configs/delay/congested_link.csv"}, REPO)
+    profile = profile_from_config({"kind": "trace", "path": "qdelay_sitl/configs/delay/congested_link.csv"}, REPO)
     t = np.arange(0.0, 15.0, 0.01)
     line = DelayLine(profile)
     applied = run_line(line, t, t)

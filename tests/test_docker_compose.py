@@ -1,8 +1,10 @@
 """docker/docker-compose.yml without a Docker engine: the Compose v2 binary from the PyPI package
 ``compose-go`` validates it (its Python wrapper drops the exit code, so the binary is called directly),
 and the resolved model is checked against the repo: every command is one of our console scripts with
-arguments our parsers accept and config files that exist and load, the router image matches the
-eclipse-zenoh pin, and the services' healthcheck really answers from a Zenoh liveliness token."""
+arguments our parsers accept and config names that resolve and load as in the image (from the shipped
+configs alone, and with the optional configs mount as the overlay the Dockerfile points
+QDELAY_SITL_CONFIG_DIR at), the router image matches the eclipse-zenoh pin, and the services'
+healthcheck really answers from a Zenoh liveliness token."""
 
 from __future__ import annotations
 
@@ -22,6 +24,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parent.parent
 COMPOSE_FILE = REPO / "docker" / "docker-compose.yml"
+DOCKERFILE = REPO / "docker" / "Dockerfile"
 PYPROJECT = tomllib.loads((REPO / "pyproject.toml").read_text(encoding="utf-8"))
 SCRIPTS = PYPROJECT["project"]["scripts"]
 OUR_ROLES = {"qdelay-plant": "plant", "qdelay-gateway": "gateway"}
@@ -78,6 +81,28 @@ def _option(cmd: list[str], name: str) -> str | None:
     return cmd[cmd.index(name) + 1] if name in cmd else None
 
 
+def _image_config_dir() -> str:
+    """The image's QDELAY_SITL_CONFIG_DIR (an ENV line of the Dockerfile)."""
+    m = re.search(r"QDELAY_SITL_CONFIG_DIR=(\S+)", DOCKERFILE.read_text(encoding="utf-8"))
+    assert m, "the Dockerfile sets no QDELAY_SITL_CONFIG_DIR"
+    return m.group(1)
+
+
+@pytest.fixture(params=["shipped", "mounted"])
+def image_configs(request, model, tmp_path, monkeypatch):
+    """Config lookup as inside the image: working directory without configs; QDELAY_SITL_CONFIG_DIR
+    unset ("shipped": the package data only, what `pip install .` put in the image) or set to the host
+    side of the services' configs mount ("mounted": the optional overlay). Returns that directory or None."""
+    monkeypatch.chdir(tmp_path)
+    if request.param == "shipped":
+        monkeypatch.delenv("QDELAY_SITL_CONFIG_DIR", raising=False)
+        return None
+    host = {str(_host_path(svc, _image_config_dir())) for svc in _ours(model).values()}
+    assert len(host) == 1, f"the services mount different config dirs: {host}"
+    monkeypatch.setenv("QDELAY_SITL_CONFIG_DIR", host.pop())
+    return Path(os.environ["QDELAY_SITL_CONFIG_DIR"])
+
+
 def test_given_the_compose_file_when_validated_by_compose_v2_then_exit_code_is_zero(compose_bin, profiles):
     out = _compose(compose_bin, COMPOSE_FILE, "config", "--quiet")
     assert out.returncode == 0, out.stderr
@@ -100,7 +125,7 @@ def test_given_a_broken_copy_when_validated_then_compose_fails(compose_bin, tmp_
     text = COMPOSE_FILE.read_text(encoding="utf-8")
     assert old in text, "mutation no longer applies: update the test"
     (tmp_path / "docker").mkdir()
-    shutil.copytree(REPO / "configs", tmp_path / "configs")
+    shutil.copytree(REPO / "qdelay_sitl" / "configs", tmp_path / "qdelay_sitl" / "configs")
     intact = tmp_path / "docker" / "intact.yml"
     intact.write_text(text, encoding="utf-8")
     assert _compose(compose_bin, intact, "config", "--quiet").returncode == 0  # the copy itself is fine
@@ -124,7 +149,7 @@ def test_router_image_matches_the_eclipse_zenoh_pin_and_serves_rest(model):
     assert "8000" in " ".join(router["healthcheck"]["test"])
 
 
-def test_each_service_runs_one_of_our_console_scripts_with_existing_configs(model):
+def test_each_service_runs_one_of_our_console_scripts_with_configs_that_resolve_in_the_image(model, image_configs):
     from qdelay_sitl.sitl_config import check_no_conflict, load_sitl_config
 
     ours = _ours(model)
@@ -139,33 +164,29 @@ def test_each_service_runs_one_of_our_console_scripts_with_existing_configs(mode
         mod = importlib.import_module(module)
         assert callable(getattr(mod, func))
         args = mod.build_parser().parse_args(cmd[1:])
-        paths = {}
         for opt in PATH_OPTIONS:
             val = _option(cmd, opt)
-            if val is None:
-                continue
-            assert val.startswith("/"), f"{name}: {opt} {val} must be absolute (no repo in the image)"
-            host = _host_path(svc, val)
-            assert host.is_file(), f"{name}: {opt} {val} -> {host} does not exist in the repo"
-            assert REPO in host.resolve().parents
-            paths[opt] = host
-        assert "--config" in paths, f"{name}: no --config"
-        # ... and the files load as the process would load them (scenario, zenoh config, every key)
-        cfg, _ = load_sitl_config(paths["--config"], scenario=str(paths.get("--scenario") or args.scenario))
+            assert val is None or not val.startswith("/"), \
+                f"{name}: {opt} {val}: name shipped configs by name, the image must not need a mount"
+        assert args.config is not None, f"{name}: no --config"
+        # ... and they load as the process would load them (scenario, zenoh config, every key)
+        cfg, scen = load_sitl_config(args.config, scenario=args.scenario)
         check_no_conflict(cfg)
         assert cfg.mode == "realtime"
         role = getattr(cfg, OUR_ROLES[cmd[0]])
         assert role.zenoh is not None and role.zenoh.is_file()
+        layer = image_configs or REPO / "qdelay_sitl" / "configs"  # the overlay wins when it is mounted
+        for f in (cfg.source, scen.source, role.zenoh):
+            assert layer in Path(f).resolve().parents, f"{name}: {f} is not from {layer}"
 
 
-def test_our_services_are_zenoh_clients_of_the_router_without_multicast(model):
+def test_our_services_are_zenoh_clients_of_the_router_without_multicast(model, image_configs):
     import zenoh
 
     from qdelay_sitl.sitl_config import load_sitl_config
 
     for name, svc in _ours(model).items():
-        cfg, _ = load_sitl_config(_host_path(svc, _option(svc["command"], "--config")),
-                                  scenario=str(_host_path(svc, _option(svc["command"], "--scenario"))))
+        cfg, _ = load_sitl_config(_option(svc["command"], "--config"), scenario=_option(svc["command"], "--scenario"))
         role = getattr(cfg, OUR_ROLES[svc["command"][0]])
         z = zenoh.Config.from_file(str(role.zenoh))
         assert json.loads(z.get_json("mode")) == "client", name

@@ -21,7 +21,7 @@ DT = 0.004
 
 
 def test_bridge_drives_core_from_mavlink_flight_manager():
-    cfg = load_controller_config(Path(__file__).resolve().parents[1] / "configs/controllers/paper.toml")
+    cfg = load_controller_config(Path(__file__).resolve().parents[1] / "qdelay_sitl/configs/controllers/paper.toml")
     bridge = GatewayBridge(VEH.rotor_speed_max_rad_s)
     core = GatewayCore(lambda: Controller.from_config(cfg, VEH, DT), bridge, "full")
     bridge.attach(core)

@@ -210,7 +210,7 @@ def test_mission_upload_download_and_flight_in_auto_mission(sim):
 
 def test_shipped_configs_load_and_bad_ones_name_the_key():
     for name in ("px4", "ardupilot"):
-        cfg = load_config(REPO / "configs" / "mavlink" / f"{name}.toml")
+        cfg = load_config(REPO / "qdelay_sitl" / "configs" / "mavlink" / f"{name}.toml")
         assert cfg.identity == Identity(name) and cfg.links
     with pytest.raises(ConfigError, match="links"):
         config_from_dict({"links": ["serial:/dev/ttyS0"]})

@@ -33,7 +33,7 @@ from gateway.mavlink.modes import Identity, Mode, custom_mode
 from gateway.mavlink.transport import mavlink as M
 
 pytestmark = pytest.mark.timeout(180)
-SITL_SCENARIO = REPO / "configs" / "scenarios" / "sitl.toml"
+SITL_SCENARIO = REPO / "qdelay_sitl" / "configs" / "scenarios" / "sitl.toml"
 CLI = [PY, "-m", "qdelay_sitl.cli"]
 
 
@@ -274,11 +274,15 @@ def test_given_sitl_up_when_mavsdk_flies_offboard_over_zenoh_then_it_lands_where
 
 
 def test_given_lockstep_config_when_mavlink_is_asked_for_then_both_processes_refuse_to_start(tmp_path):
-    """A ground station flies on the wall clock: MAVLink with lockstep is a config error (exit 2) that
-    names the key, before any Zenoh session or MAVLink socket opens."""
+    """A ground station flies on the wall clock: MAVLink with lockstep is a config error that names the
+    key, before any Zenoh session or MAVLink socket opens: each process refuses it (exit 2), and ``up``,
+    which loads both processes' configs before starting them, refuses it itself (exit 2, no child)."""
     cfg = loopback_config(tmp_path, "gcs_bad", {}, scenario=str(SITL_SCENARIO), mode="lockstep")
     with Procs(tmp_path) as procs:
         up = procs.start("up", [*CLI, "up", "--config", str(cfg)])
-        assert up.wait_exit(60) == 1, up.text
-    assert "gateway.mavlink" in up.text and "failed with exit code 2" in up.text
-    assert "opening zenoh session" not in up.text
+        assert up.wait_exit(60) == 2, up.text
+        gw = procs.start("gateway", [PY, "-m", "gateway.process", "--config", str(cfg)])
+        assert gw.wait_exit(60) == 2, gw.text
+    assert "gateway.mavlink" in up.text and "started" not in up.text
+    assert "gateway.mavlink" in gw.text
+    assert "opening zenoh session" not in up.text + gw.text

@@ -14,7 +14,7 @@ def test_given_running_flight_when_delay_profile_set_then_applied_delay_follows(
     """Given a realtime flight with 0.05 s injected delay, when a 0.2 s profile is published, then the
     plant applies 0.2 s from then on; a malformed profile sent in between changes nothing."""
     s = sitl_factory(scenario="table2/0", mode="realtime", duration_s=30.0,
-                     delay={"kind": "constant", "delay_s": 0.05}, controller_config="configs/controllers/lowgain.toml")
+                     delay={"kind": "constant", "delay_s": 0.05}, controller_config="lowgain")
     deadline = time.monotonic() + 30.0
     while time.monotonic() < deadline and not (s.link_stats().applied_delay_s == pytest.approx(0.05)):
         time.sleep(0.2)
@@ -40,7 +40,7 @@ def test_given_state_path_delay_when_flown_lockstep_then_trajectory_changes_and_
     import numpy as np
 
     common = dict(scenario="table2/0", mode="lockstep", duration_s=6.0, delay={"kind": "constant", "delay_s": 0.0},
-                  controller_config="configs/controllers/lowgain.toml")
+                  controller_config="lowgain")
     delayed = sitl_factory(**common, vehicle_id="uav1",
                            plant={"delay_path": "state", "state_delay": {"kind": "constant", "delay_s": 0.1}})
     r = delayed.run_to_end(timeout_s=60.0)

@@ -27,7 +27,8 @@ from qdelay_sitl.testing.options import SitlOptions, scenario_overlay, write_con
 from qdelay_sitl.testing.tracking import CommandedPath, check_tracks, constant, tracking_report
 
 REPO = Path(__file__).resolve().parent.parent
-ROBUST = REPO / "configs" / "controllers" / "robust.toml"
+CONFIGS = REPO / "qdelay_sitl" / "configs"
+ROBUST = CONFIGS / "controllers" / "robust.toml"
 pytestmark = pytest.mark.timeout(60)
 
 
@@ -97,7 +98,7 @@ def test_overlay_replaces_only_what_the_options_set(tmp_path):
     assert s.name == "table2/0.2" and s.duration_s == 7.0 and s.control_dt_s == 0.004
     plain = write_configs(SitlOptions(scenario="table2/0.2"), tmp_path / "plain").scenario
     assert s.payload_kg == 0.3 and s.vehicle.mass_kg == pytest.approx(plain.vehicle.mass_kg + 0.3)
-    assert scenario_overlay(opts)["include"] == str(REPO / "configs" / "scenarios" / "table2" / "0.2.toml")
+    assert scenario_overlay(opts)["include"] == str(CONFIGS / "scenarios" / "table2" / "0.2.toml")
     assert s.delay == {"kind": "paper_variable", "loss": {"probability": 0.1, "seed": 3}}  # whole table replaced
     assert w.cfg.controller == "lee" and w.cfg.mode == "lockstep"
     assert w.cfg.plant.log == tmp_path / "plant.npz" and w.cfg.gateway.log == tmp_path / "gateway.npz"
@@ -277,7 +278,7 @@ def test_assert_tracks_failure_message_says_what_did_not_track(tmp_path):
     assert "against the 'paper' trajectory of table2/0.2" in res.stdout
 
 
-EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "test_latency_example.py"
+EXAMPLE = REPO / "examples" / "user_project" / "tests" / "test_vehicle_with_delay.py"
 
 
 def test_the_documented_example_passes_as_a_users_ci_would_run_it(tmp_path):

@@ -21,7 +21,7 @@ from gateway.mavlink.transport import mavlink as M
 
 from ._rob import Monitor
 
-SITL_SCENARIO = REPO / "configs" / "scenarios" / "sitl.toml"
+SITL_SCENARIO = REPO / "qdelay_sitl" / "configs" / "scenarios" / "sitl.toml"
 HOLD = custom_mode(Identity.PX4, Mode.HOLD)
 OFFBOARD = custom_mode(Identity.PX4, Mode.OFFBOARD)
 RTL = custom_mode(Identity.PX4, Mode.RTL)

@@ -21,8 +21,8 @@ from qdelay_sitl.scenarios import load_scenario
 from qdelay_sitl.sitl_config import reference_grid
 from qdelay_sitl.zenoh_session import open_session
 
-CONTROLLERS = REPO / "configs" / "controllers"
-PAPER_BASE = REPO / "configs" / "scenarios" / "paper_base.toml"
+CONTROLLERS = REPO / "qdelay_sitl" / "configs" / "controllers"
+PAPER_BASE = REPO / "qdelay_sitl" / "configs" / "scenarios" / "paper_base.toml"
 _HDR = struct.Struct("<2sBBIIdQ")
 
 

@@ -100,7 +100,7 @@ def test_given_broken_scenario_when_sitl_run_then_fails_at_start_naming_file_and
         tmp_path, case, extra, key, words, record):
     scen = tmp_path / "broken.toml"
     if extra is not None:
-        base = REPO / "configs" / "scenarios" / "paper_base.toml"
+        base = REPO / "qdelay_sitl" / "configs" / "scenarios" / "paper_base.toml"
         scen.write_text(f'include = "{base}"\n{extra}\n')
     out = tmp_path / "out"
     code, text, wall = _run([_script("qdelay-sitl"), "run", str(scen), "--out", str(out)], tmp_path)

@@ -328,7 +328,7 @@ def test_given_offboard_flight_when_gcs_goes_silent_then_hold_after_com_of_loss_
 def _signing_config(tmp_path, key: bytes):
     from _proc_helpers import REPO
 
-    text = (REPO / "configs" / "mavlink" / "px4.toml").read_text()
+    text = (REPO / "qdelay_sitl" / "configs" / "mavlink" / "px4.toml").read_text()
     new = text.replace('key_hex = ""', f'key_hex = "{key.hex()}"').replace("required = false", "required = true")
     assert new != text and key.hex() in new and "required = true" in new
     path = tmp_path / "mavlink_signed.toml"
