@@ -1,9 +1,10 @@
 # qdelay-sitl image: plant and gateway processes (console scripts qdelay-plant, qdelay-gateway, qdelay-sitl).
 # Build from the repository root (the compose file does this):
 #   docker build -f docker/Dockerfile -t qdelay-sitl .
-# Configs are not baked in: the compose file mounts ../configs read-only at /opt/qdelay-sitl/configs and
-# every command names its config files by absolute path (an installed package has no repo around it, so
-# scenario *names* such as "table2/0.2" would not resolve; scenario TOML paths do).
+# The configs ship inside the package (qdelay_sitl/configs, package data), so `pip install .` is all the
+# image needs: commands name SITL configs and scenarios by name ("--config docker --scenario table2/0.2").
+# Optionally mount a directory laid out like configs/ at /opt/qdelay-sitl/configs (QDELAY_SITL_CONFIG_DIR):
+# its files override the shipped ones of the same name, file by file, without a rebuild.
 FROM python:3.11-slim
 
 ENV PYTHONUNBUFFERED=1 \
@@ -19,13 +20,14 @@ ENV QDELAY_SITL_CONFIG_DIR=/opt/qdelay-sitl/configs \
 
 # Only what the build needs (see Dockerfile.dockerignore), then a regular (non-editable) install.
 WORKDIR /tmp/qdelay-sitl-src
-COPY pyproject.toml README.md ./
+COPY pyproject.toml README.md LICENSE ./
 COPY qdelay_sitl ./qdelay_sitl
 COPY plant ./plant
 COPY gateway ./gateway
 RUN pip install . \
     && cd / && rm -rf /tmp/qdelay-sitl-src
 
+# empty unless mounted: then an overlay over the shipped configs (qdelay_sitl/config_paths.py)
 RUN mkdir -p /opt/qdelay-sitl/configs
 WORKDIR /opt/qdelay-sitl
 USER qdelay

@@ -24,8 +24,10 @@ x-sitl: &sitl
   depends_on:
     router:
       condition: service_healthy
+  # Optional: the repo's configs as an overlay (QDELAY_SITL_CONFIG_DIR of the image), so edits there need
+  # no rebuild. Without this mount the image flies its shipped configs (package data), the same files.
   volumes:
-    - ../configs:/opt/qdelay-sitl/configs:ro
+    - ../qdelay_sitl/configs:/opt/qdelay-sitl/configs:ro
   environment:
     QDELAY_HEALTH_ROUTER: tcp/router:7447
 
@@ -90,82 +92,68 @@ services:
   plant:
     <<: *plant
     profiles: ["delay-0"]
-    command: ["qdelay-plant", "--config", "/opt/qdelay-sitl/configs/sitl/docker.toml",
-              "--scenario", "/opt/qdelay-sitl/configs/scenarios/table2/0.toml"]
+    command: ["qdelay-plant", "--config", "docker", "--scenario", "table2/0"]
   gateway:
     <<: *gateway
     profiles: ["delay-0"]
-    command: ["qdelay-gateway", "--config", "/opt/qdelay-sitl/configs/sitl/docker.toml",
-              "--scenario", "/opt/qdelay-sitl/configs/scenarios/table2/0.toml"]
+    command: ["qdelay-gateway", "--config", "docker", "--scenario", "table2/0"]
 
   # --- profile delay-0.2: constant 0.2 s (Table 2, row 0.2) ---
   plant-delay-0.2:
     <<: *plant
     profiles: ["delay-0.2"]
-    command: ["qdelay-plant", "--config", "/opt/qdelay-sitl/configs/sitl/docker.toml",
-              "--scenario", "/opt/qdelay-sitl/configs/scenarios/table2/0.2.toml"]
+    command: ["qdelay-plant", "--config", "docker", "--scenario", "table2/0.2"]
   gateway-delay-0.2:
     <<: *gateway
     profiles: ["delay-0.2"]
-    command: ["qdelay-gateway", "--config", "/opt/qdelay-sitl/configs/sitl/docker.toml",
-              "--scenario", "/opt/qdelay-sitl/configs/scenarios/table2/0.2.toml"]
+    command: ["qdelay-gateway", "--config", "docker", "--scenario", "table2/0.2"]
 
   # --- profile delay-0.4: constant 0.4 s (Table 2, row 0.4) ---
   plant-delay-0.4:
     <<: *plant
     profiles: ["delay-0.4"]
-    command: ["qdelay-plant", "--config", "/opt/qdelay-sitl/configs/sitl/docker.toml",
-              "--scenario", "/opt/qdelay-sitl/configs/scenarios/table2/0.4.toml"]
+    command: ["qdelay-plant", "--config", "docker", "--scenario", "table2/0.4"]
   gateway-delay-0.4:
     <<: *gateway
     profiles: ["delay-0.4"]
-    command: ["qdelay-gateway", "--config", "/opt/qdelay-sitl/configs/sitl/docker.toml",
-              "--scenario", "/opt/qdelay-sitl/configs/scenarios/table2/0.4.toml"]
+    command: ["qdelay-gateway", "--config", "docker", "--scenario", "table2/0.4"]
 
   # --- profile delay-variable: the paper's variable delay, 0-0.8 s (Table 2, row variable) ---
   plant-delay-variable:
     <<: *plant
     profiles: ["delay-variable"]
-    command: ["qdelay-plant", "--config", "/opt/qdelay-sitl/configs/sitl/docker.toml",
-              "--scenario", "/opt/qdelay-sitl/configs/scenarios/table2/variable.toml"]
+    command: ["qdelay-plant", "--config", "docker", "--scenario", "table2/variable"]
   gateway-delay-variable:
     <<: *gateway
     profiles: ["delay-variable"]
-    command: ["qdelay-gateway", "--config", "/opt/qdelay-sitl/configs/sitl/docker.toml",
-              "--scenario", "/opt/qdelay-sitl/configs/scenarios/table2/variable.toml"]
+    command: ["qdelay-gateway", "--config", "docker", "--scenario", "table2/variable"]
 
   # --- profile gcs: ground-station session (vehicle landed and disarmed; fly it from QGroundControl) ---
   plant-gcs:
     <<: *plant
     profiles: ["gcs"]
-    command: ["qdelay-plant", "--config", "/opt/qdelay-sitl/configs/sitl/docker-gcs.toml",
-              "--scenario", "/opt/qdelay-sitl/configs/scenarios/sitl.toml"]
+    command: ["qdelay-plant", "--config", "docker-gcs", "--scenario", "sitl"]
   gateway-gcs:
     <<: *gateway
     profiles: ["gcs"]
-    command: ["qdelay-gateway", "--config", "/opt/qdelay-sitl/configs/sitl/docker-gcs.toml",
-              "--scenario", "/opt/qdelay-sitl/configs/scenarios/sitl.toml"]
+    command: ["qdelay-gateway", "--config", "docker-gcs", "--scenario", "sitl"]
 
   # --- profile gcs-delay-0.2: ground-station session (vehicle landed and disarmed; fly it from QGroundControl) ---
   plant-gcs-delay-0.2:
     <<: *plant
     profiles: ["gcs-delay-0.2"]
-    command: ["qdelay-plant", "--config", "/opt/qdelay-sitl/configs/sitl/docker-gcs.toml",
-              "--scenario", "/opt/qdelay-sitl/configs/scenarios/sitl_delay_0.2.toml"]
+    command: ["qdelay-plant", "--config", "docker-gcs", "--scenario", "sitl_delay_0.2"]
   gateway-gcs-delay-0.2:
     <<: *gateway
     profiles: ["gcs-delay-0.2"]
-    command: ["qdelay-gateway", "--config", "/opt/qdelay-sitl/configs/sitl/docker-gcs.toml",
-              "--scenario", "/opt/qdelay-sitl/configs/scenarios/sitl_delay_0.2.toml"]
+    command: ["qdelay-gateway", "--config", "docker-gcs", "--scenario", "sitl_delay_0.2"]
 
   # --- profile gcs-delay-variable: ground-station session (vehicle landed and disarmed; fly it from QGroundControl) ---
   plant-gcs-delay-variable:
     <<: *plant
     profiles: ["gcs-delay-variable"]
-    command: ["qdelay-plant", "--config", "/opt/qdelay-sitl/configs/sitl/docker-gcs.toml",
-              "--scenario", "/opt/qdelay-sitl/configs/scenarios/sitl_delay_variable.toml"]
+    command: ["qdelay-plant", "--config", "docker-gcs", "--scenario", "sitl_delay_variable"]
   gateway-gcs-delay-variable:
     <<: *gateway
     profiles: ["gcs-delay-variable"]
-    command: ["qdelay-gateway", "--config", "/opt/qdelay-sitl/configs/sitl/docker-gcs.toml",
-              "--scenario", "/opt/qdelay-sitl/configs/scenarios/sitl_delay_variable.toml"]
+    command: ["qdelay-gateway", "--config", "docker-gcs", "--scenario", "sitl_delay_variable"]
