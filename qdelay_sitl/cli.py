@@ -13,7 +13,10 @@ from qdelay_sitl import commands
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from qdelay_sitl import __version__
+
     parser = argparse.ArgumentParser(prog="qdelay-sitl", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):
         module = importlib.import_module(f"qdelay_sitl.commands.{info.name}")
