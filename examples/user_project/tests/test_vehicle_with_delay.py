@@ -1,5 +1,6 @@
-"""Latency-injection test for your CI: copy this file into your tests (with qdelay-sitl installed, its
-pytest plugin provides the ``sitl`` fixture; nothing to import or configure).
+"""Latency-injection test for your CI (a copy of this folder is a project of your own: ``pip install
+qdelay-sitl pytest``, then ``pytest``). With qdelay-sitl installed, its pytest plugin provides the
+``sitl`` fixture and the ``sitl`` marker; nothing to import or configure.
 
 The ``sitl`` fixture starts the plant and the gateway as two real processes talking Zenoh over loopback,
 injects the delay you ask for on the command path, and connects a MAVLink ground station to the gateway.
@@ -7,7 +8,11 @@ The test then flies like QGroundControl would: arm, take off, a few position set
 land. ``assert_tracks`` scores the plant's true position against what was commanded and fails with the
 per-axis RMSE if the vehicle does not follow. Everything is stopped after the test, pass or fail.
 
-Run it:  pytest examples/test_latency_example.py
+Every call on the handle is bounded in time by its own ``timeout_s`` (start-up 45 s, ``arm`` 10 s,
+``takeoff`` 30 s, ``wait_landed`` 30 s, ...), so the test needs no timeout plugin.
+
+Scenarios are the shipped ones by name (``sitl``, ``table2/0.2``, ...) or a TOML file of your own, which
+can build on a shipped one with ``include = "sitl"`` (see qdelay-sitl's README, "Use it in your own tests").
 """
 
 import pytest
@@ -17,7 +22,6 @@ import pytest
 DELAY = {"kind": "constant", "delay_s": 0.2}
 
 
-@pytest.mark.timeout(60)
 @pytest.mark.sitl(scenario="sitl", identity="px4", delay=DELAY)
 def test_vehicle_tracks_setpoints_with_200ms_delay(sitl):
     sitl.arm()
