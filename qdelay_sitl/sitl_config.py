@@ -41,6 +41,10 @@ realtime mode in its ``[sitl]`` table, so ``qdelay-sitl up`` serves a ground sta
 
 The scenario's own ``[sitl]`` table (if any) is the base and this file is merged over it, so a scenario
 can carry its process settings. Every key is checked; an unknown key is a ``ConfigError``.
+
+A SITL config is addressed by name (``gcs`` is ``sitl/gcs.toml``) or by a ``.toml`` path; names and the
+relative paths of a file inside a config layer (``zenoh``, ``mavlink_config``, ``scenario``) are looked up
+through ``$QDELAY_SITL_CONFIG_DIR``, ``./configs`` and the shipped configs (``qdelay_sitl.config_paths``).
 """
 
 from __future__ import annotations
