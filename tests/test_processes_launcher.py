@@ -61,13 +61,30 @@ def test_given_running_flight_when_up_signalled_then_all_children_stop_within_2s
     assert "did not stop" not in up.text  # nobody needed SIGKILL: clean shutdown paths
 
 
-def test_given_broken_child_config_when_up_then_exits_nonzero_and_stops_the_rest(tmp_path):
+def test_given_broken_child_config_when_up_then_exit_2_naming_the_key_and_nothing_starts(tmp_path):
+    """up loads both processes' configs before starting either: a broken one is its own clear error."""
     cfg = loopback_config(tmp_path, "up3", {"duration_s": 1.0}, plant={"failsafe": "explode"})
     with Procs(tmp_path) as procs:
         up = procs.start("up", [*CLI, "up", "--config", str(cfg)])
-        assert up.wait_exit(60) == 1, up.text
-    assert "plant.failsafe" in up.text and "failed with exit code 2" in up.text
-    assert all(_gone(pid) for pid in _pids(up.text).values())
+        assert up.wait_exit(60) == 2, up.text
+    assert f"{cfg}: plant.failsafe: must be one of" in up.text and "Traceback" not in up.text
+    assert _pids(up.text) == {} and "started" not in up.text
+
+
+def test_given_a_child_that_fails_at_run_time_when_up_then_exits_nonzero_and_stops_the_rest(tmp_path):
+    """The plant cannot listen (its port is taken): it exits with an error, up stops the gateway too."""
+    import socket
+
+    cfg = loopback_config(tmp_path, "up3b", {"duration_s": 30.0})
+    port = int(re.search(r'listen = \["tcp/127.0.0.1:(\d+)"\]', cfg.read_text()).group(1))  # [plant] first
+    with socket.socket() as taken, Procs(tmp_path) as procs:
+        taken.bind(("127.0.0.1", port))
+        taken.listen()
+        up = procs.start("up", [*CLI, "up", "--config", str(cfg)])
+        assert up.wait_exit(90) == 1, up.text
+    assert "plant failed" in up.text and re.search(r"plant .*failed with exit code 1", up.text), up.text
+    pids = _pids(up.text)
+    assert set(pids) == {"plant", "gateway"} and all(_gone(pid) for pid in pids.values())
 
 
 def test_given_router_flag_when_up_then_plant_and_gateway_fly_as_clients_through_it(tmp_path):

@@ -78,9 +78,8 @@ def run(args) -> int:
     from qdelay_sitl.launcher import ChildSpec, Launcher
     from qdelay_sitl.procutil import stop_event_on_signals
     from qdelay_sitl.report import write_results_json
-    from qdelay_sitl.sitl_config import load_sitl_config
-
     from qdelay_sitl.scenarios import resolve_scenario_path
+    from qdelay_sitl.sitl_config import load_sitl_config
 
     out: Path = args.out.resolve()
     try:
