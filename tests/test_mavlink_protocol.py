@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import socket
 import struct
 import time
 
@@ -152,6 +153,61 @@ def test_signing_required_drops_unsigned_and_wrong_key_and_accepts_the_right_key
     time.sleep(0.5)
     assert vehicle.signature_rejected == 2 and not vehicle.manager.armed
     assert not [m for m in gcs.pump(0.2) if m.get_type() == "COMMAND_ACK" and m.command == 400]
+
+
+def test_given_signing_required_when_unsigned_and_wrong_key_peers_talk_then_they_get_nothing_while_gcs_flies(
+    sim,
+):
+    key = bytes(range(32))
+    vehicle, backend, gcs = sim(key=key, required=True, gcs_key=key)
+    gcs_heartbeat = M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)
+    with pytest.raises(AssertionError):  # before it has signed anything the GCS hears only the heartbeat beacon
+        gcs.wait("GLOBAL_POSITION_INT", timeout=1.0)
+    gcs.send(gcs_heartbeat)
+    home_amsl = gcs.wait("GLOBAL_POSITION_INT").alt / 1000.0
+    intruders = []
+    for secret in (None, bytes(32)):  # no signature; a signature with the wrong key
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.bind(("127.0.0.1", 0))
+        sock.setblocking(False)
+        mav = M.MAVLink(None, 254, 190)
+        if secret is not None:
+            mav.signing.secret_key = secret
+            mav.signing.sign_outgoing = True
+            mav.signing.timestamp = int((time.time() - 1420070400) * 1e5)
+        intruders.append((sock, mav))
+    asks = [
+        M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3),
+        M.MAVLink_param_request_list_message(1, 1),
+        M.MAVLink_command_long_message(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, 148, 0, 0, 0, 0, 0, 0),
+        M.MAVLink_request_data_stream_message(1, 1, 0, 10, 1),
+    ]
+    try:
+        for sock, mav in intruders:
+            for m in asks:
+                sock.sendto(m.pack(mav), gcs.peer)
+        # the signed GCS arms and takes off meanwhile, and keeps getting its telemetry
+        assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+        takeoff = (M.MAV_CMD_NAV_TAKEOFF, -1, 0, 0, math.nan, math.nan, math.nan, home_amsl + 2.0)
+        assert gcs.command(*takeoff, timeout=30.0) == 0  # first flight in this process: kernels load
+        for _ in range(10):
+            for sock, mav in intruders:
+                sock.sendto(asks[0].pack(mav), gcs.peer)
+            gcs.pump(0.2)
+        assert backend.plant.x[2] > 0.5  # flying
+        received = []
+        for sock, _ in intruders:
+            while True:
+                try:
+                    received.append(sock.recv(65535))
+                except BlockingIOError:
+                    break
+        assert received == []
+        assert vehicle.unauthenticated_peers == 2  # each address counted once, however often it tried
+        assert vehicle.signature_rejected >= 2 * len(asks) + 20
+    finally:
+        for sock, _ in intruders:
+            sock.close()
 
 
 def test_tlog_records_every_message_in_and_out_readably(sim, tmp_path):

@@ -107,6 +107,7 @@ def sim(request):
             tlog_path=tlog,
         )
         backend = InProcessBackend()
+        backend.advance()  # load the compiled kernels (seconds, cold) before the real-time loop starts
         vehicle = MavlinkVehicle(cfg, backend)
         loop = SimLoop(vehicle, backend).start()
         made.append((loop, vehicle, gcs))

@@ -5,7 +5,12 @@ answer whoever replies there, like PX4's GCS and API links), ``udpin:HOST:PORT``
 peers heard from in the last 10 s), ``tcpin:HOST:PORT`` (listen; each client has its own parser).
 
 Every link parses with ``robust_parsing``: bad CRC, bad length, bad prefix, unknown incompat flags and
-bad or missing signatures become counted drops, never exceptions. Messages in and out are written to a
+bad or missing signatures become counted drops, never exceptions. With signing required a peer earns
+replies and telemetry only by a message that passed the signature check: an unsigned or wrong-key sender
+is counted (``unauthenticated_peers``), logged once, and sent nothing. The one exception is the signed
+HEARTBEAT beacon to a ``udpout`` link's configured address, so that a signing GCS can find the vehicle
+(signing authenticates, it does not hide; what the beacon carries is public). Messages in and out are
+written to a
 ``.tlog`` (per message: 8-byte big-endian UNIX time in microseconds, then the raw packet), which
 pymavlink's ``mavlogdump.py`` reads.
 """
@@ -40,6 +45,7 @@ class LinkStats:
     signature_rejected: int = 0
     unknown_ids: int = 0
     send_errors: int = 0
+    unauthenticated_peers: int = 0  # addresses heard from that never passed the signature check
     reasons: dict[str, int] = field(default_factory=dict)
 
 
@@ -110,7 +116,8 @@ class Link:
         self._writer = _Writer()
         self._packer = self._new_mav(self._writer)
         self._parsers: dict[object, mavlink.MAVLink] = {}
-        self._peers: dict[object, float] = {}
+        self._peers: dict[object, float] = {}  # destinations: addr -> last accepted packet (monotonic s)
+        self._refused: set[object] = set()  # signing required: addresses that sent only rejected data
         self._clients: dict[object, socket.socket] = {}
         self.sock: socket.socket
         if self.kind == "tcpin":
@@ -160,7 +167,7 @@ class Link:
                     if not data:
                         self._drop_client(peer)
                         break
-                    self._parse(peer, data, out)
+                    self._receive_from(peer, data, out)
             return out
         for _ in range(max_packets):
             try:
@@ -169,9 +176,30 @@ class Link:
                 break
             except OSError:  # e.g. ICMP port unreachable from a udpout peer that is not there yet
                 continue
-            self._peers[addr] = time.monotonic()
-            self._parse(addr, data, out)
+            self._receive_from(addr, data, out)
         return out
+
+    def _receive_from(self, addr, data: bytes, out: list) -> None:
+        """Parse ``data`` from ``addr`` into ``out``; a sender becomes a destination when signing is off,
+        or by a message that passed the signature check."""
+        accepted = len(out)
+        self._parse(addr, data, out)
+        if len(out) > accepted or not self._signing[1]:
+            self._peers[addr] = time.monotonic()
+        elif addr not in self._peers:
+            self._refuse(addr)
+
+    def _refuse(self, addr) -> None:
+        """Signing required and ``addr`` sent nothing that passed the check: count and log it once."""
+        if addr in self._refused:
+            return
+        if len(self._refused) >= 1024:  # a spoofing flood must not grow memory without bound
+            self._refused.clear()
+        self._refused.add(addr)
+        self.stats.unauthenticated_peers += 1
+        if self.stats.unauthenticated_peers <= 8:
+            log.warning("%s: %s sent no correctly signed MAVLink (signing required): it gets nothing; "
+                        "further ones counted only", self.url, addr)
 
     def _accept(self) -> None:
         while True:
@@ -188,6 +216,7 @@ class Link:
     def _drop_client(self, peer) -> None:
         conn = self._clients.pop(peer, None)
         self._parsers.pop(peer, None)
+        self._peers.pop(peer, None)
         if conn is not None:
             conn.close()
 
@@ -239,7 +268,8 @@ class Link:
         self.stats.tx_messages += 1
         if self.tlog is not None:
             self.tlog.write(buf)
-        for dest in [peer] if peer is not None else self._destinations():
+        beacon = msg.get_msgId() == mavlink.MAVLINK_MSG_ID_HEARTBEAT
+        for dest in [peer] if peer is not None else self._destinations(beacon):
             try:
                 if self.kind == "tcpin":
                     conn = self._clients.get(dest)
@@ -254,13 +284,16 @@ class Link:
                 if self.kind == "tcpin":
                     self._drop_client(dest)
 
-    def _destinations(self) -> list:
+    def _destinations(self, beacon: bool = False) -> list:
+        """Where a broadcast goes: TCP clients, UDP peers heard from in the last PEER_TIMEOUT_S and a
+        ``udpout`` link's configured address (with signing required: only once it has authenticated,
+        except for the HEARTBEAT ``beacon``)."""
         if self.kind == "tcpin":
-            return list(self._clients)
+            return [c for c in self._clients if c in self._peers or not self._signing[1]]
         now = time.monotonic()
         peers = [a for a, t in self._peers.items() if now - t < PEER_TIMEOUT_S]
-        if self.kind == "udpout":
-            return [self._fixed] + [a for a in peers if a != self._fixed]
+        if self.kind == "udpout" and self._fixed not in peers and (beacon or not self._signing[1]):
+            return [self._fixed] + peers
         return peers
 
     def close(self) -> None:

@@ -220,9 +220,10 @@ class MavlinkVehicle:
         if self.links:  # once: the totals a GCS session's tlog and robustness checks compare against
             st = [link.stats for link in self.links]
             log.info("MAVLink stopped: %d messages received, %d sent, %d malformed, %d signature rejected, "
-                     "%d unknown ids; tlog %s records", sum(s.rx_messages for s in st),
+                     "%d unknown ids, %d unauthenticated peers; tlog %s records", sum(s.rx_messages for s in st),
                      sum(s.tx_messages for s in st), sum(s.malformed for s in st),
                      sum(s.signature_rejected for s in st), sum(s.unknown_ids for s in st),
+                     sum(s.unauthenticated_peers for s in st),
                      "no" if self.tlog is None else self.tlog.count)
         for link in self.links:
             link.close()
@@ -243,6 +244,11 @@ class MavlinkVehicle:
     @property
     def signature_rejected(self) -> int:
         return sum(link.stats.signature_rejected for link in self.links)
+
+    @property
+    def unauthenticated_peers(self) -> int:
+        """Addresses that sent only unsigned or wrong-key MAVLink while signing is required."""
+        return sum(link.stats.unauthenticated_peers for link in self.links)
 
     # ================================================================== outgoing helpers
     def _send_all(self, msg) -> None:

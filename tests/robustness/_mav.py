@@ -28,7 +28,7 @@ RTL = custom_mode(Identity.PX4, Mode.RTL)
 YAW_NED = math.pi / 2  # the initial heading (ENU yaw 0 = east)
 POSITION_ONLY = 2552  # type_mask: position + yaw (MAVSDK's offboard mask)
 _TOTALS = re.compile(r"MAVLink stopped: (\d+) messages received, (\d+) sent, (\d+) malformed, (\d+) signature "
-                     r"rejected, (\d+) unknown ids; tlog (\d+|no) records")
+                     r"rejected, (\d+) unknown ids, \d+ unauthenticated peers; tlog (\d+|no) records")
 
 
 class LiveGcs:

@@ -424,6 +424,8 @@ def test_given_signing_required_when_unsigned_and_wrong_key_traffic_then_all_rej
             signed.wait("STATUSTEXT", lambda m: m.text == "Takeoff complete", timeout=20.0)
             top = signed.wait("GLOBAL_POSITION_INT", timeout=2.0)
             land(signed)
+            # through the whole flight the intruders got nothing at all: no telemetry, no values, no acks
+            intruders_received = len(unsigned.log) + len(wrong.log)
             nonfinite = mon.c.commands_nonfinite
             codes = stop_pair(gw, plant)
         totals = mavlink_totals(gw.text)
@@ -433,14 +435,17 @@ def test_given_signing_required_when_unsigned_and_wrong_key_traffic_then_all_rej
         wrong.close()
     sent = unsigned.sent + wrong.sent
     print(f"signing: {unsigned.sent} unsigned + {wrong.sent} wrong-key messages, gateway rejected "
-          f"{totals['signature_rejected']}; signed GCS flew to {top.relative_alt / 1000:.2f} m and landed; "
+          f"{totals['signature_rejected']}, intruders received {intruders_received}; "
+          f"signed GCS flew to {top.relative_alt / 1000:.2f} m and landed; "
           f"totals {totals}; exit codes {codes}")
     assert totals["signature_rejected"] == sent  # 100 % rejected, each counted once
+    assert intruders_received == 0
     assert top.relative_alt > 1700 and codes == (0, 0) and nonfinite == 0
     truth = load_flight_log(tmp_path / "plant.npz").arrays["p_enu_m"]
     assert truth[:, 2].max() > 1.7 and abs(truth[-1, 2]) < 0.05  # the plant flew and is back on the ground
     record("mavlink_signing", unsigned_sent=unsigned.sent, wrong_key_sent=wrong.sent,
-           rejected=totals["signature_rejected"], signed_flight_alt_m=top.relative_alt / 1000.0,
+           rejected=totals["signature_rejected"], intruders_received=intruders_received,
+           signed_flight_alt_m=top.relative_alt / 1000.0,
            nonfinite_commands=nonfinite)
 
 
