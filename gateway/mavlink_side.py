@@ -112,7 +112,7 @@ class MavlinkSide:
         except OSError as exc:
             raise ConfigError(cfg.source, "gateway.mavlink_links", f"cannot open a MAVLink link: {exc}") from None
         self.describe = (f"MAVLink {mc.identity.value} sysid {mc.sysid} on {', '.join(mc.links)}"
-                         f"{'; tlog ' + mc.tlog_path if mc.tlog_path else ''}")
+                         f"{'; tlog ' + str(self.vehicle.tlog.path) if self.vehicle.tlog else ''}")
 
     @staticmethod
     def make_bridge(vehicle_nominal: VehicleParams) -> GatewayBridge:

@@ -213,11 +213,12 @@ def test_given_signing_required_when_unsigned_and_wrong_key_peers_talk_then_they
 def test_tlog_records_every_message_in_and_out_readably(sim, tmp_path):
     from pymavlink import mavutil
 
-    path = tmp_path / "flight.tlog"
-    vehicle, backend, gcs = sim(tlog=str(path))
+    vehicle, backend, gcs = sim(tlog=str(tmp_path / "flight.tlog"))
     gcs.command(M.MAV_CMD_REQUEST_MESSAGE, 148)
     gcs.pump(1.0)
     vehicle.close()  # flushes
+    path = vehicle.tlog.path
+    assert path.parent == tmp_path and path.name.startswith("flight-") and path.suffix == ".tlog"
     log = mavutil.mavlink_connection(str(path))
     types = []
     while True:
@@ -227,6 +228,24 @@ def test_tlog_records_every_message_in_and_out_readably(sim, tmp_path):
         types.append(m.get_type())
     assert "COMMAND_LONG" in types and "COMMAND_ACK" in types and "AUTOPILOT_VERSION" in types
     assert types.count("HEARTBEAT") >= 1 and vehicle.tlog.count == len(types)
+
+
+def test_given_tlog_of_an_earlier_session_when_a_new_session_starts_then_it_records_into_a_fresh_file(
+    tmp_path,
+):
+    from gateway.mavlink.transport import TlogWriter, session_tlog_path
+
+    base = tmp_path / "out" / "mavlink.tlog"
+    first = TlogWriter(base)
+    first.write(b"\xfd" + bytes(11))
+    first.close()
+    second = TlogWriter(base)  # same second: the name takes a counter
+    second.write(b"\xfd" + bytes(11))
+    second.close()
+    assert first.path != second.path and second.path.name.endswith("-2.tlog")
+    assert first.path.stat().st_size == second.path.stat().st_size == 8 + 12  # nothing appended
+    t = 1797400752.0  # 2026-12-16 05:59:12 UTC
+    assert session_tlog_path(tmp_path / "x.tlog", t).name == "x-20261216-055912.tlog"
 
 
 def test_mission_upload_download_and_flight_in_auto_mission(sim):

@@ -87,8 +87,9 @@ def _read_tlog(path: Path) -> list:
 
 def _check_logs(out: Path, gcs_sysid: int) -> dict:
     """.tlog beside plant.npz; both directions recorded; ground truth agrees with the telemetry."""
-    tlog, truth = out / "mavlink.tlog", out / "plant.npz"
-    assert tlog.is_file() and truth.is_file(), sorted(p.name for p in out.iterdir())
+    tlogs, truth = sorted(out.glob("mavlink-*.tlog")), out / "plant.npz"
+    assert len(tlogs) == 1 and truth.is_file(), sorted(p.name for p in out.iterdir())  # one session, one file
+    tlog = tlogs[0]
     msgs = _read_tlog(tlog)
     from_gcs = [m for m in msgs if m.get_srcSystem() == gcs_sysid]
     from_vehicle = [m for m in msgs if m.get_srcSystem() == 1 and m.get_srcComponent() == 1]

@@ -49,13 +49,28 @@ class LinkStats:
     reasons: dict[str, int] = field(default_factory=dict)
 
 
-class TlogWriter:
-    """Append-only .tlog: ``>Q`` microseconds since the UNIX epoch + the packet bytes."""
+def session_tlog_path(base: str | Path, t_unix_s: float) -> Path:
+    """The fresh file one session records into: ``out/mavlink.tlog`` started at 2026-12-16 05:59:12 UTC ->
+    ``out/mavlink-20261216-055912.tlog`` (``-2``, ``-3``, ... when that name is taken), so a session never
+    appends to another's log, and the names sort by start time as PX4's and QGroundControl's logs do."""
+    base = Path(base)
+    stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime(t_unix_s))
+    path = base.with_name(f"{base.stem}-{stamp}{base.suffix or '.tlog'}")
+    k = 1
+    while path.exists():
+        k += 1
+        path = base.with_name(f"{base.stem}-{stamp}-{k}{base.suffix or '.tlog'}")
+    return path
 
-    def __init__(self, path: str | Path) -> None:
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._fh = self.path.open("ab", buffering=1 << 16)
+
+class TlogWriter:
+    """One session's .tlog: ``>Q`` microseconds since the UNIX epoch + the packet bytes. ``base`` names the
+    series (``out/mavlink.tlog``); the file written is ``session_tlog_path(base, now)`` (``.path``)."""
+
+    def __init__(self, base: str | Path) -> None:
+        Path(base).parent.mkdir(parents=True, exist_ok=True)
+        self.path = session_tlog_path(base, time.time())
+        self._fh = self.path.open("xb", buffering=1 << 16)  # exclusive: never another session's file
         self.count = 0
 
     def write(self, packet: bytes, t_unix_s: float | None = None) -> None:

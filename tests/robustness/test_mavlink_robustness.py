@@ -483,7 +483,7 @@ def test_given_flight_when_gateway_and_plant_sigtermed_then_tlog_and_truth_flush
         totals = mavlink_totals(gw.text)
     finally:
         gcs.close()
-    tlog = tmp_path / "mavlink.tlog"
+    (tlog,) = tmp_path.glob("mavlink-*.tlog")  # the session's own file
     n_framed, last = _tlog_records(tlog)
     conn = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
     try:
