@@ -221,15 +221,18 @@ class PlantCore:
     def done(self) -> bool:
         return self.k >= self.k_steps or self.stopped_at >= 0
 
-    def push_command(self, seq: int, values: np.ndarray, t_arrival_s: float | None = None) -> bool:
+    def push_command(
+        self, seq: int, values: np.ndarray, t_arrival_s: float | None = None, *, loss_drawn: bool = False
+    ) -> bool:
         """A command answering state ``seq`` (sent at ``seq * control_dt``) arrived at ``t_arrival_s``
         (default: its send time, i.e. no transport, as in lockstep). A kept command that the profile
-        duplicates is offered a second time, as the relay does: the copy is counted, never applied."""
+        duplicates is offered a second time, as the relay does: the copy is counted, never applied.
+        ``loss_drawn``: the caller already kept it by ``line.drop_lost(seq)`` (realtime: loss at arrival)."""
         v = np.array(values, dtype=float)
-        accepted = self.line.push(seq, seq * self.dtc, v, t_arrival_s)
+        accepted = self.line.push(seq, seq * self.dtc, v, t_arrival_s, loss_drawn=loss_drawn)
         prof = self.line.profile
         if accepted and prof is not None and prof.duplicated(seq).any():
-            self.line.push(seq, seq * self.dtc, v, t_arrival_s)
+            self.line.push(seq, seq * self.dtc, v, t_arrival_s, loss_drawn=True)
         return accepted
 
     def offer_onboard_config(self, seq: int, config: OnboardConfig) -> None:

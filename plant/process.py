@@ -18,7 +18,10 @@ Modes:
 
 The command watchdog runs on arrival times (wall clock), so long injected delays never trip it. When it
 expires the rotors go to the configured failsafe (realtime) and the plant says so; lockstep holds sim
-time instead (nothing to simulate without commands) and also reports it.
+time instead (nothing to simulate without commands) and also reports it. In realtime the injected loss is
+decided when a command reaches the plant, before the watchdog and the delay line: a lost command never
+arrived, so a loss burst longer than the watchdog trips the failsafe and short losses do not (in lockstep
+a lost command still completes its step with the held command, as in the in-process runner).
 """
 
 from __future__ import annotations
@@ -115,19 +118,23 @@ class PlantNode:
                 self.decode.failed(str(sample.key_expr), e)
             return
         with self.cv:
+            fresh = self.tracker.arrived(msg.seq)  # transport: duplicates, reordering, gaps
+            live = self.realtime and not self.handshake
+            if fresh and live and self.core.line.drop_lost(msg.seq):
+                return  # injected loss: this command never arrived, so the watchdog sees the gap
             self.watchdog.arrived(now)
             if self.in_failsafe:
                 self.in_failsafe = False
                 self.core.failsafe = None
                 self.log.warning("commands resumed (seq %d): leaving failsafe", msg.seq)
             self.ages.answered(msg.seq, now)
-            if not self.tracker.arrived(msg.seq):
+            if not fresh:
                 return
             if self.handshake:
                 self.pending[msg.seq] = msg.values
                 self.cv.notify()
             elif self.realtime:
-                self.core.push_command(msg.seq, msg.values, t_arrival_s=now - self.t0)
+                self.core.push_command(msg.seq, msg.values, t_arrival_s=now - self.t0, loss_drawn=True)
             else:
                 self._lockstep_advance(msg.seq, msg.values)
 

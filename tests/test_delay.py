@@ -418,3 +418,27 @@ def test_config_errors_name_the_key(tmp_path, cfg, key):
         profile_from_config(cfg, tmp_path, source="s.toml", key="scenario.delay")
     assert err.value.file == "s.toml" and err.value.key == key
     assert str(err.value).startswith(f"s.toml: {key}: ")
+
+
+def test_given_lossy_profile_when_loss_decided_at_arrival_then_it_matches_the_draws_and_lost_never_apply():
+    # given: a line with 30 % injected loss and a constant 10 ms delay
+    prof = profile_from_config({"kind": "constant", "delay_s": 0.01, "loss": {"probability": 0.3, "seed": 5}},
+                               Path("."), source=Path("x.toml"))
+    line = DelayLine(prof)
+    draws = prof.lost(np.arange(200))
+    applied = set()
+    # when: each sample is first asked drop_lost (as the realtime plant does before its watchdog), and only
+    # the kept ones are pushed
+    for seq in range(200):
+        if not line.drop_lost(seq):
+            assert line.push(seq, seq * 0.004, seq, loss_drawn=True)
+        v = line.pop_applied(seq * 0.004 + 0.011)
+        if v is not None:
+            applied.add(v)
+    # then: dropped exactly the profile's draws, counted once each, and no lost sample was ever applied
+    st = line.stats
+    assert st.lost == int(draws.sum()) and st.pushed == 200 and st.received == 200 - st.lost
+    assert not applied & set(np.flatnonzero(draws).tolist())
+    assert st.received == st.applied + st.superseded + st.out_of_order + st.pending
+    assert line.drop_lost(int(np.flatnonzero(~draws)[0])) is False  # a kept seq stays kept
+    assert DelayLine(None).drop_lost(3) is False  # no profile: nothing is lost

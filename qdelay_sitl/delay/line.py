@@ -108,7 +108,21 @@ class DelayLine:
         if len(self._seen_order) > self._seen_cap:
             self._seen.discard(self._seen_order.popleft())
 
-    def push(self, seq: int, t_send_s: float, value: Any, t_arrival_s: float | None = None) -> bool:
+    def drop_lost(self, seq: int) -> bool:
+        """Decide the profile's injected loss of ``seq`` now, when the sample reaches the receiver: a lost
+        sample never arrives, so a caller that keeps an arrival watchdog asks this first and lets only kept
+        samples refresh it. True: lost (counted in ``pushed`` and ``lost``, remembered as seen; do not push
+        it). False: kept; push it with ``loss_drawn=True`` so the draw is not made twice."""
+        if self.profile is None or not bool(self.profile.lost(np.array([int(seq)]))[0]):
+            return False
+        self.stats.pushed += 1
+        self.stats.lost += 1
+        self._remember(int(seq))
+        return True
+
+    def push(
+        self, seq: int, t_send_s: float, value: Any, t_arrival_s: float | None = None, *, loss_drawn: bool = False
+    ) -> bool:
         """Offer one sample. Returns True if it was accepted into the line (it may still be discarded later
         as out_of_order or superseded).
 
@@ -118,6 +132,7 @@ class DelayLine:
             value: the sample (any object; held, never copied).
             t_arrival_s: measured real arrival time [s]; the injected delay is added on top. Default
                 ``t_send_s`` (no transport, e.g. the in-process runner).
+            loss_drawn: ``drop_lost(seq)`` already kept this sample; skip the loss draw.
 
         Raises ValueError (line unchanged) for a negative/non-integer seq or non-finite times.
         """
@@ -136,7 +151,7 @@ class DelayLine:
         self._remember(seq)
         injected = 0.0
         if self.profile is not None:
-            if bool(self.profile.lost(np.array([seq]))[0]):
+            if not loss_drawn and bool(self.profile.lost(np.array([seq]))[0]):
                 st.lost += 1
                 return False
             injected = float(self.profile.delays_s(np.array([t_send]), np.array([seq]))[0])

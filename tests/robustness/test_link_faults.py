@@ -163,3 +163,56 @@ def test_given_link_fault_profile_when_flown_then_bounded_or_failsafe_no_nan_and
            wire_commands=c.commands, wire_states=c.states,
            nonfinite=c.commands_nonfinite + c.states_nonfinite + out["log_nonfinite"],
            crashed=code != 0)
+
+
+def _longest_loss_run(lost: np.ndarray) -> tuple[int, int]:
+    """(start seq, length) of the longest run of consecutive lost commands."""
+    best, run_start = (0, 0), -1
+    for i, is_lost in enumerate(np.append(lost, False)):
+        if is_lost and run_start < 0:
+            run_start = i
+        elif not is_lost and run_start >= 0:
+            best = max(best, (run_start, i - run_start), key=lambda r: r[1])
+            run_start = -1
+    return best
+
+
+WATCHDOG_S = 0.5  # above any scheduling stall a loaded 2-core machine shows, below the long burst
+
+
+@pytest.mark.parametrize(
+    "loss",
+    [
+        {"probability": 0.3, "seed": 7},  # many short losses: the longest run is a few commands
+        {"probability": 0.0, "seed": 64, "burst": {"probability": 0.001, "mean_length": 150.0}},  # one long burst
+    ],
+    ids=["short_losses", "long_burst"],
+)
+def test_given_realtime_injected_loss_when_a_burst_outlasts_the_watchdog_then_failsafe_trips_else_not(
+        tmp_path, loss):
+    # given: a realtime flight whose commands the plant loses by the profile's draws
+    delay = {**CONST, "loss": loss}
+    scen = write_scenario(tmp_path, delay, duration_s=5.0)
+    vehicle = f"rob_loss_watchdog_{loss['seed']}"
+    cfg = flight_config(tmp_path, vehicle, scen, "realtime", plant={"watchdog_s": WATCHDOG_S})
+    dtc = 0.004
+    profile = profile_from_config(delay, tmp_path, source=scen)
+    start, length = _longest_loss_run(profile.lost(np.arange(int(5.0 / dtc))))
+    expect_trip = length * dtc > WATCHDOG_S + 0.05
+    assert expect_trip or length * dtc < WATCHDOG_S / 4  # the two cases are far from the boundary
+    # when: flown over real processes
+    with Procs(tmp_path) as procs:
+        gw = procs.gateway(cfg)
+        plant = procs.plant(cfg)
+        code = plant.wait_exit(25)
+        gw.stop()
+    assert code == 0 and "Traceback" not in plant.text + gw.text, plant.text
+    # then: a lost command never arrived, so only a burst longer than the watchdog trips the failsafe
+    gaps = [float(g) for g in re.findall(r"FAILSAFE: no command for ([0-9.]+) s", plant.text)]
+    print(f"loss {loss}: longest run {length} commands ({length * dtc:.3f} s from t = {start * dtc:.2f} s); "
+          f"failsafe gaps {gaps}")
+    if expect_trip:
+        assert len(gaps) == 1 and WATCHDOG_S < gaps[0] < WATCHDOG_S + 0.1, gaps
+        assert "commands resumed" in plant.text  # and the link came back when the burst ended
+    else:
+        assert gaps == [], plant.text
