@@ -212,7 +212,9 @@ def test_given_realtime_injected_loss_when_a_burst_outlasts_the_watchdog_then_fa
     print(f"loss {loss}: longest run {length} commands ({length * dtc:.3f} s from t = {start * dtc:.2f} s); "
           f"failsafe gaps {gaps}")
     if expect_trip:
-        assert len(gaps) == 1 and WATCHDOG_S < gaps[0] < WATCHDOG_S + 0.1, gaps
+        # tripped once, during the burst (how far past the watchdog depends on the loop's scheduling: up to
+        # 0.17 s late was seen on a loaded machine)
+        assert len(gaps) == 1 and WATCHDOG_S < gaps[0] <= length * dtc + 0.05, gaps
         assert "commands resumed" in plant.text  # and the link came back when the burst ended
     else:
         assert gaps == [], plant.text
