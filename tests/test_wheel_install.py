@@ -340,8 +340,9 @@ def test_up_serves_a_px4_heartbeat_on_14550_and_stops_on_ctrl_c(venv, project):
     assert set(pids) == {"plant", "gateway"}, text
     assert not [p for p in pids.values() if _pid_alive(p)], f"children left: {pids}"
     assert "did not stop" not in text, text
-    for f in ("plant.npz", "gateway.npz", "mavlink.tlog"):
+    for f in ("plant.npz", "gateway.npz"):
         assert (project / "out" / f).is_file(), f"{f} not written:\n{text}"
+    assert len(list((project / "out").glob("mavlink-*.tlog"))) == 1, f"no session tlog written:\n{text}"
     print(f"up: plant up after {t_up:.1f} s, PX4 heartbeat on {GCS_PORT_UDP}, stopped in {stop_s:.2f} s")
 
 
