@@ -70,10 +70,13 @@ class PlantNode:
                               controller_kind=cfg.controller)
         if ps.delay_path == "state":
             self.core.line = DelayLine(None)
-        # load the numba kernels now (a first call costs ~0.3 s), not inside the paced loop
+        # load the numba kernels now (a first call costs ~0.3 s warm, tens of seconds cold), not inside the
+        # paced loop, where a cold compile also delayed a Ctrl-C past the launcher's 1.5 s: lockstep's step
+        # and realtime's per-substep physics are different kernels
         warm = PlantCore(scen, cfg.split, None, controller_kind=cfg.controller)
         warm.push_command(0, warm.hold0)
         warm.step_lockstep()
+        warm.physics(0, warm.begin_step())
         self.state_line = None
         if ps.delay_path in ("state", "both"):
             self.state_line = DelayLine(
