@@ -165,7 +165,7 @@ class GatewayNode:
         cfg = self.cfg
         vid = cfg.vehicle_id
         s = open_session(cfg.gateway.zenoh, listen=cfg.gateway.listen, connect=cfg.gateway.connect,
-                         low_latency=cfg.mode == "lockstep")
+                         low_latency=cfg.mode == "lockstep", auth=cfg.gateway.auth)
         colocate_lockstep(cfg.lockstep_cpu, vid, cfg.mode, self.log)  # with the plant, on one CPU
         try:
             self.pub = s.declare_publisher(keys.command(vid, cfg.split),

@@ -346,7 +346,7 @@ class PlantNode:
         vid = cfg.vehicle_id
         self._x_initial = self.core.state_for_step()
         self.session = open_session(cfg.plant.zenoh, listen=cfg.plant.listen, connect=cfg.plant.connect,
-                                    low_latency=not self.realtime)
+                                    low_latency=not self.realtime, auth=cfg.plant.auth)
         s = self.session
         colocate_lockstep(cfg.lockstep_cpu, vid, cfg.mode, log)  # with the gateway, on one CPU
         cc = zenoh.CongestionControl.BLOCK

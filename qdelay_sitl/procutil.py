@@ -42,4 +42,6 @@ def add_process_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--zenoh", type=Path, help="override the zenoh JSON5 of this process")
     p.add_argument("--listen", action="append", metavar="ENDPOINT", help="override listen endpoints")
     p.add_argument("--connect", action="append", metavar="ENDPOINT", help="override connect endpoints")
+    p.add_argument("--username", help="log in to a secured router as this user (e.g. uav1.plant)")
+    p.add_argument("--password-file", type=Path, metavar="FILE", help="file holding that user's password")
     p.add_argument("--log-level", default="INFO")

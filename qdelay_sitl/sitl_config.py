@@ -24,9 +24,15 @@ A SITL config is a TOML file (``configs/sitl/*.toml``)::
     state_delay = { kind = "constant", delay_s = 0.0 }   # profile of the state path
     log = "plant.npz"                # optional: write the flight log here at exit
     exit_when_done = true            # exit 0 after duration_s of sim time
+    username = "uav1.plant"          # optional: log in to a router started with --credentials (issue 13)
+    password_file = "uav1.plant.password"   # its password (relative to this file); never inline
+    tls_ca = "ca.pem"                # optional TLS (relative to this file): the CA of the router's certificate,
+    tls_certificate = "uav1.plant.pem"      # and, for mutual TLS, this process's certificate + key
+    tls_private_key = "uav1.plant.key"
     [gateway]
     zenoh = "../zenoh/peer-gateway.json5"
     listen = [...]; connect = [...]; log = "gateway.npz"
+    username = "uav1.gateway"; password_file = ...; tls_* = ...   # as [plant]
     mavlink = "off"                  # "px4" | "ardupilot" | "off": serve MAVLink to ground stations
                                      # (issue 4); needs mode = "realtime" (a GCS flies on the wall clock)
     mavlink_config = "../mavlink/px4.toml"   # optional (relative to this file); default
@@ -51,6 +57,7 @@ from pathlib import Path
 from qdelay_sitl.config import ConfigError, Section, load_toml
 from qdelay_sitl.keys import check_vehicle
 from qdelay_sitl.scenarios import REPO_ROOT  # one definition of where configs live
+from qdelay_sitl.zenoh_security import ClientAuth, TlsFiles, parse_username
 
 DEFAULT_CONFIG = REPO_ROOT / "configs" / "sitl" / "default.toml"
 SPLIT_FOR_DELAY_ON = {"all": "full", "position": "outer"}
@@ -69,6 +76,7 @@ class PlantSettings:
     state_delay: dict | None
     log: Path | None
     exit_when_done: bool
+    auth: ClientAuth | None = None
 
 
 @dataclass(frozen=True)
@@ -81,6 +89,7 @@ class GatewaySettings:
     mavlink_config: Path | None = None
     mavlink_links: tuple[str, ...] | None = None
     mavlink_tlog: Path | None = None
+    auth: ClientAuth | None = None
 
 
 MAVLINK_IDENTITIES = ("px4", "ardupilot", "off")
@@ -125,6 +134,29 @@ def _endpoints(sec: Section, name: str) -> tuple[str, ...] | None:
     if not isinstance(v, list) or not all(isinstance(e, str) for e in v):
         raise sec.error(name, f"expected a list of endpoint strings, got {v!r}")
     return tuple(v)
+
+
+def _auth(sec: Section, base: Path) -> ClientAuth | None:
+    """``username`` + ``password_file`` and ``tls_*`` of a process table (issue 13), or None."""
+    user = sec.string("username", None) if sec.has("username") else None
+    pw = _path(sec, "password_file", base)
+    if (user is None) != (pw is None):
+        raise sec.error("password_file" if user is not None else "username",
+                        "username and password_file go together (the password itself never goes in a config)")
+    if sec.has("password"):
+        raise sec.error("password", "put the password in a file and name it with password_file")
+    ca, cert, key = (_path(sec, k, base) for k in ("tls_ca", "tls_certificate", "tls_private_key"))
+    if (cert is None) != (key is None):
+        raise sec.error("tls_certificate", "tls_certificate and tls_private_key go together")
+    if cert is not None and ca is None:
+        raise sec.error("tls_ca", "mutual TLS needs the CA that signed the router's certificate")
+    if user is not None:
+        try:
+            parse_username(user)
+        except ValueError as e:
+            raise sec.error("username", str(e)) from None
+    tls = TlsFiles(ca, cert, key) if ca is not None else None
+    return ClientAuth(user, pw, tls) if (user is not None or tls is not None) else None
 
 
 def load_sitl_config(
@@ -202,6 +234,7 @@ def load_sitl_config(
         state_delay=p.raw("state_delay", None),
         log=_path(p, "log", Path.cwd()),
         exit_when_done=p.boolean("exit_when_done", True),
+        auth=_auth(p, base),
     )
     if plant.state_delay is not None:
         if not isinstance(plant.state_delay, dict):
@@ -231,6 +264,7 @@ def load_sitl_config(
         mavlink_config=_path(g, "mavlink_config", base),
         mavlink_links=mav_links,
         mavlink_tlog=tlog,
+        auth=_auth(g, base),
     )
     g.done()
     sec.done()
@@ -248,6 +282,17 @@ def check_no_conflict(cfg: SitlConfig) -> None:
         raise ConfigError(cfg.source, "plant.zenoh", f"file not found: {cfg.plant.zenoh}")
     if cfg.gateway.zenoh is not None and not cfg.gateway.zenoh.is_file():
         raise ConfigError(cfg.source, "gateway.zenoh", f"file not found: {cfg.gateway.zenoh}")
+    for role in ("plant", "gateway"):
+        auth = getattr(cfg, role).auth
+        if auth is None:
+            continue
+        files = [("password_file", auth.password_file)]
+        if auth.tls is not None:
+            files += [("tls_ca", auth.tls.ca), ("tls_certificate", auth.tls.certificate),
+                      ("tls_private_key", auth.tls.private_key)]
+        for key, f in files:
+            if f is not None and not f.is_file():
+                raise ConfigError(cfg.source, f"{role}.{key}", f"file not found: {f}")
     mc = cfg.gateway.mavlink_config
     if cfg.gateway.mavlink != "off" and mc is not None and not mc.is_file():
         raise ConfigError(cfg.source, "gateway.mavlink_config", f"file not found: {mc}")
@@ -269,10 +314,10 @@ def reference_grid(s):
 
 
 def cli_overrides(args, role: str) -> dict | None:
-    """``--zenoh/--listen/--connect/--out`` (and the gateway's ``--mavlink/--mavlink-link``) of a
-    process's command line as an ``extra`` table for ``role``. ``--listen none`` clears the listen
-    endpoints (a client through a router needs none); ``--out DIR`` puts the role's log in DIR
-    (``plant.npz`` / ``gateway.npz``, and the gateway's ``mavlink.tlog`` beside them)."""
+    """``--zenoh/--listen/--connect/--username/--password-file/--out`` (and the gateway's
+    ``--mavlink/--mavlink-link``) of a process's command line as an ``extra`` table for ``role``.
+    ``--listen none`` clears the listen endpoints (a client through a router needs none); ``--out DIR``
+    puts the role's log in DIR (``plant.npz`` / ``gateway.npz``, and the gateway's ``mavlink.tlog`` beside them)."""
     t: dict = {}
     if getattr(args, "zenoh", None) is not None:
         t["zenoh"] = str(Path(args.zenoh).resolve())
@@ -280,6 +325,10 @@ def cli_overrides(args, role: str) -> dict | None:
         t["listen"] = [] if args.listen == ["none"] else list(args.listen)
     if getattr(args, "connect", None):
         t["connect"] = list(args.connect)
+    if getattr(args, "username", None) is not None:
+        t["username"] = args.username
+    if getattr(args, "password_file", None) is not None:
+        t["password_file"] = str(Path(args.password_file).resolve())
     out = getattr(args, "out", None)
     if out is not None:  # one output directory: ground truth, controller log and .tlog side by side
         out = Path(out).resolve()

@@ -38,8 +38,12 @@ def load_config(
     listen: Sequence[str] | None = None,
     connect: Sequence[str] | None = None,
     low_latency: bool = False,
+    auth=None,
 ) -> zenoh.Config:
     """A ``zenoh.Config`` from a JSON5 file (or Zenoh's defaults), with optional overrides.
+
+    ``auth`` (a ``qdelay_sitl.zenoh_security.ClientAuth``) adds user + password (read from its file now)
+    and TLS files, for a router started with ``--credentials`` / ``--tls-*`` (issue 13).
 
     Raises:
         ConfigError: missing or unreadable file, unknown keys (Zenoh rejects them), bad mode.
@@ -70,6 +74,8 @@ def load_config(
         if low_latency and not json.loads(cfg.get_json("transport/unicast/lowlatency")):
             cfg.insert_json5("transport/unicast/lowlatency", "true")
             cfg.insert_json5("transport/unicast/qos/enabled", "false")
+        if auth is not None:
+            auth.apply(cfg, where)
     except ConfigError:
         raise
     except Exception as e:
@@ -95,11 +101,17 @@ def open_session(
     listen: Sequence[str] | None = None,
     connect: Sequence[str] | None = None,
     low_latency: bool = False,
+    auth=None,
 ) -> zenoh.Session:
     """Open a session (see ``load_config``). The caller must ``close()`` it (or use ``session``)."""
-    cfg = load_config(path, mode=mode, listen=listen, connect=connect, low_latency=low_latency)
-    log.info("opening zenoh session: %s", describe(cfg))
-    return zenoh.open(cfg)
+    cfg = load_config(path, mode=mode, listen=listen, connect=connect, low_latency=low_latency, auth=auth)
+    who = "" if auth is None else f" ({auth.describe()})"
+    log.info("opening zenoh session: %s%s", describe(cfg), who)
+    try:
+        return zenoh.open(cfg)
+    except Exception as e:  # zenoh.ZError: unreachable router, or the router refused the login / certificate
+        log.error("cannot open the zenoh session (%s%s): %s", describe(cfg), who, str(e).split(" at ")[0])
+        raise
 
 
 @contextlib.contextmanager
