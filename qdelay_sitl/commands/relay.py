@@ -19,6 +19,9 @@ def add_parser(subparsers) -> None:
         p.add_argument(f"--{side}-mode", choices=("peer", "client", "router"))
         p.add_argument(f"--{side}-listen", action="append", metavar="ENDPOINT")
         p.add_argument(f"--{side}-connect", action="append", metavar="ENDPOINT")
+        p.add_argument(f"--{side}-username", metavar="USER",
+                       help=f"log the {side}put session in to a secured router (e.g. relay.observer: subscribe only)")
+        p.add_argument(f"--{side}-password-file", type=Path, metavar="FILE", help="that user's password file")
     g = p.add_mutually_exclusive_group(required=True)
     g.add_argument("--delay-s", type=float, help="constant injected delay [s]")
     g.add_argument("--profile", type=Path, help="TOML file with a delay profile table (delay/from_config.py)")
@@ -46,6 +49,16 @@ def load_profile(args):
     return profile_from_config(table, args.profile.parent, source=args.profile, key=args.profile_key)
 
 
+def _auth(args, side: str):
+    from qdelay_sitl.config import ConfigError
+    from qdelay_sitl.zenoh_security import ClientAuth
+
+    user, pw = getattr(args, f"{side}_username"), getattr(args, f"{side}_password_file")
+    if (user is None) != (pw is None):
+        raise ConfigError(None, f"--{side}-username/--{side}-password-file", "give both or neither")
+    return ClientAuth(user, pw) if user is not None else None
+
+
 def run(args) -> int:
     from qdelay_sitl.config import ConfigError
     from qdelay_sitl.procutil import setup_logging, stop_event_on_signals
@@ -58,14 +71,16 @@ def run(args) -> int:
         profile = load_profile(args)
         if (args.from_prefix is None) != (args.to_prefix is None):
             raise ConfigError(None, "--from-prefix/--to-prefix", "give both or neither")
+        in_auth, out_auth = _auth(args, "in"), _auth(args, "out")
     except ConfigError as e:
         log.error("%s", e)
         return 2
     inp = out = relay = None
     try:
-        inp = open_session(args.in_config, mode=args.in_mode, listen=args.in_listen, connect=args.in_connect)
+        inp = open_session(args.in_config, mode=args.in_mode, listen=args.in_listen, connect=args.in_connect,
+                           auth=in_auth)
         out = open_session(args.out_config, mode=args.out_mode, listen=args.out_listen,
-                           connect=args.out_connect)
+                           connect=args.out_connect, auth=out_auth)
         relay = DelayRelay(inp, out, args.key, profile, args.from_prefix, args.to_prefix)
         log.info("relay ready")
         while not stop.wait(0.2):

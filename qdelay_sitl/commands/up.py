@@ -4,6 +4,10 @@ Without ``--config`` it brings up a ground-station session (``configs/sitl/gcs.t
 scenario in real time, the vehicle landed and disarmed at the origin, the gateway serving MAVLink
 (``--identity px4`` by default, or ``ardupilot``) to ``udpout:127.0.0.1:14550`` (QGroundControl) and
 ``udpout:127.0.0.1:14540`` (MAVSDK), ground truth and .tlog in ``out/sitl/`` (``--out`` to move them).
+
+``--secure`` (issue 13) runs plant and gateway as clients of a ``qdelay-sitl router --credentials`` with
+passwords generated for this session into ``<out>/secrets/`` (0600), so only this vehicle's gateway can
+command its plant.
 """
 
 from __future__ import annotations
@@ -36,6 +40,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--router", action="store_true",
                    help="also run a Python Zenoh router; plant and gateway connect to it as clients")
     p.add_argument("--router-endpoint", default="tcp/127.0.0.1:7447", help="router listen endpoint")
+    p.add_argument("--secure", action="store_true",
+                   help="router with user + password login and the vehicle's ACL (implies --router); fresh "
+                   "credentials for this session go to <out>/secrets/ (0600; --out, default out/sitl)")
     p.set_defaults(func=run)
 
 
@@ -62,13 +69,36 @@ def children(args) -> list:
         mav += ["--mavlink-link", url]
     specs = []
     net: list[str] = []
-    if args.router:
-        specs.append(ChildSpec("router", [py, "-m", "qdelay_sitl.cli", "router", "--listen", args.router_endpoint]))
+    login = {"plant": [], "gateway": []}
+    if args.router or getattr(args, "secure", False):
+        router = [py, "-m", "qdelay_sitl.cli", "router", "--listen", args.router_endpoint]
+        if getattr(args, "secure", False):
+            router += secure_session(args, config, login)
+        specs.append(ChildSpec("router", router))
         client = str(REPO_ROOT / "configs" / "zenoh" / "client.json5")
         net = ["--zenoh", client, "--connect", args.router_endpoint, "--listen", "none"]
-    specs.append(ChildSpec("gateway", [py, "-m", "gateway.process", *common, *mav, *net]))
-    specs.append(ChildSpec("plant", [py, "-m", "plant.process", *common, *net], primary=True))
+    specs.append(ChildSpec("gateway", [py, "-m", "gateway.process", *common, *mav, *net, *login["gateway"]]))
+    specs.append(ChildSpec("plant", [py, "-m", "plant.process", *common, *net, *login["plant"]], primary=True))
     return specs
+
+
+def secure_session(args, config: Path, login: dict) -> list[str]:
+    """Generate this session's credentials into ``<out>/secrets`` (0600) for the config's vehicle; fill
+    ``login`` with each process's ``--username/--password-file`` and return the router's arguments."""
+    from qdelay_sitl.sitl_config import load_sitl_config
+    from qdelay_sitl.zenoh_security import generate_credentials
+
+    cfg, _ = load_sitl_config(config, scenario=args.scenario)
+    v = cfg.vehicle_id
+    out = Path(args.out) if getattr(args, "out", None) is not None else Path("out/sitl")
+    creds = generate_credentials(out.resolve() / "secrets", [v], observers=["operator"])
+    for role in login:
+        user = f"{v}.{role}"
+        login[role] = ["--username", user, "--password-file", str(creds.password_file(user))]
+    print(f"[up] session credentials in {creds.dictionary.parent} (0600): router dictionary 'credentials', "
+          f"'<user>.password' per user ({v}.plant, {v}.gateway, operator.observer for your own read-only "
+          "tools)", flush=True)
+    return ["--credentials", str(creds.dictionary), "--vehicle", v]
 
 
 def run(args) -> int:

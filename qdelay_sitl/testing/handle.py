@@ -50,6 +50,7 @@ class Sitl:
         self.files: Written | None = None
         self.plant: Child | None = None
         self.gateway: Child | None = None
+        self.router: Child | None = None  # security "usrpwd" / "tls": the secured router
         self.observer: Observer | None = None
         self.result = None  # RunResult after run_to_end()
         self.commanded = CommandedPath()
@@ -71,7 +72,7 @@ class Sitl:
 
     @property
     def children(self) -> list[Child]:
-        return [c for c in (self.gateway, self.plant) if c is not None]
+        return [c for c in (self.router, self.gateway, self.plant) if c is not None]
 
     def _write(self) -> Written:
         """Write and load the configs. MAVLink is on when the options say so or, with ``identity=None``,
@@ -107,7 +108,12 @@ class Sitl:
             f = self.files
             for stale in (f.plant_log, f.gateway_log):
                 stale.unlink(missing_ok=True)
-            self.observer = Observer(ZENOH_DIR / "peer-plant.json5", list(f.endpoints), self.options.vehicle_id).open()
+            if f.router_args:
+                self.router = Child("router", python_module("qdelay_sitl.cli", "router", *f.router_args),
+                                    f.directory / "router.log")
+                self.router.wait_for(r"router ready", self.start_timeout_s)
+            tap_cfg = ZENOH_DIR / ("client.json5" if f.router_args else "peer-plant.json5")
+            self.observer = Observer(tap_cfg, list(f.endpoints), self.options.vehicle_id, auth=f.observer_auth).open()
             cfg = ["--config", str(f.config_path)]
             self.gateway = Child("gateway", python_module("gateway.process", *cfg), f.directory / "gateway.log")
             self.plant = Child("plant", python_module("plant.process", *cfg), f.directory / "plant.log")
@@ -184,8 +190,8 @@ class Sitl:
                 pass
             self._mavlink = None
         try:
-            for c in (self.plant, self.gateway):  # the plant first: it flushes its log while the gateway lives
-                if c is not None:
+            for c in (self.plant, self.gateway, self.router):  # the plant first: it flushes its log while
+                if c is not None:                                # the gateway lives; the router last
                     c.stop(grace_s)
         finally:
             if self.observer is not None:
@@ -248,6 +254,9 @@ class Sitl:
         from qdelay_sitl.delay import profile_from_config
         from qdelay_sitl.sitl_config import toml_value
 
+        if self.options.security != "open":
+            raise SitlError(f"set_delay: with security={self.options.security!r} the ground-truth tap is a "
+                            "read-only observer, and the router lets nobody put qdelay/<v>/delay/set")
         profile_from_config(delay, Path.cwd(), source="set_delay", key="delay")  # bad table: error here
         text = "\n".join(f"{k} = {toml_value(v)}" for k, v in delay.items()) + "\n"
         self.observer.session.put(keys.delay_set(self.options.vehicle_id), text.encode())

@@ -8,8 +8,9 @@ them ``write_configs`` writes
 * ``scenario.toml``: an overlay that ``include``\\ s the chosen scenario and replaces only the keys the
   options set (``payload_kg``, ``[delay]``, ``duration_s``, ``[sim] control_dt_s``, ...), and
 * ``sitl.toml``: the process config (``qdelay_sitl.sitl_config``): that overlay, the mode, the
-  controller kind, plant and gateway as Zenoh peers on fresh loopback ports, flight logs in the same
-  directory,
+  controller kind, plant and gateway as Zenoh peers on fresh loopback ports (or, with ``security``
+  ``"usrpwd"`` / ``"tls"``, clients of a secured ``qdelay-sitl router`` with credentials generated into
+  ``secrets/``), flight logs in the same directory,
 
 and loads both with the strict loaders, so a typo in a delay table fails in the test with the file and
 the key named, before any process starts.
@@ -26,6 +27,7 @@ from qdelay_sitl.sitl_config import dump_sitl_config, load_sitl_config
 
 MODES = ("lockstep", "realtime")
 IDENTITIES = ("px4", "ardupilot", "off")
+SECURITY = ("open", "usrpwd", "tls")
 CONTROLLERS = ("adaptive", "nominal", "lee")
 ZENOH_DIR = CONFIG_DIR / "zenoh"
 
@@ -55,6 +57,10 @@ class SitlOptions:
         vehicle_id: the Zenoh key chunk ``qdelay/<vehicle_id>/...``.
         scenario_overrides: any other scenario keys, merged over the scenario (tables key by key).
         plant / gateway: extra keys of the SITL config's ``[plant]`` / ``[gateway]`` tables.
+        security: ``"open"`` (peers on loopback, no login), ``"usrpwd"`` (a ``qdelay-sitl router
+            --credentials`` with the generated ACL; plant, gateway and the ground-truth tap log in, the
+            tap as a read-only observer, so ``set_delay`` is refused) or ``"tls"`` (the same over mutual
+            TLS with a throw-away CA; needs the ``cryptography`` package).
     """
 
     scenario: str | Path = "sitl"
@@ -72,6 +78,7 @@ class SitlOptions:
     scenario_overrides: dict = field(default_factory=dict)
     plant: dict = field(default_factory=dict)
     gateway: dict = field(default_factory=dict)
+    security: str = "open"
 
     @property
     def run_mode(self) -> str | None:
@@ -89,6 +96,8 @@ class SitlOptions:
             raise ValueError(f"sitl identity must be one of {IDENTITIES} or None, got {self.identity!r}")
         if self.controller is not None and self.controller not in CONTROLLERS:
             raise ValueError(f"sitl controller must be one of {CONTROLLERS}, got {self.controller!r}")
+        if self.security not in SECURITY:
+            raise ValueError(f"sitl security must be one of {SECURITY}, got {self.security!r}")
         if self.delay is not None and not isinstance(self.delay, dict):
             raise ValueError(f"sitl delay must be a profile table (dict), got {self.delay!r}")
         for name in ("payload_kg", "duration_s", "control_dt_s"):
@@ -169,9 +178,44 @@ class Written:
     config_path: Path
     plant_log: Path
     gateway_log: Path
-    endpoints: tuple[str, str]  # (plant listen, gateway listen)
+    endpoints: tuple[str, ...]  # where the ground-truth tap connects: (plant, gateway listen) or (router,)
     cfg: object  # qdelay_sitl.sitl_config.SitlConfig
     scenario: object  # qdelay_sitl.scenarios.Scenario
+    router_args: tuple[str, ...] = ()  # secure: ``qdelay-sitl router`` arguments (a router to start first)
+    observer_auth: object = None  # secure: the tap's ``ClientAuth`` (read-only observer)
+
+
+def secure_network(opts: SitlOptions, directory: Path) -> tuple[dict, dict, tuple[str, ...], object]:
+    """Credentials (and, for ``"tls"``, a test CA) in ``directory/secrets``, a router endpoint on a free
+    port: returns ``([plant] keys, [gateway] keys, router arguments, the tap's ClientAuth)``."""
+    from qdelay_sitl.zenoh_security import ClientAuth, generate_credentials
+
+    secrets = directory / "secrets"
+    v = opts.vehicle_id
+    creds = generate_credentials(secrets, [v], observers=["kit"])
+    (port,) = free_ports(1)
+    proto = "tls" if opts.security == "tls" else "tcp"
+    ep = f"{proto}/127.0.0.1:{port}"
+    args = ["--listen", ep, "--credentials", str(creds.dictionary)]
+    ca = None
+    if opts.security == "tls":
+        from qdelay_sitl.tls_ca import make_test_ca
+
+        ca = make_test_ca(secrets, ["router", f"{v}.plant", f"{v}.gateway", "kit.observer"])
+        r = ca.files("router")
+        args += ["--tls-ca", str(r.ca), "--tls-cert", str(r.certificate), "--tls-key", str(r.private_key)]
+
+    def role(user: str) -> dict:
+        t = {"zenoh": str(ZENOH_DIR / "client.json5"), "listen": [], "connect": [ep], "username": user,
+             "password_file": str(creds.password_file(user))}
+        if ca is not None:
+            f = ca.files(user)
+            t.update(tls_ca=str(f.ca), tls_certificate=str(f.certificate), tls_private_key=str(f.private_key))
+        return t
+
+    tap = ClientAuth("kit.observer", creds.password_file("kit.observer"),
+                     ca.files("kit.observer") if ca is not None else None)
+    return role(f"{v}.plant"), role(f"{v}.gateway"), tuple(args), tap
 
 
 def write_configs(opts: SitlOptions, directory: Path, gateway_extra: dict | None = None) -> Written:
@@ -196,10 +240,14 @@ def write_configs(opts: SitlOptions, directory: Path, gateway_extra: dict | None
         top["mode"] = opts.run_mode
     if opts.controller is not None:
         top["controller"] = opts.controller
-    plant = {"zenoh": str(ZENOH_DIR / "peer-plant.json5"), "listen": [plant_ep], "connect": [gw_ep],
-             "log": str(plant_log), "exit_when_done": True, **opts.plant}
-    gateway = {"zenoh": str(ZENOH_DIR / "peer-gateway.json5"), "listen": [gw_ep], "connect": [plant_ep],
-               "log": str(gw_log), **opts.gateway, **(gateway_extra or {})}
+    net_p = {"zenoh": str(ZENOH_DIR / "peer-plant.json5"), "listen": [plant_ep], "connect": [gw_ep]}
+    net_g = {"zenoh": str(ZENOH_DIR / "peer-gateway.json5"), "listen": [gw_ep], "connect": [plant_ep]}
+    tap_at, router_args, tap_auth = (plant_ep, gw_ep), (), None
+    if opts.security != "open":
+        net_p, net_g, router_args, tap_auth = secure_network(opts, directory)
+        tap_at = tuple(net_p["connect"])
+    plant = {**net_p, "log": str(plant_log), "exit_when_done": True, **opts.plant}
+    gateway = {**net_g, "log": str(gw_log), **opts.gateway, **(gateway_extra or {})}
     cfg_path = dump_sitl_config({**top, "plant": plant, "gateway": gateway}, directory / "sitl.toml")
     cfg, scen = load_sitl_config(cfg_path)
-    return Written(directory, scen_path, cfg_path, plant_log, gw_log, (plant_ep, gw_ep), cfg, scen)
+    return Written(directory, scen_path, cfg_path, plant_log, gw_log, tap_at, cfg, scen, router_args, tap_auth)

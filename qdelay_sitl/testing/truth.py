@@ -43,10 +43,13 @@ class Observer:
         connect: the plant's and gateway's listen endpoints.
         vehicle_id: key chunk of ``qdelay/<vehicle_id>/...``.
         max_samples: states kept (oldest dropped beyond it; 250 Hz x 1 h fits the default).
+        auth: ``qdelay_sitl.zenoh_security.ClientAuth`` for a secured router (an ``<name>.observer`` user).
     """
 
-    def __init__(self, zenoh_config, connect: Sequence[str], vehicle_id: str, max_samples: int = 1_000_000) -> None:
+    def __init__(self, zenoh_config, connect: Sequence[str], vehicle_id: str, max_samples: int = 1_000_000,
+                 auth=None) -> None:
         self.zenoh_config, self.connect, self.vehicle_id = zenoh_config, list(connect), vehicle_id
+        self.auth = auth  # a ClientAuth: log in to a secured router as a read-only observer
         self.max_samples = max_samples
         self._vh = wire.vehicle_hash(vehicle_id)
         self._lock = threading.RLock()  # re-entered by predicates of wait()
@@ -104,7 +107,7 @@ class Observer:
     def open(self) -> Observer:
         import zenoh
 
-        self.session = open_session(self.zenoh_config, listen=[], connect=self.connect)
+        self.session = open_session(self.zenoh_config, listen=[], connect=self.connect, auth=self.auth)
         s, v = self.session, self.vehicle_id
         s.declare_subscriber(keys.state(v), zenoh.handlers.Callback(self._on_state))
         s.declare_subscriber(keys.link(v), zenoh.handlers.Callback(self._on_link))
