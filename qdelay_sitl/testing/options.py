@@ -27,7 +27,7 @@ from qdelay_sitl.sitl_config import dump_sitl_config, load_sitl_config
 
 MODES = ("lockstep", "realtime")
 IDENTITIES = ("px4", "ardupilot", "off")
-SECURITY = ("open", "usrpwd", "tls")
+SECURITY = ("open", "usrpwd", "tls")  # qdelay_sitl.testing.secure
 CONTROLLERS = ("adaptive", "nominal", "lee")
 ZENOH_DIR = CONFIG_DIR / "zenoh"
 
@@ -185,39 +185,6 @@ class Written:
     observer_auth: object = None  # secure: the tap's ``ClientAuth`` (read-only observer)
 
 
-def secure_network(opts: SitlOptions, directory: Path) -> tuple[dict, dict, tuple[str, ...], object]:
-    """Credentials (and, for ``"tls"``, a test CA) in ``directory/secrets``, a router endpoint on a free
-    port: returns ``([plant] keys, [gateway] keys, router arguments, the tap's ClientAuth)``."""
-    from qdelay_sitl.zenoh_security import ClientAuth, generate_credentials
-
-    secrets = directory / "secrets"
-    v = opts.vehicle_id
-    creds = generate_credentials(secrets, [v], observers=["kit"])
-    (port,) = free_ports(1)
-    proto = "tls" if opts.security == "tls" else "tcp"
-    ep = f"{proto}/127.0.0.1:{port}"
-    args = ["--listen", ep, "--credentials", str(creds.dictionary)]
-    ca = None
-    if opts.security == "tls":
-        from qdelay_sitl.tls_ca import make_test_ca
-
-        ca = make_test_ca(secrets, ["router", f"{v}.plant", f"{v}.gateway", "kit.observer"])
-        r = ca.files("router")
-        args += ["--tls-ca", str(r.ca), "--tls-cert", str(r.certificate), "--tls-key", str(r.private_key)]
-
-    def role(user: str) -> dict:
-        t = {"zenoh": str(ZENOH_DIR / "client.json5"), "listen": [], "connect": [ep], "username": user,
-             "password_file": str(creds.password_file(user))}
-        if ca is not None:
-            f = ca.files(user)
-            t.update(tls_ca=str(f.ca), tls_certificate=str(f.certificate), tls_private_key=str(f.private_key))
-        return t
-
-    tap = ClientAuth("kit.observer", creds.password_file("kit.observer"),
-                     ca.files("kit.observer") if ca is not None else None)
-    return role(f"{v}.plant"), role(f"{v}.gateway"), tuple(args), tap
-
-
 def write_configs(opts: SitlOptions, directory: Path, gateway_extra: dict | None = None) -> Written:
     """Write ``scenario.toml`` and ``sitl.toml`` into ``directory`` and load them.
 
@@ -244,8 +211,12 @@ def write_configs(opts: SitlOptions, directory: Path, gateway_extra: dict | None
     net_g = {"zenoh": str(ZENOH_DIR / "peer-gateway.json5"), "listen": [gw_ep], "connect": [plant_ep]}
     tap_at, router_args, tap_auth = (plant_ep, gw_ep), (), None
     if opts.security != "open":
-        net_p, net_g, router_args, tap_auth = secure_network(opts, directory)
-        tap_at = tuple(net_p["connect"])
+        from qdelay_sitl.testing.secure import secure_network
+
+        net = secure_network(directory / "secrets", [opts.vehicle_id], opts.security)
+        v = opts.vehicle_id
+        net_p, net_g = net.process_table(f"{v}.plant"), net.process_table(f"{v}.gateway")
+        tap_at, router_args, tap_auth = (net.endpoint,), tuple(net.router_args), net.auth("kit.observer")
     plant = {**net_p, "log": str(plant_log), "exit_when_done": True, **opts.plant}
     gateway = {**net_g, "log": str(gw_log), **opts.gateway, **(gateway_extra or {})}
     cfg_path = dump_sitl_config({**top, "plant": plant, "gateway": gateway}, directory / "sitl.toml")

@@ -1,0 +1,297 @@
+"""Securing the Zenoh link (issue 13) over real processes: ``qdelay-sitl router --credentials`` refuses
+sessions without a valid login, the generated ACL keeps observers and other vehicles' gateways from
+commanding a plant, mutual TLS refuses foreign certificates, and a secure flight tracks like an open one.
+
+Forged commands are valid wire messages for the target vehicle, so a delivered one would be counted by
+the plant (duplicate / newer sequence) or would stall the lockstep flight: the assertions can fail."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import stat
+import subprocess
+import threading
+import time
+
+import numpy as np
+import pytest
+from _proc_helpers import PY, Procs, loopback_config
+
+from qdelay_sitl import keys, wire
+from qdelay_sitl.testing.secure import secure_network
+from qdelay_sitl.zenoh_session import close_quietly, open_session
+
+pytestmark = pytest.mark.timeout(180)
+CLI = [PY, "-m", "qdelay_sitl.cli"]
+SHORT = {"duration_s": 2.0, "sim": {"control_dt_s": 0.004}}  # 500 lockstep steps
+
+
+def _client(ep: str, auth=None):
+    """A session of this test process (no connect retries: a refused login fails at once)."""
+    return open_session(None, mode="client", connect=[ep], auth=auth)
+
+
+def _refused(ep: str, auth=None) -> str:
+    try:
+        s = _client(ep, auth)
+    except Exception as e:  # noqa: BLE001 - zenoh.ZError
+        return str(e)
+    close_quietly(s)
+    raise AssertionError(f"a session with {auth and auth.describe()} was accepted")
+
+
+def _start_router(procs: Procs, net, name: str = "router"):
+    r = procs.start(name, [*CLI, "router", *net.router_args])
+    r.wait_for("router ready", 30)
+    return r
+
+
+def test_given_credentials_when_session_has_no_wrong_or_unknown_login_then_refused_and_listed_user_accepted(
+    tmp_path,
+):
+    from qdelay_sitl.zenoh_security import ClientAuth, write_secret
+
+    net = secure_network(tmp_path / "secrets", ["uav1"], "usrpwd")
+    wrong = write_secret(tmp_path / "wrong.password", "not-the-password\n")
+    with Procs(tmp_path) as procs:
+        router = _start_router(procs, net)
+        assert f"listening on {net.endpoint} (loopback only)" in router.text
+        assert "usrpwd (3 users)" in router.text
+        assert "Unable to connect" in _refused(net.endpoint)                                   # no login
+        assert "Unable to connect" in _refused(net.endpoint, ClientAuth("uav1.plant", wrong))  # wrong password
+        assert "Unable to connect" in _refused(
+            net.endpoint, ClientAuth("uav9.plant", net.credentials.password_file("uav1.plant")))  # unknown user
+        ok = _client(net.endpoint, net.auth("uav1.plant"))
+        try:
+            assert not ok.is_closed()
+        finally:
+            ok.close()
+        router.stop()
+    passwords = [p.read_text().strip() for p in net.credentials.password_files.values()]
+    assert not any(pw in router.text for pw in passwords), "a password reached the router's log"
+
+
+def _ip(*args: str, check: bool = True) -> subprocess.CompletedProcess:
+    return subprocess.run(["ip", *args], capture_output=True, text=True, timeout=10, check=check)
+
+
+def _probe(ns: str, host: str, port: int) -> bool:
+    code = f"import socket; s=socket.socket(); s.settimeout(2); s.connect(({host!r}, {port})); s.close()"
+    return subprocess.run(["ip", "netns", "exec", ns, PY, "-c", code], capture_output=True,
+                          timeout=20).returncode == 0
+
+
+def test_given_no_listen_option_when_router_starts_then_it_is_reachable_on_loopback_only(tmp_path):
+    """In a network namespace of its own (so port 7447 is free whatever else runs here), with a second
+    interface: the default router answers on 127.0.0.1:7447 and refuses on the other address."""
+    ns, veth = f"qdr{os.getpid() % 100000}", f"qvr{os.getpid() % 100000}"
+    addr = f"10.{100 + os.getpid() % 150}.77.1"
+    r = _ip("netns", "add", ns, check=False)
+    if r.returncode != 0:
+        pytest.skip(f"network namespaces not allowed here: {r.stderr.strip()}")
+    try:
+        _ip("-n", ns, "link", "set", "lo", "up")
+        _ip("link", "add", f"{veth}a", "type", "veth", "peer", "name", f"{veth}b")
+        _ip("link", "set", f"{veth}b", "netns", ns)
+        _ip("link", "set", f"{veth}a", "up")
+        _ip("-n", ns, "addr", "add", f"{addr}/24", "dev", f"{veth}b")
+        _ip("-n", ns, "link", "set", f"{veth}b", "up")
+        with Procs(tmp_path) as procs:
+            router = procs.start("router", ["ip", "netns", "exec", ns, *CLI, "router"])
+            router.wait_for("router ready", 30)
+            assert "listening on tcp/127.0.0.1:7447 (loopback only)" in router.text
+            assert _probe(ns, "127.0.0.1", 7447), "the default router does not answer on loopback"
+            assert not _probe(ns, addr, 7447), f"the default router answers on {addr}"
+            exposed = procs.start("exposed", ["ip", "netns", "exec", ns, *CLI, "router", "--listen",
+                                              "tcp/0.0.0.0:7448"])
+            exposed.wait_for("router ready", 30)
+            assert _probe(ns, addr, 7448), "--listen tcp/0.0.0.0 is not reachable on the other address"
+            assert "reachable from other hosts" in exposed.text and "no authentication" in exposed.text
+    finally:
+        _ip("netns", "del", ns, check=False)
+        _ip("link", "del", f"{veth}a", check=False)  # normally gone with its namespace
+
+
+def _forge(session, stop: threading.Event, puts: list, vh_key: dict) -> None:
+    """Put forged samples (valid wire messages for their target vehicle) until ``stop``."""
+    rotor_max = np.full(4, 2000.0)
+    n = 0
+    while not stop.is_set():
+        for key, buf in vh_key.items():
+            try:
+                session.put(key, buf(n, rotor_max))
+            except Exception:  # noqa: BLE001 - the session closed under us at the end of the flight
+                return
+            puts[0] += 1
+        n += 1
+        time.sleep(0.002)
+
+
+def _flood(vehicle: str, seq_of) -> dict:
+    """Forged command and state samples of ``vehicle`` (key -> encoder of the n-th one)."""
+    vh = wire.vehicle_hash(vehicle)
+    return {
+        keys.motors(vehicle): lambda n, r: wire.encode_rotor(vh, seq_of(n), 0.0, r),
+        keys.outer(vehicle): lambda n, r: wire.encode_outer(vh, seq_of(n), 0.0, np.array([0.0, 0.0, 40.0]), 1.0),
+        keys.state(vehicle): lambda n, r: wire.encode_state(vh, seq_of(n), 0.0, np.r_[np.full(6, 5.0), 1.0,
+                                                                                      np.zeros(6)]),
+    }
+
+
+def _fly_kit(sitl_factory, attack: bool):
+    sitl = sitl_factory(scenario="table1/0", mode="lockstep", duration_s=2.0, security="usrpwd")
+    stop, puts = threading.Event(), [0]
+    t = None
+    if attack:  # the kit's own ground-truth tap: logged in as kit.observer (read-only)
+        sitl.truth(timeout_s=30)
+        flood = _flood("uav1", lambda n: 10**6 + n)  # newer than any real command: would stall the flight
+        t = threading.Thread(target=_forge, args=(sitl.observer.session, stop, puts, flood), daemon=True)
+        t.start()
+    try:
+        sitl.run_to_end(timeout_s=60)
+    finally:
+        stop.set()
+        if t is not None:
+            t.join(5)
+    return sitl.flight_log(), puts[0], sitl
+
+
+def test_given_authenticated_observer_when_it_puts_commands_then_they_never_reach_the_plant(sitl_factory):
+    ref, _, _ = _fly_kit(sitl_factory, attack=False)
+    log, puts, sitl = _fly_kit(sitl_factory, attack=True)
+    assert puts > 50, f"only {puts} forged puts: the attack did not run"
+    link = log["meta"]["link"]
+    # lockstep is deterministic: the same applied sequence and rotor speeds as the undisturbed flight
+    np.testing.assert_array_equal(log["applied_seq"], ref["applied_seq"])
+    np.testing.assert_array_equal(log["rotor_rad_s"], ref["rotor_rad_s"])
+    assert log["meta"]["complete"] and int(log["applied_seq"].max()) < 10**6
+    assert link["received"] == ref["meta"]["link"]["received"] == 500
+    assert link["duplicated"] == link["out_of_order"] == link["decode_errors"] == 0
+    assert "kit.observer" in sitl.router.text  # the tap did log in as the observer
+
+
+def test_given_two_vehicles_on_one_secured_router_when_a_gateway_commands_the_other_then_nothing_arrives(tmp_path):
+    net = secure_network(tmp_path / "secrets", ["uavA", "uavB"], "usrpwd")
+    cfgs = {}
+    for v in ("uavA", "uavB"):
+        (tmp_path / v).mkdir()
+        cfgs[v] = loopback_config(tmp_path / v, v, SHORT, plant=net.process_table(f"{v}.plant"),
+                                  gateway=net.process_table(f"{v}.gateway"))
+    stop, puts = threading.Event(), [0]
+    seen_b = []
+    with Procs(tmp_path) as procs:
+        _start_router(procs, net)
+        procs_v = {}
+        for v, cfg in cfgs.items():
+            procs_v[v] = (procs.gateway(cfg, f"gateway-{v}"), procs.plant(cfg, f"plant-{v}"))
+        # a second session of vehicle A's gateway user: what A's gateway could do if it went rogue
+        rogue = _client(net.endpoint, net.auth("uavA.gateway"))
+        try:
+            rogue.declare_subscriber(keys.state("uavB"), lambda s: seen_b.append(1))
+            started = threading.Event()
+            rogue.declare_subscriber(keys.state("uavA"), lambda s: started.set())
+            assert started.wait(60), "vehicle A never flew"
+            # seq 0 again: a delivered copy is harmless but counted as a duplicate by the plant
+            flood = {k: f for v in ("uavA", "uavB") for k, f in _flood(v, lambda n: 0).items()
+                     if k != keys.state(v)}
+            t = threading.Thread(target=_forge, args=(rogue, stop, puts, flood), daemon=True)
+            t.start()
+            for gw, plant in procs_v.values():
+                assert plant.wait_exit(90) == 0, plant.text + gw.text
+            stop.set()
+            t.join(5)
+        finally:
+            stop.set()
+            close_quietly(rogue)
+    meta = {v: json.loads(str(np.load(tmp_path / v / "plant.npz")["meta"])) for v in cfgs}
+    assert puts[0] > 50, f"only {puts[0]} forged puts"
+    assert meta["uavB"]["complete"] and meta["uavA"]["complete"]
+    # control: on its own vehicle's command key the same user is allowed, and the copies arrive
+    assert meta["uavA"]["link"]["duplicated"] > 0, meta["uavA"]["link"]
+    # vehicle B saw none of them, and A's gateway user could not even read B's state
+    lb = meta["uavB"]["link"]
+    assert lb["duplicated"] == lb["out_of_order"] == lb["decode_errors"] == 0 and lb["received"] == 500, lb
+    assert not seen_b, "vehicle A's gateway user received vehicle B's state"
+
+
+def test_given_mutual_tls_router_when_a_client_has_no_or_a_foreign_certificate_then_refused(tmp_path):
+    from qdelay_sitl.tls_ca import make_test_ca
+    from qdelay_sitl.zenoh_security import ClientAuth, TlsFiles
+
+    net = secure_network(tmp_path / "secrets", ["uav1"], "tls")
+    foreign = make_test_ca(tmp_path / "foreign", ["uav1.plant"])
+    pw = net.credentials.password_file("uav1.plant")
+    with Procs(tmp_path) as procs:
+        router = _start_router(procs, net)
+        assert "mutual TLS" in router.text
+        assert "Unable to connect" in _refused(net.endpoint, ClientAuth("uav1.plant", pw, TlsFiles(net.ca.ca)))
+        assert "Unable to connect" in _refused(net.endpoint, ClientAuth("uav1.plant", pw, foreign.files("uav1.plant")))
+        no_pw = ClientAuth(None, None, net.ca.files("uav1.plant"))
+        assert "Unable to connect" in _refused(net.endpoint, no_pw)  # a good certificate is not enough
+        # a certificate whose common name is another user's: accepted, but the ACL (user AND name) gives
+        # it no rights, so its state never reaches a subscriber
+        got, seen = threading.Event(), []
+        sub = _client(net.endpoint, net.auth("kit.observer"))
+        mixed = _client(net.endpoint, ClientAuth("uav1.plant", pw, net.ca.files("kit.observer")))
+        good = _client(net.endpoint, net.auth("uav1.plant"))
+        try:
+            sub.declare_subscriber(keys.state("uav1"), lambda s: (seen.append(s.payload.to_bytes()), got.set()))
+            time.sleep(0.5)
+            mixed.put(keys.state("uav1"), b"mixed")
+            good.put(keys.state("uav1"), b"good")
+            assert got.wait(10), "the listed user with its own certificate was not delivered"
+            time.sleep(0.5)
+        finally:
+            for s in (sub, mixed, good):
+                close_quietly(s)
+    assert seen == [b"good"]
+
+
+def _rmse(sitl_factory, security: str):
+    sitl = sitl_factory(scenario="table1/0", mode="realtime", duration_s=8.0, security=security)
+    result = sitl.run_to_end(timeout_s=90)
+    return np.asarray(result.rmse_m), sitl
+
+
+def test_given_secure_tls_link_when_flying_realtime_then_tracking_matches_the_open_link(sitl_factory):
+    open_rmse, _ = _rmse(sitl_factory, "open")
+    tls_rmse, sitl = _rmse(sitl_factory, "tls")
+    print(f"realtime table1/0 8 s: RMSE open {open_rmse} m, mutual TLS + usrpwd {tls_rmse} m")
+    assert "mutual TLS" in sitl.router.text and "mode=client" in sitl.plant.text
+    assert np.all(np.isfinite(tls_rmse))
+    # the same flight within the run-to-run noise of realtime flights on this shared machine (open vs open
+    # differed by up to ~0.02 m in y here); a link that lost or delayed commands shows up at 0.1 m and more
+    np.testing.assert_allclose(tls_rmse, open_rmse, rtol=0, atol=0.03)
+
+
+def test_given_usrpwd_router_when_flying_lockstep_then_the_flight_is_identical_to_the_open_one(sitl_factory):
+    flights = {}
+    for security in ("open", "usrpwd"):
+        sitl = sitl_factory(scenario="table1/0", mode="lockstep", duration_s=2.0, security=security)
+        flights[security] = (sitl.run_to_end(timeout_s=60), sitl.flight_log())
+    (r_open, f_open), (r_sec, f_sec) = flights["open"], flights["usrpwd"]
+    np.testing.assert_array_equal(f_sec["p_enu_m"], f_open["p_enu_m"])  # lockstep: bit for bit
+    np.testing.assert_array_equal(np.asarray(r_sec.rmse_m), np.asarray(r_open.rmse_m))
+
+
+def test_given_up_secure_when_flying_then_fresh_0600_credentials_in_out_and_no_password_in_the_logs(tmp_path):
+    cfg = loopback_config(tmp_path, "upsec", {"duration_s": 1.0, "sim": {"control_dt_s": 0.004}})
+    out = tmp_path / "out"
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    with Procs(tmp_path) as procs:
+        up = procs.start("up", [*CLI, "up", "--config", str(cfg), "--secure", "--out", str(out),
+                                "--router-endpoint", f"tcp/127.0.0.1:{port}"])
+        assert up.wait_exit(90) == 0, up.text
+    secrets = out / "secrets"
+    assert stat.S_IMODE(secrets.stat().st_mode) == 0o700
+    files = sorted(p.name for p in secrets.iterdir())
+    assert files == ["credentials", "operator.observer.password", "upsec.gateway.password", "upsec.plant.password"]
+    assert all(stat.S_IMODE(p.stat().st_mode) == 0o600 for p in secrets.iterdir())
+    assert "flight done: 250/250" in up.text and "usrpwd (3 users)" in up.text
+    assert "(user upsec.plant)" in up.text and "(user upsec.gateway)" in up.text
+    for p in secrets.glob("*.password"):
+        assert p.read_text().strip() not in up.text
