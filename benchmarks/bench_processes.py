@@ -34,11 +34,13 @@ def _cpu_of(pid: int) -> float:
 
 
 def fly(tmp: Path, mode: str, duration: float, delay_s: float, controller: str = "adaptive",
-        delay_on: str = "all") -> dict:
-    """One two-process flight; ``delay_on`` "all" flies split "full", "position" split "outer"."""
+        delay_on: str = "all", plant: dict | None = None, gateway: dict | None = None,
+        vehicle: str = "bench") -> dict:
+    """One two-process flight; ``delay_on`` "all" flies split "full", "position" split "outer".
+    ``plant`` / ``gateway``: extra SITL-config keys (e.g. a router and a login: bench_secure.py)."""
     overrides = {"duration_s": duration, "delay_on": delay_on, "sim": {"control_dt_s": 0.004},
                  "delay": {"kind": "constant", "delay_s": delay_s}}
-    cfg = loopback_config(tmp, "bench", overrides, mode=mode, controller=controller)
+    cfg = loopback_config(tmp, vehicle, overrides, plant=plant, gateway=gateway, mode=mode, controller=controller)
     with Procs(tmp) as procs:
         gw = procs.gateway(cfg)
         plant = procs.plant(cfg)
