@@ -295,3 +295,34 @@ def test_given_up_secure_when_flying_then_fresh_0600_credentials_in_out_and_no_p
     assert "(user upsec.plant)" in up.text and "(user upsec.gateway)" in up.text
     for p in secrets.glob("*.password"):
         assert p.read_text().strip() not in up.text
+
+
+def test_given_relay_logged_in_as_observer_when_the_plant_publishes_then_it_forwards_onto_an_open_side(tmp_path):
+    from _proc_helpers import free_ports
+
+    net = secure_network(tmp_path / "secrets", ["uav1"], "usrpwd", observers=["relay"])
+    (out_port,) = free_ports(1)
+    got = threading.Event()
+    with Procs(tmp_path) as procs:
+        _start_router(procs, net)
+        relay = procs.start("relay", [*CLI, "relay", "--key", "qdelay/uav1/state", "--delay-s", "0.01",
+                                      "--in-mode", "client", "--in-connect", net.endpoint,
+                                      "--in-username", "relay.observer", "--in-password-file",
+                                      str(net.credentials.password_file("relay.observer")),
+                                      "--out-mode", "peer", "--out-listen", f"tcp/127.0.0.1:{out_port}"])
+        relay.wait_for("relay ready", 30)
+        plant = _client(net.endpoint, net.auth("uav1.plant"))
+        far = open_session(None, mode="peer", listen=[], connect=[f"tcp/127.0.0.1:{out_port}"])
+        try:
+            far.declare_subscriber("qdelay/uav1/state", lambda s: got.set())
+            deadline = time.monotonic() + 20
+            while not got.is_set() and time.monotonic() < deadline:
+                plant.put("qdelay/uav1/state", b"x")
+                got.wait(0.1)
+        finally:
+            close_quietly(far)
+            close_quietly(plant)
+        relay.stop()
+    assert got.is_set(), relay.text
+    assert "(user relay.observer)" in relay.text
+    assert net.credentials.password_file("relay.observer").read_text().strip() not in relay.text
