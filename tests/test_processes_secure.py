@@ -129,9 +129,11 @@ def _forge(session, stop: threading.Event, puts: list, vh_key: dict) -> None:
         time.sleep(0.002)
 
 
-def _flood(vehicle: str, seq_of) -> dict:
-    """Forged command and state samples of ``vehicle`` (key -> encoder of the n-th one)."""
-    vh = wire.vehicle_hash(vehicle)
+def _flood(vehicle: str, seq_of, as_vehicle: str | None = None) -> dict:
+    """Forged command and state samples on ``vehicle``'s keys (key -> encoder of the n-th one), valid wire
+    messages of ``as_vehicle`` (default: ``vehicle`` itself; another id makes the plant count a decode
+    error on arrival, which nothing else can cause here)."""
+    vh = wire.vehicle_hash(as_vehicle or vehicle)
     return {
         keys.motors(vehicle): lambda n, r: wire.encode_rotor(vh, seq_of(n), 0.0, r),
         keys.outer(vehicle): lambda n, r: wire.encode_outer(vh, seq_of(n), 0.0, np.array([0.0, 0.0, 40.0]), 1.0),
@@ -142,18 +144,20 @@ def _flood(vehicle: str, seq_of) -> dict:
 
 def _fly_kit(sitl_factory, attack: bool):
     sitl = sitl_factory(scenario="table1/0", mode="lockstep", duration_s=2.0, security="usrpwd")
-    stop, puts = threading.Event(), [0]
-    t = None
+    stop, puts, threads = threading.Event(), [0], []
     if attack:  # the kit's own ground-truth tap: logged in as kit.observer (read-only)
         sitl.truth(timeout_s=30)
-        flood = _flood("uav1", lambda n: 10**6 + n)  # newer than any real command: would stall the flight
-        t = threading.Thread(target=_forge, args=(sitl.observer.session, stop, puts, flood), daemon=True)
-        t.start()
+        # newer than any real command (a delivered one takes over: the flight would stall), and marked
+        # with another vehicle's id (a delivered one is counted as a decode error)
+        for flood in (_flood("uav1", lambda n: 10**6 + n), _flood("uav1", lambda n: n, as_vehicle="uavX")):
+            threads.append(threading.Thread(target=_forge, args=(sitl.observer.session, stop, puts, flood),
+                                            daemon=True))
+            threads[-1].start()
     try:
         sitl.run_to_end(timeout_s=60)
     finally:
         stop.set()
-        if t is not None:
+        for t in threads:
             t.join(5)
     return sitl.flight_log(), puts[0], sitl
 
@@ -167,8 +171,9 @@ def test_given_authenticated_observer_when_it_puts_commands_then_they_never_reac
     np.testing.assert_array_equal(log["applied_seq"], ref["applied_seq"])
     np.testing.assert_array_equal(log["rotor_rad_s"], ref["rotor_rad_s"])
     assert log["meta"]["complete"] and int(log["applied_seq"].max()) < 10**6
+    # every step's command once, no forged one (duplicates can be the gateway answering a re-sent state)
     assert link["received"] == ref["meta"]["link"]["received"] == 500
-    assert link["duplicated"] == link["out_of_order"] == link["decode_errors"] == 0
+    assert link["decode_errors"] == 0, link
     assert "kit.observer" in sitl.router.text  # the tap did log in as the observer
 
 
@@ -193,26 +198,33 @@ def test_given_two_vehicles_on_one_secured_router_when_a_gateway_commands_the_ot
             started = threading.Event()
             rogue.declare_subscriber(keys.state("uavA"), lambda s: started.set())
             assert started.wait(60), "vehicle A never flew"
-            # seq 0 again: a delivered copy is harmless but counted as a duplicate by the plant
-            flood = {k: f for v in ("uavA", "uavB") for k, f in _flood(v, lambda n: 0).items()
-                     if k != keys.state(v)}
-            t = threading.Thread(target=_forge, args=(rogue, stop, puts, flood), daemon=True)
-            t.start()
+            # on A's keys, marked with another id: delivered (A's gateway user may put them), harmless, counted
+            # as decode errors; on B's keys, B's own id and newer than any real command (would take over),
+            # and marked ones too
+            floods = [_flood("uavA", lambda n: n, as_vehicle="uavX"), _flood("uavB", lambda n: 10**6 + n),
+                      _flood("uavB", lambda n: n, as_vehicle="uavX")]
+            floods = [{k: f for k, f in fl.items() if "/state" not in k} for fl in floods]  # commands only
+            threads = [threading.Thread(target=_forge, args=(rogue, stop, puts, fl), daemon=True) for fl in floods]
+            for t in threads:
+                t.start()
             for gw, plant in procs_v.values():
                 assert plant.wait_exit(90) == 0, plant.text + gw.text
             stop.set()
-            t.join(5)
+            for t in threads:
+                t.join(5)
         finally:
             stop.set()
             close_quietly(rogue)
     meta = {v: json.loads(str(np.load(tmp_path / v / "plant.npz")["meta"])) for v in cfgs}
     assert puts[0] > 50, f"only {puts[0]} forged puts"
     assert meta["uavB"]["complete"] and meta["uavA"]["complete"]
-    # control: on its own vehicle's command key the same user is allowed, and the copies arrive
-    assert meta["uavA"]["link"]["duplicated"] > 0, meta["uavA"]["link"]
-    # vehicle B saw none of them, and A's gateway user could not even read B's state
+    # control: on its own vehicle's command keys the same user is allowed, and the marked copies arrive
+    assert meta["uavA"]["link"]["decode_errors"] > 0, meta["uavA"]["link"]
+    # vehicle B saw none of them (every step's command once, none newer, none marked), and A's gateway
+    # user could not even read B's state
     lb = meta["uavB"]["link"]
-    assert lb["duplicated"] == lb["out_of_order"] == lb["decode_errors"] == 0 and lb["received"] == 500, lb
+    assert lb["decode_errors"] == 0 and lb["received"] == 500, lb
+    assert int(np.load(tmp_path / "uavB" / "plant.npz")["applied_seq"].max()) < 10**6
     assert not seen_b, "vehicle A's gateway user received vehicle B's state"
 
 
@@ -249,21 +261,26 @@ def test_given_mutual_tls_router_when_a_client_has_no_or_a_foreign_certificate_t
     assert seen == [b"good"]
 
 
-def _rmse(sitl_factory, security: str):
-    sitl = sitl_factory(scenario="table1/0", mode="realtime", duration_s=8.0, security=security)
-    result = sitl.run_to_end(timeout_s=90)
-    return np.asarray(result.rmse_m), sitl
-
-
 def test_given_secure_tls_link_when_flying_realtime_then_tracking_matches_the_open_link(sitl_factory):
-    open_rmse, _ = _rmse(sitl_factory, "open")
-    tls_rmse, sitl = _rmse(sitl_factory, "tls")
-    print(f"realtime table1/0 8 s: RMSE open {open_rmse} m, mutual TLS + usrpwd {tls_rmse} m")
+    """The realtime flight of test_processes_realtime (Lee, 0.2 s injected delay on the outer loop), over
+    the open peer link and over mutual TLS + usrpwd through the router: each within the 10 % of the
+    lockstep reference that test allows the open link (run-to-run noise of realtime flights here)."""
+    from qdelay_sitl.runner import RunSpec, run_batch
+
+    opts = dict(scenario="table2/0.2", mode="realtime", controller="lee", delay_on="position", duration_s=12.0)
+    rmse = {}
+    for security in ("open", "tls"):
+        sitl = sitl_factory(security=security, **opts)
+        r = sitl.run_to_end(timeout_s=90)
+        assert not r.diverged and "FAILSAFE" not in sitl.plant.text, sitl.logs()
+        rmse[security] = np.asarray(r.rmse_m)
     assert "mutual TLS" in sitl.router.text and "mode=client" in sitl.plant.text
-    assert np.all(np.isfinite(tls_rmse))
-    # the same flight within the run-to-run noise of realtime flights on this shared machine (open vs open
-    # differed by up to ~0.02 m in y here); a link that lost or delayed commands shows up at 0.1 m and more
-    np.testing.assert_allclose(tls_rmse, open_rmse, rtol=0, atol=0.03)
+    ref = np.asarray(run_batch([RunSpec(sitl.scenario, "lee")])[0].rmse_m)  # lockstep == in-process
+    print(f"realtime table2/0.2 (lee, outer delayed) 12 s: RMSE open {rmse['open']} m, mutual TLS + usrpwd "
+          f"{rmse['tls']} m, lockstep {ref} m")
+    for security, got in rmse.items():
+        rel = np.abs(got - ref) / ref
+        assert np.all(rel <= 0.10), (security, got, ref)
 
 
 def test_given_usrpwd_router_when_flying_lockstep_then_the_flight_is_identical_to_the_open_one(sitl_factory):
