@@ -9,6 +9,7 @@
 # plant + gateway pair on vehicle uav1 and publishes the same MAVLink ports, so two profiles at once would
 # fight over both. The router has no profile and starts with any of them.
 # Validated without a Docker engine by tests/test_docker_compose.py (Compose v2 binary from compose-go).
+# Secure mode (login + access control on the router): add -f docker/docker-compose.secure.yml (see there).
 name: qdelay-sitl
 
 # Shared by every plant and gateway service.
@@ -30,13 +31,17 @@ x-sitl: &sitl
     QDELAY_HEALTH_ROUTER: tcp/router:7447
 
 # Healthcheck of our services: a short-lived Zenoh client asks the router whether the process's
-# liveliness token (qdelay/<vehicle>/alive/<role>, declared once the process is up) is present.
+# liveliness token (qdelay/<vehicle>/alive/<role>, declared once the process is up) is present; with
+# QDELAY_HEALTH_USER set (docker-compose.secure.yml) it logs in as that read-only observer first.
 x-alive-check: &alive_check >-
   import json,os,sys,zenoh;
   c=zenoh.Config();
   c.insert_json5('mode','"client"');
   c.insert_json5('connect/endpoints',json.dumps([os.environ.get('QDELAY_HEALTH_ROUTER','tcp/router:7447')]));
   c.insert_json5('scouting/multicast/enabled','false');
+  u=os.environ.get('QDELAY_HEALTH_USER');
+  u and c.insert_json5('transport/auth/usrpwd/user',json.dumps(u));
+  u and c.insert_json5('transport/auth/usrpwd/password',json.dumps(open(os.environ['QDELAY_HEALTH_PASSWORD_FILE']).read().strip()));
   s=zenoh.open(c);
   r=list(s.liveliness().get(sys.argv[1],timeout=2.0));
   s.close();

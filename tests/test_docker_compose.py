@@ -66,12 +66,17 @@ def _ours(model: dict) -> dict[str, dict]:
 
 
 def _host_path(service: dict, container_path: str) -> Path:
-    """Map an absolute path inside the container to the repo through the service's bind mounts."""
+    """Map an absolute path inside the container to the repo through the service's bind mounts (the
+    deepest mount wins, as in the container: the secure mode mounts configs/sitl-secure over configs/sitl)."""
+    best = None
     for v in service.get("volumes", []):
         tgt = v["target"].rstrip("/")
-        if container_path == tgt or container_path.startswith(tgt + "/"):
-            return Path(v["source"]) / container_path[len(tgt):].lstrip("/")
-    raise AssertionError(f"{container_path} is not under any volume of the service")
+        under = container_path == tgt or container_path.startswith(tgt + "/")
+        if under and (best is None or len(tgt) > len(best[0])):
+            best = (tgt, v["source"])
+    if best is None:
+        raise AssertionError(f"{container_path} is not under any volume of the service")
+    return Path(best[1]) / container_path[len(best[0]):].lstrip("/")
 
 
 def _option(cmd: list[str], name: str) -> str | None:
@@ -233,4 +238,90 @@ def test_healthcheck_is_healthy_only_while_the_liveliness_token_exists(model):
         token.undeclare()
         assert check() != 0, "still healthy after the token went away"
     finally:
+        router.close()
+
+
+# ---- secure mode: docker-compose.secure.yml over docker-compose.yml (issue 13) ---------------------------
+SECURE_FILE = REPO / "docker" / "docker-compose.secure.yml"
+
+
+@pytest.fixture(scope="module")
+def secure_model(compose_bin) -> dict:
+    out = subprocess.run([str(compose_bin), "-f", str(COMPOSE_FILE), "-f", str(SECURE_FILE), "--profile", "*",
+                          "config", "--format", "json"], capture_output=True, text=True, timeout=120,
+                         env={k: v for k, v in os.environ.items() if not k.startswith("COMPOSE_")})
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout)
+
+
+def test_secure_mode_router_uses_the_generated_config_and_publishes_no_rest(secure_model):
+    router = secure_model["services"]["router"]
+    cfg = _option(router["command"], "-c")
+    assert cfg is not None and cfg.startswith("/")
+    assert _host_path(router, cfg) == REPO / "docker" / "secrets" / "zenohd.json5"
+    assert _option(router["command"], "--rest-http-port") == "127.0.0.1:8000"  # inside the container only
+    assert [(p["target"], p.get("host_ip")) for p in router["ports"]] == [(7447, "127.0.0.1")]
+    assert all(v["read_only"] for v in router["volumes"])
+
+
+def test_secure_mode_every_service_logs_in_as_its_role_of_uav1(secure_model, model):
+    from qdelay_sitl.sitl_config import load_sitl_config
+
+    ours = _ours(secure_model)
+    assert set(ours) == set(_ours(model)), "the secure override must cover every plant and gateway service"
+    for name, svc in ours.items():
+        cmd = svc["command"]
+        role = OUR_ROLES[cmd[0]]
+        cfg, _ = load_sitl_config(_host_path(svc, _option(cmd, "--config")),
+                                  scenario=str(_host_path(svc, _option(cmd, "--scenario"))))
+        auth = getattr(cfg, role).auth
+        assert auth is not None and auth.username == f"{cfg.vehicle_id}.{role}", name
+        assert _host_path(svc, str(auth.password_file)) == REPO / "docker" / "secrets" / f"uav1.{role}.password"
+        env = svc["environment"]
+        assert env["QDELAY_HEALTH_USER"] == "health.observer"
+        assert _host_path(svc, env["QDELAY_HEALTH_PASSWORD_FILE"]).parent == REPO / "docker" / "secrets"
+        # the open file's flight, unchanged apart from the login
+        plain, _ = load_sitl_config(REPO / "configs" / "sitl" / Path(_option(cmd, "--config")).name,
+                                    scenario=str(_host_path(svc, _option(cmd, "--scenario"))))
+        assert plain.scenario_obj == cfg.scenario_obj and plain.mode == cfg.mode, name
+        assert getattr(plain, role).auth is None
+
+
+def test_secure_healthcheck_logs_in_and_is_healthy_only_while_the_token_exists(secure_model, tmp_path):
+    """The generated zenohd config (through a Python router: zenohd itself is not installable here) with
+    its login and ACL, and the services' healthcheck logging in as health.observer."""
+    import zenoh
+
+    from qdelay_sitl.zenoh_security import ClientAuth
+    from qdelay_sitl.zenoh_session import close_quietly, open_session
+
+    secrets = tmp_path / "secrets"
+    out = subprocess.run([sys.executable, "-m", "qdelay_sitl.cli", "credentials", "--out", str(secrets),
+                          "--vehicle", "uav1", "--observer", "health", "--zenohd-config"],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    svc = secure_model["services"]["plant"]
+    argv = [sys.executable, *svc["healthcheck"]["test"][2:]]
+    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    env = {**os.environ, **svc["environment"], "QDELAY_HEALTH_ROUTER": endpoint,
+           "QDELAY_HEALTH_PASSWORD_FILE": str(secrets / "health.observer.password")}
+
+    def check(**extra) -> int:
+        return subprocess.run(argv, env={**env, **extra}, capture_output=True, timeout=30).returncode
+
+    cfg = zenoh.Config.from_file(str(secrets / "zenohd.json5"))
+    cfg.insert_json5("listen/endpoints", json.dumps([endpoint]))
+    router = zenoh.open(cfg)
+    plant = None
+    try:
+        plant = open_session(None, mode="client", connect=[endpoint],
+                             auth=ClientAuth("uav1.plant", secrets / "uav1.plant.password"))
+        assert check() != 0, "healthy before the plant declared its token"
+        token = plant.liveliness().declare_token("qdelay/uav1/alive/plant")
+        assert check() == 0, "unhealthy although the token is declared"
+        assert check(QDELAY_HEALTH_USER="") != 0, "the router let a healthcheck in without a login"
+        token.undeclare()
+        assert check() != 0, "still healthy after the token went away"
+    finally:
+        close_quietly(plant)
         router.close()

@@ -20,6 +20,11 @@ def add_parser(subparsers) -> None:
     p.add_argument("--tls", action="store_true", help="also a test CA (needs the cryptography package)")
     p.add_argument("--host", action="append", default=[], metavar="NAME_OR_IP",
                    help="with --tls: a name or address the router is reached at, besides localhost/127.0.0.1")
+    p.add_argument("--zenohd-config", action="store_true",
+                   help="also DIR/zenohd.json5: a zenohd router config with this login and ACL (docker compose)")
+    p.add_argument("--secrets-at", metavar="PATH",
+                   help="with --zenohd-config: where the router sees DIR (default: DIR itself; "
+                   "/opt/qdelay-sitl/secrets for docker/docker-compose.secure.yml)")
     p.set_defaults(func=run)
 
 
@@ -35,6 +40,13 @@ def run(args) -> int:
         return 2
     users = sorted(creds.password_files)
     log.info("wrote %s and %d password files (%s)", creds.dictionary, len(users), ", ".join(users))
+    if args.zenohd_config:
+        from qdelay_sitl.zenoh_security import router_json5
+
+        at = args.secrets_at or str(Path(args.out).resolve())
+        out = Path(args.out) / "zenohd.json5"
+        out.write_text(router_json5(f"{at.rstrip('/')}/credentials", users, args.vehicle), encoding="utf-8")
+        log.info("wrote %s (zenohd -c; dictionary at %s/credentials)", out, at.rstrip("/"))
     if args.tls:
         from qdelay_sitl.tls_ca import make_test_ca
 
