@@ -63,6 +63,7 @@ def test_given_plant_and_gateway_on_separate_hosts_when_joined_by_router_then_lo
         router = procs.start("router", [PY, "-m", "qdelay_sitl.cli", "router", "--listen",
                                         f"tcp/0.0.0.0:{port}"])
         router.wait_for("router ready", 30)
+        assert "reachable from other hosts" in router.text  # 0.0.0.0 is an explicit choice, and it says so
         gw = procs.gateway(cfg, "gateway", "--zenoh", client, "--connect", f"tcp/{g_net}.1:{port}",
                            "--listen", "none", prefix=["ip", "netns", "exec", g_ns])
         plant = procs.plant(cfg, "plant", "--zenoh", client, "--connect", f"tcp/{p_net}.1:{port}",
