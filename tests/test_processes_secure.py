@@ -147,6 +147,8 @@ def _fly_kit(sitl_factory, attack: bool):
     stop, puts, threads = threading.Event(), [0], []
     if attack:  # the kit's own ground-truth tap: logged in as kit.observer (read-only)
         sitl.truth(timeout_s=30)
+        # liveliness works through the ACL: the tap sees both processes' tokens
+        assert sitl.observer.wait(lambda o: o.alive("plant") and o.alive("gateway"), 10), sitl.logs()
         # newer than any real command (a delivered one takes over: the flight would stall), and marked
         # with another vehicle's id (a delivered one is counted as a decode error)
         for flood in (_flood("uav1", lambda n: 10**6 + n), _flood("uav1", lambda n: n, as_vehicle="uavX")):
