@@ -110,7 +110,8 @@ def open_session(
     try:
         return zenoh.open(cfg)
     except Exception as e:  # zenoh.ZError: unreachable router, or the router refused the login / certificate
-        log.error("cannot open the zenoh session (%s%s): %s", describe(cfg), who, str(e).split(" at ")[0])
+        hint = "; the router refused the login or certificate, or is not reachable" if auth is not None else ""
+        log.error("cannot open the zenoh session (%s%s): %s%s", describe(cfg), who, str(e).split(" at ")[0], hint)
         raise
 
 
