@@ -269,7 +269,10 @@ def test_given_secure_tls_link_when_flying_realtime_then_tracking_matches_the_op
     lockstep reference that test allows the open link (run-to-run noise of realtime flights here)."""
     from qdelay_sitl.runner import RunSpec, run_batch
 
-    opts = dict(scenario="table2/0.2", mode="realtime", controller="lee", delay_on="position", duration_s=12.0)
+    # watchdog 1 s: on this loaded machine an open peer flight once went 0.25 s without a command (CPU
+    # starvation, not the link), and a rotor cut then is a different flight, not link noise
+    opts = dict(scenario="table2/0.2", mode="realtime", controller="lee", delay_on="position", duration_s=12.0,
+                plant={"watchdog_s": 1.0})
     rmse = {}
     for security in ("open", "tls"):
         sitl = sitl_factory(security=security, **opts)
