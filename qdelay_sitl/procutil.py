@@ -39,7 +39,10 @@ def add_process_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", help="override the config's scenario (name or TOML path)")
     p.add_argument("--controller", help="override the controller kind (adaptive|nominal|lee)")
     p.add_argument("--mode", choices=("lockstep", "realtime"), help="override the config's mode")
-    p.add_argument("--zenoh", type=Path, help="override the zenoh JSON5 of this process")
+    p.add_argument("--zenoh", help="override the zenoh config of this process: a name (client, peer-plant, "
+                   "peer-gateway, docker-client) or a .json5 path")
     p.add_argument("--listen", action="append", metavar="ENDPOINT", help="override listen endpoints")
     p.add_argument("--connect", action="append", metavar="ENDPOINT", help="override connect endpoints")
+    p.add_argument("--username", help="log in to a secured router as this user (e.g. uav1.plant)")
+    p.add_argument("--password-file", type=Path, metavar="FILE", help="file holding that user's password")
     p.add_argument("--log-level", default="INFO")
