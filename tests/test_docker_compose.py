@@ -285,16 +285,38 @@ def test_secure_mode_router_uses_the_generated_config_and_publishes_no_rest(secu
     assert all(v["read_only"] for v in router["volumes"])
 
 
-def test_secure_mode_every_service_logs_in_as_its_role_of_uav1(secure_model, model):
+def _flown(scen):
+    """A scenario without where its files were read from (the overlay's copies are other paths)."""
+    import dataclasses
+
+    return dataclasses.replace(scen, source=None, base_dir=None,
+                               controller=dataclasses.replace(scen.controller, source=None))
+
+
+def _container_config_view(svc: dict, dest: Path) -> Path:
+    """The image's config directory as a service sees it, rebuilt on the host in ``dest``: the configs
+    mount, then every deeper mount inside it laid over (secure mode: sitl-secure over configs/sitl)."""
+    root = _image_config_dir().rstrip("/")
+    mounts = sorted((v["target"].rstrip("/"), v["source"]) for v in svc.get("volumes", [])
+                    if v["target"].rstrip("/") == root or v["target"].startswith(root + "/"))
+    assert mounts and mounts[0][0] == root, f"no configs mount at {root}"
+    for target, source in mounts:  # shallow first, deeper ones over them
+        shutil.copytree(source, dest / target[len(root):].lstrip("/"), dirs_exist_ok=True)
+    return dest
+
+
+def test_secure_mode_every_service_logs_in_as_its_role_of_uav1(secure_model, model, tmp_path, monkeypatch):
     from qdelay_sitl.sitl_config import load_sitl_config
 
     ours = _ours(secure_model)
     assert set(ours) == set(_ours(model)), "the secure override must cover every plant and gateway service"
+    monkeypatch.chdir(tmp_path)
     for name, svc in ours.items():
         cmd = svc["command"]
         role = OUR_ROLES[cmd[0]]
-        cfg, _ = load_sitl_config(_host_path(svc, _option(cmd, "--config")),
-                                  scenario=str(_host_path(svc, _option(cmd, "--scenario"))))
+        view = _container_config_view(svc, tmp_path / name / "configs")
+        monkeypatch.setenv("QDELAY_SITL_CONFIG_DIR", str(view))  # names resolve as inside the container
+        cfg, _ = load_sitl_config(_option(cmd, "--config"), scenario=_option(cmd, "--scenario"))
         auth = getattr(cfg, role).auth
         assert auth is not None and auth.username == f"{cfg.vehicle_id}.{role}", name
         assert _host_path(svc, str(auth.password_file)) == REPO / "docker" / "secrets" / f"uav1.{role}.password"
@@ -302,9 +324,9 @@ def test_secure_mode_every_service_logs_in_as_its_role_of_uav1(secure_model, mod
         assert env["QDELAY_HEALTH_USER"] == "health.observer"
         assert _host_path(svc, env["QDELAY_HEALTH_PASSWORD_FILE"]).parent == REPO / "docker" / "secrets"
         # the open file's flight, unchanged apart from the login
-        plain, _ = load_sitl_config(REPO / "qdelay_sitl" / "configs" / "sitl" / Path(_option(cmd, "--config")).name,
-                                    scenario=str(_host_path(svc, _option(cmd, "--scenario"))))
-        assert plain.scenario_obj == cfg.scenario_obj and plain.mode == cfg.mode, name
+        monkeypatch.delenv("QDELAY_SITL_CONFIG_DIR")  # the shipped, open config of the same name
+        plain, _ = load_sitl_config(_option(cmd, "--config"), scenario=_option(cmd, "--scenario"))
+        assert _flown(plain.scenario_obj) == _flown(cfg.scenario_obj) and plain.mode == cfg.mode, name
         assert getattr(plain, role).auth is None
 
 
