@@ -34,12 +34,12 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
 
 from plant.dynamics import Disturbance, PlantParams, plant_params, plant_step
 from qdelay_sitl.control import onboard as onboard_section
 from qdelay_sitl.control.api import Controller, OuterCommand
 from qdelay_sitl.delay import DelayLine, DelayProfile, profile_from_config
+from qdelay_sitl.jit import kernel
 from qdelay_sitl.runner import initial_hold
 from qdelay_sitl.runner import initial_state as runner_initial_state
 from qdelay_sitl.scenarios import Scenario, nominal_vehicle
@@ -85,7 +85,7 @@ def initial_state(s: Scenario) -> tuple[np.ndarray, np.ndarray]:
     return runner_initial_state(s, ref_p0_enu_m=ref_p[0], ref_v0_enu_m_s=ref_v[0]), ref_p
 
 
-@njit(cache=True)
+@kernel
 def _physics_substeps(
     x: np.ndarray, rotor: np.ndarray, rotor_cmd: np.ndarray, k: int, substeps: int, dt: float,
     pp: PlantParams, ref_p_k: np.ndarray,

@@ -27,8 +27,8 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
+from qdelay_sitl.jit import kernel
 from qdelay_sitl.rotations import quat_derivative, quat_to_euler_zyx, quat_to_matrix
 from qdelay_sitl.state import STATE_DIM
 from qdelay_sitl.vehicle import VehicleParams, vehicle_mixer
@@ -104,7 +104,7 @@ def plant_params(
     )
 
 
-@njit(cache=True)
+@kernel
 def state_derivative(x: np.ndarray, wrench: np.ndarray, t: float, pp: PlantParams, n: int) -> np.ndarray:
     """dx/dt for run ``n`` with body wrench ``(u1 [N], tau_q [N m])`` held, at time ``t`` [s]."""
     dx = np.empty(STATE_DIM)
@@ -127,7 +127,7 @@ def state_derivative(x: np.ndarray, wrench: np.ndarray, t: float, pp: PlantParam
     return dx
 
 
-@njit(cache=True)
+@kernel
 def rk4_step(x: np.ndarray, wrench: np.ndarray, t: float, dt: float, pp: PlantParams, n: int) -> None:
     """Advance ``x`` in place by one RK4 step of ``dt`` [s] with ``wrench`` held."""
     k1 = state_derivative(x, wrench, t, pp, n)
@@ -141,7 +141,7 @@ def rk4_step(x: np.ndarray, wrench: np.ndarray, t: float, dt: float, pp: PlantPa
         x[i] /= qn
 
 
-@njit(cache=True)
+@kernel
 def _resolve_ground(x: np.ndarray, wrench: np.ndarray, pp: PlantParams, n: int) -> None:
     gz = pp.ground_z[n]
     if math.isnan(gz) or x[2] > gz:
@@ -163,7 +163,7 @@ def _resolve_ground(x: np.ndarray, wrench: np.ndarray, pp: PlantParams, n: int) 
         x[9] = math.sin(0.5 * yaw)
 
 
-@njit(cache=True)
+@kernel
 def plant_step(
     x: np.ndarray, rotor: np.ndarray, rotor_cmd: np.ndarray, t: float, dt: float, pp: PlantParams, n: int
 ) -> None:

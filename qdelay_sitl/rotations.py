@@ -5,10 +5,11 @@
 import math
 
 import numpy as np
-from numba import njit
+
+from qdelay_sitl.jit import kernel
 
 
-@njit(cache=True)
+@kernel
 def hat(v: np.ndarray) -> np.ndarray:
     """Skew-symmetric matrix with ``hat(a) @ b == cross(a, b)``."""
     m = np.zeros((3, 3))
@@ -21,7 +22,7 @@ def hat(v: np.ndarray) -> np.ndarray:
     return m
 
 
-@njit(cache=True)
+@kernel
 def vee(m: np.ndarray) -> np.ndarray:
     """Inverse of :func:`hat` for a skew-symmetric matrix (the paper's ``(.)^v`` map)."""
     out = np.empty(3)
@@ -31,7 +32,7 @@ def vee(m: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@kernel
 def euler_zyx_to_matrix(phi: float, theta: float, psi: float) -> np.ndarray:
     """eq (3): Z-Y-X Euler angles (roll phi, pitch theta, yaw psi) [rad] -> ``R_B^W``."""
     cf, sf = math.cos(phi), math.sin(phi)
@@ -50,7 +51,7 @@ def euler_zyx_to_matrix(phi: float, theta: float, psi: float) -> np.ndarray:
     return r
 
 
-@njit(cache=True)
+@kernel
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     """Unit quaternion (w, x, y, z) -> rotation matrix (body -> world)."""
     w, x, y, z = q[0], q[1], q[2], q[3]
@@ -67,7 +68,7 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     return r
 
 
-@njit(cache=True)
+@kernel
 def matrix_to_quat(r: np.ndarray) -> np.ndarray:
     """Rotation matrix -> unit quaternion (w, x, y, z) with w >= 0 (Shepperd's method)."""
     q = np.empty(4)
@@ -101,7 +102,7 @@ def matrix_to_quat(r: np.ndarray) -> np.ndarray:
     return q / math.sqrt(q[0] ** 2 + q[1] ** 2 + q[2] ** 2 + q[3] ** 2)
 
 
-@njit(cache=True)
+@kernel
 def quat_to_euler_zyx(q: np.ndarray) -> np.ndarray:
     """Unit quaternion -> (roll phi, pitch theta, yaw psi) [rad], the inverse of eq (3)."""
     r = quat_to_matrix(q)
@@ -112,7 +113,7 @@ def quat_to_euler_zyx(q: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@kernel
 def quat_derivative(q: np.ndarray, w_body: np.ndarray) -> np.ndarray:
     """dq/dt = 0.5 * q (x) (0, w_body) for body rates ``w_body`` [rad/s]."""
     w, x, y, z = q[0], q[1], q[2], q[3]

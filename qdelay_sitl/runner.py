@@ -20,12 +20,13 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit, prange
+from numba import prange
 
 from plant.dynamics import Disturbance, PlantParams, hover_state, plant_params, plant_step
 from qdelay_sitl.control.laws import attitude_loop, full_controller, position_loop
 from qdelay_sitl.control.layout import CS_DIM, CS_KP, CS_KQ
 from qdelay_sitl.control.params import ControllerConfig, controller_row
+from qdelay_sitl.jit import kernel
 from qdelay_sitl.metrics import diverged as diverged_metric
 from qdelay_sitl.metrics import rmse_per_axis
 from qdelay_sitl.results import RunResult
@@ -36,7 +37,7 @@ from qdelay_sitl.vehicle import vehicle_mixer
 DELAY_ON_CODES = {"all": 0, "position": 1}
 
 
-@njit(cache=True, parallel=True)
+@kernel(parallel=True)
 def _simulate(
     x: np.ndarray,  # (N, 13) in/out
     rotor: np.ndarray,  # (N, 4) in/out

@@ -11,7 +11,8 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
-from numba import njit
+
+from qdelay_sitl.jit import kernel
 
 GRAVITY_M_S2 = 9.81
 
@@ -87,13 +88,13 @@ def vehicle_mixer(v: VehicleParams) -> np.ndarray:
     return mixer_matrix(v.arm_length_m, v.thrust_coeff, v.moment_coeff_m)
 
 
-@njit(cache=True)
+@kernel
 def wrench_from_rotor_speeds(mixer: np.ndarray, rotor_speeds_rad_s: np.ndarray) -> np.ndarray:
     """eq (4) forward: rotor speeds [rad/s] -> (u1 [N], u2, u3, u4 [N m])."""
     return mixer @ (rotor_speeds_rad_s * rotor_speeds_rad_s)
 
 
-@njit(cache=True)
+@kernel
 def rotor_speeds_from_wrench(
     mixer_inv: np.ndarray, wrench: np.ndarray, speed_min_rad_s: float, speed_max_rad_s: float
 ) -> np.ndarray:

@@ -26,7 +26,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from qdelay_sitl.control.layout import (
     CP_ALPHA_P,
@@ -79,11 +78,12 @@ from qdelay_sitl.control.layout import (
     KIND_LEE,
     KIND_NOMINAL,
 )
+from qdelay_sitl.jit import kernel
 from qdelay_sitl.rotations import hat, quat_to_matrix, vee
 from qdelay_sitl.vehicle import rotor_speeds_from_wrench
 
 
-@njit(cache=True)
+@kernel
 def switching_term(s: np.ndarray, k_hat: float, alpha: float, omega: float) -> np.ndarray:
     """eq (14)/(26): ``alpha k_hat s/|s|`` outside the boundary layer |s| >= omega, ``alpha k_hat s/omega``
     inside it. Both branches agree at |s| = omega, so the term is continuous."""
@@ -92,7 +92,7 @@ def switching_term(s: np.ndarray, k_hat: float, alpha: float, omega: float) -> n
     return alpha * k_hat * s / den
 
 
-@njit(cache=True)
+@kernel
 def adapt_gain(
     k_hat: float, s: np.ndarray, s_prev: np.ndarray, gamma: float, rate: float, dt: float, rate_down: float = -1.0
 ) -> float:
@@ -112,7 +112,7 @@ def adapt_gain(
     return k_hat + k_dot * dt
 
 
-@njit(cache=True)
+@kernel
 def _finite_or_zero(v: np.ndarray) -> bool:
     for i in range(v.shape[0]):
         if not math.isfinite(v[i]):
@@ -120,7 +120,7 @@ def _finite_or_zero(v: np.ndarray) -> bool:
     return True
 
 
-@njit(cache=True)
+@kernel
 def position_loop(
     cp: np.ndarray, cs: np.ndarray, x: np.ndarray, p_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray
 ) -> np.ndarray:
@@ -168,7 +168,7 @@ def position_loop(
     return tau_p
 
 
-@njit(cache=True)
+@kernel
 def desired_attitude(cs: np.ndarray, tau_p: np.ndarray, yaw_d: float) -> np.ndarray:
     """eq (18): columns (x_B, y_B, z_B) of R_d from tau_p and psi_d, with the paper's fallback to the
     previous z_B when |tau_p| = 0 (or is not finite)."""
@@ -201,7 +201,7 @@ def desired_attitude(cs: np.ndarray, tau_p: np.ndarray, yaw_d: float) -> np.ndar
     return rd
 
 
-@njit(cache=True)
+@kernel
 def _desired_rates(cp: np.ndarray, cs: np.ndarray, rd: np.ndarray) -> None:
     """Update the filtered desired body rate and acceleration in ``cs`` from R_d's finite difference."""
     dt = cp[CP_DT]
@@ -221,7 +221,7 @@ def _desired_rates(cp: np.ndarray, cs: np.ndarray, rd: np.ndarray) -> None:
     cs[CS_RD_PREV : CS_RD_PREV + 9] = rd.copy().reshape(9)
 
 
-@njit(cache=True)
+@kernel
 def attitude_loop(cp: np.ndarray, cs: np.ndarray, x: np.ndarray, tau_p: np.ndarray, yaw_d: float) -> np.ndarray:
     """Inner loop: tau_p, psi_d -> rotor speeds (4,) [rad/s] through the inverse mixer (4), saturated.
 
@@ -288,7 +288,7 @@ def attitude_loop(cp: np.ndarray, cs: np.ndarray, x: np.ndarray, tau_p: np.ndarr
     return rotor_speeds_from_wrench(mixinv, wrench, cp[CP_WMIN], cp[CP_WMAX])
 
 
-@njit(cache=True)
+@kernel
 def full_controller(
     cp: np.ndarray, cs: np.ndarray, x: np.ndarray, p_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, yaw_d: float
 ) -> np.ndarray:

@@ -1,0 +1,123 @@
+"""``kernel``: ``numba.njit(cache=True)`` whose on-disk cache is keyed on every source file it compiles in.
+
+Numba's own cache checks only the timestamp of the file that defines the function. A kernel that calls
+kernels of other modules (the batched runner's ``_simulate`` calls ``control/laws.py``, which calls
+``rotations.py``, ...) compiles those callees into its own machine code, so after an edit to a callee's
+module numba loaded the old code and a run returned the old numbers until ``__pycache__`` was deleted.
+
+Here the cache index key also carries a SHA-256 of the *contents* of every module the kernel depends on:
+its own module and, transitively, every project module it takes a name from (a kernel it calls, or a
+constant such as ``layout.CP_KIND`` that numba freezes at compile time). An edit to any of them gives a
+new key, so the next run compiles afresh and caches that. Modules outside this project (numpy, math)
+are keyed by numba's own version check.
+"""
+
+from __future__ import annotations
+
+import ast
+import hashlib
+import importlib
+import sys
+import types
+from pathlib import Path
+
+from numba import njit
+from numba.core.caching import FunctionCache
+from numba.core.dispatcher import Dispatcher
+
+#: Top-level packages whose modules count as dependencies (others are keyed by their versions).
+PROJECT_PACKAGES = ("qdelay_sitl", "plant", "gateway")
+
+
+def _own(module_name: str | None) -> bool:
+    return bool(module_name) and module_name.split(".")[0] in PROJECT_PACKAGES
+
+
+def _import_map(module: types.ModuleType) -> dict[str, str]:
+    """Name bound at module level by ``from X import name`` / ``import X`` -> the project module X."""
+    path = getattr(module, "__file__", None)
+    if not path:
+        return {}
+    tree = ast.parse(Path(path).read_text(), path)
+    out: dict[str, str] = {}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0 and _own(node.module):
+            for alias in node.names:
+                out[alias.asname or alias.name] = node.module
+        elif isinstance(node, ast.Import):
+            for alias in node.names:
+                if _own(alias.name):
+                    out[alias.asname or alias.name.split(".")[0]] = alias.name
+    return out
+
+
+def _names(code: types.CodeType) -> set[str]:
+    names = set(code.co_names)
+    for c in code.co_consts:
+        if isinstance(c, types.CodeType):
+            names |= _names(c)
+    return names
+
+
+def dependency_files(py_func: types.FunctionType) -> list[Path]:
+    """Source files a kernel's compiled code depends on: its module and, transitively, every project module
+    it (or a project kernel it calls) takes a global name from."""
+    seen_funcs: set[int] = set()
+    files: set[Path] = set()
+    stack = [py_func]
+    while stack:
+        fn = stack.pop()
+        if id(fn) in seen_funcs:
+            continue
+        seen_funcs.add(id(fn))
+        module = sys.modules.get(fn.__module__)
+        if module is None or not getattr(module, "__file__", None):
+            continue
+        files.add(Path(module.__file__).resolve())
+        imports = _import_map(module)
+        for name in _names(fn.__code__):
+            if name in imports:
+                dep = sys.modules.get(imports[name]) or importlib.import_module(imports[name])
+                if getattr(dep, "__file__", None):
+                    files.add(Path(dep.__file__).resolve())
+            value = fn.__globals__.get(name)
+            if isinstance(value, Dispatcher) and _own(value.py_func.__module__):
+                stack.append(value.py_func)
+    return sorted(files)
+
+
+def sources_digest(py_func: types.FunctionType) -> str:
+    """SHA-256 over the paths and contents of :func:`dependency_files`."""
+    h = hashlib.sha256()
+    for f in dependency_files(py_func):
+        h.update(str(f).encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+class SourceKeyedCache(FunctionCache):
+    """Numba's function cache with the dependency sources' digest added to every index key.
+
+    The digest is taken at the first compile or cache load (all modules are imported by then), so it
+    describes the sources that compile actually reads."""
+
+    def __init__(self, py_func: types.FunctionType) -> None:
+        super().__init__(py_func)
+        self._digest: str | None = None
+
+    def _index_key(self, sig, codegen):  # noqa: ANN001 - numba's signature
+        if self._digest is None:
+            self._digest = sources_digest(self._py_func)
+        return (*super()._index_key(sig, codegen), self._digest)
+
+
+def kernel(fn=None, **options):
+    """``@kernel`` / ``@kernel(parallel=True)``: ``numba.njit(cache=True, **options)`` with the cache keyed
+    on the sources of every project module the kernel compiles in (see the module docstring)."""
+
+    def wrap(f):
+        dispatcher = njit(cache=True, **options)(f)
+        dispatcher._cache = SourceKeyedCache(dispatcher.py_func)
+        return dispatcher
+
+    return wrap(fn) if fn is not None else wrap

@@ -1,0 +1,93 @@
+"""Compiled-kernel cache: an edit to a module a cached kernel compiles in changes the next run's result.
+
+Numba's own cache checks only the defining file's timestamp, so a kernel that inlines another module's
+kernels kept running the old code after that module was edited (issue 8). The test edits a *copy* of
+the project's control law module and runs a cached probe kernel (in another module) in fresh processes,
+as a user would re-run after an edit.
+"""
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+
+PROBE = '''
+import sys
+import numpy as np
+from numba import njit
+from qdelay_sitl.control.laws import switching_term
+from qdelay_sitl.jit import kernel
+
+
+@kernel
+def keyed(s):
+    return switching_term(s, 1.0, 2.0, 0.5)[0]
+
+
+@njit(cache=True)
+def plain(s):
+    return switching_term(s, 1.0, 2.0, 0.5)[0]
+
+
+fn = keyed if sys.argv[1] == "keyed" else plain
+print(repr(float(fn(np.array([0.1, 0.0, 0.0])))))
+'''
+
+
+def _copy_tree(tmp_path: Path) -> Path:
+    root = tmp_path / "src"
+    ignore = shutil.ignore_patterns("__pycache__", "*.pyc")
+    for pkg in ("qdelay_sitl", "plant"):
+        shutil.copytree(REPO / pkg, root / pkg, ignore=ignore)
+    (root / "probe.py").write_text(PROBE)
+    return root
+
+
+def _run(root: Path, which: str) -> float:
+    out = subprocess.run(
+        [sys.executable, str(root / "probe.py"), which], cwd=root, env={"PYTHONPATH": str(root), "PATH": ""},
+        capture_output=True, text=True, timeout=240, check=True,
+    )
+    return float(out.stdout.strip())
+
+
+def _edit_law(root: Path) -> None:
+    laws = root / "qdelay_sitl" / "control" / "laws.py"
+    text = laws.read_text()
+    old = "return alpha * k_hat * s / den"
+    assert text.count(old) == 1, "the probe edits switching_term's return line; update the test if it moved"
+    laws.write_text(text.replace(old, "return 3.0 * alpha * k_hat * s / den"))
+
+
+@pytest.mark.timeout(300)
+def test_given_a_cached_kernel_inlining_the_laws_when_laws_py_is_edited_then_the_next_run_uses_the_edit(tmp_path):
+    root = _copy_tree(tmp_path)
+    before = _run(root, "keyed")
+    assert before == pytest.approx(2.0 * 0.1 / 0.5)  # eq (14) inside the boundary layer
+    assert _run(root, "keyed") == before  # warm: loaded from the cache, same result
+    _edit_law(root)
+    assert _run(root, "keyed") == pytest.approx(3.0 * before)
+
+
+@pytest.mark.timeout(300)
+def test_given_numbas_plain_cache_when_the_inlined_module_is_edited_then_it_returns_stale_results(tmp_path):
+    # The failure the keyed cache exists for; if numba ever fixes it, this test says so.
+    root = _copy_tree(tmp_path)
+    before = _run(root, "plain")
+    _edit_law(root)
+    assert _run(root, "plain") == before
+
+
+def test_given_the_batched_runner_kernel_then_its_cache_key_covers_every_module_it_compiles_in():
+    from qdelay_sitl.jit import dependency_files
+    from qdelay_sitl.runner import _simulate
+
+    files = {p.relative_to(REPO).as_posix() for p in dependency_files(_simulate.py_func)}
+    assert {
+        "qdelay_sitl/runner.py", "qdelay_sitl/control/laws.py", "qdelay_sitl/control/layout.py",
+        "qdelay_sitl/rotations.py", "qdelay_sitl/vehicle.py", "plant/dynamics.py",
+    } <= files
