@@ -72,7 +72,7 @@ class PlantLog:
 
 
 def scenario_disturbance(s: Scenario) -> Disturbance:
-    return Disturbance.paper() if s.disturbance == "paper" else Disturbance()
+    return Disturbance.paper(s.disturbance_phase_rad) if s.disturbance == "paper" else Disturbance()
 
 
 SPLIT_DELAY_ON = {"full": "all", "outer": "position"}  # the runner's name for where the delay acts

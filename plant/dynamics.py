@@ -53,9 +53,10 @@ class Disturbance:
     torque_phase_rad: float = 0.0
 
     @staticmethod
-    def paper() -> Disturbance:
-        """Section 4: d_p = cos(0.5 t)[1 1 1]^T, d_q = 0.01 cos(0.01 t)[1 1 1]^T."""
-        return Disturbance((1.0, 1.0, 1.0), 0.5, 0.0, (0.01, 0.01, 0.01), 0.01, 0.0)
+    def paper(phase_rad: float = 0.0) -> Disturbance:
+        """Section 4: d_p = cos(0.5 t + phase)[1 1 1]^T, d_q = 0.01 cos(0.01 t + phase)[1 1 1]^T (the paper's
+        phase is 0; the margin study's Monte Carlo draws it)."""
+        return Disturbance((1.0, 1.0, 1.0), 0.5, phase_rad, (0.01, 0.01, 0.01), 0.01, phase_rad)
 
 
 class PlantParams(NamedTuple):

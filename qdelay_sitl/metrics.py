@@ -76,3 +76,9 @@ def diverged(p: np.ndarray, p_ref: np.ndarray, bound_m: float = DIVERGENCE_BOUND
         return True
     err_norm = np.linalg.norm(p - p_ref, axis=1)
     return bool(np.any(err_norm > bound_m))
+
+
+
+#: Settling time [s] of the second RMSE the reports give beside the whole-run one (the paper's RMSE, and
+#: what the tables compare, is over the whole run).
+SETTLE_S = 10.0

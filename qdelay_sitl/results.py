@@ -26,6 +26,11 @@ class RunResult:
         paper_rmse_m: the paper's value for this row, or None.
         diverged: True if the run left the divergence bound (``metrics.py``) or produced non-finite state.
         meta: free-form details (parameters used, wall time, mode).
+        outcome: ``"bounded"``, ``"left the bound"`` (out through a steady offset) or ``"diverged"``
+            (``metrics.exit_kind``); ``diverged`` is True for both of the latter.
+        rmse_settled_m / settle_s: per-axis RMSE [m] over ``t >= settle_s`` (after the start-up transient).
+        m_hat_est_kg: (K,) mass used in eq (5) [kg]: m_hat, or the estimate of the thrust-to-acceleration
+            extension (``laws.mass_estimate``) when it is on. Empty when the runner did not log it.
     """
 
     scenario: str
@@ -46,6 +51,10 @@ class RunResult:
     paper_rmse_m: tuple[float, float, float] | None
     diverged: bool
     meta: dict = field(default_factory=dict)
+    m_hat_est_kg: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    outcome: str = ""  # "bounded" | "left the bound" | "diverged" (metrics.exit_kind); "" = not classified
+    rmse_settled_m: tuple[float, float, float] | None = None  # per-axis RMSE over t >= settle_s [m]
+    settle_s: float | None = None
 
     def summary(self) -> dict:
         """The entry written to results.json (``{"runs": [summary, ...]}``)."""
@@ -58,4 +67,7 @@ class RunResult:
             "rmse_m": [float(v) for v in self.rmse_m],
             "paper_rmse_m": None if self.paper_rmse_m is None else [float(v) for v in self.paper_rmse_m],
             "diverged": bool(self.diverged),
+            "outcome": self.outcome or ("diverged" if self.diverged else "bounded"),
+            "rmse_settled_m": None if self.rmse_settled_m is None else [float(v) for v in self.rmse_settled_m],
+            "settle_s": self.settle_s,
         }

@@ -24,17 +24,21 @@ from numba import prange
 
 from plant.dynamics import Disturbance, PlantParams, hover_state, plant_params, plant_step
 from qdelay_sitl.control.laws import attitude_loop, full_controller, position_loop
-from qdelay_sitl.control.layout import CS_DIM, CS_KP, CS_KQ
+from qdelay_sitl.control.layout import CS_DIM, CS_KP, CS_KQ, CS_MEST
 from qdelay_sitl.control.params import ControllerConfig, controller_row
 from qdelay_sitl.jit import kernel
+from qdelay_sitl.metrics import SETTLE_S, rmse_per_axis
 from qdelay_sitl.metrics import diverged as diverged_metric
-from qdelay_sitl.metrics import rmse_per_axis
 from qdelay_sitl.results import RunResult
-from qdelay_sitl.scenarios import Scenario, nominal_vehicle
+from qdelay_sitl.scenarios import Scenario, nominal_vehicle, scenario_controller
 from qdelay_sitl.trajectories import TRAJECTORIES
 from qdelay_sitl.vehicle import vehicle_mixer
 
 DELAY_ON_CODES = {"all": 0, "position": 1}
+#: A run that left its bound keeps flying (its metrics count it out) until its error exceeds this many
+#: bounds or goes non-finite, so that leaving the bound through a steady offset ("left the bound") is told
+#: apart from blowing up ("diverged"), see ``metrics.exit_kind``.
+BLOWUP_FACTOR = 5.0
 
 
 @kernel(parallel=True)
@@ -56,10 +60,11 @@ def _simulate(
     pp: PlantParams,
     log_p: np.ndarray,  # (N, L, 3)
     log_q: np.ndarray,  # (N, L, 4)
-    log_k: np.ndarray,  # (N, L, 2)
+    log_k: np.ndarray,  # (N, L, 3) k_hat_p, k_hat_q, mass estimate [kg]
     log_rotor: np.ndarray,  # (N, L, 4)
     log_idx: np.ndarray,  # (N, L)
     stopped_at: np.ndarray,  # (N,) control step where a run left its bound (-1: never)
+    blown_at: np.ndarray,  # (N,) control step where it left BLOWUP_FACTOR x its bound or went non-finite
     ring_all: np.ndarray,  # (N, ring_len, 4) in/out: commands sent, by step modulo ring_len
     current_all: np.ndarray,  # (N, 4) in/out: command being held
     cur_idx_all: np.ndarray,  # (N,) in/out: index of the command being held
@@ -74,7 +79,7 @@ def _simulate(
         rotor_cmd = np.zeros(4)
         xn = x[n]
         for k in range(k_begin, k_end):
-            if stopped_at[n] < 0:
+            if blown_at[n] < 0:
                 if delay_on[n] == 0:
                     ring[k % ring.shape[0]] = full_controller(
                         cp[n], cs[n], xn, ref_p[k], ref_v[k], ref_a[k], ref_yaw[k]
@@ -97,8 +102,10 @@ def _simulate(
                 err = 0.0
                 for i in range(3):
                     err += (xn[i] - ref_p[k, i]) ** 2
-                if not (math.sqrt(err) <= bound_m[n]):  # catches NaN too
+                if stopped_at[n] < 0 and not (math.sqrt(err) <= bound_m[n]):  # catches NaN too
                     stopped_at[n] = k
+                if not (math.sqrt(err) <= BLOWUP_FACTOR * bound_m[n]):
+                    blown_at[n] = k
             if k % log_every == 0:
                 li = k // log_every
                 if li < log_p.shape[1]:
@@ -107,6 +114,7 @@ def _simulate(
                         log_q[n, li] = xn[6:10]
                         log_k[n, li, 0] = cs[n, CS_KP]
                         log_k[n, li, 1] = cs[n, CS_KQ]
+                        log_k[n, li, 2] = cs[n, CS_MEST]
                         log_rotor[n, li] = rotor[n]
                         log_idx[n, li] = cur_idx
                     else:
@@ -131,8 +139,8 @@ class RunSpec:
         return self.delay_on or self.scenario.delay_on
 
 
-def _disturbance(name: str) -> Disturbance:
-    return Disturbance.paper() if name == "paper" else Disturbance()
+def _disturbance(name: str, phase_rad: float = 0.0) -> Disturbance:
+    return Disturbance.paper(phase_rad) if name == "paper" else Disturbance()
 
 
 def initial_state(
@@ -202,10 +210,10 @@ def run_batch(specs: list[RunSpec], *, progress: bool = False) -> list[RunResult
     seq = np.arange(k_steps)
     for sp in specs:
         s = sp.scenario
-        cfg = s.controller.with_kind(sp.controller)
+        cfg = scenario_controller(s).with_kind(sp.controller)
         vn = nominal_vehicle(s)
         vehicles.append(s.vehicle)
-        dists.append(_disturbance(s.disturbance))
+        dists.append(_disturbance(s.disturbance, s.disturbance_phase_rad))
         x0s.append(initial_state(s, ref_p0_enu_m=ref_p[0], ref_v0_enu_m_s=ref_v[0]))
         rows.append(controller_row(cfg, vn, dtc))
         code = DELAY_ON_CODES[sp.effective_delay_on]
@@ -232,10 +240,11 @@ def run_batch(specs: list[RunSpec], *, progress: bool = False) -> list[RunResult
     cs = np.zeros((n, CS_DIM))
     log_p = np.zeros((n, n_log, 3))
     log_q = np.zeros((n, n_log, 4))
-    log_k = np.zeros((n, n_log, 2))
+    log_k = np.zeros((n, n_log, 3))
     log_rotor = np.zeros((n, n_log, 4))
     log_idx = np.zeros((n, n_log), np.int64)
     stopped = np.full(n, -1, np.int64)
+    blown = np.full(n, -1, np.int64)
     bar = None
     if progress:
         from qdelay_sitl.progress import SimProgress
@@ -251,7 +260,7 @@ def run_batch(specs: list[RunSpec], *, progress: bool = False) -> list[RunResult
         k1 = min(k_steps, k0 + chunk)
         _simulate(
             x, rotor, cp, cs, codes_arr, ref_p, ref_v, ref_a, ref_yaw, applied, s0.substeps,
-            s0.physics_dt_s, log_every, bounds_arr, pp, log_p, log_q, log_k, log_rotor, log_idx, stopped,
+            s0.physics_dt_s, log_every, bounds_arr, pp, log_p, log_q, log_k, log_rotor, log_idx, stopped, blown,
             ring, current, cur_idx, k0, k1,
         )
         if bar is not None:
@@ -273,18 +282,25 @@ def run_batch(specs: list[RunSpec], *, progress: bool = False) -> list[RunResult
         dl = np.where(idx >= 0, delay_arr[i][np.clip(idx, 0, None)], np.nan)
         div = bool(stopped[i] >= 0) or diverged_metric(log_p[i], p_ref_log, s.divergence_bound_m)
         rmse = rmse_per_axis(log_p[i], p_ref_log, t_log, s.metrics_t_start_s)
+        settle = max(s.metrics_t_start_s, SETTLE_S)
+        rmse_settled = rmse_per_axis(log_p[i], p_ref_log, t_log, settle) if t_log[-1] >= settle else rmse
+        outcome = ("diverged" if blown[i] >= 0 else "left the bound") if div else "bounded"
         results.append(
             RunResult(
                 scenario=s.name, table=s.table, row=s.row, controller=sp.controller,
                 delay_on=sp.effective_delay_on, t_s=t_log, p_enu_m=log_p[i], p_ref_enu_m=p_ref_log,
                 yaw_rad=yaw, yaw_ref_rad=yaw_ref_log, k_hat_p=log_k[i, :, 0], k_hat_q=log_k[i, :, 1],
+                m_hat_est_kg=log_k[i, :, 2],
                 rotor_speed_rad_s=log_rotor[i], delay_s=dl,
                 rmse_m=tuple(float(v) for v in rmse) if not div else (math.nan,) * 3,
-                paper_rmse_m=s.paper_rmse_m, diverged=div,
+                paper_rmse_m=s.paper_rmse_m, diverged=div, outcome=outcome,
+                rmse_settled_m=tuple(float(v) for v in rmse_settled) if not div else (math.nan,) * 3,
+                settle_s=settle,
                 meta={
                     "wall_s_batch": wall, "batch_size": n,
                     "stopped_at_s": float(stopped[i] * dtc) if stopped[i] >= 0 else None,
-                    "controller_params": s.controller.with_kind(sp.controller).as_dict(),
+                    "blown_at_s": float(blown[i] * dtc) if blown[i] >= 0 else None,
+                    "controller_params": scenario_controller(s).with_kind(sp.controller).as_dict(),
                 },
             )
         )

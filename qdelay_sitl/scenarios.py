@@ -11,9 +11,12 @@ including file wins. Keys (all checked, unknown keys are errors)::
     paper_rmse_m = [0.0570, 0.0829, 0.0844]
     trajectory = "paper"         # qdelay_sitl.trajectories.TRAJECTORIES
     vehicle = "../../vehicles/paper.toml"
-    controller = "../../controllers/paper.toml"
+    controller = "../../controllers/robust.toml"
+    model = "nominal"            # "nominal": the controller file's m_hat, J_hat, C_hat | "exact": the
+                                 # plant's own (m_hat = m, J_hat = J, C_hat(w) w = w x J w)
     payload_kg = 0.0
     disturbance = "none"         # "none" | "paper"
+    disturbance_phase_rad = 0.0  # phase of the paper's cosines (0 in the paper)
     duration_s = 60.0
     ground_z_m = 0.0             # optional flat ground [m] (absent: no ground, as in the paper runs)
     delay_on = "position"        # "all" (eq 2 literally: motor commands delayed) | "position"
@@ -60,6 +63,8 @@ CONFIG_DIR = _config_dir()
 REPO_ROOT = CONFIG_DIR.parent
 SCENARIO_DIR = CONFIG_DIR / "scenarios"
 
+MODELS = ("nominal", "exact")
+
 PAPER_ROWS = {
     1: ("0", "0.3", "0.7"),
     2: ("0", "0.2", "0.4", "variable"),
@@ -100,6 +105,8 @@ class Scenario:
     source: Path
     sitl: dict = field(default_factory=dict)
     ground_z_m: float | None = None
+    model: str = "nominal"
+    disturbance_phase_rad: float = 0.0
 
     @property
     def substeps(self) -> int:
@@ -152,6 +159,25 @@ def resolve_scenario_path(name_or_path: str) -> Path:
     raise ConfigError(name_or_path, None, f"no such scenario (names: {known}; or give a .toml path)")
 
 
+CONTROLLER_DIR = CONFIG_DIR / "controllers"
+
+
+def resolve_controller_config(name_or_path: str) -> Path:
+    """``robust`` -> ``configs/controllers/robust.toml``; an existing TOML path is returned resolved.
+
+    Raises:
+        ConfigError: neither a known name nor an existing file (the message lists the names).
+    """
+    p = Path(name_or_path)
+    if p.suffix == ".toml" and p.exists():
+        return p.resolve()
+    cand = CONTROLLER_DIR / f"{name_or_path}.toml"
+    if "/" not in name_or_path and cand.exists():
+        return cand.resolve()
+    names = ", ".join(sorted(f.stem for f in CONTROLLER_DIR.glob("*.toml")))
+    raise ConfigError(name_or_path, None, f"no such controller config (names: {names}; or give a .toml path)")
+
+
 def load_vehicle(path: Path, payload_kg: float) -> VehicleParams:
     """Read ``configs/vehicles/*.toml`` and add ``payload_kg`` (inertia scaled, see VehicleParams)."""
     sec = Section(load_toml(path), path)
@@ -197,8 +223,10 @@ def load_scenario(name_or_path: str, *, controller_kind: str | None = None, over
     trajectory = sec.string("trajectory", "paper", choices=tuple(TRAJECTORIES))
     vehicle_path = base / sec.string("vehicle")
     controller_path = base / sec.string("controller")
+    model = sec.string("model", "nominal", choices=MODELS)
     payload = sec.number("payload_kg", 0.0, min=0.0)
     disturbance = sec.string("disturbance", "none", choices=("none", "paper"))
+    dist_phase = sec.number("disturbance_phase_rad", 0.0)
     duration = sec.number("duration_s", 60.0, min=0.0, min_exclusive=True)
     delay_on = sec.string("delay_on", "position", choices=("all", "position"))
     ground = sec.number("ground_z_m") if sec.has("ground_z_m") else None
@@ -227,6 +255,8 @@ def load_scenario(name_or_path: str, *, controller_kind: str | None = None, over
     ctrl = load_controller_config(controller_path)
     if controller_kind is not None:
         ctrl = ctrl.with_kind(controller_kind)
+    if model == "exact":
+        ctrl = ctrl.with_model(vehicle)
     from qdelay_sitl.delay import profile_from_config
 
     profile_from_config(delay, base, source=path)  # validate now: a broken delay table fails at load
@@ -235,8 +265,16 @@ def load_scenario(name_or_path: str, *, controller_kind: str | None = None, over
         controller=ctrl, payload_kg=payload, disturbance=disturbance, duration_s=duration, delay_on=delay_on,
         delay=delay, physics_dt_s=physics_dt, control_dt_s=control_dt, log_dt_s=log_dt,
         initial_position_enu_m=pos0, initial_yaw_rad=yaw0, initial_velocity_enu_m_s=vel0, metrics_t_start_s=t_start,
-        divergence_bound_m=bound, base_dir=base, source=path, sitl=sitl, ground_z_m=ground,
+        divergence_bound_m=bound, base_dir=base, source=path, sitl=sitl, ground_z_m=ground, model=model,
+        disturbance_phase_rad=dist_phase,
     )
+
+
+def scenario_controller(s: Scenario, cfg: ControllerConfig | None = None) -> ControllerConfig:
+    """``cfg`` (default: the scenario's own controller) with the model the scenario states: as configured
+    (``model = "nominal"``) or the plant's own m, J and rigid-body Coriolis term (``"exact"``)."""
+    cfg = s.controller if cfg is None else cfg
+    return cfg.with_model(s.vehicle) if s.model == "exact" else cfg
 
 
 def nominal_vehicle(s: Scenario) -> VehicleParams:

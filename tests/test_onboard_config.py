@@ -92,7 +92,8 @@ def test_given_bad_entry_when_checked_then_value_error_names_it(name, value, rea
 
 def test_given_other_layout_when_checked_then_refused():
     vals = _controller().attitude_section
-    with pytest.raises(ValueError, match="has 47 values, this build's layout has 48"):
+    n = onboard.SECTION_LEN
+    with pytest.raises(ValueError, match=f"has {n - 1} values, this build.s layout has {n}"):
         onboard.check_section(vals[:-1])
     with pytest.raises(ValueError, match="layout id"):
         onboard.check_section(vals, layout_id=onboard.LAYOUT_ID ^ 1)

@@ -28,7 +28,7 @@ class InProcessBackend:
     """Plant + controller in this process (``VehicleBackend``).
 
     Args:
-        vehicle_path / controller_path: TOML configs (defaults: the paper's vehicle, controllers/sitl.toml).
+        vehicle_path / controller_path: TOML configs (defaults: the paper's vehicle, controllers/robust.toml, as GCS sessions).
         payload_kg: payload added to the true vehicle (the controller keeps its nominal m_hat).
         control_dt_s / physics_dt_s: control period and RK4 step [s].
         x0: initial state (default: at rest on the ground at the origin).
@@ -44,7 +44,7 @@ class InProcessBackend:
         x0: np.ndarray | None = None,
     ) -> None:
         vpath = Path(vehicle_path or REPO / "configs/vehicles/paper.toml")
-        cpath = Path(controller_path or REPO / "configs/controllers/sitl.toml")  # what GCS sessions fly
+        cpath = Path(controller_path or REPO / "configs/controllers/robust.toml")  # what GCS sessions fly
         self.vehicle = load_vehicle(vpath, payload_kg)
         self.cfg = load_controller_config(cpath)
         self.control_dt_s = control_dt_s

@@ -17,6 +17,10 @@ Interpretation choices (the paper leaves these open or is ambiguous):
   the paper's ``k_hat_dot = gamma``.
 * u1 from tau_p: projection on the current body z axis (``CP_THRUST_MODE`` 0, default) or the norm.
 * q_dd^d and w_d: zero, or a low-pass-filtered finite difference of R_d (``CP_RATES_MODE``).
+* C_hat (eq 19): a constant matrix (the paper's Section 4 uses 0) or, for the rows the paper flies with
+  "exact dynamic parameters", the rigid-body term C_hat(w) w = w x (J_hat w) of the plant's eq (2b).
+* Extension, named ``thrust-to-acceleration mass estimate`` (not in the paper; off = the paper's law):
+  see :func:`mass_estimate`.
 * ||tau_p|| = 0 (Assumption 3): keep the previous z_B, as the paper says; likewise x_B when
   y_A x z_B vanishes.
 """
@@ -33,7 +37,13 @@ from qdelay_sitl.control.layout import (
     CP_BTPP,
     CP_BTPQ,
     CP_CHAT,
+    CP_CHAT_MODE,
     CP_DT,
+    CP_EST_APPLY_TAU,
+    CP_EST_MMAX,
+    CP_EST_MMIN,
+    CP_EST_MODE,
+    CP_EST_TAU,
     CP_G,
     CP_GAMMA_P,
     CP_GAMMA_Q,
@@ -62,19 +72,26 @@ from qdelay_sitl.control.layout import (
     CP_THRUST_MODE,
     CP_WMAX,
     CP_WMIN,
+    CS_EST_INIT,
     CS_KP,
     CS_KQ,
+    CS_MEST,
+    CS_MRAW,
     CS_P_INIT,
     CS_Q_INIT,
     CS_RD_PREV,
     CS_SP_PREV,
     CS_SQ_PREV,
     CS_TAU,
+    CS_TF,
+    CS_TPREV,
     CS_U1,
+    CS_VF,
     CS_WD,
     CS_WD_DOT,
     CS_XB_PREV,
     CS_ZB_PREV,
+    KIND_ADAPTIVE,
     KIND_LEE,
     KIND_NOMINAL,
 )
@@ -121,6 +138,67 @@ def _finite_or_zero(v: np.ndarray) -> bool:
 
 
 @kernel
+def mass_estimate(cp: np.ndarray, cs: np.ndarray, v: np.ndarray, m_hat: float, g: float) -> float:
+    """Extension of eq (5), not in the paper: the thrust-to-acceleration estimate of the mass [kg].
+
+    The plant's eq (2a) reads ``p_dd + g e3 = tau_p / m - d_p / m``: the specific force the vehicle shows
+    is the commanded force divided by the true mass. Both sides are passed through the same first-order
+    low-pass ``1 / (T s + 1)`` (the filtered regressor of Slotine & Li's composite adaptation, "Composite
+    adaptive control of robot manipulators", Automatica 25(4), 1989, and Applied Nonlinear Control
+    Sec. 8.8), and the least-squares ratio of the filtered signals gives 1/m:
+
+        a_f = d/dt LPF(v),  y = a_f + g e3,  phi = LPF(tau_p sent),  m_est = |phi|^2 / (y . phi)
+
+    clipped to ``[m_min, m_max]`` (projection; also taken when y . phi <= 0), then passed through a second
+    low-pass ``1 / (T_a s + 1)`` before eq (5) uses it (``apply_filter_s``; 0 = none). Linearised about
+    hover, the loop estimate -> thrust -> (delay h) -> acceleration -> estimate is stable for T_a > h
+    when T is short, and for T > 2 h without T_a. Nothing here integrates the
+    tracking error: the estimate follows the airframe's response to its own commands at the filter's
+    bandwidth 1/T, which sits well below the delayed loop's crossover, so it removes the weight offset
+    that the switching term (14) leaves inside its boundary layer (``g (m/m_hat - 1) / (K1 + G/2)``)
+    without adding loop gain at crossover. With delay h the command seen in ``a_f`` is the one sent h
+    earlier; for T >> h that shifts phi by about h |d tau_p/dt| (a small bias while manoeuvring, none in
+    steady flight). The zero-mean disturbance d_p leaks in attenuated by the filter. Updates stop while
+    ``|phi| < 0.2 m_hat g`` (no information; e.g. motors idle); the estimate starts at m_hat.
+
+    ``cs`` holds the filter state; the caller stores the command it sends in ``cs[CS_TPREV]``.
+    """
+    tau = cp[CP_EST_TAU]
+    dt = cp[CP_DT]
+    if cs[CS_EST_INIT] == 0.0:
+        cs[CS_VF : CS_VF + 3] = v
+        cs[CS_TF : CS_TF + 3] = 0.0
+        cs[CS_TF + 2] = m_hat * g  # the trim the plant holds before the first command arrives
+        cs[CS_TPREV : CS_TPREV + 3] = cs[CS_TF : CS_TF + 3]
+        cs[CS_MEST] = m_hat
+        cs[CS_MRAW] = m_hat
+        cs[CS_EST_INIT] = 1.0
+    if not (_finite_or_zero(v) and _finite_or_zero(cs[CS_TPREV : CS_TPREV + 3])):
+        return cs[CS_MEST]
+    a = dt / (tau + dt)
+    y_dot_phi = 0.0
+    phi2 = 0.0
+    for i in range(3):
+        vf_new = cs[CS_VF + i] + a * (v[i] - cs[CS_VF + i])
+        acc = (vf_new - cs[CS_VF + i]) / dt
+        cs[CS_VF + i] = vf_new
+        cs[CS_TF + i] += a * (cs[CS_TPREV + i] - cs[CS_TF + i])
+        y = acc + (g if i == 2 else 0.0)
+        y_dot_phi += y * cs[CS_TF + i]
+        phi2 += cs[CS_TF + i] ** 2
+    lo, hi = cp[CP_EST_MMIN], cp[CP_EST_MMAX]
+    if phi2 >= (0.2 * m_hat * g) ** 2:
+        m = hi if y_dot_phi <= phi2 / hi else phi2 / y_dot_phi
+        cs[CS_MRAW] = min(hi, max(lo, m))
+    t_apply = cp[CP_EST_APPLY_TAU]
+    if t_apply <= 0.0:
+        cs[CS_MEST] = cs[CS_MRAW]
+    else:
+        cs[CS_MEST] += dt / (t_apply + dt) * (cs[CS_MRAW] - cs[CS_MEST])
+    return cs[CS_MEST]
+
+
+@kernel
 def position_loop(
     cp: np.ndarray, cs: np.ndarray, x: np.ndarray, p_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray
 ) -> np.ndarray:
@@ -131,6 +209,10 @@ def position_loop(
     kind = int(cp[CP_KIND])
     g = cp[CP_G]
     m_hat = cp[CP_MHAT]
+    if kind == KIND_ADAPTIVE and cp[CP_EST_MODE] != 0.0:
+        m_hat = mass_estimate(cp, cs, x[3:6], m_hat, g)  # extension: m_hat of eq (5) estimated
+    else:
+        cs[CS_MEST] = m_hat
     e1 = p_d - x[0:3]  # e_1p = p_d - p
     e1d = v_d - x[3:6]
     tau_p = np.empty(3)
@@ -165,6 +247,7 @@ def position_loop(
     for i in range(3):
         tau_p[i] = m_hat * u[i]  # eq (5)
     tau_p[2] += m_hat * g
+    cs[CS_TPREV : CS_TPREV + 3] = tau_p
     return tau_p
 
 
@@ -276,8 +359,11 @@ def attitude_loop(cp: np.ndarray, cs: np.ndarray, x: np.ndarray, tau_p: np.ndarr
                     k_hat, s, s_prev, cp[CP_GAMMA_Q], cp[CP_RATE_Q], cp[CP_DT], cp[CP_RATE_DOWN_Q]
                 )  # eq (27)
                 cs[CS_SQ_PREV : CS_SQ_PREV + 3] = s
-        chat = cp[CP_CHAT : CP_CHAT + 9].copy().reshape(3, 3)
-        tau_q[:] = jhat * u + chat @ w  # eq (19)
+        if cp[CP_CHAT_MODE] == 0.0:
+            chat = cp[CP_CHAT : CP_CHAT + 9].copy().reshape(3, 3)
+            tau_q[:] = jhat * u + chat @ w  # eq (19)
+        else:
+            tau_q[:] = jhat * u + np.cross(w, jhat * w)  # eq (19), C_hat(w) w = w x J_hat w
     cs[CS_Q_INIT] = 1.0
     cs[CS_U1] = u1
     cs[CS_TAU : CS_TAU + 3] = tau_q

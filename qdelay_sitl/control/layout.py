@@ -47,7 +47,14 @@ CP_WMIN = 97  # rotor speed limits [rad/s]
 CP_WMAX = 98
 CP_RATE_DOWN_P = 99  # rate on the -|s| branch of (15) (extension; = CP_RATE_P in the paper)
 CP_RATE_DOWN_Q = 100
-CP_DIM = 101
+CP_CHAT_MODE = 101  # 0: C_hat w with the constant matrix CP_CHAT; 1: rigid body, C_hat(w) w = w x (J_hat w)
+# Extension (not in the paper): thrust-to-acceleration estimate of the mass in eq (5), see laws.mass_estimate
+CP_EST_MODE = 102  # 0: off (m_hat constant: the paper's eq 5), 1: filtered thrust-to-acceleration ratio
+CP_EST_TAU = 103  # filter time constant of the estimator [s]
+CP_EST_MMIN = 104  # projection bounds of the estimate [kg]
+CP_EST_MMAX = 105
+CP_EST_APPLY_TAU = 106  # time constant [s] of the low-pass between the raw estimate and eq (5) (0: none)
+CP_DIM = 107
 
 # --- state row
 CS_KP = 0  # k_hat_p
@@ -63,4 +70,10 @@ CS_WD_DOT = 25  # (3,) filtered desired body angular acceleration [rad/s^2]
 CS_XB_PREV = 28  # (3,) last valid desired body x axis
 CS_U1 = 31  # last thrust u1 [N] (telemetry)
 CS_TAU = 32  # (3,) last torques [N m] (telemetry)
-CS_DIM = 35
+CS_EST_INIT = 35  # 1 once the mass estimator has run
+CS_VF = 36  # (3,) low-passed velocity [m/s]
+CS_TF = 39  # (3,) low-passed commanded force tau_p [N]
+CS_TPREV = 42  # (3,) tau_p sent at the previous step [N]
+CS_MEST = 45  # mass estimate used in eq (5) [kg] (m_hat when the estimator is off)
+CS_MRAW = 46  # raw (unsmoothed) mass estimate [kg]
+CS_DIM = 47

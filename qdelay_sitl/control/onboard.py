@@ -25,6 +25,7 @@ from qdelay_sitl.control.layout import (
     CP_ALPHA_Q,
     CP_BTPQ,
     CP_CHAT,
+    CP_CHAT_MODE,
     CP_DIM,
     CP_GAMMA_Q,
     CP_JHAT,
@@ -64,9 +65,10 @@ SECTION: tuple[tuple[str, int, int, float, bool, float, tuple[float, ...] | None
     ("rates_filter_s", CP_RATES_TAU, 1, 0.0, False, _BIG, None),
     ("lee_kr", CP_LEE_KR, 1, 0.0, False, _BIG, None),
     ("lee_kw", CP_LEE_KW, 1, 0.0, False, _BIG, None),
+    ("c_hat_mode", CP_CHAT_MODE, 1, 0.0, False, 1.0, (0.0, 1.0)),  # eq (19): constant C_hat or rigid body
 )
 INDICES = np.array([i for _, first, n, *_ in SECTION for i in range(first, first + n)], dtype=np.int64)
-SECTION_LEN = int(INDICES.size)  # 48
+SECTION_LEN = int(INDICES.size)  # 49
 LAYOUT_ID = zlib.crc32(";".join(f"{name}:{n}" for name, _, n, *_ in SECTION).encode()) & 0xFFFFFFFF
 _NAMES = [name if n == 1 else f"{name}[{j}]" for name, _, n, *_ in SECTION for j in range(n)]
 

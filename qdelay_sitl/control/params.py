@@ -5,7 +5,8 @@ A controller TOML (``configs/controllers/*.toml``) looks like::
     kind = "adaptive"            # adaptive | nominal | lee
     m_hat_kg = 1.0               # nominal mass m_hat (eq 5)
     j_hat_kg_m2 = [0.01, 0.01, 0.01]   # nominal inertia J_hat (eq 19), diagonal
-    c_hat = 0.0                  # nominal Coriolis matrix C_hat (eq 19), a number (times I) or 3x3 rows
+    c_hat = 0.0                  # nominal Coriolis matrix C_hat (eq 19), a number (times I) or 3x3 rows,
+                                 # or "rigid_body": C_hat(w) w = w x (J_hat w), the plant's own term
     thrust = "projection"        # u1 = tau_p . (R e3) | "norm": u1 = |tau_p|
     desired_rates = "zero"       # "zero" | "finite_difference" (w_d, w_d_dot from R_d)
     desired_rates_filter_s = 0.05
@@ -20,6 +21,12 @@ A controller TOML (``configs/controllers/*.toml``) looks like::
     adapt_rate_down = -1.0       # extension: rate on the -|s| branch; -1 = same as adapt_rate (eq 15)
     k_hat0 = 0.01                # initial k_hat_p
     [attitude]                   # eqs (16)-(27), same keys
+    [estimator]                  # extension (not in the paper): m_hat of eq (5) estimated, laws.mass_estimate
+    kind = "off"                 # "off" (the paper's eq 5) | "thrust_ratio"
+    filter_s = 2.0               # low-pass time constant T [s] of both filtered signals
+    mass_min_kg = 0.5            # projection bounds of the estimate [kg]
+    mass_max_kg = 5.0
+    apply_filter_s = 0.0         # second low-pass [s] between the estimate and eq (5) (0: none)
     [lee]                        # baseline gains (force per metre, etc.)
     kx = 4.0
     kv = 2.8
@@ -42,8 +49,14 @@ from qdelay_sitl.control.layout import (
     CP_BTPP,
     CP_BTPQ,
     CP_CHAT,
+    CP_CHAT_MODE,
     CP_DIM,
     CP_DT,
+    CP_EST_APPLY_TAU,
+    CP_EST_MMAX,
+    CP_EST_MMIN,
+    CP_EST_MODE,
+    CP_EST_TAU,
     CP_G,
     CP_GAMMA_P,
     CP_GAMMA_Q,
@@ -77,6 +90,18 @@ from qdelay_sitl.control.layout import (
 from qdelay_sitl.vehicle import VehicleParams, vehicle_mixer
 
 KINDS = tuple(KIND_CODES)
+ESTIMATORS = ("off", "thrust_ratio")
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """The thrust-to-acceleration mass estimate (``laws.mass_estimate``), an extension of eq (5)."""
+
+    kind: str = "off"
+    filter_s: float = 2.0
+    mass_min_kg: float = 0.5
+    mass_max_kg: float = 5.0
+    apply_filter_s: float = 0.0
 
 
 def lyapunov_p(k1: np.ndarray, k2: np.ndarray, q_diag: np.ndarray) -> np.ndarray:
@@ -116,7 +141,7 @@ class ControllerConfig:
     kind: str
     m_hat_kg: float
     j_hat_kg_m2: tuple[float, float, float]
-    c_hat: tuple[float, ...]  # 9, row major
+    c_hat: tuple[float, ...]  # 9, row major (unused when c_hat_rigid_body)
     thrust: str
     desired_rates: str
     desired_rates_filter_s: float
@@ -127,6 +152,8 @@ class ControllerConfig:
     lee_kr: float
     lee_kw: float
     source: str = "<defaults>"
+    c_hat_rigid_body: bool = False
+    estimator: EstimatorConfig = EstimatorConfig()
 
     def with_kind(self, kind: str) -> ControllerConfig:
         from dataclasses import replace
@@ -135,19 +162,31 @@ class ControllerConfig:
             raise ValueError(f"controller kind must be one of {KINDS}, got {kind!r}")
         return replace(self, kind=kind)
 
+    def with_model(self, vehicle: VehicleParams) -> ControllerConfig:
+        """This controller with the plant's own model: m_hat = m, J_hat = J, C_hat(w) w = w x J w (the
+        paper's "exact dynamic parameters")."""
+        from dataclasses import replace
+
+        return replace(
+            self, m_hat_kg=vehicle.mass_kg, j_hat_kg_m2=tuple(vehicle.inertia_kg_m2), c_hat=(0.0,) * 9,
+            c_hat_rigid_body=True,
+        )
+
     def as_dict(self) -> dict:
         """Flat, human-readable parameter set (for reports and MAVLink parameters)."""
         d = {
             "kind": self.kind,
             "m_hat_kg": self.m_hat_kg,
             "j_hat_kg_m2": list(self.j_hat_kg_m2),
-            "c_hat": list(self.c_hat),
+            "c_hat": "rigid_body" if self.c_hat_rigid_body else list(self.c_hat),
             "thrust": self.thrust,
             "desired_rates": self.desired_rates,
         }
         for name, g in (("position", self.position), ("attitude", self.attitude)):
             for k, v in g.__dict__.items():
                 d[f"{name}.{k}"] = list(v) if isinstance(v, tuple) else v
+        for k, v in self.estimator.__dict__.items():
+            d[f"estimator.{k}"] = v
         d.update(lee_kx=self.lee_kx, lee_kv=self.lee_kv, lee_kr=self.lee_kr, lee_kw=self.lee_kw)
         return d
 
@@ -173,12 +212,26 @@ def controller_config_from_dict(data: dict, file: str | Path = "<config>") -> Co
     sec = Section(data, file)
     kind = sec.string("kind", "adaptive", choices=KINDS)
     c_raw = sec.raw("c_hat", 0.0)
-    if isinstance(c_raw, int | float) and not isinstance(c_raw, bool):
+    rigid = c_raw == "rigid_body"
+    if rigid:
+        c_hat = (0.0,) * 9
+    elif isinstance(c_raw, int | float) and not isinstance(c_raw, bool):
         c_hat = tuple(float(c_raw) * v for v in np.eye(3).ravel())
     elif isinstance(c_raw, list) and len(c_raw) == 3 and all(isinstance(r, list) and len(r) == 3 for r in c_raw):
         c_hat = tuple(float(v) for r in c_raw for v in r)
     else:
-        raise sec.error("c_hat", f"expected a number or 3 rows of 3 numbers, got {c_raw!r}")
+        raise sec.error("c_hat", f"expected a number, 3 rows of 3 numbers or \"rigid_body\", got {c_raw!r}")
+    est_sec = sec.table("estimator")
+    est = EstimatorConfig(
+        kind=est_sec.string("kind", "off", choices=ESTIMATORS),
+        filter_s=est_sec.number("filter_s", 2.0, min=0.0, min_exclusive=True),
+        mass_min_kg=est_sec.number("mass_min_kg", 0.5, min=0.0, min_exclusive=True),
+        mass_max_kg=est_sec.number("mass_max_kg", 5.0, min=0.0, min_exclusive=True),
+        apply_filter_s=est_sec.number("apply_filter_s", 0.0, min=0.0),
+    )
+    est_sec.done()
+    if est.mass_min_kg >= est.mass_max_kg:
+        raise est_sec.error("mass_min_kg", "must be below mass_max_kg")
     lee = sec.table("lee")
     cfg = ControllerConfig(
         kind=kind,
@@ -195,6 +248,8 @@ def controller_config_from_dict(data: dict, file: str | Path = "<config>") -> Co
         lee_kr=lee.number("kr", 1.0, min=0.0),
         lee_kw=lee.number("kw", 0.14, min=0.0),
         source=str(file),
+        c_hat_rigid_body=rigid,
+        estimator=est,
     )
     lee.done()
     sec.done()
@@ -219,6 +274,12 @@ def controller_row(cfg: ControllerConfig, vehicle_nominal: VehicleParams, contro
     cp[CP_MHAT] = cfg.m_hat_kg
     cp[CP_JHAT : CP_JHAT + 3] = cfg.j_hat_kg_m2
     cp[CP_CHAT : CP_CHAT + 9] = cfg.c_hat
+    cp[CP_CHAT_MODE] = 1.0 if cfg.c_hat_rigid_body else 0.0
+    cp[CP_EST_MODE] = float(ESTIMATORS.index(cfg.estimator.kind))
+    cp[CP_EST_TAU] = cfg.estimator.filter_s
+    cp[CP_EST_MMIN] = cfg.estimator.mass_min_kg
+    cp[CP_EST_MMAX] = cfg.estimator.mass_max_kg
+    cp[CP_EST_APPLY_TAU] = cfg.estimator.apply_filter_s
     for base, g in (
         ((CP_K1P, CP_K2P, CP_BTPP, CP_ALPHA_P, CP_OMEGA_P, CP_GAMMA_P, CP_RATE_P, CP_K0_P, CP_RATE_DOWN_P),
          cfg.position),

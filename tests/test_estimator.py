@@ -1,0 +1,96 @@
+"""The thrust-to-acceleration mass estimate (extension of eq 5, ``laws.mass_estimate``): bounded by its
+projection whatever it is fed, silent when the model is exact, and the paper's law exactly when off."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from qdelay_sitl.control.laws import mass_estimate, position_loop
+from qdelay_sitl.control.layout import CS_DIM, CS_MEST, CS_TPREV
+from qdelay_sitl.control.params import controller_config_from_dict, controller_row
+from qdelay_sitl.runner import RunSpec, run_batch
+from qdelay_sitl.scenarios import CONFIG_DIR, load_scenario, load_vehicle
+
+PAPER = load_vehicle(CONFIG_DIR / "vehicles" / "paper.toml", 0.0)
+DT = 0.001
+G = 9.81
+EST = {"kind": "thrust_ratio", "filter_s": 0.2, "mass_min_kg": 0.6, "mass_max_kg": 3.0, "apply_filter_s": 0.5}
+
+
+def _row(estimator: dict | None, **top) -> np.ndarray:
+    data = dict(top)
+    if estimator is not None:
+        data["estimator"] = estimator
+    return controller_row(controller_config_from_dict(data), PAPER, DT)
+
+
+finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False)
+
+
+@settings(deadline=None, max_examples=60)
+@given(st.lists(st.tuples(finite, finite, finite, finite, finite, finite), min_size=1, max_size=60))
+def test_given_any_velocities_and_commands_when_estimating_then_the_estimate_stays_in_its_projection_bounds(seq):
+    cp = _row(EST)
+    cs = np.zeros(CS_DIM)
+    for vx, vy, vz, fx, fy, fz in seq:
+        m = mass_estimate(cp, cs, np.array([vx, vy, vz]), 1.0, G)
+        cs[CS_TPREV : CS_TPREV + 3] = (fx, fy, fz)  # the command "sent" (CS_TPREV), as position_loop stores it
+        assert EST["mass_min_kg"] <= m <= EST["mass_max_kg"]
+        assert math.isfinite(cs[CS_MEST])
+
+
+def test_given_a_nan_velocity_then_the_estimate_holds_its_last_value():
+    cp = _row(EST)
+    cs = np.zeros(CS_DIM)
+    for _ in range(100):
+        before = mass_estimate(cp, cs, np.array([0.0, 0.0, -1.0]) * 0.0, 1.0, G)
+    assert mass_estimate(cp, cs, np.array([np.nan, 0.0, 0.0]), 1.0, G) == before
+
+
+def test_given_a_vehicle_heavier_than_m_hat_falling_under_the_trim_then_the_estimate_finds_its_mass():
+    # The plant holds the trim m_hat g; a 1.9 kg vehicle then accelerates at g (1/1.9 - 1): the ratio of the
+    # filtered signals is the true mass, whatever m_hat was.
+    cp = _row({**EST, "apply_filter_s": 0.0})
+    cs = np.zeros(CS_DIM)
+    v = np.zeros(3)
+    for _ in range(3000):
+        m = mass_estimate(cp, cs, v, 1.0, G)
+        cs[CS_TPREV : CS_TPREV + 3] = (0.0, 0.0, 1.0 * G)
+        v = v + DT * np.array([0.0, 0.0, 1.0 * G / 1.9 - G])
+    assert m == pytest.approx(1.9, rel=1e-3)
+
+
+@settings(deadline=None, max_examples=40)
+@given(st.tuples(finite, finite, finite).map(np.array), st.tuples(finite, finite, finite).map(np.array),
+       st.floats(min_value=0.3, max_value=3.0))
+def test_given_the_estimator_off_then_the_position_loop_is_the_papers_law_exactly(p, v, m_hat):
+    # eq (5) with m_hat, eq (7), eq (13)-(14) by hand; with estimator off the kernel must agree bit for bit
+    # with the same row built without an [estimator] table, and to rounding with the hand computation.
+    gains = {"k1": [1.0] * 3, "k2": [1.0] * 3, "q": [1.0] * 6, "alpha": 2.0, "omega": 0.3, "k_hat0": 1.0}
+    cp_off = _row({"kind": "off", "filter_s": 0.7}, m_hat_kg=m_hat, position=gains)
+    cp_none = _row(None, m_hat_kg=m_hat, position=gains)
+    x = np.zeros(13)
+    x[0:3], x[3:6], x[6] = p, v, 1.0
+    p_d, v_d, a_d = np.array([1.0, -1.0, 2.0]), np.array([0.5, 0.0, 0.1]), np.array([0.0, 0.2, -0.3])
+    t_off = position_loop(cp_off, np.zeros(CS_DIM), x, p_d, v_d, a_d)
+    t_none = position_loop(cp_none, np.zeros(CS_DIM), x, p_d, v_d, a_d)
+    assert np.array_equal(t_off, t_none)
+    e, ed = p_d - p, v_d - v
+    s = 0.5 * e + 1.0 * ed  # B^T P e for K = Q = I
+    ns = np.linalg.norm(s)
+    du = 2.0 * 1.0 * s / max(ns, 0.3)
+    expected = m_hat * (a_d + e + ed + du) + np.array([0.0, 0.0, m_hat * G])
+    assert np.allclose(t_off, expected, rtol=1e-9, atol=1e-9 * (1.0 + np.max(np.abs(expected))))
+
+
+def test_given_the_exact_model_and_no_disturbance_then_the_estimate_stays_at_the_model():
+    # Table 2's reading: m_hat = m. The estimate has nothing to remove: it stays within 1 % of m over a run
+    # on the Section 4 trajectory, with and without delay (the headline set flies the estimator).
+    specs = [RunSpec(load_scenario(n, overrides={"duration_s": 20.0}), "adaptive") for n in ("table2/0", "table2/0.4")]
+    for r in run_batch(specs):
+        assert not r.diverged
+        m = r.m_hat_est_kg[np.isfinite(r.m_hat_est_kg)]
+        assert np.max(np.abs(m / 1.2 - 1.0)) < 0.01, (r.scenario, m.min(), m.max())
