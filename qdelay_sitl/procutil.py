@@ -39,6 +39,10 @@ def add_process_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", help="override the config's scenario (name or TOML path)")
     p.add_argument("--controller", help="override the controller kind (adaptive|nominal|lee)")
     p.add_argument("--mode", choices=("lockstep", "realtime"), help="override the config's mode")
+    p.add_argument("--controller-config", metavar="NAME|PATH",
+                   help="controller parameter file: a name in configs/controllers/ (robust, paper, ...) or a TOML")
+    p.add_argument("--payload-kg", type=float, metavar="KG",
+                   help="payload the vehicle carries, unknown to the controller (overrides the scenario's)")
     p.add_argument("--zenoh", type=Path, help="override the zenoh JSON5 of this process")
     p.add_argument("--listen", action="append", metavar="ENDPOINT", help="override listen endpoints")
     p.add_argument("--connect", action="append", metavar="ENDPOINT", help="override connect endpoints")

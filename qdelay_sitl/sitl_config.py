@@ -290,7 +290,35 @@ def cli_overrides(args, role: str) -> dict | None:
         t["mavlink"] = args.mavlink
     if role == "gateway" and getattr(args, "mavlink_link", None):
         t["mavlink_links"] = list(args.mavlink_link)
-    return {role: t} if t else None
+    out_tables: dict = {role: t} if t else {}
+    scen = scenario_cli_overrides(args)
+    if scen:
+        out_tables["overrides"] = scen
+    return out_tables or None
+
+
+def scenario_cli_overrides(args) -> dict:
+    """``--controller-config NAME|PATH`` and ``--payload-kg KG`` as scenario overrides (the ``overrides``
+    table of a SITL config). Plant and gateway both apply them: the payload changes the plant's mass and
+    the controller file both sides' gains.
+
+    Raises:
+        ConfigError: unknown controller name or missing file; a negative or non-finite payload.
+    """
+    import math
+
+    from qdelay_sitl.scenarios import resolve_controller_config
+
+    ov: dict = {}
+    name = getattr(args, "controller_config", None)
+    if name is not None:
+        ov["controller"] = str(resolve_controller_config(name))
+    payload = getattr(args, "payload_kg", None)
+    if payload is not None:
+        if not (math.isfinite(payload) and payload >= 0.0):
+            raise ConfigError("--payload-kg", None, f"must be a finite number >= 0, got {payload!r}")
+        ov["payload_kg"] = float(payload)
+    return ov
 
 
 def toml_value(v) -> str:

@@ -12,6 +12,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("name", help="scenario name (e.g. table2/0.2) or TOML path")
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     p.add_argument("--controller", help="controller kind (adaptive|nominal|lee); default: the scenario's")
+    p.add_argument("--controller-config", metavar="NAME|PATH",
+                   help="controller parameter file: a name in configs/controllers/ or a TOML (default: the scenario's)")
+    p.add_argument("--payload-kg", type=float, metavar="KG", help="override the scenario's payload [kg]")
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.add_argument("--config", type=Path, help="SITL config TOML whose settings to use (ports are chosen fresh)")
     p.add_argument("--duration", type=float, help="override the scenario's duration [s]")
@@ -37,7 +40,7 @@ def _free_ports(n: int) -> list[int]:
 def derived_config(args, out: Path) -> Path:
     """The SITL config this flight runs with: the user's (or none) + scenario, mode, fresh ports, logs."""
     from qdelay_sitl.config import load_toml
-    from qdelay_sitl.sitl_config import REPO_ROOT, dump_sitl_config
+    from qdelay_sitl.sitl_config import REPO_ROOT, dump_sitl_config, scenario_cli_overrides
 
     data: dict = {}
     if args.config is not None:
@@ -56,6 +59,7 @@ def derived_config(args, out: Path) -> Path:
         ov["duration_s"] = args.duration
     if args.control_dt is not None:
         ov["sim"] = {**ov.get("sim", {}), "control_dt_s": args.control_dt}
+    ov.update(scenario_cli_overrides(args))
     if ov:
         data["overrides"] = ov
     pp, gp = _free_ports(2)

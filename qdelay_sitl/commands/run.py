@@ -1,4 +1,5 @@
-"""``qdelay-sitl run NAME [--controller K] [--delay-on all|position] --out DIR``: one scenario in-process."""
+"""``qdelay-sitl run NAME [--controller K] [--controller-config NAME|PATH] [--delay-on all|position] --out DIR``:
+one scenario in-process."""
 
 from __future__ import annotations
 
@@ -12,6 +13,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("scenario", help="scenario name (e.g. table3/variable) or a TOML path")
     p.add_argument("--controller", choices=("adaptive", "nominal", "lee"), default=None,
                    help="controller kind (default: the scenario's)")
+    p.add_argument("--controller-config", metavar="NAME|PATH", default=None,
+                   help="controller parameter file: a name in configs/controllers/ (robust = the headline, "
+                   "paper = the paper's literal gains) or a TOML path (default: the scenario's)")
     p.add_argument("--delay-on", choices=("all", "position"), default=None, help="override the scenario's")
     p.add_argument("--duration", type=float, default=None, help="override the run length [s]")
     p.add_argument("--out", type=Path, default=Path("out"), help="output directory")
@@ -22,10 +26,13 @@ def _run(args: argparse.Namespace) -> int:
     from qdelay_sitl import plots, report
     from qdelay_sitl.config import ConfigError
     from qdelay_sitl.runner import RunSpec, run_batch
-    from qdelay_sitl.scenarios import load_scenario
+    from qdelay_sitl.scenarios import load_scenario, resolve_controller_config
 
     try:
-        s = load_scenario(args.scenario, overrides={"duration_s": args.duration} if args.duration else None)
+        ov: dict = {"duration_s": args.duration} if args.duration else {}
+        if args.controller_config is not None:
+            ov["controller"] = str(resolve_controller_config(args.controller_config))
+        s = load_scenario(args.scenario, overrides=ov or None)
     except ConfigError as exc:
         print(f"qdelay-sitl run: {exc}", file=sys.stderr)
         return 2

@@ -27,6 +27,10 @@ def add_parser(subparsers) -> None:
     p.add_argument("--scenario", help="scenario name or TOML path (its [sitl] table, if any, applies)")
     p.add_argument("--mode", choices=("lockstep", "realtime"))
     p.add_argument("--controller", help="controller kind (adaptive|nominal|lee)")
+    p.add_argument("--controller-config", metavar="NAME|PATH",
+                   help="controller parameter file: a name in configs/controllers/ or a TOML (default: the scenario's)")
+    p.add_argument("--payload-kg", type=float, metavar="KG",
+                   help="payload the vehicle carries, unknown to the controller (m_hat stays nominal)")
     p.add_argument("--identity", choices=("px4", "ardupilot", "off"),
                    help="MAVLink identity of the gateway (default: the config's; px4 for the sitl scenario)")
     p.add_argument("--mavlink-link", action="append", metavar="URL",
@@ -51,6 +55,11 @@ def children(args) -> list:
         common += ["--scenario", str(Path(scen).resolve()) if scen.endswith(".toml") else scen]
     if args.controller is not None:
         common += ["--controller", args.controller]
+    if getattr(args, "controller_config", None) is not None:
+        cc = args.controller_config
+        common += ["--controller-config", str(Path(cc).resolve()) if cc.endswith(".toml") else cc]
+    if getattr(args, "payload_kg", None) is not None:
+        common += ["--payload-kg", repr(float(args.payload_kg))]
     if getattr(args, "mode", None):
         common += ["--mode", args.mode]
     if getattr(args, "out", None) is not None:

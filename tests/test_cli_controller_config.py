@@ -1,0 +1,56 @@
+"""``--controller-config NAME|PATH`` on ``run``, ``fly`` and the process command lines; ``--payload-kg``."""
+
+import argparse
+import json
+import subprocess
+import sys
+
+import pytest
+
+from qdelay_sitl.config import ConfigError
+from qdelay_sitl.scenarios import CONFIG_DIR, resolve_controller_config
+from qdelay_sitl.sitl_config import cli_overrides, load_sitl_config
+
+
+def test_given_a_name_then_it_resolves_in_configs_controllers_and_a_path_resolves_as_is(tmp_path):
+    assert resolve_controller_config("paper") == (CONFIG_DIR / "controllers" / "paper.toml").resolve()
+    own = tmp_path / "mine.toml"
+    own.write_text('kind = "adaptive"\n')
+    assert resolve_controller_config(str(own)) == own.resolve()
+
+
+def test_given_an_unknown_name_then_a_clear_error_lists_the_names():
+    with pytest.raises(ConfigError, match="robust"):
+        resolve_controller_config("no-such-set")
+
+
+def test_given_controller_config_and_payload_on_a_process_command_line_then_both_reach_the_scenario():
+    args = argparse.Namespace(controller_config="paper", payload_kg=0.7)
+    cfg, scen = load_sitl_config(CONFIG_DIR / "sitl" / "gcs.toml", extra=cli_overrides(args, "plant"))
+    assert scen.controller.source == str(resolve_controller_config("paper"))
+    assert scen.payload_kg == 0.7 and scen.vehicle.mass_kg == pytest.approx(1.9)
+    assert scen.controller.m_hat_kg == 1.0  # the payload stays unknown to the controller
+
+
+def test_given_a_negative_payload_then_the_process_config_is_refused():
+    with pytest.raises(ConfigError, match="payload"):
+        cli_overrides(argparse.Namespace(payload_kg=-1.0), "plant")
+
+
+@pytest.mark.timeout(300)
+def test_given_run_with_the_paper_set_then_it_flies_the_papers_literal_gains(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "qdelay_sitl.cli", "run", "table1/0.3", "--duration", "1",
+                          "--controller-config", "paper", "--out", str(tmp_path)],
+                         capture_output=True, text=True, timeout=280)
+    assert out.returncode == 0, out.stderr[-2000:]
+    doc = json.loads((tmp_path / "results.json").read_text())
+    assert len(doc["runs"]) == 1 and doc["runs"][0]["scenario"] == "table1/0.3"
+    head = subprocess.run([sys.executable, "-m", "qdelay_sitl.cli", "run", "table1/0.3", "--duration", "1",
+                           "--out", str(tmp_path / "h")], capture_output=True, text=True, timeout=280)
+    assert head.returncode == 0, head.stderr[-2000:]
+    head_doc = json.loads((tmp_path / "h" / "results.json").read_text())
+    assert head_doc["runs"][0]["rmse_m"] != doc["runs"][0]["rmse_m"]  # another parameter set flew
+    bad = subprocess.run([sys.executable, "-m", "qdelay_sitl.cli", "run", "table1/0.3", "--duration", "1",
+                          "--controller-config", "nope", "--out", str(tmp_path / "x")],
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "no such controller config" in bad.stderr
