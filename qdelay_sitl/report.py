@@ -46,8 +46,10 @@ _VARIABLE_DELAY_MEAN_S = 0.4
 _GROWTH_ROWS = {1: ("0", "0.3", "0.7"), 2: ("0", "0.2", "0.4"), 3: ("0", "0.2", "0.4")}
 #: Band of issue 2's "done when": within +/-25 % of the paper, or below it.
 _BAND = 0.25
-#: "payload or delay >= 0.2" rows, in which adaptive must beat nominal.
+#: "payload or delay >= 0.2" rows, in which adaptive must beat nominal and Lee.
 _STRESS_THRESHOLD = 0.2
+#: Issue 8: Table 3's adaptive z RMSE must not exceed this [m] (the paper's 0.14-0.21 m).
+_TABLE3_Z_MAX_M = 0.3
 
 
 # ----------------------------------------------------------------------------------------------- order
@@ -162,7 +164,13 @@ LEGEND = (
 )
 
 
-def _build_tables(results: Sequence[RunResult]) -> list[_Table]:
+def _rmse(r: RunResult, settled: bool) -> tuple[float, float, float]:
+    if not settled:
+        return r.rmse_m
+    return r.rmse_settled_m if r.rmse_settled_m is not None else (math.nan,) * 3
+
+
+def _build_tables(results: Sequence[RunResult], settled: bool = False) -> list[_Table]:
     _check_unique(results)
     tables: list[_Table] = []
     paper_runs = [r for r in results if r.table in PAPER_ROWS]
@@ -185,12 +193,18 @@ def _build_tables(results: Sequence[RunResult]) -> list[_Table]:
                         line += ["-", "-", "-"]
                         continue
                     for i in range(3):
-                        ours = float(r.rmse_m[i])
+                        ours = float(_rmse(r, settled)[i])
                         ratio = _fmt_ratio(ours, None if paper is None else paper[i])
                         line.append(f"{_fmt(ours)} ({ratio})")
-                line.append(", ".join(c for c in controllers if c in cell and cell[c].diverged) or "-")
+                line.append(", ".join(
+                    c + (" (left the bound)" if cell[c].outcome == "left the bound" else "")
+                    for c in controllers if c in cell and cell[c].diverged) or "-")
                 rows.append(line)
-            tables.append(_Table(f"{TABLE_TITLES[table]}, delay_on = {delay_on}", header, rows))
+            when = ""
+            if settled:
+                st = sorted({r.settle_s for r in group if r.settle_s is not None})
+                when = f", RMSE over t >= {', '.join(f'{v:g}' for v in st) or '?'} s (not the paper's window)"
+            tables.append(_Table(f"{TABLE_TITLES[table]}, delay_on = {delay_on}{when}", header, rows))
     others = [r for r in results if r.table not in PAPER_ROWS]
     if others:
         others.sort(key=lambda r: (r.scenario, controller_sort_key(r.controller),
@@ -227,7 +241,7 @@ def _render_md(t: _Table) -> str:
     return "\n".join(out)
 
 
-def format_tables(results: Sequence[RunResult], *, markdown: bool = False) -> str:
+def format_tables(results: Sequence[RunResult], *, markdown: bool = False, settled: bool = False) -> str:
     """The paper's Tables 1-3 with our RMSE beside the paper's, one table per (paper table, delay_on).
 
     Rows are the table's row labels (payload or delay); columns are the paper's x, y, z, then for each
@@ -240,7 +254,9 @@ def format_tables(results: Sequence[RunResult], *, markdown: bool = False) -> st
         ValueError: a (scenario, controller, delay_on) appears twice, or runs of one row disagree on the
             paper's value.
     """
-    tables = _build_tables(results)
+    tables = _build_tables(results, settled)
+    if settled:
+        tables = [tb for tb in tables if tb.title.startswith("Table")]
     if not tables:
         return "(no runs)"
     render = _render_md if markdown else _render_text
@@ -285,7 +301,6 @@ def _names(rows: Iterable[str]) -> str:
 def _assess_group(delay_on: str, runs: Sequence[RunResult]) -> list[str]:
     prefix = f"adaptive, delay_on={delay_on}"
     ad = {(r.table, r.row): r for r in runs if r.controller == "adaptive"}
-    nom = {(r.table, r.row): r for r in runs if r.controller == "nominal"}
     keys = sorted(ad, key=lambda k: (k[0], row_sort_key(*k)))
     out: list[str] = []
 
@@ -348,27 +363,39 @@ def _assess_group(delay_on: str, runs: Sequence[RunResult]) -> list[str]:
             )
 
     stressed = [k for k in keys if _is_stressed(*k)]
-    claim = (f"{prefix}: beats nominal (lower 3-D RMSE = norm of the per-axis RMSE) in every row with "
-             f"payload or delay >= {_STRESS_THRESHOLD}")
-    if stressed:
-        compared = [k for k in stressed if k in nom]
-        missing = [row_name(ad[k]) for k in stressed if k not in nom]
-        lost = [k for k in compared if not _norm(ad[k]) < _norm(nom[k])]
-        by_sum = sum(_sum(ad[k]) < _sum(nom[k]) for k in compared)
+    for base_name in ("nominal", "lee"):
+        base = {(r.table, r.row): r for r in runs if r.controller == base_name}
+        claim = (f"{prefix}: beats {base_name} (lower 3-D RMSE = norm of the per-axis RMSE) in every row with "
+                 f"payload or delay >= {_STRESS_THRESHOLD}")
+        if not stressed:
+            continue
+        compared = [k for k in stressed if k in base]
+        missing = [row_name(ad[k]) for k in stressed if k not in base]
+        lost = [k for k in compared if not _norm(ad[k]) < _norm(base[k])]
+        by_sum = sum(_sum(ad[k]) < _sum(base[k]) for k in compared)
         if not compared:
-            out.append(f"{claim}: not assessable, no nominal runs of these rows")
-        else:
-            verdict = "yes" if not lost and not missing else "no"
-            text = (f"{claim}: {verdict} ({len(compared) - len(lost)}/{len(compared)} rows by norm,"
-                    f" {by_sum}/{len(compared)} by sum of per-axis RMSE)")
-            if lost:
-                text += "; not in " + "; ".join(
-                    f"{row_name(ad[k])} (adaptive {_fmt(_norm(ad[k]))} vs nominal {_fmt(_norm(nom[k]))})"
-                    for k in lost
-                )
-            if missing:
-                text += f"; no nominal run for {_names(missing)}"
-            out.append(text)
+            out.append(f"{claim}: not assessable, no {base_name} runs of these rows")
+            continue
+        verdict = "yes" if not lost and not missing else "no"
+        text = (f"{claim}: {verdict} ({len(compared) - len(lost)}/{len(compared)} rows by norm,"
+                f" {by_sum}/{len(compared)} by sum of per-axis RMSE)")
+        if lost:
+            text += "; not in " + "; ".join(
+                f"{row_name(ad[k])} (adaptive {_fmt(_norm(ad[k]))} vs {base_name} {_fmt(_norm(base[k]))})"
+                for k in lost
+            )
+        if missing:
+            text += f"; no {base_name} run for {_names(missing)}"
+        out.append(text)
+    t3 = [k for k in keys if k[0] == 3]
+    if t3:
+        z = [(row_name(ad[k]), math.inf if _bad(ad[k]) else float(ad[k].rmse_m[2])) for k in t3]
+        over = [f"{n} {_fmt(v)}" for n, v in z if not v <= _TABLE3_Z_MAX_M]
+        out.append(f"{prefix}: Table 3 z RMSE <= {_TABLE3_Z_MAX_M} m in every row: "
+                   f"{'yes' if not over else 'no'} (z: {', '.join(f'{n} {_fmt(v)}' for n, v in z)})")
+    left = [row_name(ad[k]) for k in keys if ad[k].outcome == "left the bound"]
+    if left:
+        out.append(f"{prefix}: rows that left the bound through a steady offset (not blown up): {_names(left)}")
     return out
 
 
