@@ -11,10 +11,13 @@ Everything runs in the batched in-process runner (``runner.run_batch``), many ru
   ``[0, 0.7]`` kg, half the runs a constant delay uniform in ``[0, 0.8]`` s and half the paper's
   time-varying profile (0-0.8 s) with a random period, and a random phase of the paper's disturbance.
 
-The setting is Section 4.3's (Table 3): the vehicle carries a payload the controller does not know
-(m_hat = 1 kg nominal, true unloaded mass 1.2 kg, so "payload 0" still has a 0.2 kg mismatch) under the
-paper's disturbance, on the Section 4 trajectory. "Bounded" means the position error stayed within the
-scenario's 10 m bound for the whole run (``metrics.diverged``); runs that left it are counted out,
+Settings. Margins extend the paper's delay tables: payload 0 is Table 2's setting (exact model, no
+disturbance, ``table2/0``), payload 0.7 kg Table 3's (the payload unknown to the controller, m_hat = 1 kg,
+the paper's disturbance, ``table3/0``). The map and the Monte Carlo vary the payload in Section 4.3's
+setting (nominal m_hat = 1 kg against a true 1.2 kg + payload, the paper's disturbance), so their
+"payload 0" still has a 0.2 kg mismatch. All on the Section 4 trajectory. "Bounded" means the position
+error stayed within the scenario's 10 m bound for the whole run (``metrics.diverged``); runs that left
+it are counted out,
 whether they left through a steady offset or blew up (the report tells the two apart).
 
 Bisection assumes that a controller bounded at some delay is bounded at every smaller one; ``margin.md``
@@ -42,8 +45,10 @@ CONTROLLERS: tuple[tuple[str, str], ...] = (
 )
 PAYLOADS_KG = (0.0, 0.7)
 DELAY_ONS = ("position", "all")
-#: The Section 4.3 setting (nominal model, paper disturbance); payload and delay are set per run.
+#: Section 4.3's setting (nominal model, paper disturbance); payload and delay are set per run.
 BASE_SCENARIO = "table3/0"
+#: The margins' settings by payload: Table 2's (exact model, no disturbance) and Table 3's.
+MARGIN_BASE = {0.0: "table2/0", 0.7: "table3/0"}
 MC_PAYLOAD_MAX_KG = 0.7
 MC_DELAY_MAX_S = 0.8
 
@@ -151,7 +156,8 @@ class _Runner:
     def bounded(self, pairs: list[tuple[Case, float]]) -> list[bool]:
         specs = [
             self.spec(c.controller, c.variant, c.delay_on,
-                      study_scenario(c.payload_kg, {"kind": "constant", "delay_s": h}, self.s.duration_s))
+                      study_scenario(c.payload_kg, {"kind": "constant", "delay_s": h}, self.s.duration_s,
+                                     base=MARGIN_BASE[c.payload_kg]))
             for c, h in pairs
         ]
         return [not r.diverged for r in self.run(specs)]

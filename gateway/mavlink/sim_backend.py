@@ -28,7 +28,8 @@ class InProcessBackend:
     """Plant + controller in this process (``VehicleBackend``).
 
     Args:
-        vehicle_path / controller_path: TOML configs (defaults: the paper's vehicle, controllers/robust.toml, as GCS sessions).
+        vehicle_path / controller_path: TOML configs (defaults: the paper's vehicle,
+            controllers/robust.toml as GCS sessions fly).
         payload_kg: payload added to the true vehicle (the controller keeps its nominal m_hat).
         control_dt_s / physics_dt_s: control period and RK4 step [s].
         x0: initial state (default: at rest on the ground at the origin).

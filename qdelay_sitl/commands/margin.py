@@ -61,10 +61,12 @@ def margin_md(out: dict, png: str) -> str:
     lines = [
         "# Delay margins (beyond the paper)",
         "",
-        f"Setting: Section 4.3 (Table 3) - unknown payload (m_hat = 1 kg nominal, true 1.2 kg + payload), the "
-        f"paper's disturbance, the Section 4 trajectory, {s.duration_s:g} s runs at 1 kHz, in-process batched "
-        f"runner. Bounded = position error within 10 m for the whole run. Margin = largest constant delay "
-        f"bounded, by bisection on [{s.lo_s:g}, {s.hi_s:g}] s to {1e3 * s.resolution_s:g} ms.",
+        f"Margins: payload 0 in Table 2's setting (exact model, no disturbance), payload 0.7 kg in Table 3's "
+        f"(payload unknown to the controller, m_hat = 1 kg, the paper's disturbance); map and Monte Carlo in "
+        f"Section 4.3's setting with the payload varied (m_hat = 1 kg against 1.2 kg + payload, disturbance). "
+        f"Section 4 trajectory, {s.duration_s:g} s runs at 1 kHz, in-process batched runner. Bounded = "
+        f"position error within 10 m for the whole run. Margin = largest constant delay bounded, by "
+        f"bisection on [{s.lo_s:g}, {s.hi_s:g}] s to {1e3 * s.resolution_s:g} ms.",
         f"{out['runs']} runs, wall time {doc['wall_s']:.1f} s.",
         "",
         "## Margins [s]",
