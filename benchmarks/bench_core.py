@@ -6,11 +6,13 @@ Prints, each the median over --repeats runs after a warm-up (so numba compilatio
 * ONE run of table1/0.7 (adaptive, --duration-s, 1 kHz) in the in-process runner: sim-seconds per wall-second;
 * a batch of 33 (11 paper rows x 3 controllers) in one run_batch call: total wall, per run, aggregate rate;
 * the per-step cost of Controller.step + Plant.step called from Python (the process path);
-* with --reproduce: the wall time of `qdelay-sitl reproduce` end to end (once).
+* with --reproduce: the wall time of `qdelay-sitl reproduce` end to end (once);
+* with --margin: the wall time of `qdelay-sitl margin` end to end (once; --margin-quick for its smoke mode).
 
 Goal lines (issue 2): >= 50x real time for one run at 1 kHz; reproduce <= 30 s on 2 cores.
 
 Usage: .venv/bin/python benchmarks/bench_core.py [--repeats 3] [--duration-s 60] [--no-cold] [--reproduce]
+       [--margin | --margin-quick]
 """
 
 from __future__ import annotations
@@ -104,6 +106,8 @@ def main() -> int:
     ap.add_argument("--steps", type=int, default=20000, help="steps of the Python process-path loop")
     ap.add_argument("--no-cold", action="store_true", help="skip the cold-cache compile measurement")
     ap.add_argument("--reproduce", action="store_true", help="also time `qdelay-sitl reproduce` end to end")
+    ap.add_argument("--margin", action="store_true", help="also time `qdelay-sitl margin` end to end")
+    ap.add_argument("--margin-quick", action="store_true", help="also time `qdelay-sitl margin --quick`")
     a = ap.parse_args()
 
     print(_machine())
@@ -196,6 +200,20 @@ def main() -> int:
         )
     else:
         print("reproduce: not timed (pass --reproduce); the batch of 33 above is one of its variants")
+    if a.margin or a.margin_quick:
+        exe = Path(sys.executable).with_name("qdelay-sitl")
+        cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "qdelay_sitl.cli"]
+        extra = ["--quick"] if a.margin_quick and not a.margin else []
+        with tempfile.TemporaryDirectory(prefix="bench-margin-") as out:
+            t0 = time.perf_counter()
+            res = subprocess.run([*cmd, "margin", *extra, "--out", out], cwd=REPO, capture_output=True, text=True)
+            wall = time.perf_counter() - t0
+        status = "ok" if res.returncode == 0 else f"exit {res.returncode}"
+        runs = next((ln for ln in res.stdout.splitlines() if ln.startswith("wall time")), "")
+        print(f"qdelay-sitl margin{' --quick' if extra else ''} ({status}, once, end to end): wall {wall:.1f} s; "
+              f"its own report: {runs or '-'} (goal: minutes, not hours)")
+    else:
+        print("margin: not timed (pass --margin or --margin-quick)")
     return 0
 
 

@@ -37,8 +37,10 @@ from qdelay_sitl.vehicle import vehicle_mixer
 DELAY_ON_CODES = {"all": 0, "position": 1}
 #: A run that left its bound keeps flying (its metrics count it out) until its error exceeds this many
 #: bounds or goes non-finite, so that leaving the bound through a steady offset ("left the bound") is told
-#: apart from blowing up ("diverged"), see ``metrics.exit_kind``.
+#: apart from blowing up ("diverged"); ``RunResult.outcome`` carries the verdict.
 BLOWUP_FACTOR = 5.0
+#: ... or until it has stayed out, within that, for this long [s] ("left the bound": a steady offset).
+OUT_FOR_S = 5.0
 
 
 @kernel(parallel=True)
@@ -64,7 +66,8 @@ def _simulate(
     log_rotor: np.ndarray,  # (N, L, 4)
     log_idx: np.ndarray,  # (N, L)
     stopped_at: np.ndarray,  # (N,) control step where a run left its bound (-1: never)
-    blown_at: np.ndarray,  # (N,) control step where it left BLOWUP_FACTOR x its bound or went non-finite
+    blown_at: np.ndarray,  # (N,) control step where it stopped flying after leaving the bound (-1: never)
+    settled_out: np.ndarray,  # (N,) 1 if it stopped because it stayed out OUT_FOR_S without blowing up
     ring_all: np.ndarray,  # (N, ring_len, 4) in/out: commands sent, by step modulo ring_len
     current_all: np.ndarray,  # (N, 4) in/out: command being held
     cur_idx_all: np.ndarray,  # (N,) in/out: index of the command being held
@@ -106,6 +109,9 @@ def _simulate(
                     stopped_at[n] = k
                 if not (math.sqrt(err) <= BLOWUP_FACTOR * bound_m[n]):
                     blown_at[n] = k
+                elif stopped_at[n] >= 0 and (k - stopped_at[n]) * substeps * dt_phys >= OUT_FOR_S:
+                    settled_out[n] = 1
+                    blown_at[n] = k  # out long enough without blowing up: stop flying it
             if k % log_every == 0:
                 li = k // log_every
                 if li < log_p.shape[1]:
@@ -245,6 +251,7 @@ def run_batch(specs: list[RunSpec], *, progress: bool = False) -> list[RunResult
     log_idx = np.zeros((n, n_log), np.int64)
     stopped = np.full(n, -1, np.int64)
     blown = np.full(n, -1, np.int64)
+    settled_out = np.zeros(n, np.int64)
     bar = None
     if progress:
         from qdelay_sitl.progress import SimProgress
@@ -260,7 +267,8 @@ def run_batch(specs: list[RunSpec], *, progress: bool = False) -> list[RunResult
         k1 = min(k_steps, k0 + chunk)
         _simulate(
             x, rotor, cp, cs, codes_arr, ref_p, ref_v, ref_a, ref_yaw, applied, s0.substeps,
-            s0.physics_dt_s, log_every, bounds_arr, pp, log_p, log_q, log_k, log_rotor, log_idx, stopped, blown,
+            s0.physics_dt_s, log_every, bounds_arr, pp, log_p, log_q, log_k, log_rotor, log_idx, stopped,
+            blown, settled_out,
             ring, current, cur_idx, k0, k1,
         )
         if bar is not None:
@@ -284,7 +292,8 @@ def run_batch(specs: list[RunSpec], *, progress: bool = False) -> list[RunResult
         rmse = rmse_per_axis(log_p[i], p_ref_log, t_log, s.metrics_t_start_s)
         settle = max(s.metrics_t_start_s, SETTLE_S)
         rmse_settled = rmse_per_axis(log_p[i], p_ref_log, t_log, settle) if t_log[-1] >= settle else rmse
-        outcome = ("diverged" if blown[i] >= 0 else "left the bound") if div else "bounded"
+        blew_up = blown[i] >= 0 and not settled_out[i]
+        outcome = ("diverged" if blew_up else "left the bound") if div else "bounded"
         results.append(
             RunResult(
                 scenario=s.name, table=s.table, row=s.row, controller=sp.controller,
@@ -299,7 +308,7 @@ def run_batch(specs: list[RunSpec], *, progress: bool = False) -> list[RunResult
                 meta={
                     "wall_s_batch": wall, "batch_size": n,
                     "stopped_at_s": float(stopped[i] * dtc) if stopped[i] >= 0 else None,
-                    "blown_at_s": float(blown[i] * dtc) if blown[i] >= 0 else None,
+                    "blown_at_s": float(blown[i] * dtc) if blew_up else None,
                     "controller_params": scenario_controller(s).with_kind(sp.controller).as_dict(),
                 },
             )

@@ -1,0 +1,31 @@
+"""Run outcomes: a run that leaves the 10 m bound through a steady offset is "left the bound", one that
+blows up is "diverged"; both count out of the tables, and the RMSE after settling sits beside the
+whole-run RMSE."""
+
+import math
+
+import pytest
+
+from qdelay_sitl.control.params import load_controller_config
+from qdelay_sitl.runner import RunSpec, run_batch
+from qdelay_sitl.scenarios import load_scenario, resolve_controller_config
+
+
+@pytest.mark.timeout(300)
+def test_given_offset_blowup_and_bounded_runs_then_each_is_named_for_what_it_did():
+    # nominal (no switching term, m_hat = 1 kg) on 1.9 kg: the weight deficit alone sags it ~8.8 m below
+    # the reference, plus the disturbance: out of the bound, but a steady offset.
+    offset = RunSpec(load_scenario("table3/0", overrides={"duration_s": 20.0}), "nominal")
+    # the literal paper gains with eq (2)'s motor-command delay of 0.4 s blow up.
+    paper = load_controller_config(resolve_controller_config("paper"))
+    s = load_scenario("table2/0.4", overrides={"duration_s": 20.0})
+    import dataclasses
+
+    blowup = RunSpec(dataclasses.replace(s, controller=paper), "adaptive", "all")
+    fine = RunSpec(load_scenario("table2/0.2", overrides={"duration_s": 20.0}), "adaptive")
+    r_off, r_blow, r_fine = run_batch([offset, blowup, fine])
+    assert r_off.diverged and r_off.outcome == "left the bound"
+    assert r_blow.diverged and r_blow.outcome == "diverged" and r_blow.meta["blown_at_s"] is not None
+    assert not r_fine.diverged and r_fine.outcome == "bounded"
+    assert r_fine.settle_s == 10.0 and all(math.isfinite(v) for v in r_fine.rmse_settled_m)
+    assert r_fine.summary()["outcome"] == "bounded" and r_off.summary()["outcome"] == "left the bound"
