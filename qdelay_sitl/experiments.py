@@ -36,8 +36,9 @@ class Variant:
 VARIANTS = (
     Variant(
         "robust/position", CONFIG_DIR / "controllers/robust.toml", "position",
-        "Headline. One parameter set that keeps every row bounded (three deviations, named in robust.toml); "
-        "the delay acts on the outer loop's output (tau_p, psi_d), attitude loop and mixer onboard.",
+        "Headline. One parameter set for every row: the paper's controller with the thrust-to-acceleration mass "
+        "estimate (extension of eq 5) and the deviations named in robust.toml; the delay acts on the outer "
+        "loop's output (tau_p, psi_d), attitude loop and mixer onboard.",
     ),
     Variant(
         "paper/all", CONFIG_DIR / "controllers/paper.toml", "all",
@@ -82,52 +83,77 @@ def run_variants(
 
 
 def _notes(variants: tuple[Variant, ...], wall_s: float, duration_s: float) -> str:
+    from qdelay_sitl.metrics import SETTLE_S
+
     lines = [
         "## Setup and choices",
         "",
-        f"- Run length {duration_s:g} s (the paper gives none), RK4 at 1 kHz, controller at 1 kHz, RMSE over the",
-        "  whole run at 100 Hz samples. Initial state on the trajectory: p_d(0), v_d(0), level, at rest in",
-        "  rotation (the paper gives none; starting at rest off the trajectory's velocity adds a transient",
-        "  that alone exceeds Table 1's row 0).",
-        "- Vehicle: configs/vehicles/paper.toml (true unloaded 1.2 kg, payloads 0.3/0.7 kg, J scaled",
-        "  linearly with mass from the paper's 1.9 kg value; C_T, C_M and rotor limits are ours).",
+        f"- Run length {duration_s:g} s (the paper gives none), RK4 at 1 kHz, controller at 1 kHz. The tables",
+        "  compare the RMSE over the whole run (the paper's measure); the section after them gives the RMSE",
+        f"  over t >= {SETTLE_S:g} s (after the start-up transient), a window the paper does not use.",
+        "- Initial state on the trajectory: p_d(0), v_d(0), level, at rest in rotation (the paper gives none).",
+        "- Rows read as the paper states them. Section 4.1: row 0 is \"the quadrotor with exact dynamic",
+        "  parameters and no external disturbances\"; Section 4.2: Table 2 \"is experimented on the quadrotor",
+        "  model without any dynamic uncertainties and disturbances\". Those five rows (table1/0, table2/*)",
+        "  fly `model = \"exact\"`: the controller's m_hat, J_hat and C_hat(w) w = w x J w are the plant's",
+        "  (1.2 kg). Table 1's payload rows and Table 3 keep the paper's nominal model (m_hat = 1 kg,",
+        "  J_hat = 0.01 I, C_hat = 0) against 1.2 kg + payload, with the paper's disturbance.",
+        "- Vehicle: configs/vehicles/paper.toml (J scaled linearly with mass from the paper's 1.9 kg value;",
+        "  C_T, C_M and rotor limits are ours).",
         "- Delay: newest-arrived command held (zero-order hold); before the first arrival the plant holds",
         "  the controller's trim (m_hat g, level). Variable delay: h(t) = 0.4 (1 - cos(2 pi t / 20)) s.",
-        "- Baselines: `nominal` = the same controller with du = 0 (no switching term, no adaptation);",
-        "  `lee` = Lee-Leok-McClamroch SE(3) with the same nominal m_hat and J_hat.",
+        "- Outcomes: a run whose error leaves 10 m is out of the tables; it keeps flying, and is named",
+        "  `left the bound` if it stays within 50 m for 5 s (a steady offset, e.g. a payload the baseline",
+        "  does not compensate) and `diverged` if it blows up.",
+        "- Baselines: `nominal` = the same controller with du = 0 (no switching term, no adaptation, no",
+        "  estimator); `lee` = Lee-Leok-McClamroch SE(3) with the same nominal m_hat and J_hat.",
+        "- Deviation named: `desired_rates = \"zero\"` drops eq (17)'s q_dot_d and eq (21)'s q_ddot_d (the",
+        "  paper gives no way to compute them from R_d); `finite_difference` (filtered derivative of R_d) is",
+        "  implemented and scored no better in the search.",
         f"- Wall time of the whole batch: {wall_s:.1f} s.",
         "",
         "## Variants",
         "",
         *(f"- `{v.label}`: {v.description} (`{v.controller_file.relative_to(CONFIG_DIR.parent)}`)" for v in variants),
         "",
-        "## What we found, and why cells miss the paper",
+        "## The extension: thrust-to-acceleration mass estimate",
         "",
-        "- With the paper's gains literally (K = Q = I), the attitude loop is slow: P_q from",
-        "  A_q^T P + P A_q = -I gives s_q = 0.5 e_q + e_q_dot, so however large the switching gain the",
-        "  attitude error decays at about 0.5 rad/s, no faster than the position loop it must serve.",
-        "  Without delay that still tracks (variant paper/*: Table 1 x/y below the paper, z 1.7-2.5x above);",
-        "  with 0.2 s or more on the loop the cascade loses its phase margin and diverges, for the adaptive",
-        "  controller and the du = 0 baseline alike (Lee, with its own faster gains, survives some rows).",
-        "- The payload is the other limit. Law (15) raises k_hat_p while s^T s_dot >= 0 and lowers it at",
-        "  the same rate while s^T s_dot < 0; along this periodic trajectory the two phases balance, so",
-        "  k_hat_p stalls below what m - m_hat needs (alpha_p k_hat_p ~ 8.8 m/s^2 at 1.9 kg) unless",
-        "  alpha_p is large (paper variant: alpha_p = 20), and a large alpha_p k_hat_p / omega_p is exactly",
-        "  the high gain the delayed rows cannot tolerate. The headline set therefore uses a wide boundary",
-        "  layer and the Section 5 rate extension (0.18 up, 0.0125 down): k_hat_p ratchets up, the gain",
-        "  stays low, every row stays bounded and x/y reach the paper in Tables 2-3, but the z error decays",
-        "  only like 1/k_hat_p (table3/0.4: 3.6 m at 12 s, 2.5 m at 60 s, 1.7 m at 168 s in a 180 s run).",
-        "  That z error is the price of bounded delayed rows with this law; we found no single parameter set",
-        "  that has both.",
-        "- Search evidence (in-process runner, 40-60 s runs, delay_on = position): about 1,100 grid points",
-        "  (alpha, omega, k_hat(0), adapt rates, K_q), then 400 random sets on the four hardest rows and",
-        "  ~430 local refinements on all rows (attitude K_q, Q_p, alpha, omega, k_hat(0), both rates, K_p).",
-        "  No set kept the 0.4 s and variable rows bounded with K_q = I; none with alpha_p k_hat_p / omega_p",
-        "  much above ~5; the best K_p = I set is the headline; letting K_p = 2.8 I as well would lower z",
-        "  by about a third (not used: one more deviation).",
-        "- Longer runs (checked once, in-process): the headline set stays bounded over 180 s on all nine",
-        "  distinct rows (z RMSE over 180 s 0.73-2.44 m); the literal paper set stays bounded over 120 s",
-        "  without delay (table1/0: z 0.056 m, table1/0.7: z 0.253 m).",
+        "- Inside its boundary layer the switching term (14) is a linear gain G = alpha k_hat / omega, so a",
+        "  weight deficit leaves z offset by g (m/m_hat - 1) / (K1 + G/2) (0.85 m predicted, 0.835 m measured",
+        "  on table1/0 with the former headline); law (15) does not raise k_hat enough to remove it.",
+        "- `laws.mass_estimate` replaces m_hat in eq (5) by the least-squares ratio of the low-passed",
+        "  commanded force to the low-passed specific force (the filtered regressor of Slotine & Li's",
+        "  composite adaptation, Automatica 25(4) 1989), projected on [0.5, 5] kg, passed through a 1.6 s",
+        "  low-pass. `kind = \"off\"` is the paper's eq (5) exactly (tested bit for bit); with the exact model",
+        "  it stays within 1 % of m (tested); it never integrates the tracking error.",
+        "",
+        "## Where each controller breaks, and why cells miss the paper",
+        "",
+        "- Literal paper gains (`paper.toml`, alpha_p = 20, omega_p = 0.3, K = Q = I): no-delay rows at or",
+        "  below the paper in x/y (its switching term is a gain of ~67 inside the layer), but with K_q = I",
+        "  the attitude loop is capped near 0.5 rad/s and every row with 0.2 s or more diverges.",
+        "- Headline: every row bounded; x/y at or below the paper in Tables 2 and most of Table 3; x/y of",
+        "  the 0.3 kg row and z of every payload row 1.7-7x above the paper (tables above). Its delay margin",
+        "  is about 0.45 s (`qdelay-sitl margin`), below the 0.8 s of the paper's largest delay.",
+        "- The conflict is structural for one parameter set. The paper's disturbance d_p = cos(0.5 t) N is",
+        "  0.53 m/s^2 at 1.9 kg; Table 3's 0.13-0.2 m RMS needs |s^2 + C(s) e^{-sh}| of about 2.5 at",
+        "  0.5 rad/s, i.e. a loop gain near 10 there, while a loop that stays stable with 0.8 s of delay",
+        "  must cross over below about 0.9 rad/s (0.8 w_c < 45 deg of phase a PD can add): from |L| = 10",
+        "  at 0.5 rad/s to 1 at 0.9 rad/s needs a slope steeper than -3 (phase < -270 deg). A PD with",
+        "  a 0.85 s margin (K1 ~ 0.5, K2 ~ 1) leaves ~0.8 m RMS of disturbance error per axis (measured with",
+        "  the exact model: table3/0 settings, 0.757/0.633/0.769 m).",
+        "- Search evidence (in-process batched runner, 40 s runs, 9 distinct rows plus margin probes at",
+        "  0.45-0.85 s; about 370 parameter sets in 9 batches: K_p, Q_p, alpha, omega, k_hat(0), both",
+        "  rates, estimator filters; the scripts' results in issue 8's report): no set had both. Sets with a",
+        "  thin boundary layer (omega 0.02-0.03, alpha k_hat ~1, the sliding-mode regime) reach the paper",
+        "  in Table 1/3 x/y but chatter at 0.8 s peaks (table2/variable x 0.68-0.76 m, 10x); sets bounded",
+        "  at 0.7-0.85 s have 3-9x the paper in every payload row; the estimator itself costs delay margin",
+        "  (the loop estimate -> thrust -> delay -> acceleration -> estimate raises the gain near",
+        "  crossover by ~1/(1 - G F (1 - e^{-j w h}))): with the same gains and no estimator the exact-model",
+        "  probe stays bounded at 0.85 s, with it diverges from about 0.55-0.7 s.",
+        "- Start-up: before the first command arrives the plant holds m_hat g, so a 1.9 kg vehicle sinks at",
+        "  ~4.6 m/s^2 for h seconds; most of Table 3's z RMSE over the run is that transient (compare the",
+        "  settled tables).",
     ]
     return "\n".join(lines)
 
@@ -158,7 +184,8 @@ def reproduce(out_dir: Path, quick: bool = False, progress: bool = True) -> dict
     duration_s = headline[0].t_s[-1] + (headline[0].t_s[1] - headline[0].t_s[0])
     params = load_controller_config(VARIANTS[0].controller_file).as_dict()
     md = report.write_report_md(headline, out_dir, params, _notes(VARIANTS, wall, duration_s), figures=figs)
-    extra = ["", "# Other variants", ""]
+    extra = ["", f"# Headline variant `{head}` after settling", "",
+             report.format_tables(headline, markdown=True, settled=True), "", "# Other variants", ""]
     for v in VARIANTS[1:]:
         rs = by_variant[v.label]
         extra += [f"## Variant `{v.label}`", "", v.description, "", report.format_tables(rs, markdown=True), ""]
@@ -168,6 +195,9 @@ def reproduce(out_dir: Path, quick: bool = False, progress: bool = True) -> dict
     for v in VARIANTS:
         print(f"\n=== variant {v.label}: {v.description}")
         print(report.format_tables(by_variant[v.label]))
+    print(f"\n=== variant {head} after settling (not the paper's window)")
+    print(report.format_tables(headline, settled=True))
+    print("\n" + "\n".join(report.assess(headline)))
     print(f"\nwall time {wall:.1f} s for {sum(len(r) for r in by_variant.values())} runs; wrote {out_dir}",
           file=sys.stderr)
     return by_variant

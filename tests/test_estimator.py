@@ -87,10 +87,17 @@ def test_given_the_estimator_off_then_the_position_loop_is_the_papers_law_exactl
 
 
 def test_given_the_exact_model_and_no_disturbance_then_the_estimate_stays_at_the_model():
-    # Table 2's reading: m_hat = m. The estimate has nothing to remove: it stays within 1 % of m over a run
-    # on the Section 4 trajectory, with and without delay (the headline set flies the estimator).
+    # Table 2's reading: m_hat = m. The estimate has nothing to remove. Without delay it stays within 1 % of
+    # m over the run on the Section 4 trajectory (the headline set flies the estimator); with 0.4 s of delay
+    # the command it compares the acceleration with is 0.4 s too new, which biases it while the start-up
+    # manoeuvre changes the thrust (documented in laws.mass_estimate): within 5 %, and within 1 % once the
+    # vehicle has settled on the trajectory (t >= 10 s).
     specs = [RunSpec(load_scenario(n, overrides={"duration_s": 20.0}), "adaptive") for n in ("table2/0", "table2/0.4")]
-    for r in run_batch(specs):
+    r0, r4 = run_batch(specs)
+    for r in (r0, r4):
         assert not r.diverged
-        m = r.m_hat_est_kg[np.isfinite(r.m_hat_est_kg)]
-        assert np.max(np.abs(m / 1.2 - 1.0)) < 0.01, (r.scenario, m.min(), m.max())
+    dev0 = np.abs(r0.m_hat_est_kg / 1.2 - 1.0)
+    dev4 = np.abs(r4.m_hat_est_kg / 1.2 - 1.0)
+    assert np.max(dev0) < 0.01, np.max(dev0)
+    assert np.max(dev4) < 0.05, np.max(dev4)
+    assert np.max(dev4[r4.t_s >= 10.0]) < 0.01, np.max(dev4[r4.t_s >= 10.0])

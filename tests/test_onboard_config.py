@@ -141,7 +141,7 @@ def test_given_refused_config_then_nothing_staged_or_changed():
     _fly(core, 5)
     before = core.onboard.attitude_section
     bad = before.copy()
-    bad[onboard.SECTION_LEN - 1] = -3.0  # lee_kw
+    bad[onboard.SECTION_LEN - 2] = -3.0  # lee_kw (the last entry is c_hat_mode)
     with pytest.raises(ValueError, match="lee_kw = -3"):
         core.offer_onboard_config(1, OnboardConfig(bad, onboard.LAYOUT_ID))
     _fly(core, 2)

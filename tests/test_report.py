@@ -75,7 +75,7 @@ def test_results_json_has_all_11_rows_by_3_controllers_with_the_summary_shape(tm
     }
     for e in runs:
         assert set(e) == {"scenario", "table", "row", "controller", "delay_on", "rmse_m", "paper_rmse_m",
-                          "diverged"}
+                          "diverged", "outcome", "rmse_settled_m", "settle_s"}
         assert isinstance(e["scenario"], str) and isinstance(e["row"], str)
         assert isinstance(e["table"], int) and isinstance(e["diverged"], bool)
         assert len(e["rmse_m"]) == 3 and all(isinstance(v, float) for v in e["rmse_m"])
