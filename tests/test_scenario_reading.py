@@ -54,3 +54,20 @@ def test_given_the_rigid_body_coriolis_model_then_the_attitude_torque_carries_w_
     j = np.array(exact.j_hat_kg_m2)
     w = x[10:13]
     assert np.allclose(cs1[CS_TAU : CS_TAU + 3] - cs0[CS_TAU : CS_TAU + 3], np.cross(w, j * w), atol=1e-12)
+
+
+@pytest.mark.timeout(300)
+def test_given_the_compose_delay_profiles_at_the_shipped_sitl_control_rate_then_the_default_controller_flies():
+    # docker-compose's delay-* profiles fly table2/* with configs/sitl/docker.toml (control_dt_s 0.004):
+    # a shipped profile whose default diverges is a bug.
+    import tomllib
+
+    from qdelay_sitl.runner import RunSpec, run_batch
+    from qdelay_sitl.scenarios import CONFIG_DIR
+
+    docker = tomllib.loads((CONFIG_DIR / "sitl" / "docker.toml").read_text())
+    dt = docker["overrides"]["sim"]["control_dt_s"]
+    specs = [RunSpec(load_scenario(n, overrides={"sim": {"control_dt_s": dt}}), load_scenario(n).controller.kind)
+             for n in ("table2/0", "table2/0.2", "table2/0.4", "table2/variable")]
+    for r in run_batch(specs):
+        assert r.outcome == "bounded" and max(r.rmse_m) < 0.2, (r.scenario, r.outcome, r.rmse_m)
