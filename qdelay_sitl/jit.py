@@ -15,6 +15,7 @@ are keyed by numba's own version check.
 from __future__ import annotations
 
 import ast
+import functools
 import hashlib
 import importlib
 import sys
@@ -36,8 +37,12 @@ def _own(module_name: str | None) -> bool:
 def _import_map(module: types.ModuleType) -> dict[str, str]:
     """Name bound at module level by ``from X import name`` / ``import X`` -> the project module X."""
     path = getattr(module, "__file__", None)
-    if not path:
-        return {}
+    return _import_map_of_file(path) if path else {}
+
+
+@functools.cache
+def _import_map_of_file(path: str) -> dict[str, str]:
+    """Parsed once per process and file (a process starts with every kernel loading its cache)."""
     tree = ast.parse(Path(path).read_text(), path)
     out: dict[str, str] = {}
     for node in ast.walk(tree):
@@ -86,12 +91,18 @@ def dependency_files(py_func: types.FunctionType) -> list[Path]:
     return sorted(files)
 
 
+@functools.cache
+def _file_digest(path: Path) -> bytes:
+    return hashlib.sha256(path.read_bytes()).digest()
+
+
 def sources_digest(py_func: types.FunctionType) -> str:
-    """SHA-256 over the paths and contents of :func:`dependency_files`."""
+    """SHA-256 over the paths and contents of :func:`dependency_files` (each file read once per process:
+    the sources a process compiles are the ones it imported at start)."""
     h = hashlib.sha256()
     for f in dependency_files(py_func):
         h.update(str(f).encode())
-        h.update(f.read_bytes())
+        h.update(_file_digest(f))
     return h.hexdigest()
 
 

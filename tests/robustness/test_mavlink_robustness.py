@@ -422,7 +422,9 @@ def test_given_signing_required_when_unsigned_and_wrong_key_traffic_then_all_rej
                                   gp.alt / 1000.0 + 2.0) == M.MAV_RESULT_ACCEPTED
             assert signed.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
             signed.wait("STATUSTEXT", lambda m: m.text == "Takeoff complete", timeout=20.0)
-            top = signed.wait("GLOBAL_POSITION_INT", timeout=2.0)
+            # "Takeoff complete" comes within NAV_ACC_RAD (0.5 m) of the target, as PX4's; the vehicle
+            # (m_hat = 1 kg nominal against 1.2 kg, its mass estimate converging) is then still climbing
+            top = signed.wait("GLOBAL_POSITION_INT", lambda m: m.relative_alt > 1700, timeout=5.0)
             land(signed)
             nonfinite = mon.c.commands_nonfinite
             codes = stop_pair(gw, plant)
