@@ -47,7 +47,8 @@ def heat_map_png(maps: dict, path: Path) -> Path:
         ax.set_xticks(range(len(m["payloads_kg"])), [f"{p:g}" for p in m["payloads_kg"]])
         ax.set_yticks(range(len(m["delays_s"])), [f"{h:g}" for h in m["delays_s"]])
         ax.set_xlabel("payload [kg]")
-        ax.set_ylabel("constant delay on the outer loop [s]")
+        if ax_i == 0:
+            ax.set_ylabel("constant delay on the outer loop [s]")
         ax.set_title(f"{kind} ({variant})")
     if im is not None:
         fig.colorbar(im, ax=fig.axes, label="3-D RMSE [m]  (x diverged, o left the 10 m bound)")
