@@ -14,9 +14,12 @@ scenario of one's own can build on a shipped one. Keys (all checked, unknown key
     paper_rmse_m = [0.0570, 0.0829, 0.0844]
     trajectory = "paper"         # qdelay_sitl.trajectories.TRAJECTORIES
     vehicle = "../../vehicles/paper.toml"       # or a name: vehicle = "paper"
-    controller = "../../controllers/paper.toml" # or a name: controller = "robust"
+    controller = "../../controllers/robust.toml" # or a name: controller = "robust"
+    model = "nominal"            # "nominal": the controller file's m_hat, J_hat, C_hat | "exact": the
+                                 # plant's own (m_hat = m, J_hat = J, C_hat(w) w = w x J w)
     payload_kg = 0.0
     disturbance = "none"         # "none" | "paper"
+    disturbance_phase_rad = 0.0  # phase of the paper's cosines (0 in the paper)
     duration_s = 60.0
     ground_z_m = 0.0             # optional flat ground [m] (absent: no ground, as in the paper runs)
     delay_on = "position"        # "all" (eq 2 literally: motor commands delayed) | "position"
@@ -53,6 +56,8 @@ from qdelay_sitl.vehicle import VehicleParams
 CONFIG_DIR = config_paths.shipped_dir()
 REPO_ROOT = CONFIG_DIR.parent
 SCENARIO_DIR = CONFIG_DIR / "scenarios"
+
+MODELS = ("nominal", "exact")
 
 PAPER_ROWS = {
     1: ("0", "0.3", "0.7"),
@@ -94,6 +99,8 @@ class Scenario:
     source: Path
     sitl: dict = field(default_factory=dict)
     ground_z_m: float | None = None
+    model: str = "nominal"
+    disturbance_phase_rad: float = 0.0
 
     @property
     def substeps(self) -> int:
@@ -175,6 +182,16 @@ def resolve_scenario_path(name_or_path: str) -> Path:
     return config_paths.resolve("scenarios", name_or_path, what="scenario")
 
 
+def resolve_controller_config(name_or_path: str) -> Path:
+    """``robust`` -> ``controllers/robust.toml`` through the config layers; a ``.toml`` path is returned
+    resolved.
+
+    Raises:
+        ConfigError: neither a known name nor an existing file (the message lists the names).
+    """
+    return config_paths.resolve("controllers", name_or_path, what="controller config").resolve()
+
+
 def load_vehicle(path: Path, payload_kg: float) -> VehicleParams:
     """Read ``configs/vehicles/*.toml`` and add ``payload_kg`` (inertia scaled, see VehicleParams)."""
     sec = Section(load_toml(path), path)
@@ -221,8 +238,10 @@ def load_scenario(name_or_path: str, *, controller_kind: str | None = None, over
     # names or paths (already absolute unless an override gave one relative to this file)
     vehicle_path = _ref_key(sec, "vehicle", base, "vehicles")
     controller_path = _ref_key(sec, "controller", base, "controllers")
+    model = sec.string("model", "nominal", choices=MODELS)
     payload = sec.number("payload_kg", 0.0, min=0.0)
     disturbance = sec.string("disturbance", "none", choices=("none", "paper"))
+    dist_phase = sec.number("disturbance_phase_rad", 0.0)
     duration = sec.number("duration_s", 60.0, min=0.0, min_exclusive=True)
     delay_on = sec.string("delay_on", "position", choices=("all", "position"))
     ground = sec.number("ground_z_m") if sec.has("ground_z_m") else None
@@ -251,6 +270,8 @@ def load_scenario(name_or_path: str, *, controller_kind: str | None = None, over
     ctrl = load_controller_config(controller_path)
     if controller_kind is not None:
         ctrl = ctrl.with_kind(controller_kind)
+    if model == "exact":
+        ctrl = ctrl.with_model(vehicle)
     from qdelay_sitl.delay import profile_from_config
 
     profile_from_config(delay, base, source=path)  # validate now: a broken delay table fails at load
@@ -259,8 +280,16 @@ def load_scenario(name_or_path: str, *, controller_kind: str | None = None, over
         controller=ctrl, payload_kg=payload, disturbance=disturbance, duration_s=duration, delay_on=delay_on,
         delay=delay, physics_dt_s=physics_dt, control_dt_s=control_dt, log_dt_s=log_dt,
         initial_position_enu_m=pos0, initial_yaw_rad=yaw0, initial_velocity_enu_m_s=vel0, metrics_t_start_s=t_start,
-        divergence_bound_m=bound, base_dir=base, source=path, sitl=sitl, ground_z_m=ground,
+        divergence_bound_m=bound, base_dir=base, source=path, sitl=sitl, ground_z_m=ground, model=model,
+        disturbance_phase_rad=dist_phase,
     )
+
+
+def scenario_controller(s: Scenario, cfg: ControllerConfig | None = None) -> ControllerConfig:
+    """``cfg`` (default: the scenario's own controller) with the model the scenario states: as configured
+    (``model = "nominal"``) or the plant's own m, J and rigid-body Coriolis term (``"exact"``)."""
+    cfg = s.controller if cfg is None else cfg
+    return cfg.with_model(s.vehicle) if s.model == "exact" else cfg
 
 
 def nominal_vehicle(s: Scenario) -> VehicleParams:

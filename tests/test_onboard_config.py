@@ -92,7 +92,8 @@ def test_given_bad_entry_when_checked_then_value_error_names_it(name, value, rea
 
 def test_given_other_layout_when_checked_then_refused():
     vals = _controller().attitude_section
-    with pytest.raises(ValueError, match="has 47 values, this build's layout has 48"):
+    n = onboard.SECTION_LEN
+    with pytest.raises(ValueError, match=f"has {n - 1} values, this build.s layout has {n}"):
         onboard.check_section(vals[:-1])
     with pytest.raises(ValueError, match="layout id"):
         onboard.check_section(vals, layout_id=onboard.LAYOUT_ID ^ 1)
@@ -140,7 +141,7 @@ def test_given_refused_config_then_nothing_staged_or_changed():
     _fly(core, 5)
     before = core.onboard.attitude_section
     bad = before.copy()
-    bad[onboard.SECTION_LEN - 1] = -3.0  # lee_kw
+    bad[onboard.SECTION_LEN - 2] = -3.0  # lee_kw (the last entry is c_hat_mode)
     with pytest.raises(ValueError, match="lee_kw = -3"):
         core.offer_onboard_config(1, OnboardConfig(bad, onboard.LAYOUT_ID))
     _fly(core, 2)
