@@ -90,7 +90,8 @@ def test_given_a_local_base_file_when_a_shipped_row_includes_it_then_the_local_o
 
 def test_given_a_local_file_when_its_relative_reference_is_not_local_then_the_shipped_file_is_used(elsewhere):
     _scenario(elsewhere / "configs" / "scenarios" / "mine.toml",
-              'include = "table2/0.2.toml"\ncontroller = "../controllers/robust.toml"\nduration_s = 2.0\n')
+              'include = "table2/0.2.toml"\ncontroller = "../controllers/robust.toml"\nduration_s = 2.0\n'
+              'model = "nominal"\n')  # table2 rows fly the exact model; this one the controller file
     s = load_scenario("mine")
     assert s.duration_s == 2.0 and s.delay == {"kind": "constant", "delay_s": 0.2}
     assert s.controller == load_controller_config(SHIPPED / "controllers" / "robust.toml")
@@ -113,6 +114,7 @@ vehicle = "paper"               # a shipped vehicle by name
 name = "windy"
 payload_kg = 0.3
 disturbance = "paper"
+model = "nominal"               # the controller file's m_hat (table2 rows fly the plant's own model)
 """)
     s = load_scenario(str(own))
     base = load_scenario("table2/0.2")
