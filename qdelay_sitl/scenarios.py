@@ -51,10 +51,9 @@ from qdelay_sitl.config import ConfigError, Section, load_toml
 from qdelay_sitl.control.params import ControllerConfig, load_controller_config
 from qdelay_sitl.vehicle import VehicleParams
 
-# The shipped configs (package data). Lookups go through ``config_paths`` (layers over these); the
-# constants stay for callers that join paths of shipped files (REPO_ROOT / "configs" / ... still works).
+# The shipped configs (package data), for joining paths of shipped files; lookups of names go through
+# ``config_paths`` (the layers over these).
 CONFIG_DIR = config_paths.shipped_dir()
-REPO_ROOT = CONFIG_DIR.parent
 SCENARIO_DIR = CONFIG_DIR / "scenarios"
 
 MODELS = ("nominal", "exact")

@@ -61,7 +61,6 @@ from pathlib import Path
 from qdelay_sitl import config_paths
 from qdelay_sitl.config import ConfigError, Section, load_toml
 from qdelay_sitl.keys import check_vehicle
-from qdelay_sitl.scenarios import REPO_ROOT  # noqa: F401 - kept for callers that import it from here
 from qdelay_sitl.zenoh_security import ClientAuth, TlsFiles, parse_username
 
 DEFAULT_CONFIG = "default"  # sitl/default.toml through the config layers (qdelay_sitl.config_paths)

@@ -11,11 +11,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from qdelay_sitl.scenarios import CONFIG_DIR
+from qdelay_sitl.config_paths import config_file
 from qdelay_sitl.zenoh_security import ClientAuth, Credentials, generate_credentials
 
 SECURITY = ("open", "usrpwd", "tls")
-CLIENT_JSON5 = CONFIG_DIR / "zenoh" / "client.json5"
 
 
 @dataclass(frozen=True)
@@ -50,7 +49,7 @@ class SecureNetwork:
 
     def process_table(self, user: str) -> dict:
         """``[plant]`` / ``[gateway]`` keys of a SITL config: a client of the router, logged in as ``user``."""
-        t: dict = {"zenoh": str(CLIENT_JSON5), "listen": [], "connect": [self.endpoint]}
+        t: dict = {"zenoh": str(config_file("zenoh/client.json5")), "listen": [], "connect": [self.endpoint]}
         a = self.auth(user)
         if a is not None:
             t.update(username=a.username, password_file=str(a.password_file))
