@@ -194,6 +194,7 @@ class PlantCore:
         self.events: list[str] = []  # what the core did that the shell should log (drained by it)
         self.k = 0
         self.stopped_at = -1
+        self.divergence_stops = True  # False: only a non-finite state stops the flight (plant/crash.py)
         self.failsafe: np.ndarray | None = None  # rotor speeds forced by the watchdog, or None
         self.log = PlantLog()
         self._rotor_cmd = np.zeros(4)
@@ -322,7 +323,7 @@ class PlantCore:
         if err_m is None:
             d = self.x[0:3] - self.ref_p[k]
             err_m = math.sqrt(float(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]))
-        if not (err_m <= self.scenario.divergence_bound_m):
+        if not (err_m <= self.scenario.divergence_bound_m) and (self.divergence_stops or not math.isfinite(err_m)):
             self.stopped_at = k
         if k % self.log_every == 0:
             lg = self.log

@@ -40,6 +40,7 @@ import numpy as np
 import zenoh
 
 from plant.core import PlantCore
+from plant.crash import divergence_ends_session, session_ground_z_m
 from plant.link import AGE_BIN_EDGES_S, AgeStats, CommandTracker, Watchdog
 from qdelay_sitl import keys, wire
 from qdelay_sitl.affinity import colocate_lockstep
@@ -70,6 +71,9 @@ class PlantNode:
                               controller_kind=cfg.controller)
         if ps.delay_path == "state":
             self.core.line = DelayLine(None)
+        if self.realtime:  # a vehicle that comes down rests on the ground; the session goes on (plant/crash.py)
+            self.core.pp.ground_z[0] = session_ground_z_m(scen.ground_z_m, self.core.ref_p, self.core.x)
+            self.core.divergence_stops = divergence_ends_session(cfg.gateway.mavlink)
         # load the numba kernels now (a first call costs ~0.3 s warm, tens of seconds cold), not inside the
         # paced loop, where a cold compile also delayed a Ctrl-C past the launcher's 1.5 s: lockstep's step
         # and realtime's per-substep physics are different kernels
@@ -375,6 +379,10 @@ class PlantNode:
             log.info("plant up: vehicle %s, scenario %s, mode %s, split %s, %d steps of %.4f s, delay %s",
                      vid, self.scen.name, cfg.mode, cfg.split, self.core.k_steps, self.core.dtc,
                      self.core.profile.describe() if self.core.profile else "none")
+            if self.realtime:
+                log.info("ground at z = %.3f m: a vehicle that comes down rests there and the session goes on%s",
+                         self.core.pp.ground_z[0],
+                         "" if self.core.divergence_stops else " (no divergence stop: a ground station flies it)")
             if not self._wait_for_gateway():
                 return 0
             wall0, cpu0 = time.monotonic(), time.process_time()

@@ -10,6 +10,7 @@ import re
 import signal
 import time
 
+import numpy as np
 import pytest
 from _proc_helpers import PY, ZENOH, Procs, free_ports
 
@@ -143,6 +144,7 @@ def test_given_realtime_flight_when_gateway_sigkilled_and_restarted_then_plant_f
            failsafe_events=log.meta["failsafe_events"], resync_s=resync_s)
 
 
+@pytest.mark.timeout(60)
 def test_given_client_mode_flight_when_router_sigkilled_and_restarted_then_both_detect_and_resync(
         tmp_path, record):
     (port,) = free_ports(1)
@@ -166,7 +168,8 @@ def test_given_client_mode_flight_when_router_sigkilled_and_restarted_then_both_
         m = gw.wait_for(r"plant liveliness lost \(mono ([0-9.]+)\)", 10)
         gw_detect_s = float(m.group(1)) - t_kill
         plant_detect_s = logged_after(plant, FAILSAFE_RX, t_kill_wall, 10)
-        time.sleep(0.5)  # a real outage, not a blip
+        # a real outage, long enough for the cut vehicle to come down (< 0.8 s from the reference's 3 m top)
+        time.sleep(1.5)
         t_restart = time.monotonic()
         router2 = procs.start("router2", router_argv)
         m = gw.wait_for(r"plant back \(mono ([0-9.]+)\): resync", 20)
@@ -178,6 +181,14 @@ def test_given_client_mode_flight_when_router_sigkilled_and_restarted_then_both_
     assert code == 0, plant.text
     log = load_flight_log(tmp_path / "plant.npz")
     assert log.meta["failsafe_events"] >= 1 and log.meta["complete"], log.meta
+    # the vehicle came down and rested on the ground (plant/crash.py), and the flight went on to its end
+    assert "ground at z = 0.000 m" in plant.text
+    assert log.meta["stopped_at_step"] == -1 and "flight done: 3500/3500 steps" in plant.text, plant.text
+    z = log.arrays["p_enu_m"][:, 2]
+    rest = np.flatnonzero(z == 0.0)  # the ground clamp puts it exactly at the ground height
+    assert rest.size >= 10, f"never rested on the ground: lowest z {z.min():.3f} m"
+    assert z[-1] > 0.5, f"did not take off again after the resync: z {z[-1]:.3f} m at the end"
+    assert np.all(np.isfinite(log.arrays["p_enu_m"]))
     resync_s = t_resumed - t_restart
     print(f"router SIGKILL: gateway saw the plant gone after {1e3 * gw_detect_s:.1f} ms, plant failsafe after "
           f"{1e3 * plant_detect_s:.0f} ms; restarted router: gateway saw the plant again after "
