@@ -11,8 +11,9 @@ injected outer-loop delay with jitter and 5 % command loss; a pymavlink ground s
   times anchored at the earliest state); the plant's link counters (received, lost);
 * at the end: RSS at start / end and the growth rate of each process, the plant's own age p50/p99 and
   state-interval p99, the MAVLink totals against the .tlog: records counted in the file = received + sent;
-* a GROWS flag for anything that keeps growing (RSS, age p99, missed deadlines per minute): the last third
-  of the run against the first third (after the first minute), and the slope of the last half.
+* a GROWS flag for anything that keeps growing (RSS, age p99, missed deadlines per minute): the slope of a
+  line through the per-minute values after the first minute against a limit (RSS 0.5 MB/min), with the
+  last third above the first.
 
 Usage: ``.venv/bin/python benchmarks/soak.py [--minutes 30] [--delay-ms 20] [--jitter-ms 10] [--loss 0.05]
 [--out DIR]`` (``--out``: keep the processes' logs, flight logs and .tlog there; default a temp dir).
@@ -43,6 +44,9 @@ HOVER_S = 20.0
 PATTERN_S = 40.0
 HEIGHT_M = 2.5
 RADIUS_M = 2.0
+RSS_SLOPE_MB_MIN = 0.5  # 30 MB an hour: more than that is a leak or an unbounded in-memory log
+AGE_SLOPE_MS_MIN = 0.5
+MISSED_SLOPE_PCT_MIN = 0.5
 _TOTALS = re.compile(r"MAVLink stopped: (\d+) messages received, (\d+) sent, .*?tlog (\d+|no) records")
 
 
@@ -131,20 +135,20 @@ def count_tlog(path: Path) -> int:
     return n
 
 
-def growth_flag(values, label: str, rel: float, abs_: float) -> str:
-    """``GROWS`` when the last third's mean exceeds the first third's by more than ``rel`` (relative) and
-    ``abs_`` (absolute) and the last half still rises; else ``flat``. Values per minute, minute 1 dropped."""
+def growth_flag(values, label: str, slope_limit: float) -> str:
+    """``GROWS`` when the per-minute ``values`` (minute 1, the warm-up, dropped) rise by more than
+    ``slope_limit`` per minute on a least-squares line and the last third's mean is above the first
+    third's; else ``flat``. A steady rise this small still ends a long session, so the slope decides."""
     v = np.asarray(values[1:], float)
     v = v[np.isfinite(v)]
-    if v.size < 3:
+    if v.size < 2:
         return f"{label}: too short to judge ({v.size} minutes after the first)"
     k = max(1, v.size // 3)
     first, last = float(v[:k].mean()), float(v[-k:].mean())
-    half = v[v.size // 2:]
-    slope = float(np.polyfit(np.arange(half.size), half, 1)[0]) if half.size >= 2 else 0.0
-    grows = last - first > max(rel * abs(first), abs_) and slope > 0
-    return (f"{label}: first third {first:.3g}, last third {last:.3g}, last-half slope {slope:+.3g}/min -> "
-            f"{'GROWS' if grows else 'flat'}")
+    slope = float(np.polyfit(np.arange(v.size), v, 1)[0])
+    grows = slope > slope_limit and last > first
+    return (f"{label}: first third {first:.3g}, last third {last:.3g}, slope {slope:+.3g}/min "
+            f"(limit {slope_limit:g}) -> {'GROWS' if grows else 'flat'}")
 
 
 def circle(t: float) -> tuple[float, float, float, float]:
@@ -264,9 +268,10 @@ def main(argv: list[str] | None = None) -> int:
         f"{k} {rss0[k] / 1024:.1f} -> {rss1[k] / 1024:.1f} MB "
         f"({(rss1[k] - rss0[k]) / 1024 / max(a.minutes, 1e-9):+.2f} MB/min)" for k in pids if k in rss1))
     for k in pids:
-        print("  " + growth_flag([m[f"rss_{k}_kb"] / 1024 for m in minutes], f"RSS {k} [MB]", 0.05, 2.0))
-    print("  " + growth_flag([m["age_p99_ms"] for m in minutes], "command age p99 [ms]", 0.5, 1.0))
-    print("  " + growth_flag([m["missed"] for m in minutes], "missed deadlines per minute", 1.0, 20.0))
+        print("  " + growth_flag([m[f"rss_{k}_kb"] / 1024 for m in minutes], f"RSS {k} [MB]", RSS_SLOPE_MB_MIN))
+    print("  " + growth_flag([m["age_p99_ms"] for m in minutes], "command age p99 [ms]", AGE_SLOPE_MS_MIN))
+    print("  " + growth_flag([100 * m["missed"] / max(m["states"], 1) for m in minutes],
+                             "missed deadlines [% of states]", MISSED_SLOPE_PCT_MIN))
     missed = sum(m["missed"] for m in minutes)
     states = sum(m["states"] for m in minutes)
     print(f"missed control deadlines (state seen > {1e3 * sitl.scenario.control_dt_s:.0f} ms after due): "
