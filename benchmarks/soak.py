@@ -226,6 +226,15 @@ def main(argv: list[str] | None = None) -> int:
         while time.monotonic() - t_start < run_s:
             seg_end = min(time.monotonic() + (HOVER_S if phase % 2 == 0 else PATTERN_S), t_start + run_s)
             try:
+                if not pilot.armed or sitl.truth().p_enu_m[2] < 1.0:
+                    # a failsafe landed it (e.g. the state stalled past the gateway's state timeout on a
+                    # loaded machine): as a pilot would, wait for the disarm, arm and take off again
+                    events.append(f"{time.monotonic() - t_start:.0f} s: on the ground, re-arming and taking off")
+                    print(f"EVENT {events[-1]}", flush=True)
+                    if pilot.armed:
+                        sitl.wait_landed(30.0)
+                    sitl.arm()
+                    sitl.takeoff(HEIGHT_M)
                 if phase % 2 == 0:
                     if pilot.mode != "Hold":
                         pilot.set_mode("Hold")

@@ -81,10 +81,14 @@ def test_given_gcs_hover_when_process_sigkilled_and_restarted_then_vehicle_rests
                 gcs.wait("STATUSTEXT", lambda m: m.text == "Failsafe: vehicle state lost", 10.0, since=i_fault)
             if fault in ("router", "gateway"):
                 plant.wait_for(r"FAILSAFE: no command", 10)  # the watchdog cut the rotors: it comes down
+            if fault == "gateway":
+                plant.wait_for(r"gateway liveliness lost", 10)
             detect_s = time.monotonic() - t_kill
             time.sleep(1.5)  # a real outage: the cut vehicle falls 2 m in ~0.65 s and rests on the ground
 
             t_restart = time.monotonic()
+            if fault == "gateway":  # the GCS's sign: the vehicle's heartbeats stopped
+                assert not gcs.heartbeats(t_kill + 0.1, t_restart), "heartbeats from a killed gateway"
             if fault == "router":
                 procs.start("router2", router_argv).wait_for("router ready", 20)
             elif fault == "plant":
