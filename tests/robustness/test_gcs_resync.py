@@ -41,7 +41,11 @@ def _climb_to(gcs: LiveGcs, height_m: float, timeout_s: float = 20.0):
     """Take off (``_mav.takeoff``: Hold, NAV_TAKEOFF, arm, "Takeoff complete"), then wait until the
     reported height above home is within 0.2 m of ``height_m`` (the takeoff is declared complete before
     the shaped climb settles); returns that GLOBAL_POSITION_INT."""
-    takeoff(gcs, height_m)
+    try:
+        takeoff(gcs, height_m)
+    except AssertionError as e:
+        texts = [(round(t, 2), m.text) for t, m in gcs.messages("STATUSTEXT")]
+        raise AssertionError(f"takeoff to {height_m} m failed: {e}; status texts {texts}") from None
     return gcs.wait("GLOBAL_POSITION_INT", lambda m: abs(m.relative_alt / 1000.0 - height_m) < 0.2, timeout_s)
 
 
