@@ -27,8 +27,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from qdelay_sitl.config import load_toml  # noqa: E402
 from qdelay_sitl.control.params import controller_config_from_dict  # noqa: E402
-from qdelay_sitl.runner import RunSpec, run_batch  # noqa: E402
 from qdelay_sitl.scenarios import load_scenario, resolve_controller_config  # noqa: E402
+from qdelay_sitl.sim.runner import RunSpec, run_batch  # noqa: E402
 
 
 def _merge(a: dict, b: dict) -> dict:

@@ -49,8 +49,8 @@ class ScenarioReference:
     lockstep flights see bit-identical references. Off-grid times are evaluated directly."""
 
     def __init__(self, scenario) -> None:
+        from qdelay_sitl.sim.trajectories import TRAJECTORIES
         from qdelay_sitl.sitl_config import reference_grid
-        from qdelay_sitl.trajectories import TRAJECTORIES
 
         self._fn = TRAJECTORIES[scenario.trajectory]
         self._dt = scenario.control_dt_s

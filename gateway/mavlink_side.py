@@ -46,7 +46,7 @@ from gateway.onboard import OnboardSync
 from qdelay_sitl import wire
 from qdelay_sitl.config import ConfigError, load_toml
 from qdelay_sitl.config_paths import config_file
-from qdelay_sitl.vehicle import VehicleParams
+from qdelay_sitl.model.airframe import VehicleParams
 
 POLL_RATE_HZ = 50.0  # the vehicle's own thread: heartbeats and GCS traffic while no state arrives
 

@@ -1,7 +1,7 @@
 """The plant process's pure core: one vehicle, its command delay line and (split = "outer") the onboard
 attitude loop. No I/O, no clock: times are passed in.
 
-It mirrors ``qdelay_sitl.runner`` step for step so that a lockstep flight over Zenoh reproduces the
+It mirrors ``qdelay_sitl.sim.runner`` step for step so that a lockstep flight over Zenoh reproduces the
 in-process run (same kernels, same order, same floating-point expressions):
 
 1. control step k starts at t_k = k * control_dt; the state x(t_k) is sent (``state_for_step``);
@@ -35,14 +35,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from plant.dynamics import Disturbance, PlantParams, plant_params, plant_step
 from qdelay_sitl.control import onboard as onboard_section
 from qdelay_sitl.control.api import Controller, OuterCommand
 from qdelay_sitl.delay import DelayLine, DelayProfile, profile_from_config
 from qdelay_sitl.jit import kernel
-from qdelay_sitl.runner import initial_hold
-from qdelay_sitl.runner import initial_state as runner_initial_state
+from qdelay_sitl.model.dynamics import Disturbance, PlantParams, plant_params, plant_step
 from qdelay_sitl.scenarios import Scenario, nominal_vehicle
+from qdelay_sitl.sim.runner import initial_hold
+from qdelay_sitl.sim.runner import initial_state as runner_initial_state
 from qdelay_sitl.sitl_config import reference_grid
 from qdelay_sitl.wire import OnboardConfig, OnboardStatus
 
@@ -79,7 +79,7 @@ SPLIT_DELAY_ON = {"full": "all", "outer": "position"}  # the runner's name for w
 
 
 def initial_state(s: Scenario) -> tuple[np.ndarray, np.ndarray]:
-    """The runner's x0 (``qdelay_sitl.runner.initial_state``) and the reference positions of the
+    """The runner's x0 (``qdelay_sitl.sim.runner.initial_state``) and the reference positions of the
     control grid (for the divergence test)."""
     _, ref_p, ref_v, _, _ = reference_grid(s)
     return runner_initial_state(s, ref_p0_enu_m=ref_p[0], ref_v0_enu_m_s=ref_v[0]), ref_p

@@ -324,7 +324,7 @@ def reference_grid(s):
     """
     import numpy as np
 
-    from qdelay_sitl.trajectories import TRAJECTORIES
+    from qdelay_sitl.sim.trajectories import TRAJECTORIES
 
     k_steps = int(round(s.duration_s / s.control_dt_s))
     t_ctrl = np.arange(k_steps) * s.control_dt_s

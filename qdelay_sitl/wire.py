@@ -23,9 +23,9 @@ offset type    field
 
 Payloads (all ``f64`` unless said):
 
-- ``STATE`` (104 bytes): the 13-element state of ``qdelay_sitl.state``: p_enu [m], v_enu [m/s],
+- ``STATE`` (104 bytes): the 13-element state of ``qdelay_sitl.model.state``: p_enu [m], v_enu [m/s],
   q_wxyz (body FLU -> world ENU), w_flu [rad/s].
-- ``ROTOR`` (32 bytes): four rotor speeds [rad/s], rotor order of ``qdelay_sitl.vehicle``.
+- ``ROTOR`` (32 bytes): four rotor speeds [rad/s], rotor order of ``qdelay_sitl.model.airframe``.
 - ``OUTER`` (32 bytes): outer-loop command for ``split = "outer"``: thrust vector tau_p of eq (5) in
   ENU [N] (3) and desired yaw psi_d [rad] (1); the onboard attitude loop forms the desired attitude
   from them by eq (18), so the desired attitude is not sent twice.
@@ -163,7 +163,7 @@ class OnboardStatus:
         config_seq: generation of the last onboard config applied (0: none yet).
         config_rejected: onboard config samples dropped so far (malformed or refused).
         k_hat_q: onboard adaptive gain k_hat_q of eq (27).
-        rotor_rad_s: (4,) actual rotor speeds [rad/s] (rotor order of ``qdelay_sitl.vehicle``).
+        rotor_rad_s: (4,) actual rotor speeds [rad/s] (rotor order of ``qdelay_sitl.model.airframe``).
     """
 
     config_seq: int

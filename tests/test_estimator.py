@@ -11,8 +11,8 @@ from hypothesis import strategies as st
 from qdelay_sitl.control.laws import mass_estimate, position_loop
 from qdelay_sitl.control.layout import CS_DIM, CS_MEST, CS_TPREV
 from qdelay_sitl.control.params import controller_config_from_dict, controller_row
-from qdelay_sitl.runner import RunSpec, run_batch
 from qdelay_sitl.scenarios import CONFIG_DIR, load_scenario, load_vehicle
+from qdelay_sitl.sim.runner import RunSpec, run_batch
 
 PAPER = load_vehicle(CONFIG_DIR / "vehicles" / "paper.toml", 0.0)
 DT = 0.001

@@ -11,10 +11,10 @@ from gateway.loop import GatewayCore
 from gateway.mavlink.bridge import GatewayBridge
 from gateway.mavlink.config import MavlinkConfig
 from gateway.mavlink.vehicle import MavlinkVehicle
-from plant.dynamics import Plant, hover_state
 from qdelay_sitl.control.api import Controller
 from qdelay_sitl.control.params import load_controller_config
-from qdelay_sitl.vehicle import VehicleParams
+from qdelay_sitl.model.airframe import VehicleParams
+from qdelay_sitl.model.dynamics import Plant, hover_state
 
 VEH = VehicleParams("t", 1.2, (0.0149, 0.0149, 0.0171), 0.24, 1e-5, 0.016, 0.0, 1100.0)
 DT = 0.004

@@ -267,7 +267,7 @@ def test_given_secure_tls_link_when_flying_realtime_then_tracking_matches_the_op
     """The realtime flight of test_processes_realtime (Lee, 0.2 s injected delay on the outer loop), over
     the open peer link and over mutual TLS + usrpwd through the router: the same RMSE within the run-to-run
     noise of realtime flights on this machine, and both near the lockstep reference."""
-    from qdelay_sitl.runner import RunSpec, run_batch
+    from qdelay_sitl.sim.runner import RunSpec, run_batch
 
     # watchdog 1 s: on this loaded machine an open peer flight once went 0.25 s without a command (CPU
     # starvation, not the link), and a rotor cut then is a different flight, not link noise

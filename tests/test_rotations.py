@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from qdelay_sitl.rotations import (
+from qdelay_sitl.model.rotations import (
     euler_zyx_to_matrix,
     hat,
     matrix_to_quat,

@@ -62,8 +62,8 @@ def test_given_the_compose_delay_profiles_at_the_shipped_sitl_control_rate_then_
     # a shipped profile whose default diverges is a bug.
     import tomllib
 
-    from qdelay_sitl.runner import RunSpec, run_batch
     from qdelay_sitl.scenarios import CONFIG_DIR
+    from qdelay_sitl.sim.runner import RunSpec, run_batch
 
     docker = tomllib.loads((CONFIG_DIR / "sitl" / "docker.toml").read_text())
     dt = docker["overrides"]["sim"]["control_dt_s"]

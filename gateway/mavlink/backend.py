@@ -21,10 +21,10 @@ class BackendSnapshot:
 
     Attributes:
         t_s: sim time of the state [s].
-        x: (13,) state (``qdelay_sitl.state``): p_enu, v_enu, q_wxyz (FLU->ENU), w_flu.
+        x: (13,) state (``qdelay_sitl.model.state``): p_enu, v_enu, q_wxyz (FLU->ENU), w_flu.
         state_age_s: how long ago (gateway clock) the state arrived [s]; ``inf`` before the first.
         plant_alive: the plant answers (e.g. a heartbeat / state within its timeout).
-        rotor_rad_s: (4,) latest rotor speed command [rad/s] (rotor order of ``qdelay_sitl.vehicle``).
+        rotor_rad_s: (4,) latest rotor speed command [rad/s] (rotor order of ``qdelay_sitl.model.airframe``).
         rotor_max_rad_s: rotor speed at full output [rad/s] (for SERVO_OUTPUT_RAW scaling).
         k_hat: (k_hat_p, k_hat_q), adaptive gains of eqs (15), (27) (0 for non-adaptive controllers).
         link_delay_s: measured delay of the command path [s], NaN when unknown.

@@ -2,7 +2,7 @@
 
 All NED/FRD values come from ``frames.py``. Motor outputs: SERVO_OUTPUT_RAW maps rotor speed
 [0, rotor_max] linearly to [1000, 2000] us; ACTUATOR_OUTPUT_STATUS carries the rotor speeds in rad/s
-(rotor order of ``qdelay_sitl.vehicle``: front, left, back, right). NAMED_VALUE_FLOAT: ``k_hat_p``,
+(rotor order of ``qdelay_sitl.model.airframe``: front, left, back, right). NAMED_VALUE_FLOAT: ``k_hat_p``,
 ``k_hat_q`` (eqs 15, 27) and ``link_delay`` [s].
 """
 

@@ -10,7 +10,7 @@ from qdelay_sitl.control import onboard
 from qdelay_sitl.control.laws import attitude_loop, full_controller, position_loop
 from qdelay_sitl.control.layout import CS_DIM, CS_KP, CS_KQ, CS_TAU, CS_U1
 from qdelay_sitl.control.params import ControllerConfig, controller_row
-from qdelay_sitl.vehicle import VehicleParams
+from qdelay_sitl.model.airframe import VehicleParams
 
 
 @dataclass(frozen=True)

@@ -96,8 +96,8 @@ from qdelay_sitl.control.layout import (
     KIND_NOMINAL,
 )
 from qdelay_sitl.jit import kernel
-from qdelay_sitl.rotations import hat, quat_to_matrix, vee
-from qdelay_sitl.vehicle import rotor_speeds_from_wrench
+from qdelay_sitl.model.airframe import rotor_speeds_from_wrench
+from qdelay_sitl.model.rotations import hat, quat_to_matrix, vee
 
 
 @kernel

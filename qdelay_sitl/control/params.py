@@ -87,7 +87,7 @@ from qdelay_sitl.control.layout import (
     CP_WMIN,
     KIND_CODES,
 )
-from qdelay_sitl.vehicle import VehicleParams, vehicle_mixer
+from qdelay_sitl.model.airframe import VehicleParams, vehicle_mixer
 
 KINDS = tuple(KIND_CODES)
 ESTIMATORS = ("off", "thrust_ratio")

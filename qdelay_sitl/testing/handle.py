@@ -231,7 +231,7 @@ class Sitl:
         return self.observer.latest()
 
     def truth_history(self) -> tuple[np.ndarray, np.ndarray]:
-        """Every true state seen live: ``(t_s (K,), x (K, 13))`` (state layout of ``qdelay_sitl.state``)."""
+        """Every true state seen live: ``(t_s (K,), x (K, 13))`` (state layout of ``qdelay_sitl.model.state``)."""
         assert self.observer is not None, "not started"
         return self.observer.history()
 

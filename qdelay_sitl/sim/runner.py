@@ -22,17 +22,17 @@ from dataclasses import dataclass
 import numpy as np
 from numba import prange
 
-from plant.dynamics import Disturbance, PlantParams, hover_state, plant_params, plant_step
 from qdelay_sitl.control.laws import attitude_loop, full_controller, position_loop
 from qdelay_sitl.control.layout import CS_DIM, CS_KP, CS_KQ, CS_MEST
 from qdelay_sitl.control.params import ControllerConfig, controller_row
 from qdelay_sitl.jit import kernel
 from qdelay_sitl.metrics import SETTLE_S, rmse_per_axis
 from qdelay_sitl.metrics import diverged as diverged_metric
+from qdelay_sitl.model.airframe import vehicle_mixer
+from qdelay_sitl.model.dynamics import Disturbance, PlantParams, hover_state, plant_params, plant_step
 from qdelay_sitl.results import RunResult
 from qdelay_sitl.scenarios import Scenario, nominal_vehicle, scenario_controller
-from qdelay_sitl.trajectories import TRAJECTORIES
-from qdelay_sitl.vehicle import vehicle_mixer
+from qdelay_sitl.sim.trajectories import TRAJECTORIES
 
 DELAY_ON_CODES = {"all": 0, "position": 1}
 #: A run that left its bound keeps flying (its metrics count it out) until its error exceeds this many
@@ -277,7 +277,7 @@ def run_batch(specs: list[RunSpec], *, progress: bool = False) -> list[RunResult
         bar.close()
     wall = time.perf_counter() - wall0
 
-    from qdelay_sitl.rotations import quat_to_euler_zyx
+    from qdelay_sitl.model.rotations import quat_to_euler_zyx
 
     t_log = t_ctrl[::log_every][:n_log]
     p_ref_log = ref_p[::log_every][:n_log]

@@ -29,9 +29,9 @@ from typing import NamedTuple
 import numpy as np
 
 from qdelay_sitl.jit import kernel
-from qdelay_sitl.rotations import quat_derivative, quat_to_euler_zyx, quat_to_matrix
-from qdelay_sitl.state import STATE_DIM
-from qdelay_sitl.vehicle import VehicleParams, vehicle_mixer
+from qdelay_sitl.model.airframe import VehicleParams, vehicle_mixer
+from qdelay_sitl.model.rotations import quat_derivative, quat_to_euler_zyx, quat_to_matrix
+from qdelay_sitl.model.state import STATE_DIM
 
 
 @dataclass(frozen=True)
