@@ -16,6 +16,7 @@ from typing import Protocol
 import numpy as np
 
 from qdelay_sitl.control.api import Controller, Reference
+from qdelay_sitl.delay.site import DELAY_ON_FOR_SPLIT
 from qdelay_sitl.wire import Kind
 
 
@@ -49,8 +50,7 @@ class ScenarioReference:
     lockstep flights see bit-identical references. Off-grid times are evaluated directly."""
 
     def __init__(self, scenario) -> None:
-        from qdelay_sitl.sim.trajectories import TRAJECTORIES
-        from qdelay_sitl.sitl_config import reference_grid
+        from qdelay_sitl.sim.trajectories import TRAJECTORIES, reference_grid
 
         self._fn = TRAJECTORIES[scenario.trajectory]
         self._dt = scenario.control_dt_s
@@ -123,7 +123,7 @@ class GatewayCore:
         split: str = "full",
         record: bool = False,
     ) -> None:
-        if split not in ("full", "outer"):
+        if split not in DELAY_ON_FOR_SPLIT:
             raise ValueError(f"split must be 'full' or 'outer', got {split!r}")
         self._make = make_controller
         self.reference = reference

@@ -1,8 +1,8 @@
 """The plant process's pure core: one vehicle, its command delay line and (split = "outer") the onboard
 attitude loop. No I/O, no clock: times are passed in.
 
-It mirrors ``qdelay_sitl.sim.runner`` step for step so that a lockstep flight over Zenoh reproduces the
-in-process run (same kernels, same order, same floating-point expressions):
+It runs the control step of ``qdelay_sitl.sim.step`` that the batched runner runs, so a lockstep flight
+over Zenoh reproduces the in-process run (same kernels, same order, same floating-point expressions):
 
 1. control step k starts at t_k = k * control_dt; the state x(t_k) is sent (``state_for_step``);
 2. the command computed from it (seq k) is pushed into the delay line with send time t_k;
@@ -38,12 +38,12 @@ import numpy as np
 from qdelay_sitl.control import onboard as onboard_section
 from qdelay_sitl.control.api import Controller, OuterCommand
 from qdelay_sitl.delay import DelayLine, DelayProfile, profile_from_config
-from qdelay_sitl.jit import kernel
-from qdelay_sitl.model.dynamics import Disturbance, PlantParams, plant_params, plant_step
+from qdelay_sitl.delay.site import DELAY_ON_FOR_SPLIT
+from qdelay_sitl.model.dynamics import plant_params, plant_step
 from qdelay_sitl.scenarios import Scenario, nominal_vehicle
-from qdelay_sitl.sim.runner import initial_hold
-from qdelay_sitl.sim.runner import initial_state as runner_initial_state
-from qdelay_sitl.sitl_config import reference_grid
+from qdelay_sitl.sim.step import initial_hold, physics_substeps, scenario_disturbance
+from qdelay_sitl.sim.step import initial_state as runner_initial_state
+from qdelay_sitl.sim.trajectories import reference_grid
 from qdelay_sitl.wire import OnboardConfig, OnboardStatus
 
 
@@ -71,36 +71,11 @@ class PlantLog:
         }
 
 
-def scenario_disturbance(s: Scenario) -> Disturbance:
-    return Disturbance.paper(s.disturbance_phase_rad) if s.disturbance == "paper" else Disturbance()
-
-
-SPLIT_DELAY_ON = {"full": "all", "outer": "position"}  # the runner's name for where the delay acts
-
-
 def initial_state(s: Scenario) -> tuple[np.ndarray, np.ndarray]:
-    """The runner's x0 (``qdelay_sitl.sim.runner.initial_state``) and the reference positions of the
+    """The runner's x0 (``qdelay_sitl.sim.step.initial_state``) and the reference positions of the
     control grid (for the divergence test)."""
     _, ref_p, ref_v, _, _ = reference_grid(s)
     return runner_initial_state(s, ref_p0_enu_m=ref_p[0], ref_v0_enu_m_s=ref_v[0]), ref_p
-
-
-@kernel
-def _physics_substeps(
-    x: np.ndarray, rotor: np.ndarray, rotor_cmd: np.ndarray, k: int, substeps: int, dt: float,
-    pp: PlantParams, ref_p_k: np.ndarray,
-) -> float:
-    """The ``substeps`` physics steps of control step ``k`` with ``rotor_cmd`` held, written as the
-    runner's kernel writes them (same times ``k * substeps * dt + j * dt``, same order, so bit-identical),
-    in one call instead of one dispatch per step. Returns the distance to ``ref_p_k`` [m] afterwards,
-    summed as the runner sums it (NaN if the state went non-finite)."""
-    t = k * substeps * dt
-    for j in range(substeps):
-        plant_step(x, rotor, rotor_cmd, t + j * dt, dt, pp, 0)
-    err = 0.0
-    for i in range(3):
-        err += (x[i] - ref_p_k[i]) ** 2
-    return math.sqrt(err)
 
 
 class GridProfile:
@@ -163,7 +138,7 @@ class PlantCore:
         controller_kind: str | None = None,
     ) -> None:
         s = scenario
-        if split not in ("full", "outer"):
+        if split not in DELAY_ON_FOR_SPLIT:
             raise ValueError(f"split must be 'full' or 'outer', got {split!r}")
         self.scenario = s
         self.split = split
@@ -178,7 +153,7 @@ class PlantCore:
             [s.vehicle], [scenario_disturbance(s)], [math.nan if s.ground_z_m is None else s.ground_z_m]
         )
         ctrl_cfg = s.controller if controller_kind is None else s.controller.with_kind(controller_kind)
-        self.hold0 = initial_hold(s, ctrl_cfg, SPLIT_DELAY_ON[split])
+        self.hold0 = initial_hold(s, ctrl_cfg, DELAY_ON_FOR_SPLIT[split])
         self.rotor = self.hold0.copy() if split == "full" else np.zeros(4)
         self.current = self.hold0.copy()
         if command_profile is None:
@@ -281,7 +256,7 @@ class PlantCore:
             return self.failsafe
         if self.split == "full":
             self._rotor_cmd[:] = self.current
-        else:
+        else:  # the onboard attitude loop: Controller.attitude = step.held_rotor_command's code 1
             c = self.current
             self._rotor_cmd[:] = self.onboard.attitude(self.t_s, self.x, OuterCommand(c[0:3], c[3]))
             self._since_tick = 0
@@ -340,8 +315,8 @@ class PlantCore:
     def step_lockstep(self) -> None:
         """One whole control step in sim time (the command for step k must have been pushed)."""
         cmd = self.begin_step()
-        err = _physics_substeps(self.x, self.rotor, cmd, self.k, self.substeps, self.dtp, self.pp,
-                                self.ref_p[self.k])
+        err = physics_substeps(self.x, self.rotor, cmd, self.k, self.substeps, self.dtp, self.pp, 0,
+                               self.ref_p[self.k])
         self.end_step(err)
 
     def state_for_step(self) -> np.ndarray:

@@ -49,6 +49,7 @@ from pathlib import Path
 from qdelay_sitl import config_paths
 from qdelay_sitl.config import ConfigError, Section, load_toml
 from qdelay_sitl.control.params import ControllerConfig, load_controller_config
+from qdelay_sitl.delay.site import DELAY_ON_CODES
 from qdelay_sitl.model.airframe import VehicleParams
 
 # The shipped configs (package data), for joining paths of shipped files; lookups of names go through
@@ -242,7 +243,7 @@ def load_scenario(name_or_path: str, *, controller_kind: str | None = None, over
     disturbance = sec.string("disturbance", "none", choices=("none", "paper"))
     dist_phase = sec.number("disturbance_phase_rad", 0.0)
     duration = sec.number("duration_s", 60.0, min=0.0, min_exclusive=True)
-    delay_on = sec.string("delay_on", "position", choices=("all", "position"))
+    delay_on = sec.string("delay_on", "position", choices=tuple(DELAY_ON_CODES))
     ground = sec.number("ground_z_m") if sec.has("ground_z_m") else None
     delay = sec.raw("delay", {"kind": "constant", "delay_s": 0.0})
     if not isinstance(delay, dict):

@@ -60,11 +60,11 @@ from pathlib import Path
 
 from qdelay_sitl import config_paths
 from qdelay_sitl.config import ConfigError, Section, load_toml
+from qdelay_sitl.delay.site import DELAY_ON_FOR_SPLIT, SPLIT_FOR_DELAY_ON
 from qdelay_sitl.keys import check_vehicle
 from qdelay_sitl.zenoh_security import ClientAuth, TlsFiles, parse_username
 
 DEFAULT_CONFIG = "default"  # sitl/default.toml through the config layers (qdelay_sitl.config_paths)
-SPLIT_FOR_DELAY_ON = {"all": "full", "position": "outer"}
 
 
 @dataclass(frozen=True)
@@ -229,7 +229,7 @@ def load_sitl_config(
         raise sec.error("vehicle_id", str(e)) from None
     run_mode = sec.string("mode", "lockstep", choices=("lockstep", "realtime"))
     derived = SPLIT_FOR_DELAY_ON[scen.delay_on]
-    split = sec.string("split", derived, choices=("full", "outer"))
+    split = sec.string("split", derived, choices=tuple(DELAY_ON_FOR_SPLIT))
     if split != derived:
         raise sec.error(
             "split",
@@ -314,21 +314,6 @@ def check_no_conflict(cfg: SitlConfig) -> None:
     mc = cfg.gateway.mavlink_config
     if cfg.gateway.mavlink != "off" and mc is not None and not mc.is_file():
         raise ConfigError(cfg.source, "gateway.mavlink_config", f"file not found: {mc}")
-
-
-def reference_grid(s):
-    """The runner's reference samples for scenario ``s``: the trajectory evaluated once, vectorised, over
-    ``t_k = arange(K) * control_dt`` (evaluating it the same way keeps lockstep bit-identical).
-
-    Returns ``(t_ctrl (K,), p (K,3), v (K,3), a (K,3), yaw (K,))`` [s, m, m/s, m/s^2, rad].
-    """
-    import numpy as np
-
-    from qdelay_sitl.sim.trajectories import TRAJECTORIES
-
-    k_steps = int(round(s.duration_s / s.control_dt_s))
-    t_ctrl = np.arange(k_steps) * s.control_dt_s
-    return (t_ctrl, *TRAJECTORIES[s.trajectory](t_ctrl))
 
 
 def cli_overrides(args, role: str) -> dict | None:

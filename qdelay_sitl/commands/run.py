@@ -7,6 +7,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from qdelay_sitl.delay.site import DELAY_ON_CODES
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="fly one scenario in-process (no network)")
@@ -16,7 +18,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--controller-config", metavar="NAME|PATH", default=None,
                    help="controller parameter file: a name in configs/controllers/ (robust = the headline, "
                    "paper = the paper's literal gains) or a TOML path (default: the scenario's)")
-    p.add_argument("--delay-on", choices=("all", "position"), default=None, help="override the scenario's")
+    p.add_argument("--delay-on", choices=tuple(DELAY_ON_CODES), default=None, help="override the scenario's")
     p.add_argument("--duration", type=float, default=None, help="override the run length [s]")
     p.add_argument("--out", type=Path, default=Path("out"), help="output directory")
     p.set_defaults(func=_run)

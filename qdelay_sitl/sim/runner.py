@@ -22,19 +22,25 @@ from dataclasses import dataclass
 import numpy as np
 from numba import prange
 
-from qdelay_sitl.control.laws import attitude_loop, full_controller, position_loop
+from qdelay_sitl.control.laws import full_controller, position_loop
 from qdelay_sitl.control.layout import CS_DIM, CS_KP, CS_KQ, CS_MEST
-from qdelay_sitl.control.params import ControllerConfig, controller_row
+from qdelay_sitl.control.params import controller_row
+from qdelay_sitl.delay.site import DELAY_ON_CODES, MOTORS_DELAYED
 from qdelay_sitl.jit import kernel
 from qdelay_sitl.metrics import SETTLE_S, rmse_per_axis
 from qdelay_sitl.metrics import diverged as diverged_metric
-from qdelay_sitl.model.airframe import vehicle_mixer
-from qdelay_sitl.model.dynamics import Disturbance, PlantParams, hover_state, plant_params, plant_step
+from qdelay_sitl.model.dynamics import PlantParams, plant_params
 from qdelay_sitl.results import RunResult
 from qdelay_sitl.scenarios import Scenario, nominal_vehicle, scenario_controller
-from qdelay_sitl.sim.trajectories import TRAJECTORIES
+from qdelay_sitl.sim.step import (
+    held_rotor_command,
+    initial_hold,
+    initial_state,
+    physics_substeps,
+    scenario_disturbance,
+)
+from qdelay_sitl.sim.trajectories import reference_grid
 
-DELAY_ON_CODES = {"all": 0, "position": 1}
 #: A run that left its bound keeps flying (its metrics count it out) until its error exceeds this many
 #: bounds or goes non-finite, so that leaving the bound through a steady offset ("left the bound") is told
 #: apart from blowing up ("diverged"); ``RunResult.outcome`` carries the verdict.
@@ -83,7 +89,7 @@ def _simulate(
         xn = x[n]
         for k in range(k_begin, k_end):
             if blown_at[n] < 0:
-                if delay_on[n] == 0:
+                if delay_on[n] == MOTORS_DELAYED:
                     ring[k % ring.shape[0]] = full_controller(
                         cp[n], cs[n], xn, ref_p[k], ref_v[k], ref_a[k], ref_yaw[k]
                     )
@@ -95,19 +101,11 @@ def _simulate(
                 if idx > cur_idx:
                     current[:] = ring[idx % ring.shape[0]]
                     cur_idx = idx
-                if delay_on[n] == 0:
-                    rotor_cmd[:] = current
-                else:
-                    rotor_cmd[:] = attitude_loop(cp[n], cs[n], xn, current[0:3], current[3])
-                t = k * substeps * dt_phys
-                for j in range(substeps):
-                    plant_step(xn, rotor[n], rotor_cmd, t + j * dt_phys, dt_phys, pp, n)
-                err = 0.0
-                for i in range(3):
-                    err += (xn[i] - ref_p[k, i]) ** 2
-                if stopped_at[n] < 0 and not (math.sqrt(err) <= bound_m[n]):  # catches NaN too
+                held_rotor_command(delay_on[n], cp[n], cs[n], xn, current, rotor_cmd)
+                err = physics_substeps(xn, rotor[n], rotor_cmd, k, substeps, dt_phys, pp, n, ref_p[k])
+                if stopped_at[n] < 0 and not (err <= bound_m[n]):  # catches NaN too
                     stopped_at[n] = k
-                if not (math.sqrt(err) <= BLOWUP_FACTOR * bound_m[n]):
+                if not (err <= BLOWUP_FACTOR * bound_m[n]):
                     blown_at[n] = k
                 elif stopped_at[n] >= 0 and (k - stopped_at[n]) * substeps * dt_phys >= OUT_FOR_S:
                     settled_out[n] = 1
@@ -145,48 +143,6 @@ class RunSpec:
         return self.delay_on or self.scenario.delay_on
 
 
-def _disturbance(name: str, phase_rad: float = 0.0) -> Disturbance:
-    return Disturbance.paper(phase_rad) if name == "paper" else Disturbance()
-
-
-def initial_state(
-    scenario: Scenario,
-    *,
-    ref_p0_enu_m: np.ndarray | None = None,
-    ref_v0_enu_m_s: np.ndarray | None = None,
-) -> np.ndarray:
-    """Initial state x0 (13,) of a run: level at the initial yaw, at the configured position or the
-    reference's start position [m], moving with the configured velocity or the reference's start
-    velocity [m/s] (so a run starts on its trajectory).
-
-    ``ref_p0_enu_m`` / ``ref_v0_enu_m_s``: the reference at t = 0 when the caller has it already;
-    otherwise the trajectory is evaluated over the whole control grid, exactly as ``run_batch`` does
-    (vectorised evaluation, so the first sample is bit-identical).
-    """
-    s = scenario
-    if ref_p0_enu_m is None or ref_v0_enu_m_s is None:
-        k_steps = int(round(s.duration_s / s.control_dt_s))
-        ref_p, ref_v, _, _ = TRAJECTORIES[s.trajectory](np.arange(k_steps) * s.control_dt_s)
-        ref_p0_enu_m, ref_v0_enu_m_s = ref_p[0], ref_v[0]
-    p0 = s.initial_position_enu_m if s.initial_position_enu_m is not None else tuple(ref_p0_enu_m)
-    x0 = hover_state(p0, s.initial_yaw_rad)
-    x0[3:6] = s.initial_velocity_enu_m_s if s.initial_velocity_enu_m_s is not None else ref_v0_enu_m_s
-    return x0
-
-
-def initial_hold(scenario: Scenario, controller_cfg: ControllerConfig, delay_on: str) -> np.ndarray:
-    """Command held before the first one arrives: the controller's trim (thrust m_hat g, level, zero
-    torques; the paper leaves this open). ``delay_on = "all"``: (4,) rotor speeds [rad/s] through the
-    inverse mixer (4); ``"position"``: (tau_p = (0, 0, m_hat g) [N], psi_d = initial yaw [rad])."""
-    s = scenario
-    code = DELAY_ON_CODES[delay_on]
-    vn = nominal_vehicle(s)
-    trim = np.array([controller_cfg.m_hat_kg * vn.gravity_m_s2, 0.0, 0.0, 0.0])
-    if code == 0:
-        return np.sqrt(np.clip(np.linalg.inv(vehicle_mixer(vn)) @ trim, 0.0, None))
-    return np.array([0.0, 0.0, trim[0], s.initial_yaw_rad])
-
-
 def run_batch(specs: list[RunSpec], *, progress: bool = False) -> list[RunResult]:
     """Run all ``specs`` in one batch. They must share duration, control step and physics step."""
     from qdelay_sitl.delay import profile_from_config, schedule
@@ -204,10 +160,8 @@ def run_batch(specs: list[RunSpec], *, progress: bool = False) -> list[RunResult
     n = len(specs)
     dtc = s0.control_dt_s
     k_steps = int(round(s0.duration_s / dtc))
-    t_ctrl = np.arange(k_steps) * dtc
-    # The reference is sampled at the end of each control step's hold... no: at the step's start, as a
-    # digital controller sees it.
-    ref_p, ref_v, ref_a, ref_yaw = TRAJECTORIES[s0.trajectory](t_ctrl)
+    # The reference is sampled at each control step's start, as a digital controller sees it.
+    t_ctrl, ref_p, ref_v, ref_a, ref_yaw = reference_grid(s0)
     log_every = max(1, int(round(s0.log_dt_s / dtc)))
     n_log = (k_steps + log_every - 1) // log_every
 
@@ -219,7 +173,7 @@ def run_batch(specs: list[RunSpec], *, progress: bool = False) -> list[RunResult
         cfg = scenario_controller(s).with_kind(sp.controller)
         vn = nominal_vehicle(s)
         vehicles.append(s.vehicle)
-        dists.append(_disturbance(s.disturbance, s.disturbance_phase_rad))
+        dists.append(scenario_disturbance(s))
         x0s.append(initial_state(s, ref_p0_enu_m=ref_p[0], ref_v0_enu_m_s=ref_v[0]))
         rows.append(controller_row(cfg, vn, dtc))
         code = DELAY_ON_CODES[sp.effective_delay_on]
@@ -238,7 +192,7 @@ def run_batch(specs: list[RunSpec], *, progress: bool = False) -> list[RunResult
     x = np.array(x0s)
     rotor = np.array(hold0) * 0.0
     for i, code in enumerate(codes):
-        rotor[i] = hold0[i] if code == 0 else 0.0
+        rotor[i] = hold0[i] if code == MOTORS_DELAYED else 0.0
     pp = plant_params(
         vehicles, dists, [math.nan if sp.scenario.ground_z_m is None else sp.scenario.ground_z_m for sp in specs]
     )

@@ -34,3 +34,14 @@ def hover_trajectory(p_enu_m, yaw_rad: float = 0.0):
 
 
 TRAJECTORIES = {"paper": paper_trajectory}
+
+
+def reference_grid(s):
+    """The reference samples for scenario ``s``: the trajectory evaluated once, vectorised, over
+    ``t_k = arange(K) * control_dt`` (evaluating it the same way keeps lockstep bit-identical).
+
+    Returns ``(t_ctrl (K,), p (K,3), v (K,3), a (K,3), yaw (K,))`` [s, m, m/s, m/s^2, rad].
+    """
+    k_steps = int(round(s.duration_s / s.control_dt_s))
+    t_ctrl = np.arange(k_steps) * s.control_dt_s
+    return (t_ctrl, *TRAJECTORIES[s.trajectory](t_ctrl))

@@ -1,0 +1,100 @@
+"""The one control step of the closed loop, shared by the batched runner (``qdelay_sitl.sim.runner``)
+and the plant process's core (``plant.core.PlantCore``), so that a lockstep flight over Zenoh equals
+the in-process run by construction: both sides call these functions, not copies of them.
+
+Control step k (t_k = k * control_dt): the command applied is the newest one arrived by t_k, held
+(zero-order hold); ``held_rotor_command`` turns it into rotor speeds (where the delay acts decides
+how), and ``physics_substeps`` integrates the ``substeps`` physics steps with those speeds held and
+returns the distance to the reference for the divergence test.
+
+Where the delay acts (``delay_on`` / ``split`` / the kernel's code) has its one encoding in
+``qdelay_sitl.delay.site``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from qdelay_sitl.control.laws import attitude_loop
+from qdelay_sitl.control.params import ControllerConfig
+from qdelay_sitl.delay.site import DELAY_ON_CODES, MOTORS_DELAYED
+from qdelay_sitl.jit import kernel
+from qdelay_sitl.model.airframe import vehicle_mixer
+from qdelay_sitl.model.dynamics import Disturbance, PlantParams, hover_state, plant_step
+from qdelay_sitl.scenarios import Scenario, nominal_vehicle
+from qdelay_sitl.sim.trajectories import reference_grid
+
+
+@kernel
+def held_rotor_command(
+    code: int, cp: np.ndarray, cs: np.ndarray, x: np.ndarray, held: np.ndarray, out: np.ndarray
+) -> None:
+    """Rotor speeds [rad/s] into ``out`` (4,) for the held command ``held`` (4,): the rotor speeds
+    themselves (code 0), or (code 1) the attitude loop (16)-(27) and mixer (4) of controller row ``cp``
+    / state ``cs`` run on the current state ``x`` with the held (tau_p [N], psi_d [rad])."""
+    if code == MOTORS_DELAYED:
+        out[:] = held
+    else:
+        out[:] = attitude_loop(cp, cs, x, held[0:3], held[3])
+
+
+@kernel
+def physics_substeps(
+    x: np.ndarray, rotor: np.ndarray, rotor_cmd: np.ndarray, k: int, substeps: int, dt: float,
+    pp: PlantParams, n: int, ref_p_k: np.ndarray,
+) -> float:
+    """The ``substeps`` physics steps (RK4, ``plant_step``) of control step ``k`` with ``rotor_cmd``
+    [rad/s] held, for vehicle ``n`` of ``pp``, at times ``k * substeps * dt + j * dt`` [s]; ``x`` (13,)
+    and ``rotor`` (4,) in/out. Returns the distance [m] to ``ref_p_k`` afterwards (NaN if the state went
+    non-finite)."""
+    t = k * substeps * dt
+    for j in range(substeps):
+        plant_step(x, rotor, rotor_cmd, t + j * dt, dt, pp, n)
+    err = 0.0
+    for i in range(3):
+        err += (x[i] - ref_p_k[i]) ** 2
+    return math.sqrt(err)
+
+
+def scenario_disturbance(s: Scenario) -> Disturbance:
+    """The external disturbance the scenario names ("paper": the paper's, at its phase; else none)."""
+    return Disturbance.paper(s.disturbance_phase_rad) if s.disturbance == "paper" else Disturbance()
+
+
+def initial_state(
+    scenario: Scenario,
+    *,
+    ref_p0_enu_m: np.ndarray | None = None,
+    ref_v0_enu_m_s: np.ndarray | None = None,
+) -> np.ndarray:
+    """Initial state x0 (13,) of a run: level at the initial yaw, at the configured position or the
+    reference's start position [m], moving with the configured velocity or the reference's start
+    velocity [m/s] (so a run starts on its trajectory).
+
+    ``ref_p0_enu_m`` / ``ref_v0_enu_m_s``: the reference at t = 0 when the caller has it already;
+    otherwise it is taken from ``reference_grid`` (vectorised evaluation, so the first sample is
+    bit-identical).
+    """
+    s = scenario
+    if ref_p0_enu_m is None or ref_v0_enu_m_s is None:
+        _, ref_p, ref_v, _, _ = reference_grid(s)
+        ref_p0_enu_m, ref_v0_enu_m_s = ref_p[0], ref_v[0]
+    p0 = s.initial_position_enu_m if s.initial_position_enu_m is not None else tuple(ref_p0_enu_m)
+    x0 = hover_state(p0, s.initial_yaw_rad)
+    x0[3:6] = s.initial_velocity_enu_m_s if s.initial_velocity_enu_m_s is not None else ref_v0_enu_m_s
+    return x0
+
+
+def initial_hold(scenario: Scenario, controller_cfg: ControllerConfig, delay_on: str) -> np.ndarray:
+    """Command held before the first one arrives: the controller's trim (thrust m_hat g, level, zero
+    torques; the paper leaves this open). ``delay_on = "all"``: (4,) rotor speeds [rad/s] through the
+    inverse mixer (4); ``"position"``: (tau_p = (0, 0, m_hat g) [N], psi_d = initial yaw [rad])."""
+    s = scenario
+    code = DELAY_ON_CODES[delay_on]
+    vn = nominal_vehicle(s)
+    trim = np.array([controller_cfg.m_hat_kg * vn.gravity_m_s2, 0.0, 0.0, 0.0])
+    if code == MOTORS_DELAYED:
+        return np.sqrt(np.clip(np.linalg.inv(vehicle_mixer(vn)) @ trim, 0.0, None))
+    return np.array([0.0, 0.0, trim[0], s.initial_yaw_rad])
