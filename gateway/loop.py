@@ -1,9 +1,9 @@
 """The gateway's pure core: a state sample in, a command out (no I/O, no clock).
 
 The process shell (``gateway/process.py``) feeds it decoded state samples from Zenoh and publishes what
-it returns. The reference comes from a ``ReferenceSource``: the scenario's trajectory by default; the
-MAVLink gateway (issue 4) can plug in a ground-station setpoint source with the same one-method
-protocol.
+it returns. The reference is handed in with the state when the caller has it (the MAVLink vehicle's
+``tick`` gives the ground station's, ``gateway/mavlink_side.py``); otherwise it comes from a
+``ReferenceSource``: the scenario's trajectory.
 """
 
 from __future__ import annotations
@@ -32,16 +32,6 @@ class ReferenceSource(Protocol):
     def reference(self, t_s: float) -> Reference:
         """Desired position/velocity/acceleration (ENU) and yaw at sim time ``t_s`` [s]."""
         ...
-
-
-class TrajectoryReference:
-    """Default ``ReferenceSource``: a scenario trajectory, any callable ``t_s -> Reference``."""
-
-    def __init__(self, fn: Callable[[float], Reference]) -> None:
-        self._fn = fn
-
-    def reference(self, t_s: float) -> Reference:
-        return self._fn(t_s)
 
 
 class ScenarioReference:
@@ -119,7 +109,7 @@ class GatewayCore:
     def __init__(
         self,
         make_controller: Callable[[], Controller],
-        reference: ReferenceSource,
+        reference: ReferenceSource | None,
         split: str = "full",
         record: bool = False,
     ) -> None:
@@ -138,15 +128,19 @@ class GatewayCore:
         self.controller = self._make()
         self._last: Command | None = None
 
-    def on_state(self, seq: int, t_s: float, x: np.ndarray) -> Command | None:
-        """The command for state ``x`` at sim time ``t_s`` [s], or None (stale sample / bad output)."""
+    def on_state(self, seq: int, t_s: float, x: np.ndarray, ref: Reference | None = None) -> Command | None:
+        """The command for state ``x`` at sim time ``t_s`` [s], or None (stale sample / bad output).
+
+        ``ref``: this step's reference when the caller has it (the MAVLink vehicle's ``tick``);
+        otherwise the ``reference`` source is asked for ``t_s``."""
         last = self._last
         if last is not None:
             if seq == last.seq:
                 return last
             if seq < last.seq:
                 return None
-        ref = self.reference.reference(t_s)
+        if ref is None:
+            ref = self.reference.reference(t_s)
         if self.split == "full":
             vals = np.asarray(self.controller.step(t_s, x, ref), dtype=float)
             kind = Kind.ROTOR

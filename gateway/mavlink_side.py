@@ -1,11 +1,12 @@
-"""The gateway process's MAVLink side (issue 4): ``[gateway] mavlink = "px4" | "ardupilot"`` in the SITL
-config turns the Zenoh gateway into a vehicle that ground stations fly.
+"""The gateway process's MAVLink side (issue 4), the one adapter between the Zenoh gateway and the
+MAVLink vehicle: ``[gateway] mavlink = "px4" | "ardupilot"`` in the SITL config turns the Zenoh gateway
+into a vehicle that ground stations fly.
 
-Wiring (``gateway/mavlink/bridge.py`` describes the protocol): the ``GatewayBridge`` is the
-``ReferenceSource`` of the ``GatewayCore`` and the ``VehicleBackend`` of the ``MavlinkVehicle``. Per state
-sample ``MavlinkSide.command`` feeds the state to the bridge, polls the vehicle (MAVLink in/out, this
-tick's reference) and then either runs the controller or, when the flight manager gives no reference
-(disarmed, or landed waiting to disarm), answers with a motors-off command:
+Data is passed, not parked: per state sample ``MavlinkSide.command`` hands the sample to the vehicle
+(``ref = vehicle.tick(now, snapshot)``: MAVLink in/out and this tick's reference, under the vehicle's
+lock, the only lock) and the reference straight to ``GatewayCore.on_state(seq, t, x, ref)``, or, when
+the flight manager gives no reference (disarmed, or landed waiting to disarm), answers with a
+motors-off command:
 
 * split ``"full"``: zero rotor speeds;
 * split ``"outer"``: tau_p = 0 and psi_d = the current yaw (the onboard attitude loop's eq (18) then keeps
@@ -18,6 +19,11 @@ adaptive state (``gateway/onboard.py``: an ONBOARD_CONFIG with the reset flag), 
 motors come back on: the onboard loop keeps running on the ground (tau_p = 0), so without the second
 reset k_hat_q would start a flight with whatever it gathered while landed. The plant must still get an
 answer to every state: in realtime its start handshake and its command watchdog wait for one.
+
+``GatewayBridge`` is the vehicle's ``VehicleBackend`` for its own 50 Hz thread (heartbeats and GCS
+traffic while no state arrives): the status the process knows (plant alive, link delay, the last
+state and rotor command, the controller's gains through the callable it was given; the core knows
+nothing of it).
 
 ``link_delay_s`` (NAMED_VALUE_FLOAT ``QD_DELAY``) is the loop delay the controller lives with, from the
 plant's LINK statistics: measured state -> command age of the last command plus the injected delay of
@@ -34,11 +40,12 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 
 import numpy as np
 
 from gateway.loop import Command, GatewayCore
-from gateway.mavlink.bridge import GatewayBridge
+from gateway.mavlink.backend import BackendSnapshot
 from gateway.mavlink.config import config_from_dict
 from gateway.mavlink.transport import parse_url
 from gateway.mavlink.vehicle import MavlinkVehicle
@@ -46,6 +53,7 @@ from gateway.onboard import OnboardSync
 from qdelay_sitl import wire
 from qdelay_sitl.config import ConfigError, load_toml
 from qdelay_sitl.config_paths import config_file
+from qdelay_sitl.control.api import Controller, Reference
 from qdelay_sitl.model.airframe import VehicleParams
 
 POLL_RATE_HZ = 50.0  # the vehicle's own thread: heartbeats and GCS traffic while no state arrives
@@ -80,12 +88,76 @@ def mavlink_config(cfg):
     return config_from_dict(data, path)
 
 
+class GatewayBridge:
+    """``VehicleBackend`` of the Zenoh gateway's MAVLink vehicle (see the module docstring).
+
+    Args:
+        rotor_max_rad_s: rotor speed at full output [rad/s] (SERVO_OUTPUT_RAW scaling).
+        controller: the live controller (gains for telemetry, QD_* parameters for live retunes), or a
+            callable returning None when there is none.
+    """
+
+    def __init__(self, rotor_max_rad_s: float = 1100.0,
+                 controller: Callable[[], Controller | None] = lambda: None) -> None:
+        self.rotor_max_rad_s = float(rotor_max_rad_s)
+        self.plant_alive = False
+        self.link_delay_s = math.nan
+        self.controller = controller  # () -> the live Controller or None
+        self._state: tuple[float, np.ndarray, float] | None = None  # (t_s, x, arrived), one assignment
+        self._rotor = np.zeros(4)
+        self.onboard = None  # split "outer": an OnboardSync whose status(now) is the onboard loop's
+
+    def on_state(self, t_s: float, x: np.ndarray, now_mono_s: float) -> BackendSnapshot:
+        """A decoded (finite) state sample at sim time ``t_s`` arrived at gateway time ``now_mono_s``:
+        kept for the vehicle's thread, and returned as the snapshot of that moment."""
+        self._state = (float(t_s), np.array(x, dtype=float), float(now_mono_s))
+        return self.snapshot(now_mono_s)
+
+    def on_command(self, rotor_rad_s) -> None:
+        """The rotor command just published (for SERVO_OUTPUT_RAW / ACTUATOR_OUTPUT_STATUS; zeros
+        while the motors are off)."""
+        self._rotor = np.array(rotor_rad_s, dtype=float)
+
+    # ------------------------------------------------------------------ VehicleBackend
+    def snapshot(self, now_s: float) -> BackendSnapshot | None:
+        st = self._state
+        if st is None:
+            return None
+        t_s, x, arrived = st
+        ctrl = self.controller()
+        gains = (0.0, 0.0) if ctrl is None else ctrl.gains
+        rotor = self._rotor
+        onboard = self.onboard.status(now_s) if self.onboard is not None else None
+        if onboard is not None:  # split "outer": what the onboard loop really does
+            gains = (gains[0], onboard.k_hat_q)
+            rotor = onboard.rotor_rad_s
+        return BackendSnapshot(
+            t_s=t_s, x=x, state_age_s=max(0.0, now_s - arrived), plant_alive=self.plant_alive,
+            rotor_rad_s=rotor, rotor_max_rad_s=self.rotor_max_rad_s, k_hat=gains,
+            link_delay_s=self.link_delay_s,
+        )
+
+    def apply_reference(self, now_s: float, ref: Reference | None) -> None:
+        """Nothing to do: the gateway takes the reference from ``tick``'s return (the thread's polls,
+        between state samples, fly nothing)."""
+
+    def controller_config(self):
+        ctrl = self.controller()
+        return None if ctrl is None else ctrl.cfg
+
+    def set_controller_config(self, cfg) -> None:
+        ctrl = self.controller()
+        if ctrl is None:
+            raise ValueError("no controller attached")
+        ctrl.set_config(cfg)
+
+
 class MavlinkSide:
     """Bridge + MAVLink vehicle of one gateway process (see the module docstring).
 
     Args:
         cfg: the SITL config (``cfg.gateway.mavlink`` != "off").
-        core: the process's ``GatewayCore``, built with ``bridge`` as its reference source.
+        core: the process's ``GatewayCore`` (references are handed to its ``on_state``).
         bridge: the ``GatewayBridge`` (``make_bridge``) the core's controller factory reads.
         vehicle_nominal: the controller's airframe (rotor limits and thrust coefficient for telemetry).
         onboard: split "outer": the process's ``OnboardSync`` (motors off/on ask it for a reset; its
@@ -97,6 +169,7 @@ class MavlinkSide:
         self.cfg, self.core, self.bridge, self.log = cfg, core, bridge, log
         self.onboard = onboard
         bridge.onboard = onboard
+        bridge.controller = lambda: core.controller
         self.split = core.split
         self.kind = wire.Kind.ROTOR if self.split == "full" else wire.Kind.OUTER
         self.k_f = float(vehicle_nominal.thrust_coeff)
@@ -104,10 +177,9 @@ class MavlinkSide:
         self.w_max = float(vehicle_nominal.rotor_speed_max_rad_s)
         self.motors_were_off = True
         self.off_commands = 0
-        bridge.attach(core)
         mc = mavlink_config(cfg)
         try:
-            self.vehicle = MavlinkVehicle(mc, bridge)  # after attach: binds the QD_* controller parameters
+            self.vehicle = MavlinkVehicle(mc, bridge)  # after the controller is set: binds the QD_* parameters
         except OSError as exc:
             raise ConfigError(cfg.source, "gateway.mavlink_links", f"cannot open a MAVLink link: {exc}") from None
         self.describe = (f"MAVLink {mc.identity.value} sysid {mc.sysid} on {', '.join(mc.links)}"
@@ -137,9 +209,8 @@ class MavlinkSide:
         """The command answering state sample ``msg`` (None: the controller gave nothing usable)."""
         b = self.bridge
         now = time.monotonic()
-        b.on_state(msg.t_s, msg.values, now)
-        self.vehicle.poll(now)
-        if b.motors_off:
+        ref = self.vehicle.tick(now, b.on_state(msg.t_s, msg.values, now))
+        if ref is None:  # motors off
             if not self.motors_were_off:
                 self.core.controller.reset()  # fresh adaptive state for the next flight, tuning kept
                 self.motors_were_off = True
@@ -155,7 +226,7 @@ class MavlinkSide:
         if self.motors_were_off and self.onboard is not None:
             self.onboard.request("motors on", reset=True)
         self.motors_were_off = False
-        cmd = self.core.on_state(msg.seq, msg.t_s, msg.values)
+        cmd = self.core.on_state(msg.seq, msg.t_s, msg.values, ref)
         if cmd is not None:
             b.on_command(cmd.values if self.kind == wire.Kind.ROTOR else self._rotor_estimate(cmd.values))
         return cmd

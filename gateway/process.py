@@ -52,8 +52,8 @@ class GatewayNode:
             live = bridge.controller_config() if bridge is not None else None
             return Controller.from_config(live if live is not None else ctrl_cfg, vn, scen.control_dt_s)
 
-        if reference is None:
-            reference = bridge if bridge is not None else ScenarioReference(scen)
+        if reference is None:  # with MAVLink, each step's reference comes from the vehicle's tick instead
+            reference = ScenarioReference(scen)
         self.core = GatewayCore(make_controller, reference, cfg.split, record=cfg.gateway.log is not None)
         self.mav = MavlinkSide(cfg, self.core, bridge, vn, log, self.onboard) if bridge is not None else None
         # load the numba kernels now (a first call can take seconds), before the token says "ready"

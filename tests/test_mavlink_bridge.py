@@ -1,5 +1,6 @@
 """GatewayBridge joins the issue-3 GatewayCore (real controller) and the MAVLink vehicle: references,
-motors-off, gains, freshness and live retune flow the way the gateway process will drive them."""
+motors-off, gains, freshness and live retune flow the way the gateway process drives them (the state
+sample handed to ``vehicle.tick``, its reference handed to ``core.on_state``)."""
 
 from __future__ import annotations
 
@@ -8,9 +9,9 @@ from pathlib import Path
 import numpy as np
 
 from gateway.loop import GatewayCore
-from gateway.mavlink.bridge import GatewayBridge
 from gateway.mavlink.config import MavlinkConfig
 from gateway.mavlink.vehicle import MavlinkVehicle
+from gateway.mavlink_side import GatewayBridge
 from qdelay_sitl.control.api import Controller
 from qdelay_sitl.control.params import load_controller_config
 from qdelay_sitl.model.airframe import VehicleParams
@@ -22,9 +23,8 @@ DT = 0.004
 
 def test_bridge_drives_core_from_mavlink_flight_manager():
     cfg = load_controller_config(Path(__file__).resolve().parents[1] / "qdelay_sitl/configs/controllers/paper.toml")
-    bridge = GatewayBridge(VEH.rotor_speed_max_rad_s)
-    core = GatewayCore(lambda: Controller.from_config(cfg, VEH, DT), bridge, "full")
-    bridge.attach(core)
+    core = GatewayCore(lambda: Controller.from_config(cfg, VEH, DT), None, "full")
+    bridge = GatewayBridge(VEH.rotor_speed_max_rad_s, lambda: core.controller)
     vehicle = MavlinkVehicle(MavlinkConfig(links=("udpin:127.0.0.1:0",)), bridge)
     plant = Plant(VEH, None, hover_state(), 0.001, ground_z_m=0.0)
     try:
@@ -32,28 +32,29 @@ def test_bridge_drives_core_from_mavlink_flight_manager():
         bridge.plant_alive = True
         seq, now = 0, 0.0
         armed_seen = False
+        motors_off = True
 
         def step():
-            nonlocal seq, now
+            nonlocal seq, now, motors_off
             seq += 1
             now += DT
-            bridge.on_state(plant.t_s, plant.x, now)
-            vehicle.poll(now)
+            ref = vehicle.tick(now, bridge.on_state(plant.t_s, plant.x, now))
+            motors_off = ref is None
             rotor = np.zeros(4)
-            if not bridge.motors_off:
-                rotor = core.on_state(seq, plant.t_s, plant.x).values
-                bridge.on_command(rotor)
+            if not motors_off:
+                rotor = core.on_state(seq, plant.t_s, plant.x, ref).values
+            bridge.on_command(rotor)
             for _ in range(4):
                 plant.step(rotor)
 
         step()
-        assert bridge.motors_off  # disarmed
+        assert motors_off  # disarmed
         fm = vehicle.manager
         assert fm.arm(now, plant.x, vehicle._health).accepted
         assert fm.takeoff(now, plant.x, vehicle._health, 2.0).accepted
         for _ in range(int(8.0 / DT)):
             step()
-            armed_seen |= not bridge.motors_off
+            armed_seen |= not motors_off
         assert armed_seen and abs(plant.x[2] - 2.0) < 0.15
         snap = bridge.snapshot(now)
         assert snap.k_hat == core.controller.gains and snap.k_hat[0] > 0 and snap.state_age_s == 0.0

@@ -159,28 +159,42 @@ class MavlinkVehicle:
 
     # ================================================================== driving
     def poll(self, now_s: float | None = None):
-        """One non-blocking step at gateway time ``now_s`` [s]; returns this tick's Reference (or None)."""
+        """One non-blocking step at gateway time ``now_s`` [s] on the backend's ``snapshot``; the
+        reference goes to ``backend.apply_reference`` and is returned (None: motors off)."""
         now = self.clock() if now_s is None else now_s
         with self._lock:
-            self.stats.polls += 1
-            snap = self.backend.snapshot(now)
-            self._last_snap = snap
-            if snap is None:
-                self._health = Health(False, False)
-            else:
-                self._health = Health(bool(snap.plant_alive), snap.state_age_s <= self.cfg.state_timeout_s)
-            for link in self.links:
-                for peer, msg in link.receive():
-                    self._handle(link, peer, msg, now)
-            x = None if snap is None else snap.x
-            ref = None
-            if x is not None and np.all(np.isfinite(x)):
-                ref = self.manager.reference(now, x, self._health)
-            elif self.manager.armed:
-                ref = self.manager.reference(now, self.manager._last_x, Health(self._health.plant_alive, False))
-            self.backend.apply_reference(now, ref)
-            self._after_tick(now)
-            return ref
+            return self._tick(now, self.backend.snapshot(now), self.backend.apply_reference)
+
+    def tick(self, now_s: float, snap: BackendSnapshot | None):
+        """One non-blocking step at gateway time ``now_s`` [s] on the state sample just arrived
+        (``snap``): MAVLink in/out and this tick's reference, returned to the caller (None: motors off,
+        i.e. disarmed or landed waiting to disarm). The backend is not asked for a snapshot, nor told
+        the reference."""
+        with self._lock:
+            return self._tick(now_s, snap)
+
+    def _tick(self, now: float, snap: BackendSnapshot | None, apply=None):
+        """``poll`` / ``tick`` under the lock: health, MAVLink in, the flight manager's reference (to
+        ``apply(now, ref)`` if given, before anything is sent), MAVLink out."""
+        self.stats.polls += 1
+        self._last_snap = snap
+        if snap is None:
+            self._health = Health(False, False)
+        else:
+            self._health = Health(bool(snap.plant_alive), snap.state_age_s <= self.cfg.state_timeout_s)
+        for link in self.links:
+            for peer, msg in link.receive():
+                self._handle(link, peer, msg, now)
+        x = None if snap is None else snap.x
+        ref = None
+        if x is not None and np.all(np.isfinite(x)):
+            ref = self.manager.reference(now, x, self._health)
+        elif self.manager.armed:
+            ref = self.manager.reference(now, self.manager._last_x, Health(self._health.plant_alive, False))
+        if apply is not None:
+            apply(now, ref)
+        self._after_tick(now)
+        return ref
 
     def start(self, rate_hz: float = 200.0) -> None:
         """Run ``poll`` in a background thread at ``rate_hz`` (waits on the sockets in between)."""
