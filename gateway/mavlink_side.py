@@ -55,14 +55,9 @@ from qdelay_sitl.config import ConfigError, load_toml
 from qdelay_sitl.config_paths import config_file
 from qdelay_sitl.control.api import Controller, Reference
 from qdelay_sitl.model.airframe import VehicleParams
+from qdelay_sitl.model.rotations import yaw_enu_of_state
 
 POLL_RATE_HZ = 50.0  # the vehicle's own thread: heartbeats and GCS traffic while no state arrives
-
-
-def _yaw_enu(x: np.ndarray) -> float:
-    """Yaw [rad, ENU, from +x] of the body->world quaternion x[6:10] (w, x, y, z)."""
-    w, qx, qy, qz = x[6], x[7], x[8], x[9]
-    return math.atan2(2.0 * (w * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
 
 
 def mavlink_config(cfg):
@@ -219,7 +214,7 @@ class MavlinkSide:
             if self.kind == wire.Kind.ROTOR:
                 vals = np.zeros(4)
             else:
-                vals = np.array([0.0, 0.0, 0.0, _yaw_enu(msg.values)])
+                vals = np.array([0.0, 0.0, 0.0, yaw_enu_of_state(msg.values)])
             b.on_command(np.zeros(4))
             self.off_commands += 1
             return Command(self.kind, msg.seq, msg.t_s, vals)

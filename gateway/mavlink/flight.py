@@ -34,6 +34,7 @@ import numpy as np
 from gateway.mavlink.modes import HOLD_MODE, INITIAL_MODE, Identity, Mode, mode_name, modes_of
 from gateway.mavlink.shaper import SetpointShaper, ShaperLimits
 from qdelay_sitl.control.api import Reference
+from qdelay_sitl.model.rotations import yaw_enu_of_state
 
 # MAV_RESULT
 ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED, IN_PROGRESS = 0, 1, 2, 3, 4, 5
@@ -146,11 +147,6 @@ def _finite(*vals) -> bool:
     return True
 
 
-def _yaw_of(x: np.ndarray) -> float:
-    w, qx, qy, qz = x[6], x[7], x[8], x[9]
-    return math.atan2(2.0 * (w * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-
-
 class FlightManager:
     """Pure flight logic for one vehicle. All positions ENU [m], times [s] (sim/gateway clock)."""
 
@@ -226,7 +222,7 @@ class FlightManager:
     def _observe(self, x: np.ndarray | None) -> None:
         if x is not None and not self.home_set and _finite(x):
             self.home_enu = np.array(x[0:3], dtype=float)
-            self.home_yaw_rad = _yaw_of(x)
+            self.home_yaw_rad = yaw_enu_of_state(x)
             self.ground_z_m = float(x[2])
             self.home_set = True
         if x is not None:
@@ -258,7 +254,7 @@ class FlightManager:
         self._armed_t = t_s
         self._took_off = False
         self.home_enu = np.array(x[0:3], dtype=float)
-        self.home_yaw_rad = _yaw_of(x)
+        self.home_yaw_rad = yaw_enu_of_state(x)
         self.home_set = True
         self.ground_z_m = float(x[2])
         self.landed_state = LandedState.ON_GROUND

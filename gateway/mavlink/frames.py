@@ -20,6 +20,8 @@ import math
 
 import numpy as np
 
+from qdelay_sitl.model import rotations
+
 # Rotation taking ENU vectors to NED vectors (a 180 deg turn about the (1, 1, 0)/sqrt(2) axis).
 _S = math.sqrt(0.5)
 Q_NED_ENU = np.array([0.0, _S, _S, 0.0])
@@ -88,25 +90,24 @@ def quat_enu_flu_from_ned_frd(q_ned_frd) -> np.ndarray:
     return _canonical(quat_mul(quat_mul(Q_NED_ENU, np.asarray(q_ned_frd, dtype=float)), Q_FLU_FRD))
 
 
+# The model's own function, run as plain Python (``py_func``: the same source, no numba compile or
+# cache load at the MAVLink edge's first call).
+_quat_to_matrix = rotations.quat_to_matrix.py_func
+
+
 def quat_to_matrix(q) -> np.ndarray:
-    """Unit quaternion (w, x, y, z) -> rotation matrix (body -> world)."""
-    w, x, y, z = q
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    """Unit quaternion (w, x, y, z) -> rotation matrix (body -> world): ``rotations.quat_to_matrix``."""
+    return _quat_to_matrix(np.asarray(q, dtype=np.float64))
 
 
 def euler_from_quat(q) -> tuple[float, float, float]:
-    """Z-Y-X Euler angles (roll, pitch, yaw) [rad] of a body->world quaternion (any frame pair)."""
+    """Z-Y-X Euler angles (roll, pitch, yaw) [rad] of a body->world quaternion (any frame pair), as
+    ``rotations.quat_to_euler_zyx`` takes them from the rotation matrix (here in plain Python)."""
     r = quat_to_matrix(q)
     roll = math.atan2(r[2, 1], r[2, 2])
     pitch = -math.asin(max(-1.0, min(1.0, r[2, 0])))
     yaw = math.atan2(r[1, 0], r[0, 0])
-    return roll, pitch, yaw
+    return float(roll), float(pitch), float(yaw)
 
 
 def quat_from_euler(roll: float, pitch: float, yaw: float) -> np.ndarray:

@@ -62,6 +62,7 @@ from gateway.mavlink.telemetry import DATA_STREAM_GROUPS, STREAMS, Telemetry
 from gateway.mavlink.transport import Link, TlogWriter
 from gateway.mavlink.transport import mavlink as M
 from qdelay_sitl.config import ConfigError
+from qdelay_sitl.model.rotations import yaw_enu_of_state
 
 log = logging.getLogger(__name__)
 
@@ -340,9 +341,7 @@ class MavlinkVehicle:
             if handler is not None:
                 handler(self, link, peer, msg, now)
         except Exception:
-            log.exception("MAVLink: handling %s failed", t)
-            if t in ("COMMAND_LONG", "COMMAND_INT"):
-                pass  # the ack was sent by _on_command's finally
+            log.exception("MAVLink: handling %s failed", t)  # a command's ack was sent by _on_command's finally
 
     # ------------------------------------------------------------------ commands
     def _on_command(self, link: Link, peer, msg, now: float) -> None:
@@ -602,7 +601,7 @@ class MavlinkVehicle:
         offset = frame != M.MAV_FRAME_LOCAL_NED
         if (body or offset) and x is None:
             return None, "Setpoint rejected: no vehicle state for a relative frame"
-        yaw_now = 0.0 if x is None else _yaw_enu(x)
+        yaw_now = 0.0 if x is None else yaw_enu_of_state(x)
 
         def vec(v_ned):
             if body:  # heading-aligned: forward, right, down
@@ -881,11 +880,6 @@ class MavlinkVehicle:
 def _int(v: float, default: int = 0) -> int:
     """A command parameter as an integer; NaN / Inf (MAVSDK sends NaN for unused ones) -> ``default``."""
     return int(round(v)) if math.isfinite(v) and abs(v) < 2**31 else default
-
-
-def _yaw_enu(x: np.ndarray) -> float:
-    w, qx, qy, qz = x[6], x[7], x[8], x[9]
-    return math.atan2(2.0 * (w * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
 
 
 def _param_name(raw) -> str:

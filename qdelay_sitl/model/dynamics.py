@@ -29,7 +29,7 @@ from typing import NamedTuple
 import numpy as np
 
 from qdelay_sitl.jit import kernel
-from qdelay_sitl.model.airframe import VehicleParams, vehicle_mixer
+from qdelay_sitl.model.airframe import VehicleParams, vehicle_mixer, wrench_from_rotor_speeds
 from qdelay_sitl.model.rotations import quat_derivative, quat_to_euler_zyx, quat_to_matrix
 from qdelay_sitl.model.state import STATE_DIM
 
@@ -148,7 +148,7 @@ def _resolve_ground(x: np.ndarray, wrench: np.ndarray, pp: PlantParams, n: int) 
     if math.isnan(gz) or x[2] > gz:
         return
     r = quat_to_matrix(x[6:10])
-    lift = r[2, 2] * wrench[0] - pp.mass[n] * pp.gravity[n] - pp.dp_amp[n, 2] * 0.0
+    lift = r[2, 2] * wrench[0] - pp.mass[n] * pp.gravity[n]
     if x[5] <= 0.0 or lift <= 0.0:
         x[2] = gz
         x[3] = 0.0
@@ -185,7 +185,7 @@ def plant_step(
             c = lo
         c = min(hi, max(lo, c))
         rotor[i] += blend * (c - rotor[i])
-    wrench = pp.mixer[n] @ (rotor * rotor)  # eq (4)
+    wrench = wrench_from_rotor_speeds(pp.mixer[n], rotor)  # eq (4)
     rk4_step(x, wrench, t, dt, pp, n)
     _resolve_ground(x, wrench, pp, n)
 

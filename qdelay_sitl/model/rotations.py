@@ -113,6 +113,14 @@ def quat_to_euler_zyx(q: np.ndarray) -> np.ndarray:
     return out
 
 
+def yaw_enu_of_state(x: np.ndarray) -> float:
+    """Yaw [rad, ENU, from +x, counter-clockwise] of the body->world quaternion x[6:10] (w, x, y, z) of
+    a state (13,): the Z-Y-X yaw of ``quat_to_euler_zyx`` written directly (plain Python, for the
+    shells; one multiply-add chain, so it is the same number wherever it is used)."""
+    w, qx, qy, qz = x[6], x[7], x[8], x[9]
+    return math.atan2(2.0 * (w * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+
+
 @kernel
 def quat_derivative(q: np.ndarray, w_body: np.ndarray) -> np.ndarray:
     """dq/dt = 0.5 * q (x) (0, w_body) for body rates ``w_body`` [rad/s]."""
