@@ -1,0 +1,227 @@
+"""The MAVLink vehicle's commands: COMMAND_LONG / COMMAND_INT (exactly one COMMAND_ACK each, on the
+link it came from) and SET_MODE.
+
+``CommandProtocol`` is one part of ``MavlinkVehicle`` (``vehicle.py``), which owns the links and the dispatch table;
+its methods use the vehicle's state.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import numpy as np
+
+from gateway.mavlink import frames
+from gateway.mavlink.common import (
+    FORCE_MAGIC,
+    GLOBAL_FRAMES_AMSL,
+    GLOBAL_FRAMES_REL,
+    int_param,
+)
+from gateway.mavlink.extra_messages import MAVLink_protocol_version_message
+from gateway.mavlink.flight import (
+    ACCEPTED,
+    DENIED,
+    FAILED,
+    SEV_INFO,
+    SEV_WARNING,
+    UNSUPPORTED,
+    Outcome,
+)
+from gateway.mavlink.modes import Identity, Mode, mode_from_ardupilot, mode_from_custom, mode_from_px4
+from gateway.mavlink.params import (
+    ParamError,
+)
+from gateway.mavlink.telemetry import Telemetry
+from gateway.mavlink.transport import Link
+from gateway.mavlink.transport import mavlink as M
+
+log = logging.getLogger("gateway.mavlink.vehicle")  # one logger for the whole vehicle
+
+
+class CommandProtocol:
+    """Handlers of ``MavlinkVehicle`` (see the module docstring)."""
+
+    def _on_command(self, link: Link, peer, msg, now: float) -> None:
+        if not self._for_us(msg.target_system, msg.target_component):
+            return
+        is_int = msg.get_type() == "COMMAND_INT"
+        self.stats.commands += 1
+        self.stats.by_command[msg.command] = self.stats.by_command.get(msg.command, 0) + 1
+        outcome = Outcome(FAILED, "")
+        after: list = []
+        try:
+            outcome = self._command(link, msg, is_int, now, after)
+        except Exception as exc:
+            log.exception("MAVLink: command %d failed", msg.command)
+            outcome = Outcome(FAILED, f"Command {msg.command} failed: {exc}")
+        finally:
+            src = msg.get_srcSystem(), msg.get_srcComponent()
+            link.send(M.MAVLink_command_ack_message(msg.command, outcome.result, 0, 0, src[0], src[1]), peer)
+            self.stats.acks += 1
+        if outcome.text:
+            self.statustext(SEV_INFO if outcome.accepted else SEV_WARNING, outcome.text)
+        for m in after:
+            link.send(m, peer)
+
+    def _cmd_params(self, msg, is_int: bool) -> tuple[float, ...]:
+        """(p1..p7) with p5/p6 as degrees for global COMMAND_INT frames."""
+        if not is_int:
+            return (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+        if msg.frame in GLOBAL_FRAMES_AMSL + GLOBAL_FRAMES_REL:
+            return (msg.param1, msg.param2, msg.param3, msg.param4, msg.x / 1e7, msg.y / 1e7, msg.z)
+        return (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
+
+    def _command(self, link: Link, msg, is_int: bool, now: float, after: list) -> Outcome:
+        c = msg.command
+        p = self._cmd_params(msg, is_int)
+        fm = self.manager
+        x = self._x()
+        if c == M.MAV_CMD_COMPONENT_ARM_DISARM:
+            force = int_param(p[1]) == FORCE_MAGIC
+            if p[0] >= 0.5:
+                if x is None:
+                    return Outcome(DENIED, "Arming denied: no vehicle state")
+                return fm.arm(now, x, self._health, force)
+            return fm.disarm(now, force)
+        if c == M.MAV_CMD_NAV_TAKEOFF:
+            if x is None:
+                return Outcome(DENIED, "Takeoff denied: no vehicle state")
+            return fm.takeoff(now, x, self._health, self._takeoff_height(msg, p, is_int))
+        if c == M.MAV_CMD_NAV_LAND:
+            return fm.land(now, x)
+        if c == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            return fm.rtl(now, x)
+        if c == M.MAV_CMD_DO_SET_MODE:
+            return fm.set_mode(now, x, self._mode_from_command(p))
+        if c == M.MAV_CMD_DO_REPOSITION:
+            return self._reposition(msg, p, is_int, now, x)
+        if c == M.MAV_CMD_MISSION_START:
+            return fm.set_mode(now, x, Mode.MISSION)
+        if c in (M.MAV_CMD_NAV_LOITER_UNLIM,) or (c == M.MAV_CMD_DO_PAUSE_CONTINUE and p[0] < 0.5):
+            return fm.set_mode(now, x, Mode.HOLD if self.identity == Identity.PX4 else Mode.LOITER)
+        if c == M.MAV_CMD_DO_CHANGE_SPEED:
+            if not (math.isfinite(p[1]) and p[1] > 0):
+                return Outcome(ACCEPTED)  # -1: no change
+            try:
+                self.params.set("MPC_XY_VEL_MAX", float(p[1]))
+            except ParamError as exc:
+                return Outcome(DENIED, str(exc)[:50])
+            return Outcome(ACCEPTED)
+        if c == M.MAV_CMD_DO_SET_HOME:
+            return self._set_home(p, x)
+        if c == M.MAV_CMD_REQUEST_MESSAGE:
+            return self._request_message(int_param(p[0], -1), now, after)
+        if c == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            return self._request_message(148, now, after)
+        if c == M.MAV_CMD_REQUEST_PROTOCOL_VERSION:
+            return self._request_message(300, now, after)
+        if c == M.MAV_CMD_GET_HOME_POSITION:
+            return self._request_message(242, now, after)
+        if c == M.MAV_CMD_SET_MESSAGE_INTERVAL:
+            return self._set_interval(link, int_param(p[0], -1), p[1], now)
+        if c == M.MAV_CMD_GET_MESSAGE_INTERVAL:
+            mid = int_param(p[0], -1)
+            slot = self._sched[id(link)].get(mid)
+            iv = -1 if slot is None or slot[0] == math.inf else int(slot[0] * 1e6)
+            after.append(M.MAVLink_message_interval_message(mid, iv if Telemetry.supports(mid) else 0))
+            return Outcome(ACCEPTED)
+        if c == M.MAV_CMD_RUN_PREARM_CHECKS:
+            return Outcome(ACCEPTED)
+        return Outcome(UNSUPPORTED)
+
+    def _takeoff_height(self, msg, p, is_int: bool) -> float | None:
+        """Height above home [m] for NAV_TAKEOFF, by identity and frame (None: MIS_TAKEOFF_ALT)."""
+        alt = p[6]
+        if not math.isfinite(alt):
+            return None  # MAVSDK (PX4) sends NaN: use MIS_TAKEOFF_ALT
+        if self.identity == Identity.ARDUPILOT:
+            return float(alt)  # ArduPilot / MAVProxy: height above home
+        if is_int and msg.frame in GLOBAL_FRAMES_REL:
+            return float(alt)
+        return float(alt) - self._home_amsl()  # PX4 / QGC: AMSL
+
+    def _mode_from_command(self, p) -> Mode | None:
+        if self.identity == Identity.ARDUPILOT:
+            return mode_from_ardupilot(int_param(p[1], -1))
+        if not int_param(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return None
+        return mode_from_px4(int_param(p[1], -1), int_param(p[2]))
+
+    def _reposition(self, msg, p, is_int: bool, now: float, x) -> Outcome:
+        if x is None:
+            return Outcome(DENIED, "Reposition denied: no vehicle state")
+        lat, lon, alt = p[4], p[5], p[6]
+        cur_lat, cur_lon, cur_alt = self.geo.global_from_enu(x[0:3])
+        if is_int and msg.frame in GLOBAL_FRAMES_REL and math.isfinite(alt):
+            alt = alt + self._home_amsl()
+        if is_int and (msg.x == 0 and msg.y == 0):
+            lat = lon = math.nan
+        lat = lat if math.isfinite(lat) else cur_lat
+        lon = lon if math.isfinite(lon) else cur_lon
+        alt = alt if math.isfinite(alt) else cur_alt
+        target = self.geo.enu_from_global(lat, lon, alt)
+        yaw = None if not math.isfinite(p[3]) else frames.yaw_enu_from_ned(math.radians(p[3]))
+        change_mode = bool(int_param(p[1]) & 1)
+        return self.manager.reposition(now, x, target, yaw, change_mode or self.identity == Identity.PX4)
+
+    def _set_home(self, p, x) -> Outcome:
+        if p[0] >= 0.5:
+            if x is None:
+                return Outcome(DENIED, "Set home denied: no vehicle state")
+            self.manager.home_enu = np.array(x[0:3], dtype=float)
+        else:
+            lat, lon, alt = p[4], p[5], p[6]
+            # finite is not enough: a place on Earth (alt as the config's [home] range), else home jumps
+            if not (abs(lat) <= 90.0 and abs(lon) <= 180.0 and -500.0 <= alt <= 9000.0):
+                return Outcome(DENIED, "Set home denied: bad position")
+            self.manager.home_enu = self.geo.enu_from_global(p[4], p[5], p[6])
+        self.manager.home_set = True
+        return Outcome(ACCEPTED)
+
+    def _request_message(self, mid: int, now: float, after: list) -> Outcome:
+        if mid == 148:
+            after.append(self._autopilot_version())
+        elif mid == 300:
+            after.append(MAVLink_protocol_version_message(200, 100, 200, [0] * 8, [0] * 8))
+        elif Telemetry.supports(mid):
+            msgs = self._telemetry(now).build(mid)
+            if not msgs:
+                return Outcome(FAILED)  # e.g. no vehicle state yet
+            after.extend(msgs)
+        else:
+            return Outcome(UNSUPPORTED)
+        return Outcome(ACCEPTED)
+
+    def _autopilot_version(self):
+        caps = (
+            M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+            | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+            | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+            | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+            | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+            | M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+            | M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+            | (
+                M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+                if self.bytewise
+                else M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+            )
+        )
+        major, minor = (1, 15) if self.identity == Identity.PX4 else (4, 5)
+        version = (major << 24) | (minor << 16) | (0 << 8) | 255  # FIRMWARE_VERSION_TYPE_OFFICIAL
+        uid = 0x5144_0000 + self.sysid
+        return M.MAVLink_autopilot_version_message(
+            caps, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, uid, [0] * 18
+        )
+
+    def _on_set_mode(self, link, peer, msg, now) -> None:
+        if not self._for_us(msg.target_system):
+            return
+        if not msg.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            self._reject_text(now, "SET_MODE without CUSTOM_MODE_ENABLED ignored")
+            return
+        out = self.manager.set_mode(now, self._x(), mode_from_custom(self.identity, msg.custom_mode))
+        if out.text:
+            self.statustext(SEV_INFO if out.accepted else SEV_WARNING, out.text)

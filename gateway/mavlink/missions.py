@@ -1,0 +1,186 @@
+"""The MAVLink vehicle's mission protocol: MISSION_REQUEST_LIST / MISSION_COUNT / MISSION_REQUEST(_INT) /
+MISSION_ITEM(_INT) / MISSION_ACK / MISSION_CLEAR_ALL / MISSION_SET_CURRENT for mission, fence and rally.
+
+``MissionProtocol`` is one part of ``MavlinkVehicle`` (``vehicle.py``), which owns the links and the dispatch table;
+its methods use the vehicle's state.
+"""
+
+from __future__ import annotations
+
+import math
+
+from gateway.mavlink import frames
+from gateway.mavlink.common import (
+    GLOBAL_FRAMES_AMSL,
+    GLOBAL_FRAMES_REL,
+    Upload,
+    float_frame,
+    int_frame,
+)
+from gateway.mavlink.flight import (
+    SEV_WARNING,
+    MissionItem,
+)
+from gateway.mavlink.modes import Identity
+from gateway.mavlink.transport import mavlink as M
+
+
+class MissionProtocol:
+    """Handlers of ``MavlinkVehicle`` (see the module docstring)."""
+
+    def _mission_offset(self) -> int:
+        return 1 if self.identity == Identity.ARDUPILOT else 0
+
+    def _mission_ack(self, link, peer, sysid, compid, mission_type, result) -> None:
+        link.send(M.MAVLink_mission_ack_message(sysid, compid, result, mission_type), peer)
+
+    def _on_mission_request_list(self, link, peer, msg, now) -> None:
+        if not self._for_us(msg.target_system, msg.target_component):
+            return
+        mt = msg.mission_type
+        if mt not in self._missions:
+            self._mission_ack(link, peer, msg.get_srcSystem(), msg.get_srcComponent(), mt, 3)
+            return
+        count = len(self._missions[mt])
+        link.send(M.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(), count, mt), peer)
+
+    def _on_mission_request(self, link, peer, msg, now) -> None:
+        if not self._for_us(msg.target_system, msg.target_component):
+            return
+        mt = msg.mission_type
+        items = self._missions.get(mt, [])
+        src = msg.get_srcSystem(), msg.get_srcComponent()
+        if not 0 <= msg.seq < len(items):
+            self._mission_ack(link, peer, *src, mt, 13)  # INVALID_SEQUENCE
+            return
+        it = items[msg.seq]
+        if msg.get_type() == "MISSION_REQUEST":
+            x, y = (it.x / 1e7, it.y / 1e7) if it.frame in GLOBAL_FRAMES_AMSL + GLOBAL_FRAMES_REL else (it.x, it.y)
+            out = M.MAVLink_mission_item_message(
+                *src, msg.seq, float_frame(it.frame), it.command, 0, it.autocontinue,
+                it.param1, it.param2, it.param3, it.param4, x, y, it.z, mt,
+            )  # fmt: skip
+        else:
+            out = M.MAVLink_mission_item_int_message(
+                *src, msg.seq, it.frame, it.command, 0, it.autocontinue,
+                it.param1, it.param2, it.param3, it.param4, it.x, it.y, it.z, mt,
+            )  # fmt: skip
+        link.send(out, peer)
+
+    def _on_mission_count(self, link, peer, msg, now) -> None:
+        if not self._for_us(msg.target_system, msg.target_component):
+            return
+        mt = msg.mission_type
+        src = msg.get_srcSystem(), msg.get_srcComponent()
+        if mt not in self._missions:
+            self._mission_ack(link, peer, *src, mt, 3)
+            return
+        if msg.count == 0:
+            result = self._store_mission(mt, [])
+            self._mission_ack(link, peer, *src, mt, result)
+            return
+        if msg.count > 500:
+            self._mission_ack(link, peer, *src, mt, 4)  # NO_SPACE
+            return
+        up = Upload(link, peer, src[0], src[1], mt, [None] * msg.count)
+        self._uploads[mt] = up
+        self._request_item(up, now)
+
+    def _request_item(self, up: Upload, now: float) -> None:
+        up.last_t = now
+        up.link.send(M.MAVLink_mission_request_int_message(up.sysid, up.compid, up.next_seq, up.mission_type), up.peer)
+
+    def _on_mission_item(self, link, peer, msg, now) -> None:
+        if not self._for_us(msg.target_system, msg.target_component):
+            return
+        up = self._uploads.get(msg.mission_type)
+        if up is None:
+            return
+        if msg.seq != up.next_seq:
+            self._request_item(up, now)
+            return
+        if msg.get_type() == "MISSION_ITEM":  # float lat/lon -> the INT representation
+            frame = int_frame(msg.frame)
+            glob = frame in GLOBAL_FRAMES_AMSL + GLOBAL_FRAMES_REL
+            xi = int(round(msg.x * 1e7)) if glob else int(round(msg.x))
+            yi = int(round(msg.y * 1e7)) if glob else int(round(msg.y))
+            msg = M.MAVLink_mission_item_int_message(
+                msg.target_system, msg.target_component, msg.seq, frame, msg.command, msg.current,
+                msg.autocontinue, msg.param1, msg.param2, msg.param3, msg.param4, xi, yi, msg.z, msg.mission_type,
+            )  # fmt: skip
+        up.items[msg.seq] = msg
+        up.next_seq += 1
+        up.retries = 0
+        if up.next_seq < len(up.items):
+            self._request_item(up, now)
+            return
+        del self._uploads[msg.mission_type]
+        result = self._store_mission(up.mission_type, up.items)
+        self._mission_ack(link, peer, up.sysid, up.compid, up.mission_type, result)
+        if result != 0:
+            self.statustext(SEV_WARNING, "Mission upload rejected")
+
+    def _store_mission(self, mission_type: int, items: list) -> int:
+        """Store an uploaded list; the flight mission is converted and handed to the manager."""
+        if mission_type == 0:
+            conv, result = self._convert_mission(items)
+            if result != 0:
+                return result
+            out = self.manager.set_mission(conv)
+            if not out.accepted:
+                if out.text:
+                    self.statustext(SEV_WARNING, out.text)
+                return 14  # DENIED
+            self._reached_sent = len(self.manager.mission_reached)
+        self._missions[mission_type] = list(items)
+        return 0
+
+    def _convert_mission(self, items: list) -> tuple[list[MissionItem], int]:
+        out: list[MissionItem] = []
+        home_amsl = self._home_amsl()
+        start = self._mission_offset()  # ArduPilot: item 0 is home
+        for it in items[start:]:
+            frame = it.frame
+            if it.command not in (
+                M.MAV_CMD_NAV_WAYPOINT,
+                M.MAV_CMD_NAV_TAKEOFF,
+                M.MAV_CMD_NAV_LAND,
+                M.MAV_CMD_NAV_RETURN_TO_LAUNCH,
+            ):
+                return [], 3  # MAV_MISSION_UNSUPPORTED
+            if it.command == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+                out.append(MissionItem("rtl"))
+                continue
+            if frame not in GLOBAL_FRAMES_AMSL + GLOBAL_FRAMES_REL:
+                return [], 2  # UNSUPPORTED_FRAME
+            alt = it.z + (home_amsl if frame in GLOBAL_FRAMES_REL else 0.0)
+            if not (math.isfinite(alt) and math.isfinite(it.param1)):  # yaw (param4) NaN = keep
+                return [], 5  # INVALID
+            here = it.x == 0 and it.y == 0
+            if here:
+                lat, lon, _ = self.geo.global_from_enu(self.manager.home_enu)
+            else:
+                lat, lon = it.x / 1e7, it.y / 1e7
+            p = self.geo.enu_from_global(lat, lon, alt)
+            yaw = None if not math.isfinite(it.param4) else frames.yaw_enu_from_ned(math.radians(it.param4))
+            if it.command == M.MAV_CMD_NAV_TAKEOFF:
+                out.append(MissionItem("takeoff", p, 0.0, yaw))
+            elif it.command == M.MAV_CMD_NAV_WAYPOINT:
+                out.append(MissionItem("waypoint", p, max(0.0, float(it.param1)), yaw))
+            else:
+                out.append(MissionItem("land", None if here else p, 0.0, yaw))
+        return out, 0
+
+    def _on_mission_clear_all(self, link, peer, msg, now) -> None:
+        if not self._for_us(msg.target_system, msg.target_component):
+            return
+        result = self._store_mission(msg.mission_type, []) if msg.mission_type in self._missions else 3
+        self._mission_ack(link, peer, msg.get_srcSystem(), msg.get_srcComponent(), msg.mission_type, result)
+
+    def _on_mission_set_current(self, link, peer, msg, now) -> None:
+        if not self._for_us(msg.target_system, msg.target_component):
+            return
+        seq = msg.seq - self._mission_offset()
+        if 0 <= seq < len(self.manager.mission):
+            self.manager.mission_seq = seq
+        link.send(self._telemetry(now).build(42)[0], peer)
