@@ -30,9 +30,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from gateway.mavlink.config import MavlinkConfig  # noqa: E402
 from gateway.mavlink.flight import Health  # noqa: E402
 from gateway.mavlink.modes import Identity, Mode  # noqa: E402
-from gateway.mavlink.sim_backend import InProcessBackend  # noqa: E402
 from gateway.mavlink.transport import mavlink as M  # noqa: E402
 from gateway.mavlink.vehicle import MavlinkVehicle  # noqa: E402
+from qdelay_sitl.testing.mavlink_backend import InProcessBackend  # noqa: E402
 
 CONTROL_DT = 0.004
 MASK_POS = 0b0000_1101_1111_1000  # position + yaw

@@ -18,8 +18,8 @@ from mavsdk.offboard import PositionNedYaw  # noqa: E402
 
 from gateway.mavlink.config import MavlinkConfig  # noqa: E402
 from gateway.mavlink.modes import Identity, Mode  # noqa: E402
-from gateway.mavlink.sim_backend import InProcessBackend, SimLoop  # noqa: E402
 from gateway.mavlink.vehicle import MavlinkVehicle  # noqa: E402
+from qdelay_sitl.testing.mavlink_backend import InProcessBackend, SimLoop  # noqa: E402
 
 pytestmark = pytest.mark.timeout(180)
 

@@ -12,9 +12,9 @@ from hypothesis import strategies as st
 
 from gateway.mavlink.config import MavlinkConfig
 from gateway.mavlink.modes import Identity
-from gateway.mavlink.sim_backend import InProcessBackend
 from gateway.mavlink.transport import mavlink as M
 from gateway.mavlink.vehicle import MavlinkVehicle
+from qdelay_sitl.testing.mavlink_backend import InProcessBackend
 
 POS_ONLY = 0b0000_1101_1111_1000  # 3576: position only (MAVProxy "position")
 POS_YAW = 0b0000_1001_1111_1000  # 2552: position + yaw (MAVSDK set_position_ned)

@@ -16,9 +16,9 @@ import pytest
 from gateway.mavlink.config import MavlinkConfig
 from gateway.mavlink.extra_messages import MAVLink_protocol_version_message  # noqa: F401  (registers #300)
 from gateway.mavlink.modes import Identity, Mode, custom_mode
-from gateway.mavlink.sim_backend import InProcessBackend, SimLoop
 from gateway.mavlink.transport import mavlink as M
 from gateway.mavlink.vehicle import MavlinkVehicle
+from qdelay_sitl.testing.mavlink_backend import InProcessBackend, SimLoop
 
 pytestmark = pytest.mark.timeout(150)
 

@@ -1,7 +1,7 @@
 """The MAVLink vehicle's view of the rest of the gateway: ``VehicleBackend`` (a Protocol).
 
-The issue-3 gateway process implements it over Zenoh; ``sim_backend.InProcessBackend`` implements it
-in-process for tests. All quantities ENU/FLU, SI.
+The issue-3 gateway process implements it over Zenoh (``gateway/mavlink_side.py``);
+``qdelay_sitl.testing.mavlink_backend.InProcessBackend`` implements it in-process for tests. All quantities ENU/FLU, SI.
 """
 
 from __future__ import annotations
