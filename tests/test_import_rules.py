@@ -1,0 +1,70 @@
+"""The dependency rules of docs/architecture.md, checked on the source (every import, also inside
+functions): plant/ and gateway/ never import each other; qdelay_sitl (the shared core and the tools)
+imports neither process package, except its testing kit (qdelay_sitl/testing), the one place where
+the two sides meet; the vehicle model (qdelay_sitl/model) depends on nothing but itself and jit."""
+
+from __future__ import annotations
+
+import ast
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _imports(path: Path) -> set[str]:
+    """Every absolute module name ``path`` imports (``from a.b import c`` gives a.b and a.b.c)."""
+    out: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            out.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            out.add(node.module)
+            out.update(f"{node.module}.{a.name}" for a in node.names)
+    return out
+
+
+def _violations(package: str, forbidden: tuple[str, ...], allowed_under: tuple[str, ...] = ()) -> list[str]:
+    bad = []
+    for path in sorted((REPO / package).rglob("*.py")):
+        rel = path.relative_to(REPO).as_posix()
+        if any(rel.startswith(a) for a in allowed_under):
+            continue
+        for name in sorted(_imports(path)):
+            if name.split(".")[0] in forbidden or any(name == f or name.startswith(f + ".") for f in forbidden):
+                bad.append(f"{rel} imports {name}")
+    return bad
+
+
+@pytest.mark.parametrize(("package", "other"), [("plant", "gateway"), ("gateway", "plant")])
+def test_given_the_two_process_packages_then_neither_imports_the_other(package, other):
+    assert _violations(package, (other,)) == []
+
+
+def test_given_the_shared_package_then_only_its_testing_kit_imports_a_process_package():
+    assert _violations("qdelay_sitl", ("plant", "gateway"), allowed_under=("qdelay_sitl/testing/",)) == []
+
+
+def test_given_the_vehicle_model_then_it_imports_nothing_of_the_project_but_itself_and_jit():
+    bad = []
+    for path in sorted((REPO / "qdelay_sitl/model").rglob("*.py")):
+        for name in sorted(_imports(path)):
+            top = name.split(".")[0]
+            if top in ("plant", "gateway") or (
+                top == "qdelay_sitl" and not name.startswith(("qdelay_sitl.model", "qdelay_sitl.jit"))
+            ):
+                bad.append(f"{path.relative_to(REPO).as_posix()} imports {name}")
+    assert bad == []
+
+
+def test_given_a_forbidden_import_then_the_check_reports_it(tmp_path, monkeypatch):
+    # the check itself can fail: a gateway module importing the plant is caught, in a function too
+    pkg = tmp_path / "gateway"
+    pkg.mkdir()
+    (pkg / "x.py").write_text("def f():\n    from plant.core import PlantCore\n    return PlantCore\n")
+    monkeypatch.setattr(sys.modules[__name__], "REPO", tmp_path)
+    assert _violations("gateway", ("plant",)) == [
+        "gateway/x.py imports plant.core", "gateway/x.py imports plant.core.PlantCore",
+    ]
