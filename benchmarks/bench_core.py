@@ -38,7 +38,7 @@ import numpy as np
 from qdelay_sitl.model.dynamics import Plant
 from qdelay_sitl.control.api import Controller, Reference
 from qdelay_sitl.sim.runner import RunSpec, run_batch
-from qdelay_sitl.scenarios import load_scenario
+from qdelay_sitl.config.scenarios import load_scenario
 t1 = time.perf_counter()
 s = load_scenario("table1/0.7", overrides={"duration_s": 1.0})
 c = Controller(s.controller, s.vehicle, s.control_dt_s)
@@ -116,10 +116,10 @@ def main() -> int:
     t0 = time.perf_counter()
     import numpy as np
 
+    from qdelay_sitl.config.scenarios import load_scenario, paper_scenario_names
     from qdelay_sitl.control.api import Controller, Reference
     from qdelay_sitl.control.params import KINDS
     from qdelay_sitl.model.dynamics import Plant, hover_state
-    from qdelay_sitl.scenarios import load_scenario, paper_scenario_names
     from qdelay_sitl.sim.runner import RunSpec, run_batch
 
     t_import = time.perf_counter() - t0

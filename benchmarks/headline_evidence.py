@@ -25,9 +25,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from qdelay_sitl.config import load_toml  # noqa: E402
+from qdelay_sitl.config.scenarios import load_scenario, resolve_controller_config  # noqa: E402
+from qdelay_sitl.config.strict import load_toml  # noqa: E402
 from qdelay_sitl.control.params import controller_config_from_dict  # noqa: E402
-from qdelay_sitl.scenarios import load_scenario, resolve_controller_config  # noqa: E402
 from qdelay_sitl.sim.runner import RunSpec, run_batch  # noqa: E402
 
 

@@ -51,8 +51,8 @@ from gateway.mavlink.transport import parse_url
 from gateway.mavlink.vehicle import MavlinkVehicle
 from gateway.onboard import OnboardSync
 from qdelay_sitl import wire
-from qdelay_sitl.config import ConfigError, load_toml
-from qdelay_sitl.config_paths import config_file
+from qdelay_sitl.config.paths import config_file
+from qdelay_sitl.config.strict import ConfigError, load_toml
 from qdelay_sitl.control.api import Controller, Reference
 from qdelay_sitl.model.airframe import VehicleParams
 from qdelay_sitl.model.rotations import yaw_enu_of_state

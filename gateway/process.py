@@ -32,11 +32,11 @@ from gateway.mavlink_side import MavlinkSide
 from gateway.onboard import OnboardSync
 from qdelay_sitl import keys, wire
 from qdelay_sitl.affinity import colocate_lockstep
-from qdelay_sitl.config import ConfigError
+from qdelay_sitl.config.scenarios import nominal_vehicle
+from qdelay_sitl.config.sitl import check_no_conflict, cli_overrides, load_sitl_config
+from qdelay_sitl.config.strict import ConfigError
 from qdelay_sitl.control.api import Controller
 from qdelay_sitl.procutil import add_process_arguments, setup_logging, stop_event_on_signals
-from qdelay_sitl.scenarios import nominal_vehicle
-from qdelay_sitl.sitl_config import check_no_conflict, cli_overrides, load_sitl_config
 from qdelay_sitl.zenoh_session import close_quietly, open_session
 
 

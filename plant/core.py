@@ -35,12 +35,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from qdelay_sitl.config.scenarios import Scenario, nominal_vehicle
 from qdelay_sitl.control import onboard as onboard_section
 from qdelay_sitl.control.api import Controller, OuterCommand
 from qdelay_sitl.delay import DelayLine, DelayProfile, profile_from_config
 from qdelay_sitl.delay.site import DELAY_ON_FOR_SPLIT
 from qdelay_sitl.model.dynamics import plant_params, plant_step
-from qdelay_sitl.scenarios import Scenario, nominal_vehicle
 from qdelay_sitl.sim.step import initial_hold, physics_substeps, scenario_disturbance
 from qdelay_sitl.sim.step import initial_state as runner_initial_state
 from qdelay_sitl.sim.trajectories import reference_grid

@@ -43,10 +43,10 @@ from plant.core import PlantCore
 from plant.link import AGE_BIN_EDGES_S, AgeStats, CommandTracker, Watchdog
 from qdelay_sitl import keys, wire
 from qdelay_sitl.affinity import colocate_lockstep
-from qdelay_sitl.config import ConfigError
+from qdelay_sitl.config.sitl import check_no_conflict, cli_overrides, load_sitl_config
+from qdelay_sitl.config.strict import ConfigError
 from qdelay_sitl.delay import DelayLine, profile_from_config
 from qdelay_sitl.procutil import add_process_arguments, setup_logging, stop_event_on_signals
-from qdelay_sitl.sitl_config import check_no_conflict, cli_overrides, load_sitl_config
 from qdelay_sitl.zenoh_session import close_quietly, open_session
 
 GATEWAY_WAIT_LOG_S = 5.0

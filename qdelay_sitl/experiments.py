@@ -15,10 +15,10 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from qdelay_sitl.config_paths import config_file
+from qdelay_sitl.config.paths import config_file
+from qdelay_sitl.config.scenarios import load_scenario, paper_scenario_names
 from qdelay_sitl.control.params import load_controller_config
 from qdelay_sitl.results import RunResult
-from qdelay_sitl.scenarios import load_scenario, paper_scenario_names
 from qdelay_sitl.sim.runner import RunSpec, run_batch
 
 CONTROLLERS = ("adaptive", "nominal", "lee")

@@ -41,7 +41,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from qdelay_sitl import keys
-from qdelay_sitl.config import ConfigError
+from qdelay_sitl.config.strict import ConfigError
 
 log = logging.getLogger(__name__)
 

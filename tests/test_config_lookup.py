@@ -1,4 +1,4 @@
-"""Config lookup (``qdelay_sitl.config_paths``): shipped configs are package data found by name from any
+"""Config lookup (``qdelay_sitl.config.paths``): shipped configs are package data found by name from any
 working directory; ``$QDELAY_SITL_CONFIG_DIR`` and ``./configs`` overlay them file by file, in that order;
 a TOML of one's own can build on a shipped one by name; and every console script answers a config it
 cannot find with exit 2 and the file or name, never a traceback."""
@@ -12,11 +12,11 @@ from pathlib import Path
 
 import pytest
 
-from qdelay_sitl import config_paths
-from qdelay_sitl.config import ConfigError
+from qdelay_sitl.config import paths as config_paths
+from qdelay_sitl.config.scenarios import load_scenario, paper_scenario_names
+from qdelay_sitl.config.sitl import load_sitl_config
+from qdelay_sitl.config.strict import ConfigError
 from qdelay_sitl.control.params import load_controller_config
-from qdelay_sitl.scenarios import load_scenario, paper_scenario_names
-from qdelay_sitl.sitl_config import load_sitl_config
 
 pytestmark = pytest.mark.timeout(120)
 SHIPPED = Path(__file__).resolve().parent.parent / "qdelay_sitl" / "configs"

@@ -9,13 +9,13 @@ import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
+from qdelay_sitl.config.scenarios import CONFIG_DIR, load_vehicle
 from qdelay_sitl.control.api import Controller, OuterCommand, Reference
 from qdelay_sitl.control.laws import adapt_gain, desired_attitude, switching_term
 from qdelay_sitl.control.layout import CS_DIM
 from qdelay_sitl.control.params import KINDS, controller_config_from_dict, lyapunov_p
 from qdelay_sitl.model.dynamics import hover_state
 from qdelay_sitl.model.rotations import euler_zyx_to_matrix, matrix_to_quat
-from qdelay_sitl.scenarios import CONFIG_DIR, load_vehicle
 
 PAPER = load_vehicle(CONFIG_DIR / "vehicles" / "paper.toml", 0.0)
 DT = 0.001

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from qdelay_sitl.config import ConfigError
+from qdelay_sitl.config.strict import ConfigError
 from qdelay_sitl.delay import (
     ARRIVAL_TOL_S,
     DelayLine,

@@ -155,7 +155,7 @@ def test_router_image_matches_the_eclipse_zenoh_pin_and_serves_rest(model):
 
 
 def test_each_service_runs_one_of_our_console_scripts_with_configs_that_resolve_in_the_image(model, image_configs):
-    from qdelay_sitl.sitl_config import check_no_conflict, load_sitl_config
+    from qdelay_sitl.config.sitl import check_no_conflict, load_sitl_config
 
     ours = _ours(model)
     assert {s["command"][0] for s in ours.values()} == set(OUR_ROLES)
@@ -188,7 +188,7 @@ def test_each_service_runs_one_of_our_console_scripts_with_configs_that_resolve_
 def test_our_services_are_zenoh_clients_of_the_router_without_multicast(model, image_configs):
     import zenoh
 
-    from qdelay_sitl.sitl_config import load_sitl_config
+    from qdelay_sitl.config.sitl import load_sitl_config
 
     for name, svc in _ours(model).items():
         cfg, _ = load_sitl_config(_option(svc["command"], "--config"), scenario=_option(svc["command"], "--scenario"))
@@ -306,7 +306,7 @@ def _container_config_view(svc: dict, dest: Path) -> Path:
 
 
 def test_secure_mode_every_service_logs_in_as_its_role_of_uav1(secure_model, model, tmp_path, monkeypatch):
-    from qdelay_sitl.sitl_config import load_sitl_config
+    from qdelay_sitl.config.sitl import load_sitl_config
 
     ours = _ours(secure_model)
     assert set(ours) == set(_ours(model)), "the secure override must cover every plant and gateway service"

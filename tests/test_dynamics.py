@@ -6,9 +6,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from qdelay_sitl.config.scenarios import CONFIG_DIR, load_vehicle
 from qdelay_sitl.model.dynamics import Disturbance, Plant, hover_state
 from qdelay_sitl.model.rotations import euler_zyx_to_matrix, matrix_to_quat, quat_to_matrix
-from qdelay_sitl.scenarios import CONFIG_DIR, load_vehicle
 
 PAPER = load_vehicle(CONFIG_DIR / "vehicles" / "paper.toml", 0.0)
 

@@ -8,10 +8,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from qdelay_sitl.config.scenarios import CONFIG_DIR, load_scenario, load_vehicle
 from qdelay_sitl.control.laws import mass_estimate, position_loop
 from qdelay_sitl.control.layout import CS_DIM, CS_MEST, CS_TPREV
 from qdelay_sitl.control.params import controller_config_from_dict, controller_row
-from qdelay_sitl.scenarios import CONFIG_DIR, load_scenario, load_vehicle
 from qdelay_sitl.sim.runner import RunSpec, run_batch
 
 PAPER = load_vehicle(CONFIG_DIR / "vehicles" / "paper.toml", 0.0)

@@ -6,13 +6,13 @@ import numpy as np
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
+from qdelay_sitl.config.scenarios import CONFIG_DIR, load_vehicle
 from qdelay_sitl.model.airframe import (
     mixer_matrix,
     rotor_speeds_from_wrench,
     vehicle_mixer,
     wrench_from_rotor_speeds,
 )
-from qdelay_sitl.scenarios import CONFIG_DIR, load_vehicle
 
 PAPER = load_vehicle(CONFIG_DIR / "vehicles" / "paper.toml", 0.0)
 M = vehicle_mixer(PAPER)

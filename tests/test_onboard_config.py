@@ -19,10 +19,10 @@ from hypothesis import strategies as st
 from gateway.mavlink.params import controller_with
 from gateway.onboard import STATUS_FRESH_S, OnboardSync
 from plant.core import PlantCore
+from qdelay_sitl.config.scenarios import load_scenario, nominal_vehicle
 from qdelay_sitl.control import onboard
 from qdelay_sitl.control.api import Controller
 from qdelay_sitl.delay import DelayProfile
-from qdelay_sitl.scenarios import load_scenario, nominal_vehicle
 from qdelay_sitl.wire import OnboardConfig, OnboardStatus
 
 OVERRIDES = {"duration_s": 1.0, "delay_on": "position", "sim": {"control_dt_s": 0.004}}

@@ -6,8 +6,8 @@ import math
 
 import pytest
 
+from qdelay_sitl.config.scenarios import load_scenario, resolve_controller_config
 from qdelay_sitl.control.params import load_controller_config
-from qdelay_sitl.scenarios import load_scenario, resolve_controller_config
 from qdelay_sitl.sim.runner import RunSpec, run_batch
 
 

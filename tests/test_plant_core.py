@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from plant.core import GridProfile, PlantCore
+from qdelay_sitl.config.scenarios import load_scenario
 from qdelay_sitl.delay import DelayProfile
 from qdelay_sitl.delay.noise import DuplicationModel, LossModel, UniformJitter
-from qdelay_sitl.scenarios import load_scenario
 from qdelay_sitl.sim.step import initial_hold, initial_state
 
 OVERRIDES = {"duration_s": 1.0, "delay_on": "position", "sim": {"control_dt_s": 0.004}}

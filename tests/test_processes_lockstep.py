@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from _proc_helpers import Procs, loopback_config
 
-from qdelay_sitl.scenarios import load_scenario
+from qdelay_sitl.config.scenarios import load_scenario
 from qdelay_sitl.sim.runner import RunSpec, run_batch
 
 pytestmark = pytest.mark.timeout(120)

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from _proc_helpers import Procs, loopback_config
 
+from qdelay_sitl.config.scenarios import load_scenario
 from qdelay_sitl.flight_result import result_from_logs
-from qdelay_sitl.scenarios import load_scenario
 from qdelay_sitl.sim.runner import RunSpec, run_batch
 
 pytestmark = pytest.mark.timeout(120)

@@ -6,10 +6,10 @@ import math
 import numpy as np
 import pytest
 
-from qdelay_sitl.config import ConfigError
+from qdelay_sitl.config.scenarios import SCENARIO_DIR, load_scenario, nominal_vehicle
+from qdelay_sitl.config.strict import ConfigError
 from qdelay_sitl.control.api import Controller, OuterCommand, Reference
 from qdelay_sitl.model.dynamics import Plant, hover_state
-from qdelay_sitl.scenarios import SCENARIO_DIR, load_scenario, nominal_vehicle
 from qdelay_sitl.sim.runner import RunSpec, run_batch
 from qdelay_sitl.sim.trajectories import TRAJECTORIES
 

@@ -4,10 +4,10 @@ the plant's own model and no disturbance; payload rows and Table 3 keep the nomi
 import numpy as np
 import pytest
 
+from qdelay_sitl.config.scenarios import load_scenario, resolve_controller_config, scenario_controller
 from qdelay_sitl.control.laws import attitude_loop
 from qdelay_sitl.control.layout import CP_CHAT_MODE, CS_DIM, CS_TAU
 from qdelay_sitl.control.params import controller_row
-from qdelay_sitl.scenarios import load_scenario, resolve_controller_config, scenario_controller
 
 EXACT_ROWS = ("table1/0", "table2/0", "table2/0.2", "table2/0.4", "table2/variable")
 NOMINAL_ROWS = ("table1/0.3", "table1/0.7", "table3/0", "table3/0.2", "table3/0.4", "table3/variable")
@@ -62,7 +62,7 @@ def test_given_the_compose_delay_profiles_at_the_shipped_sitl_control_rate_then_
     # a shipped profile whose default diverges is a bug.
     import tomllib
 
-    from qdelay_sitl.scenarios import CONFIG_DIR
+    from qdelay_sitl.config.scenarios import CONFIG_DIR
     from qdelay_sitl.sim.runner import RunSpec, run_batch
 
     docker = tomllib.loads((CONFIG_DIR / "sitl" / "docker.toml").read_text())

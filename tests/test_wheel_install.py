@@ -201,7 +201,7 @@ def test_the_dockerfile_copies_everything_pip_install_dot_needs():
 def test_nothing_from_the_checkout_reaches_the_fresh_venv(venv, project):
     probe = (
         "import json, sys, importlib.metadata as md, qdelay_sitl, plant, gateway\n"
-        "from qdelay_sitl import config_paths\n"
+        "from qdelay_sitl.config import paths as config_paths\n"
         "print(json.dumps({'files': [m.__file__ for m in (qdelay_sitl, plant, gateway)],\n"
         "  'configs': str(config_paths.shipped_dir()), 'roots': [str(r) for r in config_paths.config_roots()],\n"
         "  'path': sys.path, 'prefix': sys.prefix, 'dists': sorted(d.metadata['Name'] for d in md.distributions())}))\n"

@@ -15,7 +15,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from qdelay_sitl.config import ConfigError
+    from qdelay_sitl.config.strict import ConfigError
     from qdelay_sitl.experiments import reproduce
 
     try:

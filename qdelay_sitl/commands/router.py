@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-DEFAULT = "zenoh/router.json5"  # through the config layers (qdelay_sitl.config_paths)
+DEFAULT = "zenoh/router.json5"  # through the config layers (qdelay_sitl.config.paths)
 _LOOPBACK = ("127.", "[::1]", "localhost")
 
 
@@ -52,8 +52,8 @@ def _host(endpoint: str) -> str:
 def run(args) -> int:
     import zenoh
 
-    from qdelay_sitl.config import ConfigError
-    from qdelay_sitl.config_paths import config_file
+    from qdelay_sitl.config.paths import config_file
+    from qdelay_sitl.config.strict import ConfigError
     from qdelay_sitl.procutil import setup_logging, stop_event_on_signals
     from qdelay_sitl.zenoh_security import TlsFiles, secure_router
     from qdelay_sitl.zenoh_session import close_quietly, load_config

@@ -15,7 +15,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-GCS_CONFIG = "gcs"  # sitl/gcs.toml through the config layers (qdelay_sitl.config_paths)
+GCS_CONFIG = "gcs"  # sitl/gcs.toml through the config layers (qdelay_sitl.config.paths)
 
 
 def add_parser(subparsers) -> None:
@@ -50,9 +50,9 @@ def add_parser(subparsers) -> None:
 
 
 def children(args) -> list:
-    from qdelay_sitl.config_paths import config_file
+    from qdelay_sitl.config.paths import config_file
+    from qdelay_sitl.config.sitl import resolve_sitl_config
     from qdelay_sitl.launcher import ChildSpec
-    from qdelay_sitl.sitl_config import resolve_sitl_config
 
     py = sys.executable
     config = resolve_sitl_config(args.config if args.config is not None else GCS_CONFIG)
@@ -101,8 +101,8 @@ def check_configs(specs) -> None:
     """
     import argparse
 
+    from qdelay_sitl.config.sitl import check_no_conflict, cli_overrides, load_sitl_config
     from qdelay_sitl.procutil import add_process_arguments
-    from qdelay_sitl.sitl_config import check_no_conflict, cli_overrides, load_sitl_config
 
     parser = argparse.ArgumentParser(add_help=False)
     add_process_arguments(parser)
@@ -120,7 +120,7 @@ def check_configs(specs) -> None:
 def secure_session(args, config: Path, login: dict) -> list[str]:
     """Generate this session's credentials into ``<out>/secrets`` (0600) for the config's vehicle; fill
     ``login`` with each process's ``--username/--password-file`` and return the router's arguments."""
-    from qdelay_sitl.sitl_config import load_sitl_config
+    from qdelay_sitl.config.sitl import load_sitl_config
     from qdelay_sitl.zenoh_security import generate_credentials
 
     cfg, _ = load_sitl_config(config, scenario=args.scenario)
@@ -137,7 +137,7 @@ def secure_session(args, config: Path, login: dict) -> list[str]:
 
 
 def run(args) -> int:
-    from qdelay_sitl.config import ConfigError
+    from qdelay_sitl.config.strict import ConfigError
     from qdelay_sitl.launcher import Launcher
     from qdelay_sitl.procutil import stop_event_on_signals
 

@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 import scipy.linalg
 
-from qdelay_sitl.config import Section, load_toml
+from qdelay_sitl.config.strict import Section, load_toml
 from qdelay_sitl.control.layout import (
     CP_ALPHA_P,
     CP_ALPHA_Q,

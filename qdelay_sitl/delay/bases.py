@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from qdelay_sitl.config import ConfigError
+from qdelay_sitl.config.strict import ConfigError
 
 PAPER_MEAN_S = 0.4  # Figure 4: mean 0.4 s
 PAPER_MAX_S = 0.8  # Figure 4: 0 s .. 0.8 s

@@ -1,4 +1,4 @@
-"""Build a ``DelayProfile`` from a TOML-table-like dict, strictly (``qdelay_sitl.config.Section``): unknown
+"""Build a ``DelayProfile`` from a TOML-table-like dict, strictly (``qdelay_sitl.config.strict.Section``): unknown
 key, wrong type or out-of-range value raises ``ConfigError`` naming the file and the dotted key.
 
 Schema (all delays and times in seconds; seeds are integers >= 0, default 0):
@@ -23,7 +23,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from qdelay_sitl.config import Section
+from qdelay_sitl.config.strict import Section
 from qdelay_sitl.delay.bases import (
     PAPER_DEFAULT_PERIOD_S,
     BaseDelay,

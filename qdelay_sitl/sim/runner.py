@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import prange
 
+from qdelay_sitl.config.scenarios import Scenario, nominal_vehicle, scenario_controller
 from qdelay_sitl.control.laws import full_controller, position_loop
 from qdelay_sitl.control.layout import CS_DIM, CS_KP, CS_KQ, CS_MEST
 from qdelay_sitl.control.params import controller_row
@@ -31,7 +32,6 @@ from qdelay_sitl.metrics import SETTLE_S, rmse_per_axis
 from qdelay_sitl.metrics import diverged as diverged_metric
 from qdelay_sitl.model.dynamics import PlantParams, plant_params
 from qdelay_sitl.results import RunResult
-from qdelay_sitl.scenarios import Scenario, nominal_vehicle, scenario_controller
 from qdelay_sitl.sim.step import (
     held_rotor_command,
     initial_hold,

@@ -17,13 +17,13 @@ import math
 
 import numpy as np
 
+from qdelay_sitl.config.scenarios import Scenario, nominal_vehicle
 from qdelay_sitl.control.laws import attitude_loop
 from qdelay_sitl.control.params import ControllerConfig
 from qdelay_sitl.delay.site import DELAY_ON_CODES, MOTORS_DELAYED
 from qdelay_sitl.jit import kernel
 from qdelay_sitl.model.airframe import vehicle_mixer
 from qdelay_sitl.model.dynamics import Disturbance, PlantParams, hover_state, plant_step
-from qdelay_sitl.scenarios import Scenario, nominal_vehicle
 from qdelay_sitl.sim.trajectories import reference_grid
 
 

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from qdelay_sitl import keys, wire
-from qdelay_sitl.config_paths import config_file
+from qdelay_sitl.config.paths import config_file
 from qdelay_sitl.testing.options import SitlOptions, Written, write_configs
 from qdelay_sitl.testing.processes import Child, ProcessError, python_module, tail
 from qdelay_sitl.testing.tracking import CommandedPath, TrackingReport, check_tracks, tracking_report
@@ -63,12 +63,12 @@ class Sitl:
     # ------------------------------------------------------------------ lifecycle
     @property
     def scenario(self):
-        """The resolved ``qdelay_sitl.scenarios.Scenario`` being flown."""
+        """The resolved ``qdelay_sitl.config.scenarios.Scenario`` being flown."""
         return self.files.scenario
 
     @property
     def config(self):
-        """The resolved ``qdelay_sitl.sitl_config.SitlConfig``."""
+        """The resolved ``qdelay_sitl.config.sitl.SitlConfig``."""
         return self.files.cfg
 
     @property
@@ -253,8 +253,8 @@ class Sitl:
 
     def set_delay(self, delay: dict) -> None:
         """Change the injected delay profile of the running plant (``qdelay/<vehicle>/delay/set``)."""
+        from qdelay_sitl.config.sitl import toml_value
         from qdelay_sitl.delay import profile_from_config
-        from qdelay_sitl.sitl_config import toml_value
 
         if self.options.security != "open":
             raise SitlError(f"set_delay: with security={self.options.security!r} the ground-truth tap is a "

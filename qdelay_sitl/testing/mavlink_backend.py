@@ -16,11 +16,11 @@ from pathlib import Path
 import numpy as np
 
 from gateway.mavlink.backend import BackendSnapshot
-from qdelay_sitl.config_paths import config_file
+from qdelay_sitl.config.paths import config_file
+from qdelay_sitl.config.scenarios import load_vehicle
 from qdelay_sitl.control.api import Controller, Reference
 from qdelay_sitl.control.params import load_controller_config
 from qdelay_sitl.model.dynamics import Plant, hover_state
-from qdelay_sitl.scenarios import load_vehicle
 
 
 class InProcessBackend:

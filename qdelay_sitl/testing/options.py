@@ -7,7 +7,7 @@ them ``write_configs`` writes
 
 * ``scenario.toml``: an overlay that ``include``\\ s the chosen scenario and replaces only the keys the
   options set (``payload_kg``, ``[delay]``, ``duration_s``, ``[sim] control_dt_s``, ...), and
-* ``sitl.toml``: the process config (``qdelay_sitl.sitl_config``): that overlay, the mode, the
+* ``sitl.toml``: the process config (``qdelay_sitl.config.sitl``): that overlay, the mode, the
   controller kind, plant and gateway as Zenoh peers on fresh loopback ports (or, with ``security``
   ``"usrpwd"`` / ``"tls"``, clients of a secured ``qdelay-sitl router`` with credentials generated into
   ``secrets/``), flight logs in the same directory,
@@ -22,9 +22,9 @@ import socket
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from qdelay_sitl.config_paths import config_file
-from qdelay_sitl.scenarios import resolve_scenario_path
-from qdelay_sitl.sitl_config import dump_sitl_config, load_sitl_config
+from qdelay_sitl.config.paths import config_file
+from qdelay_sitl.config.scenarios import resolve_scenario_path
+from qdelay_sitl.config.sitl import dump_sitl_config, load_sitl_config
 
 MODES = ("lockstep", "realtime")
 IDENTITIES = ("px4", "ardupilot", "off")
@@ -184,8 +184,8 @@ class Written:
     plant_log: Path
     gateway_log: Path
     endpoints: tuple[str, ...]  # where the ground-truth tap connects: (plant, gateway listen) or (router,)
-    cfg: object  # qdelay_sitl.sitl_config.SitlConfig
-    scenario: object  # qdelay_sitl.scenarios.Scenario
+    cfg: object  # qdelay_sitl.config.sitl.SitlConfig
+    scenario: object  # qdelay_sitl.config.scenarios.Scenario
     router_args: tuple[str, ...] = ()  # secure: ``qdelay-sitl router`` arguments (a router to start first)
     observer_auth: object = None  # secure: the tap's ``ClientAuth`` (read-only observer)
 

@@ -11,7 +11,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from qdelay_sitl.config_paths import config_file
+from qdelay_sitl.config.paths import config_file
 from qdelay_sitl.zenoh_security import ClientAuth, Credentials, generate_credentials
 
 SECURITY = ("open", "usrpwd", "tls")

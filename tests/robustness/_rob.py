@@ -17,7 +17,7 @@ import numpy as np
 from _proc_helpers import REPO, ZENOH, loopback_config, toml_value
 
 from qdelay_sitl import keys, wire
-from qdelay_sitl.scenarios import load_scenario
+from qdelay_sitl.config.scenarios import load_scenario
 from qdelay_sitl.sim.trajectories import reference_grid
 from qdelay_sitl.zenoh_session import open_session
 

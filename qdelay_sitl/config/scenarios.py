@@ -1,7 +1,7 @@
 """Scenarios: what to fly, on which vehicle, with which delay and disturbance.
 
 Addressable by name (``table1/0.3`` -> ``configs/scenarios/table1/0.3.toml``, looked up as
-``qdelay_sitl.config_paths`` says: ``$QDELAY_SITL_CONFIG_DIR``, ``./configs``, the shipped configs) or by a
+``qdelay_sitl.config.paths`` says: ``$QDELAY_SITL_CONFIG_DIR``, ``./configs``, the shipped configs) or by a
 TOML path. A scenario file may ``include`` another; tables merge key by key, the including file wins.
 ``include``, ``vehicle`` and ``controller`` take a path ending in ``.toml`` (relative to the file that
 names it) or a name (``include = "table2/0.2"``, ``vehicle = "paper"``, ``controller = "robust"``), so a
@@ -46,8 +46,8 @@ import copy
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from qdelay_sitl import config_paths
-from qdelay_sitl.config import ConfigError, Section, load_toml
+from qdelay_sitl.config import paths as config_paths
+from qdelay_sitl.config.strict import ConfigError, Section, load_toml
 from qdelay_sitl.control.params import ControllerConfig, load_controller_config
 from qdelay_sitl.delay.site import DELAY_ON_CODES
 from qdelay_sitl.model.airframe import VehicleParams

@@ -50,7 +50,7 @@ can carry its process settings. Every key is checked; an unknown key is a ``Conf
 
 A SITL config is addressed by name (``gcs`` is ``sitl/gcs.toml``) or by a ``.toml`` path; names and the
 relative paths of a file inside a config layer (``zenoh``, ``mavlink_config``, ``scenario``) are looked up
-through ``$QDELAY_SITL_CONFIG_DIR``, ``./configs`` and the shipped configs (``qdelay_sitl.config_paths``).
+through ``$QDELAY_SITL_CONFIG_DIR``, ``./configs`` and the shipped configs (``qdelay_sitl.config.paths``).
 """
 
 from __future__ import annotations
@@ -58,13 +58,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from qdelay_sitl import config_paths
-from qdelay_sitl.config import ConfigError, Section, load_toml
+from qdelay_sitl.config import paths as config_paths
+from qdelay_sitl.config.strict import ConfigError, Section, load_toml
 from qdelay_sitl.delay.site import DELAY_ON_FOR_SPLIT, SPLIT_FOR_DELAY_ON
 from qdelay_sitl.keys import check_vehicle
 from qdelay_sitl.zenoh_security import ClientAuth, TlsFiles, parse_username
 
-DEFAULT_CONFIG = "default"  # sitl/default.toml through the config layers (qdelay_sitl.config_paths)
+DEFAULT_CONFIG = "default"  # sitl/default.toml through the config layers (qdelay_sitl.config.paths)
 
 
 @dataclass(frozen=True)
@@ -193,8 +193,8 @@ def load_sitl_config(
     Raises:
         ConfigError: naming the file and the key.
     """
+    from qdelay_sitl.config.scenarios import load_scenario
     from qdelay_sitl.delay import profile_from_config
-    from qdelay_sitl.scenarios import load_scenario
 
     src = resolve_sitl_config(path)
     data = load_toml(src)
@@ -361,7 +361,7 @@ def scenario_cli_overrides(args) -> dict:
     """
     import math
 
-    from qdelay_sitl.scenarios import resolve_controller_config
+    from qdelay_sitl.config.scenarios import resolve_controller_config
 
     ov: dict = {}
     name = getattr(args, "controller_config", None)
