@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from qdelay_sitl.margin import CONTROLLERS, Case, bisect_margins, monte_carlo_draws
+from qdelay_sitl.tools.margin import CONTROLLERS, Case, bisect_margins, monte_carlo_draws
 
 
 def _cases():

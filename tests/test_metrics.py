@@ -1,4 +1,4 @@
-"""Per-axis RMSE and divergence test (qdelay_sitl.metrics)."""
+"""Per-axis RMSE and divergence test (qdelay_sitl.sim.metrics)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from qdelay_sitl.metrics import DIVERGENCE_BOUND_M, diverged, rmse_per_axis
+from qdelay_sitl.sim.metrics import DIVERGENCE_BOUND_M, diverged, rmse_per_axis
 
 finite = st.floats(min_value=-50.0, max_value=50.0, allow_nan=False, allow_infinity=False)
 

@@ -1,4 +1,4 @@
-"""PNG figures of runs (qdelay_sitl.plots), on tiny synthetic RunResults."""
+"""PNG figures of runs (qdelay_sitl.tools.plots), on tiny synthetic RunResults."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from qdelay_sitl import plots
-from qdelay_sitl.results import RunResult
+from qdelay_sitl.sim.results import RunResult
+from qdelay_sitl.tools import plots
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -105,6 +105,6 @@ def test_decimation_never_exceeds_the_point_budget(k, max_points):
 
 
 def test_plots_module_never_imports_pyplot():
-    code = ("import sys, qdelay_sitl.plots; "
+    code = ("import sys, qdelay_sitl.tools.plots; "
             "sys.exit(1 if 'matplotlib.pyplot' in sys.modules else 0)")
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60)

@@ -9,8 +9,8 @@ import pytest
 from _proc_helpers import Procs, loopback_config
 
 from qdelay_sitl.config.scenarios import load_scenario
-from qdelay_sitl.flight_result import result_from_logs
 from qdelay_sitl.sim.runner import RunSpec, run_batch
+from qdelay_sitl.tools.flight_result import result_from_logs
 
 pytestmark = pytest.mark.timeout(120)
 

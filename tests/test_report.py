@@ -1,4 +1,4 @@
-"""results.json, tables beside the paper, computed checks and report.md (qdelay_sitl.report)."""
+"""results.json, tables beside the paper, computed checks and report.md (qdelay_sitl.tools.report)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from qdelay_sitl.report import assess, format_tables, write_report_md, write_results_json
-from qdelay_sitl.results import RunResult
+from qdelay_sitl.sim.results import RunResult
+from qdelay_sitl.tools.report import assess, format_tables, write_report_md, write_results_json
 
 # The paper's Tables 1-3 (Section 4), as the scenarios hand them to the runner.
 PAPER = {

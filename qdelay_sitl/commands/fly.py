@@ -80,10 +80,10 @@ def run(args) -> int:
     from qdelay_sitl.config.scenarios import resolve_scenario_path
     from qdelay_sitl.config.sitl import load_sitl_config
     from qdelay_sitl.config.strict import ConfigError
-    from qdelay_sitl.flight_result import result_from_logs
     from qdelay_sitl.launcher import ChildSpec, Launcher
     from qdelay_sitl.procutil import stop_event_on_signals
-    from qdelay_sitl.report import write_results_json
+    from qdelay_sitl.tools.flight_result import result_from_logs
+    from qdelay_sitl.tools.report import write_results_json
 
     out: Path = args.out.resolve()
     try:
@@ -110,7 +110,7 @@ def run(args) -> int:
     res = result_from_logs(scen, controller, delay_on, out / "plant.npz", out / "gateway.npz", cfg.mode)
     write_results_json([res], out / "results.json")
     if not args.no_plots:
-        from qdelay_sitl.plots import plot_all
+        from qdelay_sitl.tools.plots import plot_all
 
         plot_all([res], out)
     m = res.meta

@@ -1,5 +1,5 @@
 """``qdelay-sitl margin --out DIR [--quick]``: delay margins, delay x payload map and Monte Carlo of every
-controller (``qdelay_sitl.margin``); writes margin.json, margin.md and the heat-map PNG, prints wall time."""
+controller (``qdelay_sitl.tools.margin``); writes margin.json, margin.md and the heat-map PNG, prints wall time."""
 
 from __future__ import annotations
 
@@ -114,7 +114,7 @@ def margin_md(out: dict, png: str) -> str:
 def _run(args: argparse.Namespace) -> int:
     import dataclasses
 
-    from qdelay_sitl.margin import Settings, run_study
+    from qdelay_sitl.tools.margin import Settings, run_study
 
     settings = Settings.quick() if args.quick else Settings()
     if args.mc_runs is not None:

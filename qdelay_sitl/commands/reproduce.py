@@ -16,7 +16,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def _run(args: argparse.Namespace) -> int:
     from qdelay_sitl.config.strict import ConfigError
-    from qdelay_sitl.experiments import reproduce
+    from qdelay_sitl.tools.experiments import reproduce
 
     try:
         reproduce(args.out, quick=args.quick)

@@ -25,10 +25,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from qdelay_sitl import plots, report
     from qdelay_sitl.config.scenarios import load_scenario, resolve_controller_config
     from qdelay_sitl.config.strict import ConfigError
     from qdelay_sitl.sim.runner import RunSpec, run_batch
+    from qdelay_sitl.tools import plots, report
 
     try:
         ov: dict = {"duration_s": args.duration} if args.duration else {}

@@ -28,10 +28,10 @@ from qdelay_sitl.control.layout import CS_DIM, CS_KP, CS_KQ, CS_MEST
 from qdelay_sitl.control.params import controller_row
 from qdelay_sitl.delay.site import DELAY_ON_CODES, MOTORS_DELAYED
 from qdelay_sitl.jit import kernel
-from qdelay_sitl.metrics import SETTLE_S, rmse_per_axis
-from qdelay_sitl.metrics import diverged as diverged_metric
 from qdelay_sitl.model.dynamics import PlantParams, plant_params
-from qdelay_sitl.results import RunResult
+from qdelay_sitl.sim.metrics import SETTLE_S, rmse_per_axis
+from qdelay_sitl.sim.metrics import diverged as diverged_metric
+from qdelay_sitl.sim.results import RunResult
 from qdelay_sitl.sim.step import (
     held_rotor_command,
     initial_hold,
@@ -208,7 +208,7 @@ def run_batch(specs: list[RunSpec], *, progress: bool = False) -> list[RunResult
     settled_out = np.zeros(n, np.int64)
     bar = None
     if progress:
-        from qdelay_sitl.progress import SimProgress
+        from qdelay_sitl.sim.progress import SimProgress
 
         bar = SimProgress(total_s=s0.duration_s * n, desc=f"{n} runs")
     ring = np.zeros((n, ring_len, 4))

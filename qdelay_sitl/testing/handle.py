@@ -280,7 +280,7 @@ class Sitl:
     # ------------------------------------------------------------------ built-in trajectory flights
     def run_to_end(self, timeout_s: float | None = None):
         """Wait for the plant to fly the scenario's own trajectory to its end (``duration_s``), stop the
-        gateway, and return the flight's ``RunResult`` (``qdelay_sitl.flight_result``: same log grid and
+        gateway, and return the flight's ``RunResult`` (``qdelay_sitl.tools.flight_result``: same log grid and
         metrics as ``qdelay-sitl fly``). For scenarios whose reference is the scenario trajectory (the
         paper rows); not with MAVLink, where the ground station gives the reference.
 
@@ -288,7 +288,7 @@ class Sitl:
             timeout_s: wall-clock bound; default 30 s + the sim duration (lockstep runs faster than
                 real time, realtime at 1x).
         """
-        from qdelay_sitl.flight_result import result_from_logs
+        from qdelay_sitl.tools.flight_result import result_from_logs
 
         if self.identity != "off":
             raise SitlError("run_to_end() flies the scenario trajectory; with MAVLink fly it with "

@@ -2,7 +2,7 @@
 
 A ``CommandedPath`` is a list of segments in *sim time* ``[t0, t1)``, each a position function of time
 (a held setpoint is a constant one); between segments nothing is commanded and no sample counts. The
-error is the paper's metric (``qdelay_sitl.metrics.rmse_per_axis``: RMS position error per ENU axis)
+error is the paper's metric (``qdelay_sitl.sim.metrics.rmse_per_axis``: RMS position error per ENU axis)
 of the true position against the commanded one, over the samples inside a segment, after ``since_s``
 and outside ``settle_s`` after each segment's start (a step setpoint is a step: what the error of the
 first second means is the test's choice, so it is a parameter, 0 by default).
@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from qdelay_sitl.metrics import rmse_per_axis
+from qdelay_sitl.sim.metrics import rmse_per_axis
 
 PositionFn = Callable[[np.ndarray], np.ndarray]  # t (K,) [s] -> p_enu (K, 3) [m]
 

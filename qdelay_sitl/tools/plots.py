@@ -3,7 +3,7 @@ per-axis position error, adaptive gains k_hat_p / k_hat_q (eqs (15), (27)) and r
 
 Figures are drawn on matplotlib's Agg canvas directly (``matplotlib.figure.Figure``, no pyplot), so no
 window ever opens and no global backend or figure registry is touched. Each function takes a list of
-:class:`~qdelay_sitl.results.RunResult` and an output directory, writes one PNG per group of runs (a
+:class:`~qdelay_sitl.sim.results.RunResult` and an output directory, writes one PNG per group of runs (a
 paper table and a ``delay_on``; runs outside the paper's tables form a group ``other``) and returns the
 paths written. Lines are decimated to at most ``MAX_POINTS`` points (bucket min/max, so the envelope of
 chattering signals such as switching gains and rotor speeds survives), figures are small (``DPI``).
@@ -24,15 +24,15 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from qdelay_sitl.metrics import DIVERGENCE_BOUND_M
-from qdelay_sitl.report import (
+from qdelay_sitl.sim.metrics import DIVERGENCE_BOUND_M
+from qdelay_sitl.sim.results import RunResult
+from qdelay_sitl.tools.report import (
     AXES,
     PAPER_ROWS,
     controller_sort_key,
     delay_on_sort_key,
     row_sort_key,
 )
-from qdelay_sitl.results import RunResult
 
 DPI = 100
 MAX_POINTS = 2000

@@ -36,7 +36,7 @@ import numpy as np
 
 from qdelay_sitl.config.scenarios import Scenario, load_scenario, resolve_controller_config
 from qdelay_sitl.control.params import load_controller_config
-from qdelay_sitl.results import RunResult
+from qdelay_sitl.sim.results import RunResult
 from qdelay_sitl.sim.runner import RunSpec, run_batch
 
 #: (controller kind, controller config name = "variant"): headline adaptive, literal adaptive, baselines.

@@ -1,4 +1,4 @@
-"""Turn :class:`~qdelay_sitl.results.RunResult` lists into artefacts: results.json, text/markdown tables
+"""Turn :class:`~qdelay_sitl.sim.results.RunResult` lists into artefacts: results.json, text/markdown tables
 beside the paper's Tables 1-3, the computed checks of issue 2, and report.md.
 
 No simulation here and nothing hard-coded about outcomes: every statement of :func:`assess` is computed
@@ -15,7 +15,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from qdelay_sitl.results import RunResult
+from qdelay_sitl.sim.results import RunResult
 
 AXES = ("x", "y", "z")
 
@@ -491,7 +491,7 @@ def write_report_md(
         "",
         "## Checks",
         "",
-        "Computed from the runs above by `qdelay_sitl.report.assess`:",
+        "Computed from the runs above by `qdelay_sitl.tools.report.assess`:",
         "",
         *(f"- {s}" for s in checks),
         "",

@@ -10,10 +10,10 @@ from pathlib import Path
 
 import numpy as np
 
-from qdelay_sitl.metrics import diverged as diverged_metric
-from qdelay_sitl.metrics import rmse_per_axis
 from qdelay_sitl.model.rotations import quat_to_euler_zyx
-from qdelay_sitl.results import RunResult
+from qdelay_sitl.sim.metrics import diverged as diverged_metric
+from qdelay_sitl.sim.metrics import rmse_per_axis
+from qdelay_sitl.sim.results import RunResult
 from qdelay_sitl.sim.trajectories import reference_grid
 
 

@@ -18,7 +18,7 @@ from pathlib import Path
 from qdelay_sitl.config.paths import config_file
 from qdelay_sitl.config.scenarios import load_scenario, paper_scenario_names
 from qdelay_sitl.control.params import load_controller_config
-from qdelay_sitl.results import RunResult
+from qdelay_sitl.sim.results import RunResult
 from qdelay_sitl.sim.runner import RunSpec, run_batch
 
 CONTROLLERS = ("adaptive", "nominal", "lee")
@@ -88,7 +88,7 @@ def run_variants(
 
 
 def _notes(variants: tuple[Variant, ...], wall_s: float, duration_s: float) -> str:
-    from qdelay_sitl.metrics import SETTLE_S
+    from qdelay_sitl.sim.metrics import SETTLE_S
 
     lines = [
         "## Setup and choices",
@@ -172,7 +172,7 @@ def _notes(variants: tuple[Variant, ...], wall_s: float, duration_s: float) -> s
 
 def reproduce(out_dir: Path, quick: bool = False, progress: bool = True) -> dict[str, list[RunResult]]:
     """Run everything, print the tables, write results.json, report.md and figures into ``out_dir``."""
-    from qdelay_sitl import plots, report
+    from qdelay_sitl.tools import plots, report
 
     duration = 5.0 if quick else None
     t0 = time.perf_counter()
