@@ -19,7 +19,7 @@ from gateway.mavlink.common import (
     GLOBAL_FRAMES_REL,
     int_param,
 )
-from gateway.mavlink.extra_messages import MAVLink_protocol_version_message
+from gateway.mavlink.extra_messages import MAVLINK_MSG_ID_PROTOCOL_VERSION, MAVLink_protocol_version_message
 from gateway.mavlink.flight import (
     ACCEPTED,
     DENIED,
@@ -114,11 +114,11 @@ class CommandProtocol:
         if c == M.MAV_CMD_REQUEST_MESSAGE:
             return self._request_message(int_param(p[0], -1), now, after)
         if c == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            return self._request_message(148, now, after)
+            return self._request_message(M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, now, after)
         if c == M.MAV_CMD_REQUEST_PROTOCOL_VERSION:
-            return self._request_message(300, now, after)
+            return self._request_message(MAVLINK_MSG_ID_PROTOCOL_VERSION, now, after)
         if c == M.MAV_CMD_GET_HOME_POSITION:
-            return self._request_message(242, now, after)
+            return self._request_message(M.MAVLINK_MSG_ID_HOME_POSITION, now, after)
         if c == M.MAV_CMD_SET_MESSAGE_INTERVAL:
             return self._set_interval(link, int_param(p[0], -1), p[1], now)
         if c == M.MAV_CMD_GET_MESSAGE_INTERVAL:
@@ -181,9 +181,9 @@ class CommandProtocol:
         return Outcome(ACCEPTED)
 
     def _request_message(self, mid: int, now: float, after: list) -> Outcome:
-        if mid == 148:
+        if mid == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             after.append(self._autopilot_version())
-        elif mid == 300:
+        elif mid == MAVLINK_MSG_ID_PROTOCOL_VERSION:
             after.append(MAVLink_protocol_version_message(200, 100, 200, [0] * 8, [0] * 8))
         elif Telemetry.supports(mid):
             msgs = self._telemetry(now).build(mid)
@@ -210,7 +210,7 @@ class CommandProtocol:
             )
         )
         major, minor = (1, 15) if self.identity == Identity.PX4 else (4, 5)
-        version = (major << 24) | (minor << 16) | (0 << 8) | 255  # FIRMWARE_VERSION_TYPE_OFFICIAL
+        version = (major << 24) | (minor << 16) | (0 << 8) | M.FIRMWARE_VERSION_TYPE_OFFICIAL
         uid = 0x5144_0000 + self.sysid
         return M.MAVLink_autopilot_version_message(
             caps, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, uid, [0] * 18

@@ -39,7 +39,7 @@ class MissionProtocol:
             return
         mt = msg.mission_type
         if mt not in self._missions:
-            self._mission_ack(link, peer, msg.get_srcSystem(), msg.get_srcComponent(), mt, 3)
+            self._mission_ack(link, peer, msg.get_srcSystem(), msg.get_srcComponent(), mt, M.MAV_MISSION_UNSUPPORTED)
             return
         count = len(self._missions[mt])
         link.send(M.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(), count, mt), peer)
@@ -51,7 +51,7 @@ class MissionProtocol:
         items = self._missions.get(mt, [])
         src = msg.get_srcSystem(), msg.get_srcComponent()
         if not 0 <= msg.seq < len(items):
-            self._mission_ack(link, peer, *src, mt, 13)  # INVALID_SEQUENCE
+            self._mission_ack(link, peer, *src, mt, M.MAV_MISSION_INVALID_SEQUENCE)
             return
         it = items[msg.seq]
         if msg.get_type() == "MISSION_REQUEST":
@@ -73,14 +73,14 @@ class MissionProtocol:
         mt = msg.mission_type
         src = msg.get_srcSystem(), msg.get_srcComponent()
         if mt not in self._missions:
-            self._mission_ack(link, peer, *src, mt, 3)
+            self._mission_ack(link, peer, *src, mt, M.MAV_MISSION_UNSUPPORTED)
             return
         if msg.count == 0:
             result = self._store_mission(mt, [])
             self._mission_ack(link, peer, *src, mt, result)
             return
         if msg.count > 500:
-            self._mission_ack(link, peer, *src, mt, 4)  # NO_SPACE
+            self._mission_ack(link, peer, *src, mt, M.MAV_MISSION_NO_SPACE)
             return
         up = Upload(link, peer, src[0], src[1], mt, [None] * msg.count)
         self._uploads[mt] = up
@@ -117,14 +117,14 @@ class MissionProtocol:
         del self._uploads[msg.mission_type]
         result = self._store_mission(up.mission_type, up.items)
         self._mission_ack(link, peer, up.sysid, up.compid, up.mission_type, result)
-        if result != 0:
+        if result != M.MAV_MISSION_ACCEPTED:
             self.statustext(SEV_WARNING, "Mission upload rejected")
 
     def _store_mission(self, mission_type: int, items: list) -> int:
         """Store an uploaded list; the flight mission is converted and handed to the manager."""
-        if mission_type == 0:
+        if mission_type == M.MAV_MISSION_TYPE_MISSION:
             conv, result = self._convert_mission(items)
-            if result != 0:
+            if result != M.MAV_MISSION_ACCEPTED:
                 return result
             out = self.manager.set_mission(conv)
             if not out.accepted:
@@ -133,7 +133,7 @@ class MissionProtocol:
                 return 14  # DENIED
             self._reached_sent = len(self.manager.mission_reached)
         self._missions[mission_type] = list(items)
-        return 0
+        return M.MAV_MISSION_ACCEPTED
 
     def _convert_mission(self, items: list) -> tuple[list[MissionItem], int]:
         out: list[MissionItem] = []
@@ -169,12 +169,13 @@ class MissionProtocol:
                 out.append(MissionItem("waypoint", p, max(0.0, float(it.param1)), yaw))
             else:
                 out.append(MissionItem("land", None if here else p, 0.0, yaw))
-        return out, 0
+        return out, M.MAV_MISSION_ACCEPTED
 
     def _on_mission_clear_all(self, link, peer, msg, now) -> None:
         if not self._for_us(msg.target_system, msg.target_component):
             return
-        result = self._store_mission(msg.mission_type, []) if msg.mission_type in self._missions else 3
+        known = msg.mission_type in self._missions
+        result = self._store_mission(msg.mission_type, []) if known else M.MAV_MISSION_UNSUPPORTED
         self._mission_ack(link, peer, msg.get_srcSystem(), msg.get_srcComponent(), msg.mission_type, result)
 
     def _on_mission_set_current(self, link, peer, msg, now) -> None:
@@ -183,4 +184,4 @@ class MissionProtocol:
         seq = msg.seq - self._mission_offset()
         if 0 <= seq < len(self.manager.mission):
             self.manager.mission_seq = seq
-        link.send(self._telemetry(now).build(42)[0], peer)
+        link.send(self._telemetry(now).build(M.MAVLINK_MSG_ID_MISSION_CURRENT)[0], peer)

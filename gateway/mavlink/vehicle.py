@@ -121,7 +121,9 @@ class MavlinkVehicle(CommandProtocol, SetpointProtocol, ParamProtocol, MissionPr
         }
         self._sched: dict[int, dict[int, list[float]]] = {}
         self._param_queue: dict[int, deque] = {id(link): deque() for link in self.links}
-        self._missions: dict[int, list] = {0: [], 1: [], 2: []}
+        self._missions: dict[int, list] = {
+            M.MAV_MISSION_TYPE_MISSION: [], M.MAV_MISSION_TYPE_FENCE: [], M.MAV_MISSION_TYPE_RALLY: []
+        }
         self._uploads: dict[int, Upload] = {}
         self._reject_texts: dict[str, float] = {}
         self._reached_sent = 0
@@ -288,7 +290,8 @@ class MavlinkVehicle(CommandProtocol, SetpointProtocol, ParamProtocol, MissionPr
             if now - up.last_t > MISSION_RETRY_S:
                 if up.retries >= MISSION_RETRIES:
                     del self._uploads[key]
-                    self._mission_ack(up.link, up.peer, up.sysid, up.compid, up.mission_type, 15)  # CANCELLED
+                    self._mission_ack(up.link, up.peer, up.sysid, up.compid, up.mission_type,
+                                      M.MAV_MISSION_OPERATION_CANCELLED)
                 else:
                     up.retries += 1
                     self._request_item(up, now)
