@@ -130,7 +130,7 @@ class MissionProtocol:
             if not out.accepted:
                 if out.text:
                     self.statustext(SEV_WARNING, out.text)
-                return 14  # DENIED
+                return M.MAV_MISSION_DENIED
             self._reached_sent = len(self.manager.mission_reached)
         self._missions[mission_type] = list(items)
         return M.MAV_MISSION_ACCEPTED
@@ -147,15 +147,15 @@ class MissionProtocol:
                 M.MAV_CMD_NAV_LAND,
                 M.MAV_CMD_NAV_RETURN_TO_LAUNCH,
             ):
-                return [], 3  # MAV_MISSION_UNSUPPORTED
+                return [], M.MAV_MISSION_UNSUPPORTED
             if it.command == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
                 out.append(MissionItem("rtl"))
                 continue
             if frame not in GLOBAL_FRAMES_AMSL + GLOBAL_FRAMES_REL:
-                return [], 2  # UNSUPPORTED_FRAME
+                return [], M.MAV_MISSION_UNSUPPORTED_FRAME
             alt = it.z + (home_amsl if frame in GLOBAL_FRAMES_REL else 0.0)
             if not (math.isfinite(alt) and math.isfinite(it.param1)):  # yaw (param4) NaN = keep
-                return [], 5  # INVALID
+                return [], M.MAV_MISSION_INVALID
             here = it.x == 0 and it.y == 0
             if here:
                 lat, lon, _ = self.geo.global_from_enu(self.manager.home_enu)
