@@ -199,6 +199,12 @@ class FlightManager:
         return out
 
     @property
+    def last_x(self) -> np.ndarray | None:
+        """The last finite state (13,) the manager saw (None before any): what it flies on when the
+        state stops coming."""
+        return self._last_x
+
+    @property
     def in_air(self) -> bool:
         return self.landed_state in (LandedState.IN_AIR, LandedState.LANDING, LandedState.TAKEOFF)
 

@@ -169,7 +169,7 @@ class MavlinkVehicle(CommandProtocol, SetpointProtocol, ParamProtocol, MissionPr
         if x is not None and np.all(np.isfinite(x)):
             ref = self.manager.reference(now, x, self._health)
         elif self.manager.armed:
-            ref = self.manager.reference(now, self.manager._last_x, Health(self._health.plant_alive, False))
+            ref = self.manager.reference(now, self.manager.last_x, Health(self._health.plant_alive, False))
         if apply is not None:
             apply(now, ref)
         self._after_tick(now)
