@@ -1,9 +1,9 @@
 """The gateway's pure core: a state sample in, a command out (no I/O, no clock).
 
 The process shell (``gateway/process.py``) feeds it decoded state samples from Zenoh and publishes what
-it returns. The reference comes from a ``ReferenceSource``: the scenario's trajectory by default; the
-MAVLink gateway (issue 4) can plug in a ground-station setpoint source with the same one-method
-protocol.
+it returns. The reference is handed in with the state when the caller has it (the MAVLink vehicle's
+``tick`` gives the ground station's, ``gateway/mavlink_side.py``); otherwise it comes from a
+``ReferenceSource``: the scenario's trajectory.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ from typing import Protocol
 import numpy as np
 
 from qdelay_sitl.control.api import Controller, Reference
+from qdelay_sitl.delay.site import DELAY_ON_FOR_SPLIT
 from qdelay_sitl.wire import Kind
 
 
@@ -33,24 +34,13 @@ class ReferenceSource(Protocol):
         ...
 
 
-class TrajectoryReference:
-    """Default ``ReferenceSource``: a scenario trajectory, any callable ``t_s -> Reference``."""
-
-    def __init__(self, fn: Callable[[float], Reference]) -> None:
-        self._fn = fn
-
-    def reference(self, t_s: float) -> Reference:
-        return self._fn(t_s)
-
-
 class ScenarioReference:
     """Default ``ReferenceSource`` of a flight: the scenario's trajectory, sampled on the control grid
     exactly as the in-process runner samples it (one vectorised evaluation over ``arange(K) * dt``), so
     lockstep flights see bit-identical references. Off-grid times are evaluated directly."""
 
     def __init__(self, scenario) -> None:
-        from qdelay_sitl.sitl_config import reference_grid
-        from qdelay_sitl.trajectories import TRAJECTORIES
+        from qdelay_sitl.sim.trajectories import TRAJECTORIES, reference_grid
 
         self._fn = TRAJECTORIES[scenario.trajectory]
         self._dt = scenario.control_dt_s
@@ -119,11 +109,11 @@ class GatewayCore:
     def __init__(
         self,
         make_controller: Callable[[], Controller],
-        reference: ReferenceSource,
+        reference: ReferenceSource | None,
         split: str = "full",
         record: bool = False,
     ) -> None:
-        if split not in ("full", "outer"):
+        if split not in DELAY_ON_FOR_SPLIT:
             raise ValueError(f"split must be 'full' or 'outer', got {split!r}")
         self._make = make_controller
         self.reference = reference
@@ -138,15 +128,19 @@ class GatewayCore:
         self.controller = self._make()
         self._last: Command | None = None
 
-    def on_state(self, seq: int, t_s: float, x: np.ndarray) -> Command | None:
-        """The command for state ``x`` at sim time ``t_s`` [s], or None (stale sample / bad output)."""
+    def on_state(self, seq: int, t_s: float, x: np.ndarray, ref: Reference | None = None) -> Command | None:
+        """The command for state ``x`` at sim time ``t_s`` [s], or None (stale sample / bad output).
+
+        ``ref``: this step's reference when the caller has it (the MAVLink vehicle's ``tick``);
+        otherwise the ``reference`` source is asked for ``t_s``."""
         last = self._last
         if last is not None:
             if seq == last.seq:
                 return last
             if seq < last.seq:
                 return None
-        ref = self.reference.reference(t_s)
+        if ref is None:
+            ref = self.reference.reference(t_s)
         if self.split == "full":
             vals = np.asarray(self.controller.step(t_s, x, ref), dtype=float)
             kind = Kind.ROTOR

@@ -32,11 +32,11 @@ from gateway.mavlink_side import MavlinkSide
 from gateway.onboard import OnboardSync
 from qdelay_sitl import keys, wire
 from qdelay_sitl.affinity import colocate_lockstep
-from qdelay_sitl.config import ConfigError
+from qdelay_sitl.config.scenarios import nominal_vehicle
+from qdelay_sitl.config.sitl import check_no_conflict, cli_overrides, load_sitl_config
+from qdelay_sitl.config.strict import ConfigError
 from qdelay_sitl.control.api import Controller
 from qdelay_sitl.procutil import add_process_arguments, setup_logging, stop_event_on_signals
-from qdelay_sitl.scenarios import nominal_vehicle
-from qdelay_sitl.sitl_config import check_no_conflict, cli_overrides, load_sitl_config
 from qdelay_sitl.zenoh_session import close_quietly, open_session
 
 
@@ -52,8 +52,8 @@ class GatewayNode:
             live = bridge.controller_config() if bridge is not None else None
             return Controller.from_config(live if live is not None else ctrl_cfg, vn, scen.control_dt_s)
 
-        if reference is None:
-            reference = bridge if bridge is not None else ScenarioReference(scen)
+        if reference is None:  # with MAVLink, each step's reference comes from the vehicle's tick instead
+            reference = ScenarioReference(scen)
         self.core = GatewayCore(make_controller, reference, cfg.split, record=cfg.gateway.log is not None)
         self.mav = MavlinkSide(cfg, self.core, bridge, vn, log, self.onboard) if bridge is not None else None
         # load the numba kernels now (a first call can take seconds), before the token says "ready"

@@ -6,8 +6,8 @@ import numpy as np
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from qdelay_sitl.scenarios import CONFIG_DIR, load_vehicle
-from qdelay_sitl.vehicle import (
+from qdelay_sitl.config.scenarios import CONFIG_DIR, load_vehicle
+from qdelay_sitl.model.airframe import (
     mixer_matrix,
     rotor_speeds_from_wrench,
     vehicle_mixer,

@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 import scipy.linalg
 
-from qdelay_sitl.config import Section, load_toml
+from qdelay_sitl.config.strict import Section, load_toml
 from qdelay_sitl.control.layout import (
     CP_ALPHA_P,
     CP_ALPHA_Q,
@@ -87,7 +87,7 @@ from qdelay_sitl.control.layout import (
     CP_WMIN,
     KIND_CODES,
 )
-from qdelay_sitl.vehicle import VehicleParams, vehicle_mixer
+from qdelay_sitl.model.airframe import VehicleParams, vehicle_mixer
 
 KINDS = tuple(KIND_CODES)
 ESTIMATORS = ("off", "thrust_ratio")

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from qdelay_sitl import keys, wire
-from qdelay_sitl.config_paths import config_file
+from qdelay_sitl.config.paths import config_file
 from qdelay_sitl.testing.options import SitlOptions, Written, write_configs
 from qdelay_sitl.testing.processes import Child, ProcessError, python_module, tail
 from qdelay_sitl.testing.tracking import CommandedPath, TrackingReport, check_tracks, tracking_report
@@ -63,12 +63,12 @@ class Sitl:
     # ------------------------------------------------------------------ lifecycle
     @property
     def scenario(self):
-        """The resolved ``qdelay_sitl.scenarios.Scenario`` being flown."""
+        """The resolved ``qdelay_sitl.config.scenarios.Scenario`` being flown."""
         return self.files.scenario
 
     @property
     def config(self):
-        """The resolved ``qdelay_sitl.sitl_config.SitlConfig``."""
+        """The resolved ``qdelay_sitl.config.sitl.SitlConfig``."""
         return self.files.cfg
 
     @property
@@ -231,7 +231,7 @@ class Sitl:
         return self.observer.latest()
 
     def truth_history(self) -> tuple[np.ndarray, np.ndarray]:
-        """Every true state seen live: ``(t_s (K,), x (K, 13))`` (state layout of ``qdelay_sitl.state``)."""
+        """Every true state seen live: ``(t_s (K,), x (K, 13))`` (state layout of ``qdelay_sitl.model.state``)."""
         assert self.observer is not None, "not started"
         return self.observer.history()
 
@@ -253,8 +253,8 @@ class Sitl:
 
     def set_delay(self, delay: dict) -> None:
         """Change the injected delay profile of the running plant (``qdelay/<vehicle>/delay/set``)."""
+        from qdelay_sitl.config.sitl import toml_value
         from qdelay_sitl.delay import profile_from_config
-        from qdelay_sitl.sitl_config import toml_value
 
         if self.options.security != "open":
             raise SitlError(f"set_delay: with security={self.options.security!r} the ground-truth tap is a "
@@ -280,7 +280,7 @@ class Sitl:
     # ------------------------------------------------------------------ built-in trajectory flights
     def run_to_end(self, timeout_s: float | None = None):
         """Wait for the plant to fly the scenario's own trajectory to its end (``duration_s``), stop the
-        gateway, and return the flight's ``RunResult`` (``qdelay_sitl.flight_result``: same log grid and
+        gateway, and return the flight's ``RunResult`` (``qdelay_sitl.tools.flight_result``: same log grid and
         metrics as ``qdelay-sitl fly``). For scenarios whose reference is the scenario trajectory (the
         paper rows); not with MAVLink, where the ground station gives the reference.
 
@@ -288,7 +288,7 @@ class Sitl:
             timeout_s: wall-clock bound; default 30 s + the sim duration (lockstep runs faster than
                 real time, realtime at 1x).
         """
-        from qdelay_sitl.flight_result import result_from_logs
+        from qdelay_sitl.tools.flight_result import result_from_logs
 
         if self.identity != "off":
             raise SitlError("run_to_end() flies the scenario trajectory; with MAVLink fly it with "

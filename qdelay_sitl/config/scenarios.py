@@ -1,7 +1,7 @@
 """Scenarios: what to fly, on which vehicle, with which delay and disturbance.
 
 Addressable by name (``table1/0.3`` -> ``configs/scenarios/table1/0.3.toml``, looked up as
-``qdelay_sitl.config_paths`` says: ``$QDELAY_SITL_CONFIG_DIR``, ``./configs``, the shipped configs) or by a
+``qdelay_sitl.config.paths`` says: ``$QDELAY_SITL_CONFIG_DIR``, ``./configs``, the shipped configs) or by a
 TOML path. A scenario file may ``include`` another; tables merge key by key, the including file wins.
 ``include``, ``vehicle`` and ``controller`` take a path ending in ``.toml`` (relative to the file that
 names it) or a name (``include = "table2/0.2"``, ``vehicle = "paper"``, ``controller = "robust"``), so a
@@ -12,7 +12,7 @@ scenario of one's own can build on a shipped one. Keys (all checked, unknown key
     table = 2                    # the paper's table (0: not a paper row)
     row = "0.2"
     paper_rmse_m = [0.0570, 0.0829, 0.0844]
-    trajectory = "paper"         # qdelay_sitl.trajectories.TRAJECTORIES
+    trajectory = "paper"         # qdelay_sitl.sim.trajectories.TRAJECTORIES
     vehicle = "../../vehicles/paper.toml"       # or a name: vehicle = "paper"
     controller = "../../controllers/robust.toml" # or a name: controller = "robust"
     model = "nominal"            # "nominal": the controller file's m_hat, J_hat, C_hat | "exact": the
@@ -46,10 +46,11 @@ import copy
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from qdelay_sitl import config_paths
-from qdelay_sitl.config import ConfigError, Section, load_toml
+from qdelay_sitl.config import paths as config_paths
+from qdelay_sitl.config.strict import ConfigError, Section, load_toml
 from qdelay_sitl.control.params import ControllerConfig, load_controller_config
-from qdelay_sitl.vehicle import VehicleParams
+from qdelay_sitl.delay.site import DELAY_ON_CODES
+from qdelay_sitl.model.airframe import VehicleParams
 
 # The shipped configs (package data), for joining paths of shipped files; lookups of names go through
 # ``config_paths`` (the layers over these).
@@ -218,7 +219,7 @@ def load_vehicle(path: Path, payload_kg: float) -> VehicleParams:
 
 def load_scenario(name_or_path: str, *, controller_kind: str | None = None, overrides: dict | None = None) -> Scenario:
     """Load and check a scenario. ``overrides`` is merged over the file (e.g. ``{"delay_on": "all"}``)."""
-    from qdelay_sitl.trajectories import TRAJECTORIES
+    from qdelay_sitl.sim.trajectories import TRAJECTORIES
 
     path = resolve_scenario_path(name_or_path)
     data = _load_with_includes(path)
@@ -242,7 +243,7 @@ def load_scenario(name_or_path: str, *, controller_kind: str | None = None, over
     disturbance = sec.string("disturbance", "none", choices=("none", "paper"))
     dist_phase = sec.number("disturbance_phase_rad", 0.0)
     duration = sec.number("duration_s", 60.0, min=0.0, min_exclusive=True)
-    delay_on = sec.string("delay_on", "position", choices=("all", "position"))
+    delay_on = sec.string("delay_on", "position", choices=tuple(DELAY_ON_CODES))
     ground = sec.number("ground_z_m") if sec.has("ground_z_m") else None
     delay = sec.raw("delay", {"kind": "constant", "delay_s": 0.0})
     if not isinstance(delay, dict):

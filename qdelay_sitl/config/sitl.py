@@ -50,7 +50,7 @@ can carry its process settings. Every key is checked; an unknown key is a ``Conf
 
 A SITL config is addressed by name (``gcs`` is ``sitl/gcs.toml``) or by a ``.toml`` path; names and the
 relative paths of a file inside a config layer (``zenoh``, ``mavlink_config``, ``scenario``) are looked up
-through ``$QDELAY_SITL_CONFIG_DIR``, ``./configs`` and the shipped configs (``qdelay_sitl.config_paths``).
+through ``$QDELAY_SITL_CONFIG_DIR``, ``./configs`` and the shipped configs (``qdelay_sitl.config.paths``).
 """
 
 from __future__ import annotations
@@ -58,13 +58,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from qdelay_sitl import config_paths
-from qdelay_sitl.config import ConfigError, Section, load_toml
+from qdelay_sitl.config import paths as config_paths
+from qdelay_sitl.config.strict import ConfigError, Section, load_toml
+from qdelay_sitl.delay.site import DELAY_ON_FOR_SPLIT, SPLIT_FOR_DELAY_ON
 from qdelay_sitl.keys import check_vehicle
 from qdelay_sitl.zenoh_security import ClientAuth, TlsFiles, parse_username
 
-DEFAULT_CONFIG = "default"  # sitl/default.toml through the config layers (qdelay_sitl.config_paths)
-SPLIT_FOR_DELAY_ON = {"all": "full", "position": "outer"}
+DEFAULT_CONFIG = "default"  # sitl/default.toml through the config layers (qdelay_sitl.config.paths)
 
 
 @dataclass(frozen=True)
@@ -193,8 +193,8 @@ def load_sitl_config(
     Raises:
         ConfigError: naming the file and the key.
     """
+    from qdelay_sitl.config.scenarios import load_scenario
     from qdelay_sitl.delay import profile_from_config
-    from qdelay_sitl.scenarios import load_scenario
 
     src = resolve_sitl_config(path)
     data = load_toml(src)
@@ -229,7 +229,7 @@ def load_sitl_config(
         raise sec.error("vehicle_id", str(e)) from None
     run_mode = sec.string("mode", "lockstep", choices=("lockstep", "realtime"))
     derived = SPLIT_FOR_DELAY_ON[scen.delay_on]
-    split = sec.string("split", derived, choices=("full", "outer"))
+    split = sec.string("split", derived, choices=tuple(DELAY_ON_FOR_SPLIT))
     if split != derived:
         raise sec.error(
             "split",
@@ -316,21 +316,6 @@ def check_no_conflict(cfg: SitlConfig) -> None:
         raise ConfigError(cfg.source, "gateway.mavlink_config", f"file not found: {mc}")
 
 
-def reference_grid(s):
-    """The runner's reference samples for scenario ``s``: the trajectory evaluated once, vectorised, over
-    ``t_k = arange(K) * control_dt`` (evaluating it the same way keeps lockstep bit-identical).
-
-    Returns ``(t_ctrl (K,), p (K,3), v (K,3), a (K,3), yaw (K,))`` [s, m, m/s, m/s^2, rad].
-    """
-    import numpy as np
-
-    from qdelay_sitl.trajectories import TRAJECTORIES
-
-    k_steps = int(round(s.duration_s / s.control_dt_s))
-    t_ctrl = np.arange(k_steps) * s.control_dt_s
-    return (t_ctrl, *TRAJECTORIES[s.trajectory](t_ctrl))
-
-
 def cli_overrides(args, role: str) -> dict | None:
     """``--zenoh`` (a shipped name such as ``client``, or a ``.json5`` path), ``--listen/--connect/--username/
     --password-file/--out`` (and the gateway's
@@ -376,7 +361,7 @@ def scenario_cli_overrides(args) -> dict:
     """
     import math
 
-    from qdelay_sitl.scenarios import resolve_controller_config
+    from qdelay_sitl.config.scenarios import resolve_controller_config
 
     ov: dict = {}
     name = getattr(args, "controller_config", None)
