@@ -10,7 +10,7 @@ import numpy as np
 
 from plant.core import PlantCore
 from plant.crash import divergence_ends_session, session_ground_z_m
-from qdelay_sitl.scenarios import load_scenario
+from qdelay_sitl.config.scenarios import load_scenario
 
 OVERRIDES = {"duration_s": 2.0, "sim": {"control_dt_s": 0.004}}
 
