@@ -5,12 +5,12 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: venv reproduce test lint bench clean
+.PHONY: venv reproduce test lint bench clean docker-images
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml docker/constraints.txt
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[test]'
+	$(BIN)/pip install --quiet -e '.[test]' --constraint docker/constraints.txt
 	$(BIN)/pip install --quiet --no-deps mavproxy==1.8.75
 	touch $(STAMP)
 
@@ -21,6 +21,12 @@ reproduce: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
+
+# The live compose test's prerequisites (tests/test_docker_live.py): Debian's docker.io and debootstrap,
+# the offline base and router images (docker/offline/, cached). Root only; elsewhere it says why and the
+# test skips. CI (.ci/run) runs it before `make test`.
+docker-images:
+	docker/offline/provision.sh
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
