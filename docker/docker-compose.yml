@@ -2,6 +2,7 @@
 # over Zenoh, MAVLink for a ground station on the host. See README "SITL with docker compose".
 #
 #   docker compose -f docker/docker-compose.yml --profile delay-0.2 up --build
+#   docker compose -f docker/docker-compose.yml --profile '*' down     # stops every service, any profile
 #
 # Pick exactly one profile: gcs, gcs-delay-0.2, gcs-delay-variable (a ground-station session: landed,
 # disarmed, MAVLink on 14550/14540) or delay-0, delay-0.2, delay-0.4, delay-variable (the Table 2 flight,
@@ -10,13 +11,19 @@
 # fight over both. The router has no profile and starts with any of them.
 # Validated without a Docker engine by tests/test_docker_compose.py (Compose v2 binary from compose-go).
 # Secure mode (login + access control on the router): add -f docker/docker-compose.secure.yml (see there).
+#
+# Variables (environment or docker/.env); the defaults are the public images, so with a registry nothing
+# needs setting. Without one, docker/offline/build-images.sh builds both from Debian packages and crates
+# and prints the two assignments to use:
+#   QDELAY_BASE_IMAGE   base of our image (python:3.11-slim)
+#   QDELAY_ROUTER_IMAGE the Zenoh router (eclipse/zenoh:1.10.2)
+#   QDELAY_SITL_OUT     host folder for the flights' logs and results (./out beside this file); each
+#                       profile writes its own subfolder: plant.npz, gateway.npz, results.json (delay
+#                       profiles), mavlink.tlog (gcs profiles). Writable by uid 1000 (the image's user).
 name: qdelay-sitl
 
 # Shared by every plant and gateway service.
 x-sitl: &sitl
-  build:
-    context: ..
-    dockerfile: docker/Dockerfile
   image: qdelay-sitl:0.1.0
   init: true
   restart: "no"
@@ -29,6 +36,7 @@ x-sitl: &sitl
   # no rebuild. Without this mount the image flies its shipped configs (package data), the same files.
   volumes:
     - ../qdelay_sitl/configs:/opt/qdelay-sitl/configs:ro
+    - ${QDELAY_SITL_OUT:-./out}:/opt/qdelay-sitl/out     # logs and results of each profile
   environment:
     QDELAY_HEALTH_ROUTER: tcp/router:7447
 
@@ -49,8 +57,15 @@ x-alive-check: &alive_check >-
   s.close();
   sys.exit(0 if any(x.ok is not None for x in r) else 1)
 
+# One image for every service: only the plant services (one per profile) build it; the gateways use the
+# image that build produced (pull_policy never), so `up --build` builds once and leaves no duplicate.
 x-plant: &plant
   <<: *sitl
+  build:
+    context: ..
+    dockerfile: docker/Dockerfile
+    args:
+      BASE_IMAGE: ${QDELAY_BASE_IMAGE:-python:3.11-slim}
   healthcheck:
     test: ["CMD", "python", "-c", *alive_check, "qdelay/uav1/alive/plant"]
     interval: 10s
@@ -60,6 +75,7 @@ x-plant: &plant
 
 x-gateway: &gateway
   <<: *sitl
+  pull_policy: never
   # MAVLink for a ground station on the host. With the gateway listening in the container
   # (udpin:0.0.0.0:14550 / udpin:0.0.0.0:14540) these published ports let QGroundControl and
   # MAVSDK on the host reach it at 127.0.0.1:14550 / :14540. Alternatively the gateway sends to the
@@ -79,13 +95,14 @@ x-gateway: &gateway
 
 services:
   router:
-    image: eclipse/zenoh:1.10.2   # same version as the eclipse-zenoh pin in pyproject.toml
+    image: ${QDELAY_ROUTER_IMAGE:-eclipse/zenoh:1.10.2}   # same version as the eclipse-zenoh pin in pyproject.toml
     command: ["-l", "tcp/0.0.0.0:7447", "--rest-http-port", "8000", "--no-multicast-scouting"]
     init: true
+    stop_signal: SIGINT           # zenohd's clean shutdown (exit 0); SIGTERM kills it (exit 143)
     restart: unless-stopped
     ports:
       - "127.0.0.1:7447:7447/tcp"   # host-side Zenoh clients (e.g. qdelay-sitl relay, your own tools)
-      - "127.0.0.1:8000:8000/tcp"   # REST: curl 'http://127.0.0.1:8000/qdelay/**'
+      - "127.0.0.1:8000:8000/tcp"   # REST admin space: curl 'http://127.0.0.1:8000/@/*/router'
     healthcheck:
       test: ["CMD", "wget", "-q", "-O", "/dev/null", "http://127.0.0.1:8000/@/*/router"]
       interval: 5s
@@ -97,68 +114,68 @@ services:
   plant:
     <<: *plant
     profiles: ["delay-0"]
-    command: ["qdelay-plant", "--config", "docker", "--scenario", "table2/0"]
+    command: ["qdelay-plant", "--config", "docker", "--scenario", "table2/0", "--out", "/opt/qdelay-sitl/out/delay-0"]
   gateway:
     <<: *gateway
     profiles: ["delay-0"]
-    command: ["qdelay-gateway", "--config", "docker", "--scenario", "table2/0"]
+    command: ["qdelay-gateway", "--config", "docker", "--scenario", "table2/0", "--out", "/opt/qdelay-sitl/out/delay-0", "--result"]
 
   # --- profile delay-0.2: constant 0.2 s (Table 2, row 0.2) ---
   plant-delay-0.2:
     <<: *plant
     profiles: ["delay-0.2"]
-    command: ["qdelay-plant", "--config", "docker", "--scenario", "table2/0.2"]
+    command: ["qdelay-plant", "--config", "docker", "--scenario", "table2/0.2", "--out", "/opt/qdelay-sitl/out/delay-0.2"]
   gateway-delay-0.2:
     <<: *gateway
     profiles: ["delay-0.2"]
-    command: ["qdelay-gateway", "--config", "docker", "--scenario", "table2/0.2"]
+    command: ["qdelay-gateway", "--config", "docker", "--scenario", "table2/0.2", "--out", "/opt/qdelay-sitl/out/delay-0.2", "--result"]
 
   # --- profile delay-0.4: constant 0.4 s (Table 2, row 0.4) ---
   plant-delay-0.4:
     <<: *plant
     profiles: ["delay-0.4"]
-    command: ["qdelay-plant", "--config", "docker", "--scenario", "table2/0.4"]
+    command: ["qdelay-plant", "--config", "docker", "--scenario", "table2/0.4", "--out", "/opt/qdelay-sitl/out/delay-0.4"]
   gateway-delay-0.4:
     <<: *gateway
     profiles: ["delay-0.4"]
-    command: ["qdelay-gateway", "--config", "docker", "--scenario", "table2/0.4"]
+    command: ["qdelay-gateway", "--config", "docker", "--scenario", "table2/0.4", "--out", "/opt/qdelay-sitl/out/delay-0.4", "--result"]
 
   # --- profile delay-variable: the paper's variable delay, 0-0.8 s (Table 2, row variable) ---
   plant-delay-variable:
     <<: *plant
     profiles: ["delay-variable"]
-    command: ["qdelay-plant", "--config", "docker", "--scenario", "table2/variable"]
+    command: ["qdelay-plant", "--config", "docker", "--scenario", "table2/variable", "--out", "/opt/qdelay-sitl/out/delay-variable"]
   gateway-delay-variable:
     <<: *gateway
     profiles: ["delay-variable"]
-    command: ["qdelay-gateway", "--config", "docker", "--scenario", "table2/variable"]
+    command: ["qdelay-gateway", "--config", "docker", "--scenario", "table2/variable", "--out", "/opt/qdelay-sitl/out/delay-variable", "--result"]
 
   # --- profile gcs: ground-station session (vehicle landed and disarmed; fly it from QGroundControl) ---
   plant-gcs:
     <<: *plant
     profiles: ["gcs"]
-    command: ["qdelay-plant", "--config", "docker-gcs", "--scenario", "sitl"]
+    command: ["qdelay-plant", "--config", "docker-gcs", "--scenario", "sitl", "--out", "/opt/qdelay-sitl/out/gcs"]
   gateway-gcs:
     <<: *gateway
     profiles: ["gcs"]
-    command: ["qdelay-gateway", "--config", "docker-gcs", "--scenario", "sitl"]
+    command: ["qdelay-gateway", "--config", "docker-gcs", "--scenario", "sitl", "--out", "/opt/qdelay-sitl/out/gcs"]
 
   # --- profile gcs-delay-0.2: ground-station session (vehicle landed and disarmed; fly it from QGroundControl) ---
   plant-gcs-delay-0.2:
     <<: *plant
     profiles: ["gcs-delay-0.2"]
-    command: ["qdelay-plant", "--config", "docker-gcs", "--scenario", "sitl_delay_0.2"]
+    command: ["qdelay-plant", "--config", "docker-gcs", "--scenario", "sitl_delay_0.2", "--out", "/opt/qdelay-sitl/out/gcs-delay-0.2"]
   gateway-gcs-delay-0.2:
     <<: *gateway
     profiles: ["gcs-delay-0.2"]
-    command: ["qdelay-gateway", "--config", "docker-gcs", "--scenario", "sitl_delay_0.2"]
+    command: ["qdelay-gateway", "--config", "docker-gcs", "--scenario", "sitl_delay_0.2", "--out", "/opt/qdelay-sitl/out/gcs-delay-0.2"]
 
   # --- profile gcs-delay-variable: ground-station session (vehicle landed and disarmed; fly it from QGroundControl) ---
   plant-gcs-delay-variable:
     <<: *plant
     profiles: ["gcs-delay-variable"]
-    command: ["qdelay-plant", "--config", "docker-gcs", "--scenario", "sitl_delay_variable"]
+    command: ["qdelay-plant", "--config", "docker-gcs", "--scenario", "sitl_delay_variable", "--out", "/opt/qdelay-sitl/out/gcs-delay-variable"]
   gateway-gcs-delay-variable:
     <<: *gateway
     profiles: ["gcs-delay-variable"]
-    command: ["qdelay-gateway", "--config", "docker-gcs", "--scenario", "sitl_delay_variable"]
+    command: ["qdelay-gateway", "--config", "docker-gcs", "--scenario", "sitl_delay_variable", "--out", "/opt/qdelay-sitl/out/gcs-delay-variable"]

@@ -12,6 +12,11 @@ Split "outer": the attitude loop runs onboard in the plant, so the gateway publi
 attitude parameters on ``.../onboard/config`` (``gateway/onboard.py`` says when: (re)sync, retune,
 motors off/on with an adaptive-state reset, re-send while the plant reports an older generation) and
 reads the onboard loop's status (k_hat_q, actual rotor speeds) on ``.../onboard/status`` for MAVLink.
+
+``--result`` (a scripted flight with ``--out DIR``, the compose delay profiles): the flight is over when the
+plant's liveliness goes after it wrote DIR/plant.npz (it writes the log first); the gateway then stops,
+writes gateway.npz and results.json (the shape ``qdelay-sitl run`` writes) in DIR, prints the row and exits
+1 if the flight diverged or left no plant log (also when stopped by a signal before that).
 """
 
 from __future__ import annotations
@@ -74,6 +79,8 @@ class GatewayNode:
         self.config_pub = None
         self.configs_sent = 0
         self._t_s = 0.0  # sim time of the newest state (stamps onboard config samples)
+        self.result = False  # --result: write results.json after the plant's flight (see the docstring)
+        self._started_wall = time.time()  # a plant log older than this is a previous run's
 
     def _decode(self, sample: zenoh.Sample, kind: wire.Kind) -> wire.Message | None:
         """Decode ``sample`` as ``kind`` of this vehicle; a bad sample is counted (logged once) and gives None."""
@@ -185,7 +192,9 @@ class GatewayNode:
             self.log.info("gateway up: vehicle %s, scenario %s, controller %s, split %s",
                           vid, self.scen.name, cfg.controller or self.scen.controller.kind, cfg.split)
             while not self.stop.wait(0.1):
-                pass
+                if self.result and self._flight_over():
+                    self.log.info("plant done (its flight log is in): flight over")
+                    break
             token.undeclare()
         finally:
             close_quietly(s)
@@ -195,6 +204,39 @@ class GatewayNode:
                       "%d malformed samples dropped, %d onboard configs sent", self.sent,
                       self.ignored_while_gone, self.decode.count, self.configs_sent)
         self._write_log()
+        return self._write_result() if self.result else 0
+
+    def _plant_log(self) -> Path | None:
+        return None if self.cfg.gateway.log is None else self.cfg.gateway.log.parent / "plant.npz"
+
+    def _flight_over(self) -> bool:
+        """The plant's liveliness went after it had written a log newer than this gateway's start."""
+        with self.lock:
+            if self.plant_alive or not self.plant_seen:
+                return False
+        path = self._plant_log()
+        return path is not None and path.exists() and path.stat().st_mtime >= self._started_wall
+
+    def _write_result(self) -> int:
+        """results.json beside the logs (as ``qdelay-sitl fly``); 1 if the flight diverged or left no log."""
+        from qdelay_sitl.flight_result import result_from_logs
+        from qdelay_sitl.report import write_results_json
+
+        plant_log = self._plant_log()
+        if plant_log is None or not plant_log.exists() or plant_log.stat().st_mtime < self._started_wall:
+            self.log.error("no result: the plant wrote no flight log (%s) during this run", plant_log)
+            return 1
+        cfg, scen = self.cfg, self.scen
+        controller = cfg.controller or scen.controller.kind
+        res = result_from_logs(scen, controller, scen.delay_on, plant_log, cfg.gateway.log, cfg.mode)
+        path = write_results_json([res], plant_log.parent / "results.json")
+        verdict = "diverged" if res.diverged else "bounded"
+        print(f"{scen.name} {controller} {cfg.mode} split={cfg.split}: {verdict}; rmse_m = "
+              f"[{', '.join(f'{v:.4f}' for v in res.rmse_m)}]; {res.meta['realtime_factor']:.2f}x real time; "
+              f"failsafe events {res.meta['failsafe_events']}; wrote {path}", flush=True)
+        if res.diverged:
+            self.log.error("flight %s diverged (left the %.1f m bound)", scen.name, scen.divergence_bound_m)
+            return 1
         return 0
 
     def _write_log(self) -> None:
@@ -216,6 +258,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mavlink-link", action="append", metavar="URL",
                    help="override the MAVLink links (e.g. udpout:127.0.0.1:14550; repeat for several)")
     p.add_argument("--out", type=Path, help="write gateway.npz and mavlink.tlog in this directory")
+    p.add_argument("--result", action="store_true",
+                   help="scripted flight: after the plant's log appears in --out, write results.json there, "
+                        "print the row and exit (1 if it diverged)")
     return p
 
 
@@ -227,7 +272,11 @@ def main(argv: list[str] | None = None) -> int:
         cfg, scen = load_sitl_config(args.config, scenario=args.scenario, controller=args.controller,
                                      extra=cli_overrides(args, "gateway"), mode=args.mode)
         check_no_conflict(cfg)
+        if args.result and (cfg.gateway.log is None or cfg.gateway.mavlink != "off"):
+            raise ConfigError(cfg.source, "gateway", "--result needs --out DIR and a scripted flight "
+                                                     "(mavlink = \"off\")")
         node = GatewayNode(cfg, scen, stop, log)
+        node.result = args.result
     except ConfigError as e:
         log.error("bad configuration: %s", e)
         return 2

@@ -43,8 +43,9 @@ def compose_bin() -> Path:
     return exe
 
 
-def _compose(exe: Path, file: Path, *args: str) -> subprocess.CompletedProcess:
-    env = {k: v for k, v in os.environ.items() if not k.startswith("COMPOSE_")}
+def _compose(exe: Path, file: Path, *args: str, **extra_env: str) -> subprocess.CompletedProcess:
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("COMPOSE_", "QDELAY_"))}
+    env.update(extra_env)
     return subprocess.run([str(exe), "-f", str(file), *args], capture_output=True, text=True,
                           timeout=120, env=env)
 
@@ -141,6 +142,59 @@ def test_given_a_broken_copy_when_validated_then_compose_fails(compose_bin, tmp_
     assert out.stderr.strip(), "compose failed without saying why"
 
 
+def test_only_one_service_per_profile_builds_the_image_that_all_share(model, profiles):
+    ours = _ours(model)
+    for prof in profiles:
+        members = {n: s for n, s in ours.items() if prof in s.get("profiles", [])}
+        builders = [n for n, s in members.items() if "build" in s]
+        assert len(builders) == 1, f"{prof}: built by {builders} (one build per service leaves duplicates)"
+        svc = members[builders[0]]
+        assert svc["build"]["dockerfile"] == "docker/Dockerfile" and Path(svc["build"]["context"]) == REPO
+        assert svc["build"]["args"]["BASE_IMAGE"] == "python:3.11-slim"
+        for n, s in members.items():
+            assert s["image"] == svc["image"], n
+            if n not in builders:
+                assert s["pull_policy"] == "never", f"{n}: would try to pull our image from a registry"
+
+
+def test_given_offline_image_variables_when_resolved_then_the_base_and_router_images_are_replaced(compose_bin):
+    out = _compose(compose_bin, COMPOSE_FILE, "--profile", "*", "config", "--format", "json",
+                   QDELAY_BASE_IMAGE="qdelay-sitl/base:bookworm-py3.11",
+                   QDELAY_ROUTER_IMAGE="qdelay-sitl/zenohd:1.10.2",
+                   QDELAY_SITL_OUT="/tmp/qdelay-out")
+    assert out.returncode == 0, out.stderr
+    m = json.loads(out.stdout)
+    assert m["services"]["router"]["image"] == "qdelay-sitl/zenohd:1.10.2"
+    for name, svc in _ours(m).items():
+        if "build" in svc:
+            assert svc["build"]["args"]["BASE_IMAGE"] == "qdelay-sitl/base:bookworm-py3.11", name
+        outs = [v for v in svc["volumes"] if v["target"] == "/opt/qdelay-sitl/out"]
+        assert [v["source"] for v in outs] == ["/tmp/qdelay-out"], name
+
+
+def test_every_profile_writes_its_logs_to_its_own_folder_of_the_host_out_mount(model):
+    seen = set()
+    for name, svc in _ours(model).items():
+        outs = [v for v in svc["volumes"] if v["target"] == "/opt/qdelay-sitl/out"]
+        assert len(outs) == 1 and not outs[0].get("read_only"), name
+        assert Path(outs[0]["source"]) == REPO / "docker" / "out", f"{name}: out/ beside the compose file"
+        (prof,) = svc["profiles"]
+        cmd = svc["command"]
+        assert _option(cmd, "--out") == f"/opt/qdelay-sitl/out/{prof}", name
+        seen.add((prof, cmd[0]))
+        scripted = not prof.startswith("gcs")
+        if cmd[0] == "qdelay-gateway":  # a scripted flight's gateway writes results.json and exits with it
+            assert ("--result" in cmd) == scripted, name
+    assert len(seen) == len(_ours(model)), "two services of one profile share a role"
+
+
+def test_router_stops_on_sigint_and_the_rest_example_names_a_key_that_answers(model):
+    router = model["services"]["router"]
+    assert router["stop_signal"] == "SIGINT"  # zenohd exits 0 on SIGINT, dies with 143 on SIGTERM
+    text = COMPOSE_FILE.read_text(encoding="utf-8")
+    assert "qdelay/**" not in text, "no storage serves qdelay/** over REST: do not suggest it"
+
+
 def test_router_image_matches_the_eclipse_zenoh_pin_and_serves_rest(model):
     pins = [d for d in PYPROJECT["project"]["dependencies"] if re.match(r"eclipse-zenoh\s*==", d)]
     assert len(pins) == 1, f"expected one exact eclipse-zenoh pin, got {pins}"
@@ -162,8 +216,9 @@ def test_each_service_runs_one_of_our_console_scripts_with_configs_that_resolve_
     for name, svc in ours.items():
         cmd = svc["command"]
         assert cmd[0] in SCRIPTS, f"{name}: {cmd[0]} is not in [project.scripts]"
-        assert svc["build"]["dockerfile"] == "docker/Dockerfile" and Path(svc["build"]["context"]) == REPO
-        assert all(v["read_only"] for v in svc["volumes"]), f"{name}: configs must be mounted read-only"
+        assert svc["image"] == model["services"]["plant"]["image"], f"{name}: one image for every service"
+        configs = [v for v in svc["volumes"] if v["target"].startswith(_image_config_dir())]
+        assert configs and all(v["read_only"] for v in configs), f"{name}: configs must be mounted read-only"
         # the entry point's own parser accepts the arguments
         module, func = SCRIPTS[cmd[0]].split(":")
         mod = importlib.import_module(module)
