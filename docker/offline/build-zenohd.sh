@@ -1,0 +1,58 @@
+#!/usr/bin/env bash
+# Build zenohd and its REST plugin (libzenoh_plugin_rest.so) from the Rust crate registry, cached by
+# version under ${QDELAY_SITL_CACHE:-~/.cache/qdelay-sitl}/zenohd-<version>/{bin,lib}.
+# A second call with the same version finds the cache and returns at once.
+#
+#   docker/offline/build-zenohd.sh [version]      # default 1.10.2 (the eclipse-zenoh pin)
+#
+# Cheaper release profile than the crates' own (fat LTO, one codegen unit): thin-local LTO and 16
+# codegen units roughly halve the build on 2 cores; a SITL router needs no last-percent speed.
+# Override with CARGO_PROFILE_RELEASE_LTO / CARGO_PROFILE_RELEASE_CODEGEN_UNITS.
+set -euo pipefail
+version="${1:-${ZENOH_VERSION:-1.10.2}}"
+cache="${QDELAY_SITL_CACHE:-$HOME/.cache/qdelay-sitl}"
+out="$cache/zenohd-$version"
+if [[ -x "$out/bin/zenohd" && -f "$out/lib/libzenoh_plugin_rest.so" ]]; then
+    echo "zenohd $version: cached in $out"
+    exit 0
+fi
+command -v cargo >/dev/null || { echo "build-zenohd: cargo not found (install Rust: rustup.rs)" >&2; exit 2; }
+export CARGO_PROFILE_RELEASE_LTO="${CARGO_PROFILE_RELEASE_LTO:-false}"
+export CARGO_PROFILE_RELEASE_CODEGEN_UNITS="${CARGO_PROFILE_RELEASE_CODEGEN_UNITS:-16}"
+export CARGO_PROFILE_RELEASE_DEBUG=0
+export CARGO_INCREMENTAL=0
+# one target dir for both crates: the zenoh crates they share compile once
+export CARGO_TARGET_DIR="$cache/cargo-target-$version"
+work="$cache/build-$version"
+mkdir -p "$work" "$out/lib"
+t0=$SECONDS
+cargo install zenohd --version "=$version" --locked --root "$work/install"
+t1=$SECONDS
+echo "zenohd $version: binary in $((t1 - t0)) s"
+# The plugin is a library crate (cdylib), which cargo install does not build: fetch its published
+# source through a throw-away manifest, then build it in place with its own lock file.
+fetcher="$work/fetch"
+mkdir -p "$fetcher/src"
+cat >"$fetcher/Cargo.toml" <<TOML
+[package]
+name = "fetch-zenoh-plugin-rest"
+version = "0.0.0"
+edition = "2021"
+publish = false
+[dependencies]
+zenoh-plugin-rest = "=$version"
+TOML
+: >"$fetcher/src/lib.rs"
+cargo fetch --manifest-path "$fetcher/Cargo.toml"
+src="$(ls -d "${CARGO_HOME:-$HOME/.cargo}"/registry/src/*/zenoh-plugin-rest-"$version" | head -n1)"
+locked=()
+[[ -f "$src/Cargo.lock" ]] && locked=(--locked)
+# zenohd's lock pins the zenoh crates the plugin must match (same version, same compiler): without a
+# lock of its own, the plugin resolves against zenohd's.
+cargo build --release --lib "${locked[@]}" --manifest-path "$src/Cargo.toml"
+t2=$SECONDS
+echo "zenoh-plugin-rest $version: library in $((t2 - t1)) s"
+install -D -m 0755 "$work/install/bin/zenohd" "$out/bin/zenohd"
+install -m 0644 "$CARGO_TARGET_DIR/release/libzenoh_plugin_rest.so" "$out/lib/"
+strip "$out/bin/zenohd" "$out/lib/libzenoh_plugin_rest.so" 2>/dev/null || true
+echo "zenohd $version: built in $((t2 - t0)) s -> $out"
