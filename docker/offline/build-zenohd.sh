@@ -5,9 +5,10 @@
 #
 #   docker/offline/build-zenohd.sh [version]      # default 1.10.2 (the eclipse-zenoh pin)
 #
-# Cheaper release profile than the crates' own (fat LTO, one codegen unit): thin-local LTO and 16
-# codegen units roughly halve the build on 2 cores; a SITL router needs no last-percent speed.
-# Override with CARGO_PROFILE_RELEASE_LTO / CARGO_PROFILE_RELEASE_CODEGEN_UNITS.
+# Profile: the published crates carry no [profile] (the zenoh workspace's fat-LTO release profile is not
+# published), so cargo's release defaults apply: no LTO, 16 codegen units, no debug info; set here
+# explicitly so a user's ~/.cargo/config cannot make the build slower. Override with the usual
+# CARGO_PROFILE_RELEASE_* variables (both crates must be built with the same compiler and zenoh features).
 set -euo pipefail
 version="${1:-${ZENOH_VERSION:-1.10.2}}"
 cache="${QDELAY_SITL_CACHE:-$HOME/.cache/qdelay-sitl}"
