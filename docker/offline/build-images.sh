@@ -16,9 +16,17 @@ base="${QDELAY_BASE_IMAGE_OFFLINE:-qdelay-sitl/base:bookworm-py3.11}"
 router="${QDELAY_ROUTER_IMAGE_OFFLINE:-qdelay-sitl/zenohd:$version}"
 cache="${QDELAY_SITL_CACHE:-$HOME/.cache/qdelay-sitl}"
 
-"$here/build-base.sh" "$base" >&2
+# the cargo build (CPU) runs while debootstrap (network, disk) makes the base
+zenohd_pid=
 if ! docker image inspect "$router" >/dev/null 2>&1; then
-    "$here/build-zenohd.sh" "$version" >&2
+    "$here/build-zenohd.sh" "$version" >&2 &
+    zenohd_pid=$!
+    trap 'kill "$zenohd_pid" 2>/dev/null || true' EXIT  # a failed base build stops cargo too
+fi
+"$here/build-base.sh" "$base" >&2
+if [[ -n "$zenohd_pid" ]]; then
+    wait "$zenohd_pid"
+    trap - EXIT
     t0=$SECONDS
     docker build -q -f "$here/Dockerfile.router" --build-arg BASE_IMAGE="$base" -t "$router" \
         "$cache/zenohd-$version" >&2
