@@ -171,7 +171,16 @@ def _stop_and_check_exit_codes(stack: Stack, services: list[str]) -> str:
     stack("--profile", "*", "stop", "--timeout", "10", timeout=120)
     codes = {s: stack.exit_code(s) for s in ["router", *services]}
     assert codes == {s: 0 for s in codes}, f"exit codes after stop: {codes}\n{_logs(stack)[-4000:]}"
+    _no_kernel_compiled_at_run_time(stack, services)
     return _logs(stack) or logs_before
+
+
+def _no_kernel_compiled_at_run_time(stack: Stack, services: list[str]) -> None:
+    """The image's numba cache served every kernel: the containers added nothing to it."""
+    for svc in services:
+        cid = stack("--profile", "*", "ps", "-aq", svc).stdout.split()[0]
+        added = [ln for ln in _docker("diff", cid).stdout.splitlines() if "/.cache/numba/" in ln]
+        assert not added, f"{svc} compiled kernels at run time (cold cache):\n" + "\n".join(added[:10])
 
 
 def _clock_s(line: str, after: str) -> float | None:
@@ -258,6 +267,7 @@ def test_given_the_delay_0_2_profile_when_run_to_its_end_then_the_gateway_writes
         assert stack.exit_code("plant-delay-0.2") == 0, logs[-4000:]
         stack("--profile", "*", "stop", "--timeout", "10", timeout=120)
         assert stack.exit_code("router") == 0, "zenohd did not exit cleanly on its stop signal"
+        _no_kernel_compiled_at_run_time(stack, ["plant-delay-0.2", "gateway-delay-0.2"])
     finally:
         stack.down()
     _no_failsafe_at_start(logs, "plant-delay-0.2")
