@@ -97,8 +97,16 @@ services:
   router:
     image: ${QDELAY_ROUTER_IMAGE:-eclipse/zenoh:1.10.2}   # same version as the eclipse-zenoh pin in pyproject.toml
     command: ["-l", "tcp/0.0.0.0:7447", "--rest-http-port", "8000", "--no-multicast-scouting"]
+    # zenohd 1.10.2 installs no signal handler (its main thread parks), so any stop signal kills it and
+    # the container exits 143. This shell (both images have /bin/sh and /zenohd) runs it as a child and
+    # reports a requested stop (SIGTERM/SIGINT) as exit 0; a zenohd that dies by itself keeps its status.
+    entrypoint:
+      - /bin/sh
+      - -c
+      - '/zenohd "$$@" & pid=$$!; trap "kill -TERM $$pid; wait $$pid; exit 0" TERM INT; wait $$pid'
+      - zenohd
     init: true
-    stop_signal: SIGINT           # zenohd's clean shutdown (exit 0); SIGTERM kills it (exit 143)
+    stop_signal: SIGTERM
     restart: unless-stopped
     ports:
       - "127.0.0.1:7447:7447/tcp"   # host-side Zenoh clients (e.g. qdelay-sitl relay, your own tools)

@@ -188,9 +188,11 @@ def test_every_profile_writes_its_logs_to_its_own_folder_of_the_host_out_mount(m
     assert len(seen) == len(_ours(model)), "two services of one profile share a role"
 
 
-def test_router_stops_on_sigint_and_the_rest_example_names_a_key_that_answers(model):
+def test_router_reports_a_requested_stop_as_success_and_the_rest_example_names_a_key_that_answers(model):
     router = model["services"]["router"]
-    assert router["stop_signal"] == "SIGINT"  # zenohd exits 0 on SIGINT, dies with 143 on SIGTERM
+    # zenohd has no signal handler: a shell parent turns the stop signal into exit 0 (the live test checks it)
+    assert router["entrypoint"][:2] == ["/bin/sh", "-c"] and "/zenohd" in router["entrypoint"][2]
+    assert "exit 0" in router["entrypoint"][2] and router["stop_signal"] == "SIGTERM"
     text = COMPOSE_FILE.read_text(encoding="utf-8")
     assert "qdelay/**" not in text, "no storage serves qdelay/** over REST: do not suggest it"
 

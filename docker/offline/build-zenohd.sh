@@ -46,11 +46,13 @@ TOML
 : >"$fetcher/src/lib.rs"
 cargo fetch --manifest-path "$fetcher/Cargo.toml"
 src="$(ls -d "${CARGO_HOME:-$HOME/.cargo}"/registry/src/*/zenoh-plugin-rest-"$version" | head -n1)"
-locked=()
-[[ -f "$src/Cargo.lock" ]] && locked=(--locked)
-# zenohd's lock pins the zenoh crates the plugin must match (same version, same compiler): without a
-# lock of its own, the plugin resolves against zenohd's.
-cargo build --release --lib "${locked[@]}" --manifest-path "$src/Cargo.toml"
+# Resolve the plugin against zenohd's own lock file (the same workspace release): the zenoh crates both
+# link then have the same versions, which the plugin loader's compatibility check wants, and the ~300
+# crates zenohd compiled are reused from the shared target dir instead of compiling the plugin's own
+# lock (other patch versions: a second full build). Crates only the plugin needs are added to it.
+zenohd_src="$(ls -d "${CARGO_HOME:-$HOME/.cargo}"/registry/src/*/zenohd-"$version" | head -n1)"
+cp "$zenohd_src/Cargo.lock" "$src/Cargo.lock"
+cargo build --release --lib --manifest-path "$src/Cargo.toml"
 t2=$SECONDS
 echo "zenoh-plugin-rest $version: library in $((t2 - t1)) s"
 install -D -m 0755 "$work/install/bin/zenohd" "$out/bin/zenohd"
