@@ -1,7 +1,7 @@
 # qdelay-sitl image: plant and gateway processes (console scripts qdelay-plant, qdelay-gateway, qdelay-sitl).
 # Build from the repository root (the compose file does this):
 #   docker build -f docker/Dockerfile -t qdelay-sitl .
-# Without an image registry, build a compatible base from Debian's packages first (docker/offline/README.md)
+# Without an image registry, build a compatible base from Debian's packages first (README "Without an image registry", docker/offline/)
 # and pass it: --build-arg BASE_IMAGE=qdelay-sitl/base:bookworm-py3.11 (compose: QDELAY_BASE_IMAGE).
 # The configs ship inside the package (qdelay_sitl/configs, package data), so `pip install .` is all the
 # image needs: commands name SITL configs and scenarios by name ("--config docker --scenario table2/0.2").
