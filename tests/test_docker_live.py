@@ -200,7 +200,11 @@ def _no_failsafe_at_start(logs: str, plant: str) -> None:
     assert len(up) == 1, f"{plant}: expected one 'plant up' line, got {len(up)}"
     fs = [(t, ln) for ln in lines if (t := _clock_s(ln, r"plant ERROR FAILSAFE")) is not None]
     early = [ln for t, ln in fs if t - up[0] < START_WINDOW_S]
-    assert not early, f"failsafe within {START_WINDOW_S} s of the start:\n" + "\n".join(early)
+    if early:
+        context = [ln for ln in logs.splitlines() if (t := _clock_s(ln, r"\w+ ")) is not None
+                   and early and abs(t - _clock_s(early[0], r"plant")) < 1.5]
+        raise AssertionError(f"failsafe within {START_WINDOW_S} s of the start:\n" + "\n".join(early)
+                             + "\n-- the logs around the first one:\n" + "\n".join(context))
     print(f"[docker] {plant}: no failsafe in the first {START_WINDOW_S:.0f} s; "
           f"{len(fs)} later (machine load)" + "".join(f"\n    {ln}" for _, ln in fs[:5]))
 
