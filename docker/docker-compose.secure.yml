@@ -10,7 +10,8 @@
 #
 # Plant and gateway get qdelay_sitl/configs/sitl-secure mounted over configs/sitl: the same flights, with username +
 # password_file (the passwords stay in docker/secrets, never in this file or on a command line).
-# Validated without a Docker engine by tests/test_docker_compose.py.
+# Validated without a Docker engine by tests/test_docker_compose.py; run once on a real engine with the
+# offline images (2026-12-16): healthy, flown from the host (observer login), every exit code 0.
 
 x-secure: &secure
   volumes:
