@@ -44,7 +44,7 @@ ENV QDELAY_SITL_CONFIG_DIR=/opt/qdelay-sitl/configs \
     NUMBA_CACHE_DIR=/home/qdelay/.cache/numba \
     MPLCONFIGDIR=/home/qdelay/.cache/matplotlib
 COPY --from=build /opt/venv /opt/venv
-# configs: empty unless mounted (an overlay over the shipped configs, qdelay_sitl/config_paths.py);
+# configs: empty unless mounted (an overlay over the shipped configs, qdelay_sitl/config/paths.py);
 # out: the flights' logs and results (the compose file mounts a host folder here)
 RUN mkdir -p /opt/qdelay-sitl/configs /opt/qdelay-sitl/out && chown qdelay:qdelay /opt/qdelay-sitl/out
 WORKDIR /opt/qdelay-sitl

@@ -219,8 +219,8 @@ class GatewayNode:
 
     def _write_result(self) -> int:
         """results.json beside the logs (as ``qdelay-sitl fly``); 1 if the flight diverged or left no log."""
-        from qdelay_sitl.flight_result import result_from_logs
-        from qdelay_sitl.report import write_results_json
+        from qdelay_sitl.tools.flight_result import result_from_logs
+        from qdelay_sitl.tools.report import write_results_json
 
         plant_log = self._plant_log()
         if plant_log is None or not plant_log.exists() or plant_log.stat().st_mtime < self._started_wall:

@@ -3,7 +3,7 @@ the session goes on, as PX4 SITL keeps simulating a crashed vehicle until it is 
 
 A failsafe cut (a router outage, a killed gateway) drops the vehicle. Without a ground it falls out of
 the divergence bound and the plant used to end its flight, so a half-second outage ended the session.
-Realtime processes therefore always simulate a ground (``plant.dynamics._resolve_ground``: the vehicle
+Realtime processes therefore always simulate a ground (``qdelay_sitl.model.dynamics._resolve_ground``: the vehicle
 rests on it, levelled, velocities zeroed) and keep stepping, publishing state and listening for commands
 until the scenario's duration or a signal, so that the pair resyncs and a ground station can arm again.
 

@@ -212,7 +212,7 @@ def _no_failsafe_at_start(logs: str, plant: str) -> None:
 def test_given_the_gcs_profile_when_flown_from_the_host_then_it_takes_off_holds_lands_and_disarms(stack):
     from pymavlink import mavutil
 
-    from qdelay_sitl.config_paths import config_file
+    from qdelay_sitl.config.paths import config_file
     from qdelay_sitl.testing.pilot import MavlinkPilot
     from qdelay_sitl.testing.tracking import CommandedPath
     from qdelay_sitl.testing.truth import Observer
