@@ -138,15 +138,23 @@ class GatewayCore:
         self.controller = self._make()
         self._last: Command | None = None
 
-    def on_state(self, seq: int, t_s: float, x: np.ndarray) -> Command | None:
-        """The command for state ``x`` at sim time ``t_s`` [s], or None (stale sample / bad output)."""
+    def on_state(self, seq: int, t_s: float, x: np.ndarray, delay_echo_s: float = -1.0) -> Command | None:
+        """The command for state ``x`` at sim time ``t_s`` [s], or None (stale sample / bad output).
+
+        ``delay_echo_s``: the plant's delay echo carried by the state sample (wire ``STATE``; -1: none).
+        Split "outer" feeds it to the outer loop's predictor (``control/predictor.py``), which then wants
+        the reference at t + its horizon, exactly as the in-process runner does."""
         last = self._last
         if last is not None:
             if seq == last.seq:
                 return last
             if seq < last.seq:
                 return None
-        ref = self.reference.reference(t_s)
+        if self.split == "outer":
+            self.controller.delay_echo(delay_echo_s)
+            ref = self.reference.reference(t_s + self.controller.horizon_s)
+        else:
+            ref = self.reference.reference(t_s)
         if self.split == "full":
             vals = np.asarray(self.controller.step(t_s, x, ref), dtype=float)
             kind = Kind.ROTOR

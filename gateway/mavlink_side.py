@@ -155,7 +155,7 @@ class MavlinkSide:
         if self.motors_were_off and self.onboard is not None:
             self.onboard.request("motors on", reset=True)
         self.motors_were_off = False
-        cmd = self.core.on_state(msg.seq, msg.t_s, msg.values)
+        cmd = self.core.on_state(msg.seq, msg.t_s, msg.values, msg.delay_echo_s)
         if cmd is not None:
             b.on_command(cmd.values if self.kind == wire.Kind.ROTOR else self._rotor_estimate(cmd.values))
         return cmd

@@ -95,7 +95,7 @@ class GatewayNode:
             if self.mav is not None:
                 cmd = self.mav.command(msg)
             else:
-                cmd = self.core.on_state(msg.seq, msg.t_s, msg.values)
+                cmd = self.core.on_state(msg.seq, msg.t_s, msg.values, msg.delay_echo_s)
             if cmd is None:
                 return
             if cmd.kind == wire.Kind.ROTOR:

@@ -184,12 +184,14 @@ class PlantNode:
         core = self.core
         k = core.k
         x = core.state_for_step()
+        echo = core.line.stats.last_delay_s  # the delay echo: age of the command in force when it took effect
+        echo = echo if math.isfinite(echo) and echo >= 0.0 else wire.NO_ECHO
         if self.state_line is not None:
             t_line = now_wall - self.t0 if self.realtime else core.t_s
-            self.state_line.push(k, core.t_s, x, t_line)
+            self.state_line.push(k, core.t_s, np.append(x, echo), t_line)
             delayed = self.state_line.pop_applied(t_line)
-            x = self._x_initial if delayed is None else delayed
-        self.state_pub.put(wire.encode_state(self.vh, k, core.t_s, x))
+            x, echo = (self._x_initial, wire.NO_ECHO) if delayed is None else (delayed[:13], float(delayed[13]))
+        self.state_pub.put(wire.encode_state(self.vh, k, core.t_s, x, delay_echo_s=echo))
         with self.lock:
             self.ages.sent(k, now_wall)
 

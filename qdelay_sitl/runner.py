@@ -24,8 +24,9 @@ from numba import prange
 
 from plant.dynamics import Disturbance, PlantParams, hover_state, plant_params, plant_step
 from qdelay_sitl.control.laws import attitude_loop, full_controller, position_loop
-from qdelay_sitl.control.layout import CS_DIM, CS_KP, CS_KQ, CS_MEST
+from qdelay_sitl.control.layout import CP_DT, CS_DIM, CS_KP, CS_KQ, CS_MEST, PRED_RING_LEN
 from qdelay_sitl.control.params import ControllerConfig, controller_row
+from qdelay_sitl.control.predictor import delay_echo, horizon_steps
 from qdelay_sitl.jit import kernel
 from qdelay_sitl.metrics import SETTLE_S, rmse_per_axis
 from qdelay_sitl.metrics import diverged as diverged_metric
@@ -71,6 +72,7 @@ def _simulate(
     ring_all: np.ndarray,  # (N, ring_len, 4) in/out: commands sent, by step modulo ring_len
     current_all: np.ndarray,  # (N, 4) in/out: command being held
     cur_idx_all: np.ndarray,  # (N,) in/out: index of the command being held
+    echo_all: np.ndarray,  # (N,) in/out: delay echo [s] of the command being held (wire STATE's)
     k_begin: int,
     k_end: int,
 ) -> None:
@@ -81,6 +83,7 @@ def _simulate(
         cur_idx = cur_idx_all[n]
         rotor_cmd = np.zeros(4)
         xn = x[n]
+        echo = -1.0 if cur_idx < 0 else echo_all[n]
         for k in range(k_begin, k_end):
             if blown_at[n] < 0:
                 if delay_on[n] == 0:
@@ -88,13 +91,16 @@ def _simulate(
                         cp[n], cs[n], xn, ref_p[k], ref_v[k], ref_a[k], ref_yaw[k]
                     )
                 else:
-                    tau = position_loop(cp[n], cs[n], xn, ref_p[k], ref_v[k], ref_a[k])
+                    delay_echo(cs[n], echo)  # the plant's delay echo with the state, as over the wire
+                    kr = k + horizon_steps(cp[n], cs[n])  # the predictor's reference time t + h (else k)
+                    tau = position_loop(cp[n], cs[n], xn, ref_p[kr], ref_v[kr], ref_a[kr])
                     ring[k % ring.shape[0], 0:3] = tau
                     ring[k % ring.shape[0], 3] = ref_yaw[k]
                 idx = applied[n, k]
                 if idx > cur_idx:
                     current[:] = ring[idx % ring.shape[0]]
                     cur_idx = idx
+                    echo = (k - idx) * cp[n, CP_DT]  # age of the command in force when it took effect
                 if delay_on[n] == 0:
                     rotor_cmd[:] = current
                 else:
@@ -130,6 +136,7 @@ def _simulate(
                         log_rotor[n, li] = np.nan
                         log_idx[n, li] = -1
         cur_idx_all[n] = cur_idx
+        echo_all[n] = echo
 
 
 @dataclass(frozen=True)
@@ -207,7 +214,8 @@ def run_batch(specs: list[RunSpec], *, progress: bool = False) -> list[RunResult
     t_ctrl = np.arange(k_steps) * dtc
     # The reference is sampled at the end of each control step's hold... no: at the step's start, as a
     # digital controller sees it.
-    ref_p, ref_v, ref_a, ref_yaw = TRAJECTORIES[s0.trajectory](t_ctrl)
+    # Sampled PRED_RING_LEN steps past the end as well: the predictor reads the reference at t + h.
+    ref_p, ref_v, ref_a, ref_yaw = TRAJECTORIES[s0.trajectory](np.arange(k_steps + PRED_RING_LEN) * dtc)
     log_every = max(1, int(round(s0.log_dt_s / dtc)))
     n_log = (k_steps + log_every - 1) // log_every
 
@@ -260,6 +268,7 @@ def run_batch(specs: list[RunSpec], *, progress: bool = False) -> list[RunResult
     ring = np.zeros((n, ring_len, 4))
     current = np.array(hold0, np.float64)
     cur_idx = np.full(n, -1, np.int64)
+    echo = np.full(n, -1.0)
     codes_arr = np.array(codes, np.int64)
     bounds_arr = np.array(bounds)
     chunk = max(1, int(round(1.0 / dtc)))  # one sim-second per kernel call, so the bar moves
@@ -269,7 +278,7 @@ def run_batch(specs: list[RunSpec], *, progress: bool = False) -> list[RunResult
             x, rotor, cp, cs, codes_arr, ref_p, ref_v, ref_a, ref_yaw, applied, s0.substeps,
             s0.physics_dt_s, log_every, bounds_arr, pp, log_p, log_q, log_k, log_rotor, log_idx, stopped,
             blown, settled_out,
-            ring, current, cur_idx, k0, k1,
+            ring, current, cur_idx, echo, k0, k1,
         )
         if bar is not None:
             bar.update_to(k1 * dtc * n)

@@ -9,7 +9,7 @@ Header (28 bytes, ``struct`` format ``<2sBBIIdQ``):
 offset type    field
 ====== ======= ===================================================================================
 0      2 bytes magic ``b"QD"``
-2      u8      format version (``VERSION`` = 1; a decoder rejects any other version)
+2      u8      format version (``VERSION`` = 2; a decoder rejects any other version)
 3      u8      kind (``Kind``)
 4      u32     vehicle id hash: CRC-32 of the UTF-8 vehicle id (``vehicle_hash``)
 8      u32     sequence number. State: the plant's control-step counter. Rotor / outer command:
@@ -23,8 +23,11 @@ offset type    field
 
 Payloads (all ``f64`` unless said):
 
-- ``STATE`` (104 bytes): the 13-element state of ``qdelay_sitl.state``: p_enu [m], v_enu [m/s],
-  q_wxyz (body FLU -> world ENU), w_flu [rad/s].
+- ``STATE`` (112 bytes): the 13-element state of ``qdelay_sitl.state``: p_enu [m], v_enu [m/s],
+  q_wxyz (body FLU -> world ENU), w_flu [rad/s]; then the delay echo [s]: the age of the command in
+  force when it took effect (its arrival at the plant minus its send time ``seq * control_dt``, on the
+  shared sim clock), or -1 before any command took effect. The predictor of the outer loop
+  (``control/predictor.py``) uses it as the measured delay. Any other negative value is malformed.
 - ``ROTOR`` (32 bytes): four rotor speeds [rad/s], rotor order of ``qdelay_sitl.vehicle``.
 - ``OUTER`` (32 bytes): outer-loop command for ``split = "outer"``: thrust vector tau_p of eq (5) in
   ENU [N] (3) and desired yaw psi_d [rad] (1); the onboard attitude loop forms the desired attitude
@@ -43,10 +46,11 @@ Payloads (all ``f64`` unless said):
   dropped, k_hat_q (f64, eq 27) and the four actual rotor speeds [rad/s] (f64). Header seq: the plant's
   control step; t_s its sim time.
 
-Versions: ``ONBOARD_CONFIG`` and ``ONBOARD_STATUS`` were added to version 1 without a bump: the layout of
-every earlier kind is unchanged and they travel on their own keys, so a peer that predates them never
-meets them (it would say "unknown sample kind"); a gateway whose plant sends no status falls back to
-its own estimates.
+Versions: version 2 added the delay echo to ``STATE`` (104 -> 112 bytes); a version-1 peer is refused
+with "unsupported wire version". ``ONBOARD_CONFIG`` and ``ONBOARD_STATUS`` were added to version 1
+without a bump: the layout of every earlier kind was unchanged and they travel on their own keys, so a
+peer that predates them never meets them (it would say "unknown sample kind"); a gateway whose plant
+sends no status falls back to its own estimates.
 
 Decoding is strict: wrong magic, version, kind, vehicle, length, or any non-finite number raises
 ``WireError`` (a ``ValueError``) that says what was wrong. A receiver drops such a sample, counts it,
@@ -66,7 +70,7 @@ from enum import IntEnum
 import numpy as np
 
 MAGIC = b"QD"
-VERSION = 1
+VERSION = 2
 
 _HEADER = struct.Struct("<2sBBIIdQ")
 HEADER_SIZE = _HEADER.size  # 28
@@ -84,7 +88,7 @@ class Kind(IntEnum):
 
 
 _VEC = {
-    Kind.STATE: struct.Struct("<13d"),
+    Kind.STATE: struct.Struct("<14d"),  # x (13) + delay echo
     Kind.ROTOR: struct.Struct("<4d"),
     Kind.OUTER: struct.Struct("<4d"),
 }
@@ -175,7 +179,8 @@ class OnboardStatus:
 @dataclass(frozen=True)
 class Message:
     """A decoded sample. ``values`` holds the float payload (STATE/ROTOR/OUTER), ``link`` the LINK one,
-    ``config`` the ONBOARD_CONFIG one, ``status`` the ONBOARD_STATUS one."""
+    ``config`` the ONBOARD_CONFIG one, ``status`` the ONBOARD_STATUS one. STATE: ``values`` is the
+    13-element state and ``delay_echo_s`` the delay echo [s] (-1: none yet)."""
 
     kind: Kind
     vehicle: int
@@ -186,6 +191,10 @@ class Message:
     link: LinkStats | None = None
     config: OnboardConfig | None = None
     status: OnboardStatus | None = None
+    delay_echo_s: float = -1.0
+
+
+NO_ECHO = -1.0  # STATE delay echo before any command took effect
 
 
 def _header(kind: Kind, vehicle: int, seq: int, t_s: float, stamp_ns: int | None) -> bytes:
@@ -226,9 +235,26 @@ def _encode_vec(kind: Kind, vehicle: int, seq: int, t_s: float, values, stamp_ns
     return full.pack(MAGIC, VERSION, kind.value, vehicle & 0xFFFFFFFF, seq & 0xFFFFFFFF, t_s, stamp_ns, *vals)
 
 
-def encode_state(vehicle: int, seq: int, t_s: float, x, stamp_ns: int | None = None) -> bytes:
-    """State sample: ``x`` is the (13,) state [SI units, see module doc]."""
-    return _encode_vec(Kind.STATE, vehicle, seq, t_s, x, stamp_ns)
+def encode_state(
+    vehicle: int, seq: int, t_s: float, x, stamp_ns: int | None = None, delay_echo_s: float = NO_ECHO
+) -> bytes:
+    """State sample: ``x`` is the (13,) state [SI units, see module doc]; ``delay_echo_s`` the age [s]
+    of the command in force when it took effect (``NO_ECHO`` = -1: none yet)."""
+    e = float(delay_echo_s)
+    if not (e == NO_ECHO or (math.isfinite(e) and e >= 0.0)):
+        raise ValueError(f"STATE delay echo must be >= 0 or {NO_ECHO:g}, got {delay_echo_s!r}")
+    xs = np.asarray(x, dtype=float).reshape(-1)
+    if xs.shape != (13,):
+        raise ValueError(f"STATE payload needs 13 floats, got shape {np.shape(x)}")
+    return _encode_vec(Kind.STATE, vehicle, seq, t_s, np.append(xs, e), stamp_ns)
+
+
+def _state_message(kind, vehicle, seq, t_s, stamp_ns, vals) -> Message:
+    """A STATE message from its 14 decoded floats (the echo checked: -1 or >= 0)."""
+    e = vals[13]
+    if not (e == NO_ECHO or e >= 0.0):
+        raise WireError(f"STATE delay echo {e!r} is negative (only {NO_ECHO:g} = none is allowed)")
+    return Message(kind, vehicle, seq, t_s, stamp_ns, values=np.array(vals[:13]), delay_echo_s=float(e))
 
 
 def encode_rotor(vehicle: int, seq: int, t_s: float, rotor_rad_s, stamp_ns: int | None = None) -> bytes:
@@ -325,6 +351,8 @@ def decode(buf, expect_kind: Kind | None = None, expect_vehicle: int | None = No
             vals = fields[7:]
             if ((expect_vehicle is None or fields[3] == expect_vehicle) and math.isfinite(fields[5])
                     and _all_finite(vals)):
+                if kind == Kind.STATE:
+                    return _state_message(kind, fields[3], fields[4], fields[5], fields[6], vals)
                 return Message(kind, fields[3], fields[4], fields[5], fields[6], values=np.array(vals))
     if len(buf) < HEADER_SIZE:
         raise WireError(f"sample too short: {len(buf)} bytes, header needs {HEADER_SIZE}")
@@ -364,6 +392,8 @@ def decode(buf, expect_kind: Kind | None = None, expect_vehicle: int | None = No
     values = np.array(_VEC[kind].unpack_from(buf, HEADER_SIZE))
     if not np.all(np.isfinite(values)):
         raise WireError(f"{kind.name} payload has a non-finite value: {values.tolist()}")
+    if kind == Kind.STATE:
+        return _state_message(kind, vehicle, seq, t_s, stamp_ns, values.tolist())
     return Message(kind, vehicle, seq, t_s, stamp_ns, values=values)
 
 

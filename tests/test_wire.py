@@ -50,7 +50,7 @@ def test_link_round_trip_allows_nan_times():
 
 
 def test_state_sample_is_compact():
-    assert len(wire.encode_state(VH, 0, 0.0, np.zeros(13))) == 28 + 104
+    assert len(wire.encode_state(VH, 0, 0.0, np.zeros(13))) == 28 + 112
 
 
 @pytest.mark.parametrize(
@@ -58,7 +58,7 @@ def test_state_sample_is_compact():
     [
         (lambda b: b[:10], "too short"),
         (lambda b: b"XX" + b[2:], "magic"),
-        (lambda b: b[:2] + bytes([2]) + b[3:], "version"),
+        (lambda b: b[:2] + bytes([wire.VERSION + 1]) + b[3:], "version"),
         (lambda b: b[:3] + bytes([99]) + b[4:], "kind"),
         (lambda b: b[:-1], "payload"),
         (lambda b: b + b"\0", "payload"),
@@ -165,7 +165,7 @@ def _good_config() -> bytes:
         (lambda b: b[:28] + struct.pack("<I", 3) + b[32:], "unknown flag bits"),
         (lambda b: b[:48] + struct.pack("<d", math.nan) + b[56:], "non-finite value at 1"),
         (lambda b: b[:12] + struct.pack("<d", math.inf) + b[20:], "non-finite sim time"),
-        (lambda b: b[:2] + bytes([2]) + b[3:], "version"),
+        (lambda b: b[:2] + bytes([wire.VERSION + 1]) + b[3:], "version"),
     ],
 )
 def test_given_malformed_onboard_config_when_decoded_then_wire_error_names_it(mutate, reason):
@@ -191,3 +191,21 @@ def test_given_malformed_onboard_status_when_decoded_then_wire_error_names_it(mu
 def test_onboard_config_is_not_taken_for_a_command():
     with pytest.raises(wire.WireError, match="unexpected kind ONBOARD_CONFIG"):
         wire.decode(_good_config(), expect_kind=(wire.Kind.ROTOR, wire.Kind.OUTER))
+
+
+@given(e=st.floats(min_value=0.0, max_value=1e6, allow_nan=False))
+def test_state_delay_echo_round_trips_and_defaults_to_none(e):
+    x = np.arange(13.0)
+    msg = wire.decode(wire.encode_state(VH, 3, 0.5, x, delay_echo_s=e), expect_kind=wire.Kind.STATE)
+    assert msg.delay_echo_s == e and msg.values.tolist() == x.tolist()
+    assert wire.decode(wire.encode_state(VH, 3, 0.5, x)).delay_echo_s == wire.NO_ECHO
+
+
+@pytest.mark.parametrize("bad", [-0.5, -2.0, math.nan, math.inf])
+def test_state_with_a_malformed_delay_echo_is_refused_on_both_ends(bad):
+    with pytest.raises(ValueError):
+        wire.encode_state(VH, 0, 0.0, np.zeros(13), delay_echo_s=bad)
+    good = wire.encode_state(VH, 0, 0.0, np.zeros(13), delay_echo_s=0.1)
+    forged = good[:-8] + struct.pack("<d", bad)
+    with pytest.raises(wire.WireError):
+        wire.decode(forged, expect_kind=wire.Kind.STATE)

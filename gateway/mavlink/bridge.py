@@ -15,7 +15,7 @@ control step. The process only forwards what it already has::
     if bridge.motors_off:                                       # disarmed / landed: publish zero rotors
         ...                                                     # and do not run the controller
     else:
-        cmd = core.on_state(msg.seq, msg.t_s, msg.values)
+        cmd = core.on_state(msg.seq, msg.t_s, msg.values, msg.delay_echo_s)
         bridge.on_command(cmd.values)                           # rotor speeds for telemetry
 
     # plant liveliness callback: bridge.plant_alive = True / False

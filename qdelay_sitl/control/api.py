@@ -10,6 +10,7 @@ from qdelay_sitl.control import onboard
 from qdelay_sitl.control.laws import attitude_loop, full_controller, position_loop
 from qdelay_sitl.control.layout import CS_DIM, CS_KP, CS_KQ, CS_TAU, CS_U1
 from qdelay_sitl.control.params import ControllerConfig, controller_row
+from qdelay_sitl.control.predictor import delay_echo, horizon_s
 from qdelay_sitl.vehicle import VehicleParams
 
 
@@ -81,6 +82,17 @@ class Controller:
         first (``onboard.check_section``; ``ValueError`` changes nothing), adaptive state kept. ``cfg``
         stays the configuration the controller was built from."""
         self.row = onboard.with_section(self.row, onboard.check_section(values, layout_id))
+
+    def delay_echo(self, age_s: float) -> None:
+        """The plant's delay echo [s] (age of the command in force when it took effect) for the outer
+        loop's predictor (``predictor.delay_echo``; ignored unless the config turns the predictor on)."""
+        delay_echo(self.state, float(age_s))
+
+    @property
+    def horizon_s(self) -> float:
+        """The outer loop's prediction horizon [s]: ``position`` wants the reference at t + this (0 when
+        the predictor is off or has no echo yet)."""
+        return float(horizon_s(self.row, self.state))
 
     def position(self, t_s: float, x: np.ndarray, ref: Reference) -> OuterCommand:
         tau = position_loop(self.row, self.state, np.asarray(x, np.float64), ref.p_enu, ref.v_enu, ref.a_enu)

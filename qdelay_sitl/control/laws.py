@@ -21,6 +21,9 @@ Interpretation choices (the paper leaves these open or is ambiguous):
   "exact dynamic parameters", the rigid-body term C_hat(w) w = w x (J_hat w) of the plant's eq (2b).
 * Extension, named ``thrust-to-acceleration mass estimate`` (not in the paper; off = the paper's law):
   see :func:`mass_estimate`.
+* Extension, named ``delay-compensating predictor`` (not in the paper; off = the law above): the
+  outer loop closes on the state predicted at the time its command takes effect, from a measured
+  delay echo; see ``predictor.py``. The caller passes the reference at t + ``predictor.horizon_s``.
 * ||tau_p|| = 0 (Assumption 3): keep the previous z_B, as the paper says; likewise x_B when
   y_A x z_B vanishes.
 """
@@ -63,6 +66,7 @@ from qdelay_sitl.control.layout import (
     CP_MIXINV,
     CP_OMEGA_P,
     CP_OMEGA_Q,
+    CP_PRED_MODE,
     CP_RATE_DOWN_P,
     CP_RATE_DOWN_Q,
     CP_RATE_P,
@@ -95,6 +99,7 @@ from qdelay_sitl.control.layout import (
     KIND_LEE,
     KIND_NOMINAL,
 )
+from qdelay_sitl.control.predictor import command_in_force, horizon_steps, predict, push
 from qdelay_sitl.jit import kernel
 from qdelay_sitl.rotations import hat, quat_to_matrix, vee
 from qdelay_sitl.vehicle import rotor_speeds_from_wrench
@@ -204,17 +209,27 @@ def position_loop(
 ) -> np.ndarray:
     """Outer loop: returns tau_p (3,), the desired world-frame force [N] (eq 5; Lee: f_d).
 
-    ``cs`` (state row) is updated in place (k_hat_p, previous s_p).
+    ``cs`` (state row) is updated in place (k_hat_p, previous s_p). With the predictor on (adaptive
+    only, ``CP_PRED_MODE``), p_d, v_d, a_d must be the reference at t + ``predictor.horizon_s``.
     """
     kind = int(cp[CP_KIND])
     g = cp[CP_G]
     m_hat = cp[CP_MHAT]
+    pred = kind == KIND_ADAPTIVE and cp[CP_PRED_MODE] != 0.0
+    d = horizon_steps(cp, cs) if pred else 0
     if kind == KIND_ADAPTIVE and cp[CP_EST_MODE] != 0.0:
+        if d > 0 and cs[CS_EST_INIT] != 0.0:
+            cs[CS_TPREV : CS_TPREV + 3] = command_in_force(cp, cs, d)  # regressor: the command in force
         m_hat = mass_estimate(cp, cs, x[3:6], m_hat, g)  # extension: m_hat of eq (5) estimated
     else:
         cs[CS_MEST] = m_hat
-    e1 = p_d - x[0:3]  # e_1p = p_d - p
-    e1d = v_d - x[3:6]
+    if pred:
+        xp = predict(cp, cs, x, m_hat, d)  # extension: p(t+h), v(t+h) from the commands in flight
+        e1 = p_d - xp[0:3]
+        e1d = v_d - xp[3:6]
+    else:
+        e1 = p_d - x[0:3]  # e_1p = p_d - p
+        e1d = v_d - x[3:6]
     tau_p = np.empty(3)
     if kind == KIND_LEE:
         kx, kv = cp[CP_LEE_KX], cp[CP_LEE_KV]
@@ -248,6 +263,8 @@ def position_loop(
         tau_p[i] = m_hat * u[i]  # eq (5)
     tau_p[2] += m_hat * g
     cs[CS_TPREV : CS_TPREV + 3] = tau_p
+    if pred:
+        push(cp, cs, tau_p)
     return tau_p
 
 

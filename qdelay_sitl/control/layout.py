@@ -54,7 +54,10 @@ CP_EST_TAU = 103  # filter time constant of the estimator [s]
 CP_EST_MMIN = 104  # projection bounds of the estimate [kg]
 CP_EST_MMAX = 105
 CP_EST_APPLY_TAU = 106  # time constant [s] of the low-pass between the raw estimate and eq (5) (0: none)
-CP_DIM = 107
+# Extension (not in the paper): delay-compensating predictor on the outer loop, see control/predictor.py
+CP_PRED_MODE = 107  # 0: off (the law sees the measured state), 1: double-integrator predictor
+CP_PRED_HMAX = 108  # largest measured delay [s] the predictor trusts (the echo is clipped to it)
+CP_DIM = 109
 
 # --- state row
 CS_KP = 0  # k_hat_p
@@ -76,4 +79,10 @@ CS_TF = 39  # (3,) low-passed commanded force tau_p [N]
 CS_TPREV = 42  # (3,) tau_p sent at the previous step [N]
 CS_MEST = 45  # mass estimate used in eq (5) [kg] (m_hat when the estimator is off)
 CS_MRAW = 46  # raw (unsmoothed) mass estimate [kg]
-CS_DIM = 47
+# predictor (control/predictor.py): measured-delay echo and a ring of prefix sums of the commands sent
+CS_PRED_ECHO = 47  # 1 once a delay echo arrived (0: predictor idle)
+CS_PRED_H = 48  # measured delay [s]: age of the command in force when it took effect (the echo)
+CS_PRED_K = 49  # number of outer commands pushed so far (index of the next one)
+CS_PRED_RING = 50  # (PRED_RING_LEN, 6): prefix sums C1, C2 of (tau_p - trim) [N, N], by index mod length
+PRED_RING_LEN = 1600  # >= max_delay_s / control period + 2 (1.5 s at 1 kHz)
+CS_DIM = CS_PRED_RING + 6 * PRED_RING_LEN

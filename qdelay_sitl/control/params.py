@@ -27,6 +27,9 @@ A controller TOML (``configs/controllers/*.toml``) looks like::
     mass_min_kg = 0.5            # projection bounds of the estimate [kg]
     mass_max_kg = 5.0
     apply_filter_s = 0.0         # second low-pass [s] between the estimate and eq (5) (0: none)
+    [predictor]                  # extension (not in the paper): delay-compensating predictor, predictor.py
+    kind = "off"                 # "off" | "double_integrator" (outer loop, adaptive only, measured delay)
+    max_delay_s = 1.5            # the measured delay echo is clipped to this [s]
     [lee]                        # baseline gains (force per metre, etc.)
     kx = 4.0
     kv = 2.8
@@ -76,6 +79,8 @@ from qdelay_sitl.control.layout import (
     CP_MIXINV,
     CP_OMEGA_P,
     CP_OMEGA_Q,
+    CP_PRED_HMAX,
+    CP_PRED_MODE,
     CP_RATE_DOWN_P,
     CP_RATE_DOWN_Q,
     CP_RATE_P,
@@ -86,11 +91,13 @@ from qdelay_sitl.control.layout import (
     CP_WMAX,
     CP_WMIN,
     KIND_CODES,
+    PRED_RING_LEN,
 )
 from qdelay_sitl.vehicle import VehicleParams, vehicle_mixer
 
 KINDS = tuple(KIND_CODES)
 ESTIMATORS = ("off", "thrust_ratio")
+PREDICTORS = ("off", "double_integrator")
 
 
 @dataclass(frozen=True)
@@ -102,6 +109,14 @@ class EstimatorConfig:
     mass_min_kg: float = 0.5
     mass_max_kg: float = 5.0
     apply_filter_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class PredictorConfig:
+    """The delay-compensating predictor of the outer loop (``control/predictor.py``), an extension."""
+
+    kind: str = "off"
+    max_delay_s: float = 1.5
 
 
 def lyapunov_p(k1: np.ndarray, k2: np.ndarray, q_diag: np.ndarray) -> np.ndarray:
@@ -154,6 +169,7 @@ class ControllerConfig:
     source: str = "<defaults>"
     c_hat_rigid_body: bool = False
     estimator: EstimatorConfig = EstimatorConfig()
+    predictor: PredictorConfig = PredictorConfig()
 
     def with_kind(self, kind: str) -> ControllerConfig:
         from dataclasses import replace
@@ -187,6 +203,8 @@ class ControllerConfig:
                 d[f"{name}.{k}"] = list(v) if isinstance(v, tuple) else v
         for k, v in self.estimator.__dict__.items():
             d[f"estimator.{k}"] = v
+        for k, v in self.predictor.__dict__.items():
+            d[f"predictor.{k}"] = v
         d.update(lee_kx=self.lee_kx, lee_kv=self.lee_kv, lee_kr=self.lee_kr, lee_kw=self.lee_kw)
         return d
 
@@ -232,6 +250,12 @@ def controller_config_from_dict(data: dict, file: str | Path = "<config>") -> Co
     est_sec.done()
     if est.mass_min_kg >= est.mass_max_kg:
         raise est_sec.error("mass_min_kg", "must be below mass_max_kg")
+    pred_sec = sec.table("predictor")
+    pred = PredictorConfig(
+        kind=pred_sec.string("kind", "off", choices=PREDICTORS),
+        max_delay_s=pred_sec.number("max_delay_s", 1.5, min=0.0, min_exclusive=True),
+    )
+    pred_sec.done()
     lee = sec.table("lee")
     cfg = ControllerConfig(
         kind=kind,
@@ -250,6 +274,7 @@ def controller_config_from_dict(data: dict, file: str | Path = "<config>") -> Co
         source=str(file),
         c_hat_rigid_body=rigid,
         estimator=est,
+        predictor=pred,
     )
     lee.done()
     sec.done()
@@ -280,6 +305,13 @@ def controller_row(cfg: ControllerConfig, vehicle_nominal: VehicleParams, contro
     cp[CP_EST_MMIN] = cfg.estimator.mass_min_kg
     cp[CP_EST_MMAX] = cfg.estimator.mass_max_kg
     cp[CP_EST_APPLY_TAU] = cfg.estimator.apply_filter_s
+    cp[CP_PRED_MODE] = float(PREDICTORS.index(cfg.predictor.kind))
+    if cfg.predictor.kind != "off" and cfg.predictor.max_delay_s / control_dt_s > PRED_RING_LEN - 2:
+        raise ValueError(
+            f"predictor.max_delay_s = {cfg.predictor.max_delay_s:g} s needs more than the {PRED_RING_LEN - 2} "
+            f"commands the predictor ring keeps at a {control_dt_s:g} s control period"
+        )
+    cp[CP_PRED_HMAX] = cfg.predictor.max_delay_s
     for base, g in (
         ((CP_K1P, CP_K2P, CP_BTPP, CP_ALPHA_P, CP_OMEGA_P, CP_GAMMA_P, CP_RATE_P, CP_K0_P, CP_RATE_DOWN_P),
          cfg.position),
