@@ -99,7 +99,7 @@ from qdelay_sitl.control.layout import (
     KIND_LEE,
     KIND_NOMINAL,
 )
-from qdelay_sitl.control.predictor import command_in_force, horizon_steps, predict, push
+from qdelay_sitl.control.predictor import command_in_force, gain_scale, horizon_steps, predict, push
 from qdelay_sitl.jit import kernel
 from qdelay_sitl.rotations import hat, quat_to_matrix, vee
 from qdelay_sitl.vehicle import rotor_speeds_from_wrench
@@ -259,6 +259,10 @@ def position_loop(
                 k_hat, s, cs[CS_SP_PREV : CS_SP_PREV + 3], cp[CP_GAMMA_P], cp[CP_RATE_P], cp[CP_DT], cp[CP_RATE_DOWN_P]
             )  # eq (15)
             cs[CS_SP_PREV : CS_SP_PREV + 3] = s
+    if pred and d > 0:
+        f = gain_scale(cp, d)  # extension: feedback scheduled on the measured delay
+        for i in range(3):
+            u[i] = a_d[i] + f * (u[i] - a_d[i])
     for i in range(3):
         tau_p[i] = m_hat * u[i]  # eq (5)
     tau_p[2] += m_hat * g

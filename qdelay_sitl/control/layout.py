@@ -57,7 +57,8 @@ CP_EST_APPLY_TAU = 106  # time constant [s] of the low-pass between the raw esti
 # Extension (not in the paper): delay-compensating predictor on the outer loop, see control/predictor.py
 CP_PRED_MODE = 107  # 0: off (the law sees the measured state), 1: double-integrator predictor
 CP_PRED_HMAX = 108  # largest measured delay [s] the predictor trusts (the echo is clipped to it)
-CP_DIM = 109
+CP_PRED_H0 = 109  # delay scale [s] of the feedback gain schedule 1 / (1 + (h / h0)^2) (0: no schedule)
+CP_DIM = 110
 
 # --- state row
 CS_KP = 0  # k_hat_p

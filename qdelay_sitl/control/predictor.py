@@ -46,6 +46,7 @@ from qdelay_sitl.control.layout import (
     CP_DT,
     CP_G,
     CP_MHAT,
+    CP_PRED_H0,
     CP_PRED_HMAX,
     CP_PRED_MODE,
     CS_PRED_ECHO,
@@ -95,6 +96,20 @@ def horizon_s(cp: np.ndarray, cs: np.ndarray) -> float:
     """Prediction horizon [s] (``horizon_steps`` times the control period): the caller evaluates the
     reference at t + this."""
     return horizon_steps(cp, cs) * cp[CP_DT]
+
+
+@kernel
+def gain_scale(cp: np.ndarray, d: int) -> float:
+    """Feedback gain factor for the horizon d: ``1 / (1 + (h / h0)^2)`` with h = d dt (1 when
+    ``CP_PRED_H0`` = 0). The prediction is only as good as the model: a mass-estimate error eps puts
+    about eps g h^2 / 2 of position error into it (the hover thrust integrated over the horizon), and
+    that part of the loop still sees the delay, so the loop gain it may carry falls as h grows. The
+    controller measures h, so it schedules its feedback on it (the feed-forward a_d is not scaled)."""
+    h0 = cp[CP_PRED_H0]
+    if h0 <= 0.0 or d <= 0:
+        return 1.0
+    r = d * cp[CP_DT] / h0
+    return 1.0 / (1.0 + r * r)
 
 
 @kernel
