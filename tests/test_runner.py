@@ -73,7 +73,8 @@ def _reference_loop(scenario, kind: str, delay_steps: int, delay_on: str) -> np.
     """
     dt = scenario.control_dt_s
     k_steps = int(round(scenario.duration_s / dt))
-    ref_p, ref_v, ref_a, ref_yaw = TRAJECTORIES[scenario.trajectory](np.arange(k_steps) * dt)
+    # sampled past the end too: the headline's predictor reads the reference at t + h (the runner's way)
+    ref_p, ref_v, ref_a, ref_yaw = TRAJECTORIES[scenario.trajectory](np.arange(2 * k_steps + 1) * dt)
     cfg = scenario.controller.with_kind(kind)
     vn = nominal_vehicle(scenario)
     ctrl = Controller(cfg, vn, dt)
@@ -88,7 +89,11 @@ def _reference_loop(scenario, kind: str, delay_steps: int, delay_on: str) -> np.
             sent.append(ctrl.step(k * dt, plant.x, ref).copy())
             cmd = sent[k - delay_steps] if k >= delay_steps else np.full(4, math.sqrt(trim_n / (4 * vn.thrust_coeff)))
         else:
-            sent.append(ctrl.position(k * dt, plant.x, ref))
+            # the plant's delay echo with each state, as over the wire: -1 until a command took effect
+            ctrl.delay_echo(delay_steps * dt if k > delay_steps else -1.0)
+            kr = k + int(round(ctrl.horizon_s / dt))
+            ref_h = Reference(ref_p[kr], ref_v[kr], ref_a[kr], float(ref_yaw[kr]))
+            sent.append(ctrl.position(k * dt, plant.x, ref_h))
             outer = sent[k - delay_steps] if k >= delay_steps else OuterCommand(np.array([0.0, 0.0, trim_n]), 0.0)
             cmd = ctrl.attitude(k * dt, plant.x, outer)
         applied[k] = cmd
