@@ -91,7 +91,7 @@ def _simulate(
                         cp[n], cs[n], xn, ref_p[k], ref_v[k], ref_a[k], ref_yaw[k]
                     )
                 else:
-                    delay_echo(cs[n], echo)  # the plant's delay echo with the state, as over the wire
+                    delay_echo(cs[n], echo, cp[n])  # the plant's delay echo with the state, as over the wire
                     kr = k + horizon_steps(cp[n], cs[n])  # the predictor's reference time t + h (else k)
                     tau = position_loop(cp[n], cs[n], xn, ref_p[kr], ref_v[kr], ref_a[kr])
                     ring[k % ring.shape[0], 0:3] = tau

@@ -69,13 +69,14 @@ def test_given_no_echo_yet_or_the_predictor_off_then_the_horizon_is_zero_and_an_
     cs = np.zeros(CS_DIM)
     on, off = _row(0.004), _row(0.004, predictor=None)
     assert horizon_steps(on, cs) == 0
-    delay_echo(cs, 0.2)
+    delay_echo(cs, 0.2, on)
     assert horizon_steps(on, cs) == 50 and horizon_s(on, cs) == pytest.approx(0.2)
     assert horizon_steps(off, cs) == 0
-    delay_echo(cs, float("nan"))  # ignored
-    delay_echo(cs, -1.0)  # ignored
+    delay_echo(cs, float("nan"), on)  # ignored
+    delay_echo(cs, -1.0, on)  # ignored
     assert horizon_steps(on, cs) == 50
-    delay_echo(cs, 9.0)  # clipped to max_delay_s
+    for _ in range(2000):  # later echoes are low-passed (0.2 s), then clipped to max_delay_s
+        delay_echo(cs, 9.0, on)
     assert horizon_s(on, cs) == pytest.approx(1.5)
 
 
@@ -110,7 +111,7 @@ def _point_mass_flight(delay_s: float, echo_s: float, t_end_s: float = 40.0) -> 
     trim = np.array([0.0, 0.0, PAPER.mass_kg * G])
     worst = 0.0
     for k in range(int(t_end_s / dt)):
-        delay_echo(cs, echo_s if k >= d else -1.0)  # -1: no command has taken effect yet
+        delay_echo(cs, echo_s if k >= d else -1.0, cp)  # -1: no command has taken effect yet
         h = horizon_s(cp, cs)
         t_ref = k * dt + h
         p_d = np.array([np.cos(0.5 * t_ref), np.sin(0.5 * t_ref), 2.0])

@@ -86,7 +86,7 @@ class Controller:
     def delay_echo(self, age_s: float) -> None:
         """The plant's delay echo [s] (age of the command in force when it took effect) for the outer
         loop's predictor (``predictor.delay_echo``; ignored unless the config turns the predictor on)."""
-        delay_echo(self.state, float(age_s))
+        delay_echo(self.state, float(age_s), self.row)
 
     @property
     def horizon_s(self) -> float:

@@ -58,7 +58,8 @@ CP_EST_APPLY_TAU = 106  # time constant [s] of the low-pass between the raw esti
 CP_PRED_MODE = 107  # 0: off (the law sees the measured state), 1: double-integrator predictor
 CP_PRED_HMAX = 108  # largest measured delay [s] the predictor trusts (the echo is clipped to it)
 CP_PRED_H0 = 109  # delay scale [s] of the feedback gain schedule 1 / (1 + (h / h0)^2) (0: no schedule)
-CP_DIM = 110
+CP_PRED_HTAU = 110  # time constant [s] of the low-pass on the measured delay echo (0: the raw echo)
+CP_DIM = 111
 
 # --- state row
 CS_KP = 0  # k_hat_p

@@ -31,6 +31,7 @@ A controller TOML (``configs/controllers/*.toml``) looks like::
     kind = "off"                 # "off" | "double_integrator" (outer loop, adaptive only, measured delay)
     max_delay_s = 1.5            # the measured delay echo is clipped to this [s]
     gain_delay_s = 0.0           # feedback scaled by 1 / (1 + (h / gain_delay_s)^2) at horizon h (0: none)
+    echo_filter_s = 0.2          # low-pass [s] on the measured delay echo (0: the raw echo)
     [lee]                        # baseline gains (force per metre, etc.)
     kx = 4.0
     kv = 2.8
@@ -82,6 +83,7 @@ from qdelay_sitl.control.layout import (
     CP_OMEGA_Q,
     CP_PRED_H0,
     CP_PRED_HMAX,
+    CP_PRED_HTAU,
     CP_PRED_MODE,
     CP_RATE_DOWN_P,
     CP_RATE_DOWN_Q,
@@ -120,6 +122,7 @@ class PredictorConfig:
     kind: str = "off"
     max_delay_s: float = 1.5
     gain_delay_s: float = 0.0
+    echo_filter_s: float = 0.2
 
 
 def lyapunov_p(k1: np.ndarray, k2: np.ndarray, q_diag: np.ndarray) -> np.ndarray:
@@ -258,6 +261,7 @@ def controller_config_from_dict(data: dict, file: str | Path = "<config>") -> Co
         kind=pred_sec.string("kind", "off", choices=PREDICTORS),
         max_delay_s=pred_sec.number("max_delay_s", 1.5, min=0.0, min_exclusive=True),
         gain_delay_s=pred_sec.number("gain_delay_s", 0.0, min=0.0),
+        echo_filter_s=pred_sec.number("echo_filter_s", 0.2, min=0.0),
     )
     pred_sec.done()
     lee = sec.table("lee")
@@ -317,6 +321,7 @@ def controller_row(cfg: ControllerConfig, vehicle_nominal: VehicleParams, contro
         )
     cp[CP_PRED_HMAX] = cfg.predictor.max_delay_s
     cp[CP_PRED_H0] = cfg.predictor.gain_delay_s
+    cp[CP_PRED_HTAU] = cfg.predictor.echo_filter_s
     for base, g in (
         ((CP_K1P, CP_K2P, CP_BTPP, CP_ALPHA_P, CP_OMEGA_P, CP_GAMMA_P, CP_RATE_P, CP_K0_P, CP_RATE_DOWN_P),
          cfg.position),

@@ -48,6 +48,7 @@ from qdelay_sitl.control.layout import (
     CP_MHAT,
     CP_PRED_H0,
     CP_PRED_HMAX,
+    CP_PRED_HTAU,
     CP_PRED_MODE,
     CS_PRED_ECHO,
     CS_PRED_H,
@@ -59,14 +60,21 @@ from qdelay_sitl.jit import kernel
 
 
 @kernel
-def delay_echo(cs: np.ndarray, age_s: float) -> None:
-    """Record the plant's delay echo, given with every state sample of a link that echoes: the age [s]
-    of the command in force when it took effect, or a negative value (wire ``NO_ECHO``) while no
-    command has taken effect yet. NaN is ignored (the previous measurement stays)."""
+def delay_echo(cs: np.ndarray, age_s: float, cp: np.ndarray) -> None:
+    """Record the plant's delay echo, given with every state sample (once per control step) of a link
+    that echoes: the age [s] of the command in force when it took effect, or a negative value (wire
+    ``NO_ECHO``) while no command has taken effect yet. NaN is ignored (the previous measurement
+    stays). The first echo is taken as is; later ones pass a first-order low-pass of time constant
+    ``CP_PRED_HTAU`` (one update per call), so that transport jitter in a realtime link (single ages
+    of +100 ms) does not make the horizon jump; a constant echo stays exact."""
     if not math.isfinite(age_s):
         return
     if age_s >= 0.0:
-        cs[CS_PRED_H] = age_s
+        tau = cp[CP_PRED_HTAU]
+        if cs[CS_PRED_ECHO] != 1.0 or tau <= 0.0:
+            cs[CS_PRED_H] = age_s
+        else:
+            cs[CS_PRED_H] += cp[CP_DT] / (tau + cp[CP_DT]) * (age_s - cs[CS_PRED_H])
         cs[CS_PRED_ECHO] = 1.0
     elif cs[CS_PRED_ECHO] == 0.0:
         cs[CS_PRED_ECHO] = 0.5  # the link echoes, none of our commands has landed yet
