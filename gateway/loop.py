@@ -128,19 +128,28 @@ class GatewayCore:
         self.controller = self._make()
         self._last: Command | None = None
 
-    def on_state(self, seq: int, t_s: float, x: np.ndarray, ref: Reference | None = None) -> Command | None:
+    def on_state(
+        self, seq: int, t_s: float, x: np.ndarray, ref: Reference | None = None, delay_echo_s: float = -1.0
+    ) -> Command | None:
         """The command for state ``x`` at sim time ``t_s`` [s], or None (stale sample / bad output).
 
-        ``ref``: this step's reference when the caller has it (the MAVLink vehicle's ``tick``);
-        otherwise the ``reference`` source is asked for ``t_s``."""
+        ``ref``: this step's reference when the caller has it (the MAVLink vehicle's ``tick``: a ground
+        station's setpoint has no known future, so the predictor closes on it as it stands); otherwise
+        the ``reference`` source is asked for ``t_s``, or for t + the predictor's horizon in split
+        "outer", exactly as the in-process runner does.
+        ``delay_echo_s``: the plant's delay echo carried by the state sample (wire ``STATE``; -1: none).
+        Split "outer" feeds it to the outer loop's predictor (``control/predictor.py``)."""
         last = self._last
         if last is not None:
             if seq == last.seq:
                 return last
             if seq < last.seq:
                 return None
+        if self.split == "outer":
+            self.controller.delay_echo(delay_echo_s)
         if ref is None:
-            ref = self.reference.reference(t_s)
+            t_ref = t_s + self.controller.horizon_s if self.split == "outer" else t_s
+            ref = self.reference.reference(t_ref)
         if self.split == "full":
             vals = np.asarray(self.controller.step(t_s, x, ref), dtype=float)
             kind = Kind.ROTOR

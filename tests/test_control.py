@@ -92,7 +92,9 @@ def test_switching_term_is_continuous_at_the_boundary_layer(d, omega, k_hat, alp
     st.tuples(unit, unit, unit).map(lambda v: 10.0 * np.array(v)),
     st.floats(min_value=1e-3, max_value=10.0),
     st.floats(min_value=0.0, max_value=100.0),
-    st.floats(min_value=0.0, max_value=10.0),
+    # 0 or >= 1e-100: below that |du|^2 is subnormal and np.linalg.norm itself loses digits (hypothesis
+    # found alpha = 9e-161, where norm() returned 1.00005 x the exact value)
+    st.one_of(st.just(0.0), st.floats(min_value=1e-100, max_value=10.0)),
 )
 def test_switching_term_is_saturated_and_parallel_to_s(s, omega, k_hat, alpha):
     du = switching_term(s, k_hat, alpha, omega)
