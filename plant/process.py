@@ -7,7 +7,7 @@ delay profile on ``.../delay/set`` (TOML text of a profile table) while running.
 the attitude-loop parameters the gateway sends on ``.../onboard/config`` (checked, applied at the next
 control-step boundary; a bad sample is dropped, counted and logged once) and publishes the onboard
 loop's status (config applied, k_hat_q, actual rotor speeds) on ``.../onboard/status`` at
-``ONBOARD_STATUS_RATE_HZ`` (wall clock).
+``ONBOARD_STATUS_RATE_HZ`` (wall clock, `plant/publishing.py`).
 
 Modes:
 * ``lockstep``: control step k is simulated only once the command for state k arrived (the state is
@@ -27,9 +27,6 @@ a lost command still completes its step with the held command, as in the in-proc
 from __future__ import annotations
 
 import argparse
-import json
-import math
-import os
 import sys
 import threading
 import time
@@ -41,7 +38,10 @@ import zenoh
 
 from plant.core import PlantCore
 from plant.crash import divergence_ends_session, session_ground_z_m
-from plant.link import AGE_BIN_EDGES_S, AgeStats, CommandTracker, Watchdog
+from plant.flight_report import FlightReport
+from plant.link import AgeStats, CommandTracker, Watchdog
+from plant.publishing import Publishing
+from plant.realtime import RealtimeLoop
 from qdelay_sitl import keys, wire
 from qdelay_sitl.affinity import colocate_lockstep
 from qdelay_sitl.config.sitl import check_no_conflict, cli_overrides, load_sitl_config
@@ -51,15 +51,12 @@ from qdelay_sitl.procutil import add_process_arguments, setup_logging, stop_even
 from qdelay_sitl.zenoh_session import close_quietly, open_session
 
 GATEWAY_WAIT_LOG_S = 5.0
-ONBOARD_STATUS_RATE_HZ = 50.0  # onboard status publication rate (wall clock), split "outer"
 
 
-def _percentiles(a, qs=(50, 99)) -> list[float]:
-    a = np.asarray(a, float)
-    return [float(np.percentile(a, q)) if a.size else math.nan for q in qs]
+class PlantNode(Publishing, RealtimeLoop, FlightReport):
+    """One plant process: the Zenoh callbacks, the lockstep loop and the session (publishing, the realtime
+    loop and the flight report are its mixins: ``plant/publishing.py``, ``realtime.py``, ``flight_report.py``)."""
 
-
-class PlantNode:
     def __init__(self, cfg, scen, stop: threading.Event, log) -> None:
         self.cfg, self.scen, self.stop, self.log = cfg, scen, stop, log
         ps = cfg.plant
@@ -184,21 +181,6 @@ class PlantNode:
                 self.config_rejected += 1
 
     # ---- helpers ----------------------------------------------------------------------------------------
-    def _publish_state(self, now_wall: float) -> None:
-        core = self.core
-        k = core.k
-        x = core.state_for_step()
-        echo = core.line.stats.last_delay_s  # the delay echo: age of the command in force when it took effect
-        echo = echo if math.isfinite(echo) and echo >= 0.0 else wire.NO_ECHO
-        if self.state_line is not None:
-            t_line = now_wall - self.t0 if self.realtime else core.t_s
-            self.state_line.push(k, core.t_s, np.append(x, echo), t_line)
-            delayed = self.state_line.pop_applied(t_line)
-            x, echo = (self._x_initial, wire.NO_ECHO) if delayed is None else (delayed[:13], float(delayed[13]))
-        self.state_pub.put(wire.encode_state(self.vh, k, core.t_s, x, delay_echo_s=echo))
-        with self.lock:
-            self.ages.sent(k, now_wall)
-
     def _check_watchdog(self, now_wall: float) -> None:
         if not self.in_failsafe and self.watchdog.expired(now_wall):
             self.in_failsafe = True
@@ -210,38 +192,6 @@ class PlantNode:
                 now_wall - self.watchdog.last_arrival_s, self.watchdog.timeout_s, self.cfg.plant.failsafe,
                 "(sim time held)" if not self.realtime else f"{self.failsafe_rotor[0]:.1f} rad/s",
             )
-
-    def _link_stats(self) -> wire.LinkStats:
-        st = self.core.line.stats
-        return wire.LinkStats(
-            received=self.tracker.received, applied=st.applied, late=st.superseded,
-            lost=self.tracker.lost + st.lost, duplicated=self.tracker.duplicated + st.duplicated,
-            out_of_order=self.tracker.out_of_order + st.out_of_order, decode_errors=self.decode.count,
-            flags=wire.FLAG_FAILSAFE if self.in_failsafe else 0, applied_delay_s=st.last_injected_delay_s,
-            age_last_s=self.ages.last_s, age_p50_s=self.ages.percentile(50),
-            age_p99_s=self.ages.percentile(99),
-        )
-
-    def _maybe_link(self, now_wall: float, force: bool = False) -> None:
-        if force or now_wall - self._last_link >= 1.0 / self.cfg.plant.link_rate_hz:
-            self._last_link = now_wall
-            with self.lock:
-                stats = self._link_stats()
-            self.link_pub.put(wire.encode_link(self.vh, self._link_seq, self.core.t_s, stats))
-            self._link_seq += 1
-
-    def _maybe_status(self, now_wall: float) -> None:
-        """Split "outer": the onboard loop's status for the gateway, at ``ONBOARD_STATUS_RATE_HZ``."""
-        if self.status_pub is None or now_wall - self._last_status < 1.0 / ONBOARD_STATUS_RATE_HZ:
-            return
-        self._last_status = now_wall
-        with self.lock:
-            status = self.core.onboard_status(self.config_rejected)
-            k, t = self.core.k, self.core.t_s
-        try:
-            self.status_pub.put(wire.encode_onboard_status(self.vh, k, t, status))
-        except ValueError:  # a diverged run: nothing finite to report (the divergence test stops it)
-            pass
 
     def _log_events(self) -> None:
         for text in self.core.events:
@@ -296,67 +246,6 @@ class PlantNode:
                     self._publish_state(now)  # command lost or gateway not listening yet: ask again
                     self._maybe_link(now)
 
-    def _handshake(self) -> bool:
-        """Realtime start: re-send state 0 until its command comes back, so the wall clock starts only
-        once the command path works end to end (routes between fresh sessions take a moment)."""
-        self.handshake = True
-        while not self.stop.is_set():
-            self._publish_state(time.monotonic())
-            with self.cv:
-                if self.cv.wait_for(lambda: 0 in self.pending, self.cfg.plant.resend_s):
-                    break
-        with self.cv:
-            self.handshake = False
-            self.pending.clear()
-            self.tracker = CommandTracker()
-            self.ages = AgeStats()
-        return not self.stop.is_set()
-
-    def _run_realtime(self) -> None:
-        if not self._handshake():
-            return
-        core = self.core
-        total = core.k_steps * core.substeps
-        dtp, sub = core.dtp, core.substeps
-        self.t0 = time.monotonic()
-        self.watchdog.arm(self.t0)
-        cmd = None
-        last_state_wall = math.nan
-        last_applied = -1
-        i = 0
-        while i < total and not core.done and not self.stop.is_set():
-            target = self.t0 + i * dtp
-            d = target - time.monotonic()
-            if d > 0:
-                time.sleep(d)
-            wall = time.monotonic()
-            now = wall - self.t0
-            j = i % sub
-            if j == 0:
-                self._publish_state(wall)
-                self.period_lateness.append(now - core.t_s)
-                if math.isfinite(last_state_wall):
-                    self.state_intervals.append(wall - last_state_wall)
-                last_state_wall = wall
-            with self.lock:
-                if j == 0:
-                    self._check_watchdog(wall)
-                    cmd = core.begin_step(now)
-                    if core.events:
-                        self._log_events()
-                cmd = core.physics(j, cmd, now)
-                st = core.line.stats
-                if st.last_seq != last_applied and st.last_seq >= 0:
-                    last_applied = st.last_seq
-                    due = st.last_seq * core.dtc + st.last_delay_s
-                    self.delay_errors.append(now - due)
-                if j == sub - 1:
-                    core.end_step()
-            if j == sub - 1:
-                self._maybe_link(wall)
-                self._maybe_status(wall)
-            i += 1
-
     def run(self) -> int:
         cfg, log = self.cfg, self.log
         vid = cfg.vehicle_id
@@ -399,51 +288,6 @@ class PlantNode:
         finally:
             close_quietly(s)
         return 0
-
-    def _report(self, wall: float, cpu: float) -> None:
-        core, log = self.core, self.log
-        sim = core.k * core.dtc
-        with self.lock:
-            stats = self._link_stats()
-        age50, age99 = _percentiles(self.ages.samples)
-        err50, err99 = _percentiles(self.delay_errors)
-        iv = np.asarray(self.state_intervals) - core.dtc
-        jit50, jit99 = _percentiles(np.abs(iv))
-        meta = {
-            "mode": self.cfg.mode, "split": self.cfg.split, "scenario": self.scen.name,
-            "controller": self.cfg.controller or self.scen.controller.kind,
-            "steps": core.k, "k_steps": core.k_steps,
-            "complete": core.k >= core.k_steps or core.stopped_at >= 0,
-            "stopped_at_step": core.stopped_at, "log_every": core.log_every,
-            "sim_s": sim, "wall_s": wall, "cpu_s": cpu,
-            "realtime_factor": sim / wall if wall > 0 else math.nan,
-            "age_p50_s": age50, "age_p99_s": age99, "delay_error_p50_s": err50, "delay_error_p99_s": err99,
-            "period_jitter_p50_s": jit50, "period_jitter_p99_s": jit99,
-            "failsafe_events": self.failsafe_events,
-            "onboard_config_seq": core.onboard_config_seq,
-            "onboard_configs_applied": core.onboard_configs_applied,
-            "onboard_config_rejected": self.config_rejected,
-            "link": stats.__dict__,
-        }
-        log.info(
-            "flight %s: %d/%d steps, sim %.3f s in wall %.3f s (%.1fx), cpu %.3f s; age p50 %.3f ms"
-            " p99 %.3f ms; delay error p50 %.3f ms p99 %.3f ms; period jitter p50 %.3f ms p99 %.3f ms;"
-            " onboard configs applied %d (last #%d), dropped %d; link %s",
-            "done" if meta["complete"] else "stopped", core.k, core.k_steps, sim, wall,
-            meta["realtime_factor"], cpu, 1e3 * age50, 1e3 * age99, 1e3 * err50, 1e3 * err99, 1e3 * jit50,
-            1e3 * jit99, core.onboard_configs_applied, core.onboard_config_seq, self.config_rejected, stats,
-        )
-        path = self.cfg.plant.log
-        if path is not None:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            arrays = core.log.as_arrays()
-            tmp = path.with_name(path.name + ".tmp.npz")
-            np.savez(tmp, **arrays, ages_s=self.ages.samples, age_hist_counts=self.ages.counts,
-                     age_bin_edges_s=AGE_BIN_EDGES_S, delay_errors_s=np.asarray(self.delay_errors),
-                     state_intervals_s=np.asarray(self.state_intervals), meta=json.dumps(meta))
-            os.replace(tmp, path)
-            log.info("flight log written to %s", path)
-
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="qdelay-plant", description="Simulated quadrotor over Zenoh (issue 3).")

@@ -1,0 +1,65 @@
+"""The plant's end-of-flight report (mixin of ``plant.process.PlantNode``): one summary log line and the
+flight log ``plant.npz`` (state log, command ages [s], delay errors [s], state intervals [s], meta)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+
+import numpy as np
+
+from plant.link import AGE_BIN_EDGES_S
+
+
+def _percentiles(a, qs=(50, 99)) -> list[float]:
+    a = np.asarray(a, float)
+    return [float(np.percentile(a, q)) if a.size else math.nan for q in qs]
+
+
+class FlightReport:
+    """The report of one ``PlantNode``'s flight."""
+
+    def _report(self, wall: float, cpu: float) -> None:
+        core, log = self.core, self.log
+        sim = core.k * core.dtc
+        with self.lock:
+            stats = self._link_stats()
+        age50, age99 = _percentiles(self.ages.samples)
+        err50, err99 = _percentiles(self.delay_errors)
+        iv = np.asarray(self.state_intervals) - core.dtc
+        jit50, jit99 = _percentiles(np.abs(iv))
+        meta = {
+            "mode": self.cfg.mode, "split": self.cfg.split, "scenario": self.scen.name,
+            "controller": self.cfg.controller or self.scen.controller.kind,
+            "steps": core.k, "k_steps": core.k_steps,
+            "complete": core.k >= core.k_steps or core.stopped_at >= 0,
+            "stopped_at_step": core.stopped_at, "log_every": core.log_every,
+            "sim_s": sim, "wall_s": wall, "cpu_s": cpu,
+            "realtime_factor": sim / wall if wall > 0 else math.nan,
+            "age_p50_s": age50, "age_p99_s": age99, "delay_error_p50_s": err50, "delay_error_p99_s": err99,
+            "period_jitter_p50_s": jit50, "period_jitter_p99_s": jit99,
+            "failsafe_events": self.failsafe_events,
+            "onboard_config_seq": core.onboard_config_seq,
+            "onboard_configs_applied": core.onboard_configs_applied,
+            "onboard_config_rejected": self.config_rejected,
+            "link": stats.__dict__,
+        }
+        log.info(
+            "flight %s: %d/%d steps, sim %.3f s in wall %.3f s (%.1fx), cpu %.3f s; age p50 %.3f ms"
+            " p99 %.3f ms; delay error p50 %.3f ms p99 %.3f ms; period jitter p50 %.3f ms p99 %.3f ms;"
+            " onboard configs applied %d (last #%d), dropped %d; link %s",
+            "done" if meta["complete"] else "stopped", core.k, core.k_steps, sim, wall,
+            meta["realtime_factor"], cpu, 1e3 * age50, 1e3 * age99, 1e3 * err50, 1e3 * err99, 1e3 * jit50,
+            1e3 * jit99, core.onboard_configs_applied, core.onboard_config_seq, self.config_rejected, stats,
+        )
+        path = self.cfg.plant.log
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            arrays = core.log.as_arrays()
+            tmp = path.with_name(path.name + ".tmp.npz")
+            np.savez(tmp, **arrays, ages_s=self.ages.samples, age_hist_counts=self.ages.counts,
+                     age_bin_edges_s=AGE_BIN_EDGES_S, delay_errors_s=np.asarray(self.delay_errors),
+                     state_intervals_s=np.asarray(self.state_intervals), meta=json.dumps(meta))
+            os.replace(tmp, path)
+            log.info("flight log written to %s", path)
