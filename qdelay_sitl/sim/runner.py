@@ -50,58 +50,75 @@ BLOWUP_FACTOR = 5.0
 OUT_FOR_S = 5.0
 
 
+@kernel
+def _send_command(code, cp_n, cs_n, xn, ring, k, ref_p, ref_v, ref_a, ref_yaw, echo) -> None:
+    """Run ``n``'s controller at control step ``k`` and store what it sends in ring slot ``k``: the rotor
+    speeds [rad/s] (delay on the motors) or the position loop's (tau_p [N], psi_d [rad])."""
+    slot = k % ring.shape[0]
+    if code == MOTORS_DELAYED:
+        ring[slot] = full_controller(cp_n, cs_n, xn, ref_p[k], ref_v[k], ref_a[k], ref_yaw[k])
+    else:
+        delay_echo(cs_n, echo, cp_n)  # the plant's delay echo with the state, as over the wire
+        kr = k + horizon_steps(cp_n, cs_n)  # the predictor's reference time t + h (else k)
+        tau = position_loop(cp_n, cs_n, xn, ref_p[kr], ref_v[kr], ref_a[kr])
+        ring[slot, 0:3] = tau
+        ring[slot, 3] = ref_yaw[k]
+
+
+@kernel
+def _check_bound(n, k, err, bound_m, substeps, dt_phys, stopped_at, blown_at, settled_out) -> None:
+    """Mark run ``n`` at step ``k``: left its bound (``stopped_at``), blew up or stayed out ``OUT_FOR_S``
+    (``blown_at``; ``settled_out`` for the latter). ``err`` [m] is the position error after the step."""
+    if stopped_at[n] < 0 and not (err <= bound_m):  # catches NaN too
+        stopped_at[n] = k
+    if not (err <= BLOWUP_FACTOR * bound_m):
+        blown_at[n] = k
+    elif stopped_at[n] >= 0 and (k - stopped_at[n]) * substeps * dt_phys >= OUT_FOR_S:
+        settled_out[n] = 1
+        blown_at[n] = k  # out long enough without blowing up: stop flying it
+
+
+@kernel
+def _log_sample(n, li, in_bound, xn, cs_n, rotor_n, cur_idx, log_p, log_q, log_k, log_rotor, log_idx) -> None:
+    """Log sample ``li`` of run ``n``: position, attitude, gains, rotor speeds and the index of the held
+    command while it is within its bound, NaN (index -1) once it left it."""
+    if in_bound:
+        log_p[n, li] = xn[0:3]
+        log_q[n, li] = xn[6:10]
+        log_k[n, li, 0] = cs_n[CS_KP]
+        log_k[n, li, 1] = cs_n[CS_KQ]
+        log_k[n, li, 2] = cs_n[CS_MEST]
+        log_rotor[n, li] = rotor_n
+        log_idx[n, li] = cur_idx
+    else:
+        log_p[n, li] = np.nan
+        log_q[n, li] = np.nan
+        log_k[n, li] = np.nan
+        log_rotor[n, li] = np.nan
+        log_idx[n, li] = -1
+
+
 @kernel(parallel=True)
-def _simulate(
-    x: np.ndarray,  # (N, 13) in/out
-    rotor: np.ndarray,  # (N, 4) in/out
-    cp: np.ndarray,  # (N, CP_DIM)
-    cs: np.ndarray,  # (N, CS_DIM) in/out
-    delay_on: np.ndarray,  # (N,) 0 all, 1 position
-    ref_p: np.ndarray,  # (K, 3)
-    ref_v: np.ndarray,
-    ref_a: np.ndarray,
-    ref_yaw: np.ndarray,  # (K,)
-    applied: np.ndarray,  # (N, K) index of the command applied at step k (-1: none yet)
-    substeps: int,
-    dt_phys: float,
-    log_every: int,
-    bound_m: np.ndarray,  # (N,)
-    pp: PlantParams,
-    log_p: np.ndarray,  # (N, L, 3)
-    log_q: np.ndarray,  # (N, L, 4)
-    log_k: np.ndarray,  # (N, L, 3) k_hat_p, k_hat_q, mass estimate [kg]
-    log_rotor: np.ndarray,  # (N, L, 4)
-    log_idx: np.ndarray,  # (N, L)
-    stopped_at: np.ndarray,  # (N,) control step where a run left its bound (-1: never)
-    blown_at: np.ndarray,  # (N,) control step where it stopped flying after leaving the bound (-1: never)
-    settled_out: np.ndarray,  # (N,) 1 if it stopped because it stayed out OUT_FOR_S without blowing up
-    ring_all: np.ndarray,  # (N, ring_len, 4) in/out: commands sent, by step modulo ring_len
-    current_all: np.ndarray,  # (N, 4) in/out: command being held
-    cur_idx_all: np.ndarray,  # (N,) in/out: index of the command being held
-    echo_all: np.ndarray,  # (N,) in/out: delay echo [s] of the command being held (wire STATE's)
-    k_begin: int,
-    k_end: int,
-) -> None:
-    n_runs = x.shape[0]
-    for n in prange(n_runs):
-        ring = ring_all[n]
-        current = current_all[n]
-        cur_idx = cur_idx_all[n]
+def _simulate(x, rotor, cp, cs, delay_on, ref_p, ref_v, ref_a, ref_yaw, applied, substeps, dt_phys, log_every,
+              bound_m, pp, log_p, log_q, log_k, log_rotor, log_idx, stopped_at, blown_at, settled_out,
+              ring_all, current_all, cur_idx_all, echo_all, k_begin, k_end) -> None:
+    """Control steps ``k_begin``..``k_end`` of all N runs (parallel over runs), K control steps in all.
+
+    In/out: x (N, 13), rotor (N, 4) [rad/s], cs (N, CS_DIM), ring_all (N, ring_len, 4) commands sent by
+    step modulo ring_len, current_all (N, 4) the command held, cur_idx_all (N,) its index, echo_all (N,)
+    its delay echo [s] (wire STATE's). In: cp (N, CP_DIM), delay_on (N,) 0 all / 1 position, ref_* (K, 3)
+    / (K,), applied (N, K) index of the command applied at step k (-1: none yet), bound_m (N,) [m].
+    Out: log_p/q/k/rotor/idx (N, L, ...) (k: k_hat_p, k_hat_q, mass estimate [kg]); stopped_at (N,) step
+    where a run left its bound, blown_at (N,) where it stopped flying (-1: never), settled_out (N,) 1 if it
+    stopped because it stayed out OUT_FOR_S without blowing up.
+    """
+    for n in prange(x.shape[0]):
+        ring, current, cur_idx, xn = ring_all[n], current_all[n], cur_idx_all[n], x[n]
         rotor_cmd = np.zeros(4)
-        xn = x[n]
         echo = -1.0 if cur_idx < 0 else echo_all[n]
         for k in range(k_begin, k_end):
             if blown_at[n] < 0:
-                if delay_on[n] == MOTORS_DELAYED:
-                    ring[k % ring.shape[0]] = full_controller(
-                        cp[n], cs[n], xn, ref_p[k], ref_v[k], ref_a[k], ref_yaw[k]
-                    )
-                else:
-                    delay_echo(cs[n], echo, cp[n])  # the plant's delay echo with the state, as over the wire
-                    kr = k + horizon_steps(cp[n], cs[n])  # the predictor's reference time t + h (else k)
-                    tau = position_loop(cp[n], cs[n], xn, ref_p[kr], ref_v[kr], ref_a[kr])
-                    ring[k % ring.shape[0], 0:3] = tau
-                    ring[k % ring.shape[0], 3] = ref_yaw[k]
+                _send_command(delay_on[n], cp[n], cs[n], xn, ring, k, ref_p, ref_v, ref_a, ref_yaw, echo)
                 idx = applied[n, k]
                 if idx > cur_idx:
                     current[:] = ring[idx % ring.shape[0]]
@@ -109,30 +126,10 @@ def _simulate(
                     echo = (k - idx) * cp[n, CP_DT]  # age of the command in force when it took effect
                 held_rotor_command(delay_on[n], cp[n], cs[n], xn, current, rotor_cmd)
                 err = physics_substeps(xn, rotor[n], rotor_cmd, k, substeps, dt_phys, pp, n, ref_p[k])
-                if stopped_at[n] < 0 and not (err <= bound_m[n]):  # catches NaN too
-                    stopped_at[n] = k
-                if not (err <= BLOWUP_FACTOR * bound_m[n]):
-                    blown_at[n] = k
-                elif stopped_at[n] >= 0 and (k - stopped_at[n]) * substeps * dt_phys >= OUT_FOR_S:
-                    settled_out[n] = 1
-                    blown_at[n] = k  # out long enough without blowing up: stop flying it
-            if k % log_every == 0:
-                li = k // log_every
-                if li < log_p.shape[1]:
-                    if stopped_at[n] < 0:
-                        log_p[n, li] = xn[0:3]
-                        log_q[n, li] = xn[6:10]
-                        log_k[n, li, 0] = cs[n, CS_KP]
-                        log_k[n, li, 1] = cs[n, CS_KQ]
-                        log_k[n, li, 2] = cs[n, CS_MEST]
-                        log_rotor[n, li] = rotor[n]
-                        log_idx[n, li] = cur_idx
-                    else:
-                        log_p[n, li] = np.nan
-                        log_q[n, li] = np.nan
-                        log_k[n, li] = np.nan
-                        log_rotor[n, li] = np.nan
-                        log_idx[n, li] = -1
+                _check_bound(n, k, err, bound_m[n], substeps, dt_phys, stopped_at, blown_at, settled_out)
+            if k % log_every == 0 and k // log_every < log_p.shape[1]:
+                _log_sample(n, k // log_every, stopped_at[n] < 0, xn, cs[n], rotor[n], cur_idx,
+                            log_p, log_q, log_k, log_rotor, log_idx)
         cur_idx_all[n] = cur_idx
         echo_all[n] = echo
 
@@ -150,12 +147,29 @@ class RunSpec:
         return self.delay_on or self.scenario.delay_on
 
 
-def run_batch(specs: list[RunSpec], *, progress: bool = False) -> list[RunResult]:
-    """Run all ``specs`` in one batch. They must share duration, control step and physics step."""
-    from qdelay_sitl.delay import profile_from_config, schedule
+@dataclass
+class _Batch:
+    """The inputs of one batch: the shared grid (K control steps, L log samples) and, stacked over the N
+    runs, what the kernel flies."""
 
-    if not specs:
-        return []
+    specs: list[RunSpec]
+    k_steps: int
+    log_every: int
+    n_log: int
+    t_ctrl: np.ndarray  # (K + PRED_RING_LEN,) [s]
+    ref: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # p [m], v [m/s], a [m/s^2] (., 3), yaw [rad]
+    delays: np.ndarray  # (N, K) injected delay of each command [s]
+    applied: np.ndarray  # (N, K) index of the command applied at step k (-1: none yet)
+    ring_len: int
+    x0: np.ndarray  # (N, 13)
+    hold0: list[np.ndarray]  # trim command held before the first arrives
+    rows: np.ndarray  # (N, CP_DIM) controller parameter rows
+    codes: np.ndarray  # (N,) where the delay acts (DELAY_ON_CODES)
+    bounds: np.ndarray  # (N,) divergence bound [m]
+    pp: PlantParams  # of the N vehicles
+
+
+def _check_shared(specs: list[RunSpec]) -> None:
     s0 = specs[0].scenario
     for sp in specs:
         s = sp.scenario
@@ -163,16 +177,19 @@ def run_batch(specs: list[RunSpec], *, progress: bool = False) -> list[RunResult
             s0.duration_s, s0.control_dt_s, s0.physics_dt_s, s0.log_dt_s, s0.trajectory
         ):
             raise ValueError(f"{s.name}: a batch shares duration, steps, log rate and trajectory")
-    wall0 = time.perf_counter()
-    n = len(specs)
+
+
+def _prepare(specs: list[RunSpec]) -> _Batch:
+    """The shared grid, each run's vehicle, controller row, initial state and trim, and its delay schedule."""
+    from qdelay_sitl.delay import profile_from_config, schedule
+
+    s0 = specs[0].scenario
     dtc = s0.control_dt_s
     k_steps = int(round(s0.duration_s / dtc))
     # The reference is sampled at each control step's start, as a digital controller sees it, and
     # PRED_RING_LEN steps past the end as well: the predictor reads the reference at t + h.
     t_ctrl, ref_p, ref_v, ref_a, ref_yaw = reference_grid(s0, extra_steps=PRED_RING_LEN)
     log_every = max(1, int(round(s0.log_dt_s / dtc)))
-    n_log = (k_steps + log_every - 1) // log_every
-
     vehicles, dists, x0s, rows, hold0, codes, bounds, delays, lost = [], [], [], [], [], [], [], [], []
     max_delay = 0.0
     seq = np.arange(k_steps)
@@ -184,8 +201,7 @@ def run_batch(specs: list[RunSpec], *, progress: bool = False) -> list[RunResult
         dists.append(scenario_disturbance(s))
         x0s.append(initial_state(s, ref_p0_enu_m=ref_p[0], ref_v0_enu_m_s=ref_v[0]))
         rows.append(controller_row(cfg, vn, dtc))
-        code = DELAY_ON_CODES[sp.effective_delay_on]
-        codes.append(code)
+        codes.append(DELAY_ON_CODES[sp.effective_delay_on])
         hold0.append(initial_hold(s, cfg, sp.effective_delay_on))
         bounds.append(s.divergence_bound_m)
         prof = profile_from_config(s.delay, s.base_dir, source=s.source)
@@ -193,87 +209,97 @@ def run_batch(specs: list[RunSpec], *, progress: bool = False) -> list[RunResult
         lost.append(prof.lost(seq))
         max_delay = max(max_delay, float(prof.max_delay_s))
     delay_arr = np.array(delays)
-    lost_arr = np.array(lost, dtype=bool)
-    applied = schedule(t_ctrl, delay_arr, lost_arr, t_ctrl).astype(np.int64)
-    ring_len = int(math.ceil(max_delay / dtc)) + 3
-
-    x = np.array(x0s)
-    rotor = np.array(hold0) * 0.0
-    for i, code in enumerate(codes):
-        rotor[i] = hold0[i] if code == MOTORS_DELAYED else 0.0
-    pp = plant_params(
-        vehicles, dists, [math.nan if sp.scenario.ground_z_m is None else sp.scenario.ground_z_m for sp in specs]
+    applied = schedule(t_ctrl, delay_arr, np.array(lost, dtype=bool), t_ctrl).astype(np.int64)
+    grounds = [math.nan if sp.scenario.ground_z_m is None else sp.scenario.ground_z_m for sp in specs]
+    return _Batch(
+        specs=specs, k_steps=k_steps, log_every=log_every, n_log=(k_steps + log_every - 1) // log_every,
+        t_ctrl=t_ctrl, ref=(ref_p, ref_v, ref_a, ref_yaw), delays=delay_arr, applied=applied,
+        ring_len=int(math.ceil(max_delay / dtc)) + 3, x0=np.array(x0s), hold0=hold0, rows=np.array(rows),
+        codes=np.array(codes, np.int64), bounds=np.array(bounds), pp=plant_params(vehicles, dists, grounds),
     )
-    cp = np.array(rows)
+
+
+def _fly(b: _Batch, progress: bool) -> dict[str, np.ndarray]:
+    """Run the kernel over the whole batch, one sim-second per call (so a progress bar moves)."""
+    s0 = b.specs[0].scenario
+    n, dtc, n_log = len(b.specs), s0.control_dt_s, b.n_log
+    x = b.x0.copy()
+    rotor = np.array(b.hold0) * 0.0
+    for i, code in enumerate(b.codes):
+        rotor[i] = b.hold0[i] if code == MOTORS_DELAYED else 0.0
     cs = np.zeros((n, CS_DIM))
-    log_p = np.zeros((n, n_log, 3))
-    log_q = np.zeros((n, n_log, 4))
-    log_k = np.zeros((n, n_log, 3))
-    log_rotor = np.zeros((n, n_log, 4))
-    log_idx = np.zeros((n, n_log), np.int64)
-    stopped = np.full(n, -1, np.int64)
-    blown = np.full(n, -1, np.int64)
-    settled_out = np.zeros(n, np.int64)
+    out = {"p": np.zeros((n, n_log, 3)), "q": np.zeros((n, n_log, 4)), "k": np.zeros((n, n_log, 3)),
+           "rotor": np.zeros((n, n_log, 4)), "idx": np.zeros((n, n_log), np.int64),
+           "stopped": np.full(n, -1, np.int64), "blown": np.full(n, -1, np.int64),
+           "settled_out": np.zeros(n, np.int64)}
     bar = None
     if progress:
         from qdelay_sitl.sim.progress import SimProgress
 
         bar = SimProgress(total_s=s0.duration_s * n, desc=f"{n} runs")
-    ring = np.zeros((n, ring_len, 4))
-    current = np.array(hold0, np.float64)
+    ring = np.zeros((n, b.ring_len, 4))
+    current = np.array(b.hold0, np.float64)
     cur_idx = np.full(n, -1, np.int64)
     echo = np.full(n, -1.0)
-    codes_arr = np.array(codes, np.int64)
-    bounds_arr = np.array(bounds)
-    chunk = max(1, int(round(1.0 / dtc)))  # one sim-second per kernel call, so the bar moves
-    for k0 in range(0, k_steps, chunk):
-        k1 = min(k_steps, k0 + chunk)
+    chunk = max(1, int(round(1.0 / dtc)))
+    for k0 in range(0, b.k_steps, chunk):
+        k1 = min(b.k_steps, k0 + chunk)
         _simulate(
-            x, rotor, cp, cs, codes_arr, ref_p, ref_v, ref_a, ref_yaw, applied, s0.substeps,
-            s0.physics_dt_s, log_every, bounds_arr, pp, log_p, log_q, log_k, log_rotor, log_idx, stopped,
-            blown, settled_out,
-            ring, current, cur_idx, echo, k0, k1,
+            x, rotor, b.rows, cs, b.codes, *b.ref, b.applied, s0.substeps, s0.physics_dt_s, b.log_every,
+            b.bounds, b.pp, out["p"], out["q"], out["k"], out["rotor"], out["idx"], out["stopped"],
+            out["blown"], out["settled_out"], ring, current, cur_idx, echo, k0, k1,
         )
         if bar is not None:
             bar.update_to(k1 * dtc * n)
     if bar is not None:
         bar.close()
-    wall = time.perf_counter() - wall0
+    return out
 
+
+def _result(b: _Batch, i: int, out: dict[str, np.ndarray], wall: float) -> RunResult:
+    """Run ``i``'s result: its logs on the log grid, its metrics and its outcome."""
     from qdelay_sitl.model.rotations import quat_to_euler_zyx
 
-    t_log = t_ctrl[::log_every][:n_log]
-    p_ref_log = ref_p[::log_every][:n_log]
-    yaw_ref_log = ref_yaw[::log_every][:n_log]
-    results = []
-    for i, sp in enumerate(specs):
-        s = sp.scenario
-        yaw = np.array([quat_to_euler_zyx(q)[2] if np.all(np.isfinite(q)) else np.nan for q in log_q[i]])
-        idx = log_idx[i]
-        dl = np.where(idx >= 0, delay_arr[i][np.clip(idx, 0, None)], np.nan)
-        div = bool(stopped[i] >= 0) or diverged_metric(log_p[i], p_ref_log, s.divergence_bound_m)
-        rmse = rmse_per_axis(log_p[i], p_ref_log, t_log, s.metrics_t_start_s)
-        settle = max(s.metrics_t_start_s, SETTLE_S)
-        rmse_settled = rmse_per_axis(log_p[i], p_ref_log, t_log, settle) if t_log[-1] >= settle else rmse
-        blew_up = blown[i] >= 0 and not settled_out[i]
-        outcome = ("diverged" if blew_up else "left the bound") if div else "bounded"
-        results.append(
-            RunResult(
-                scenario=s.name, table=s.table, row=s.row, controller=sp.controller,
-                delay_on=sp.effective_delay_on, t_s=t_log, p_enu_m=log_p[i], p_ref_enu_m=p_ref_log,
-                yaw_rad=yaw, yaw_ref_rad=yaw_ref_log, k_hat_p=log_k[i, :, 0], k_hat_q=log_k[i, :, 1],
-                m_hat_est_kg=log_k[i, :, 2],
-                rotor_speed_rad_s=log_rotor[i], delay_s=dl,
-                rmse_m=tuple(float(v) for v in rmse) if not div else (math.nan,) * 3,
-                paper_rmse_m=s.paper_rmse_m, diverged=div, outcome=outcome,
-                rmse_settled_m=tuple(float(v) for v in rmse_settled) if not div else (math.nan,) * 3,
-                settle_s=settle,
-                meta={
-                    "wall_s_batch": wall, "batch_size": n,
-                    "stopped_at_s": float(stopped[i] * dtc) if stopped[i] >= 0 else None,
-                    "blown_at_s": float(blown[i] * dtc) if blew_up else None,
-                    "controller_params": scenario_controller(s).with_kind(sp.controller).as_dict(),
-                },
-            )
-        )
-    return results
+    sp = b.specs[i]
+    s, dtc, n_log = sp.scenario, sp.scenario.control_dt_s, b.n_log
+    t_log = b.t_ctrl[:: b.log_every][:n_log]
+    p_ref_log = b.ref[0][:: b.log_every][:n_log]
+    log_p, log_k, stopped, blown = out["p"][i], out["k"][i], out["stopped"][i], out["blown"][i]
+    yaw = np.array([quat_to_euler_zyx(q)[2] if np.all(np.isfinite(q)) else np.nan for q in out["q"][i]])
+    idx = out["idx"][i]
+    dl = np.where(idx >= 0, b.delays[i][np.clip(idx, 0, None)], np.nan)
+    div = bool(stopped >= 0) or diverged_metric(log_p, p_ref_log, s.divergence_bound_m)
+    rmse = rmse_per_axis(log_p, p_ref_log, t_log, s.metrics_t_start_s)
+    settle = max(s.metrics_t_start_s, SETTLE_S)
+    rmse_settled = rmse_per_axis(log_p, p_ref_log, t_log, settle) if t_log[-1] >= settle else rmse
+    blew_up = blown >= 0 and not out["settled_out"][i]
+    outcome = ("diverged" if blew_up else "left the bound") if div else "bounded"
+    return RunResult(
+        scenario=s.name, table=s.table, row=s.row, controller=sp.controller,
+        delay_on=sp.effective_delay_on, t_s=t_log, p_enu_m=log_p, p_ref_enu_m=p_ref_log,
+        yaw_rad=yaw, yaw_ref_rad=b.ref[3][:: b.log_every][:n_log], k_hat_p=log_k[:, 0], k_hat_q=log_k[:, 1],
+        m_hat_est_kg=log_k[:, 2],
+        rotor_speed_rad_s=out["rotor"][i], delay_s=dl,
+        rmse_m=tuple(float(v) for v in rmse) if not div else (math.nan,) * 3,
+        paper_rmse_m=s.paper_rmse_m, diverged=div, outcome=outcome,
+        rmse_settled_m=tuple(float(v) for v in rmse_settled) if not div else (math.nan,) * 3,
+        settle_s=settle,
+        meta={
+            "wall_s_batch": wall, "batch_size": len(b.specs),
+            "stopped_at_s": float(stopped * dtc) if stopped >= 0 else None,
+            "blown_at_s": float(blown * dtc) if blew_up else None,
+            "controller_params": scenario_controller(s).with_kind(sp.controller).as_dict(),
+        },
+    )
+
+
+def run_batch(specs: list[RunSpec], *, progress: bool = False) -> list[RunResult]:
+    """Run all ``specs`` in one batch. They must share duration, control step and physics step."""
+    if not specs:
+        return []
+    _check_shared(specs)
+    wall0 = time.perf_counter()
+    batch = _prepare(specs)
+    out = _fly(batch, progress)
+    wall = time.perf_counter() - wall0
+    return [_result(batch, i, out, wall) for i in range(len(specs))]
