@@ -289,6 +289,7 @@ class PlantNode(Publishing, RealtimeLoop, FlightReport):
             close_quietly(s)
         return 0
 
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="qdelay-plant", description="Simulated quadrotor over Zenoh (issue 3).")
     add_process_arguments(p)
