@@ -177,6 +177,85 @@ def _auth(sec: Section, base: Path) -> ClientAuth | None:
     return ClientAuth(user, pw, tls) if (user is not None or tls is not None) else None
 
 
+def _top_level(sec: Section, delay_on: str) -> tuple[str, str, str, str | int]:
+    """``vehicle_id``, ``mode``, ``split`` (must agree with the scenario's ``delay_on``) and ``lockstep_cpu``."""
+    vehicle_id = sec.string("vehicle_id", "uav1")
+    try:
+        check_vehicle(vehicle_id)
+    except ValueError as e:
+        raise sec.error("vehicle_id", str(e)) from None
+    run_mode = sec.string("mode", "lockstep", choices=("lockstep", "realtime"))
+    derived = SPLIT_FOR_DELAY_ON[delay_on]
+    split = sec.string("split", derived, choices=tuple(DELAY_ON_FOR_SPLIT))
+    if split != derived:
+        raise sec.error(
+            "split",
+            f"split = {split!r} contradicts the scenario's delay_on = {delay_on!r} "
+            f"(delay_on 'all' flies split 'full', 'position' flies 'outer')",
+        )
+    lockstep_cpu = sec.raw("lockstep_cpu", "auto")
+    if not (lockstep_cpu in ("auto", "off") or (type(lockstep_cpu) is int and lockstep_cpu >= 0)):
+        raise sec.error("lockstep_cpu", f'expected "auto", "off" or a CPU number >= 0, got {lockstep_cpu!r}')
+    return vehicle_id, run_mode, split, lockstep_cpu
+
+
+def _plant_settings(p: Section, base: Path, src: Path) -> PlantSettings:
+    """The ``[plant]`` table, every key checked (``ConfigError`` naming ``plant.<key>``)."""
+    from qdelay_sitl.delay import profile_from_config
+
+    plant = PlantSettings(
+        zenoh=_path(p, "zenoh", base, layered=True),
+        listen=_endpoints(p, "listen"),
+        connect=_endpoints(p, "connect"),
+        watchdog_s=p.number("watchdog_s", 0.25, min=0.0, min_exclusive=True),
+        failsafe=p.string("failsafe", "cut", choices=("cut", "hover")),
+        resend_s=p.number("resend_s", 0.05, min=0.001),
+        link_rate_hz=p.number("link_rate_hz", 10.0, min=0.0, min_exclusive=True, max=1000.0),
+        delay_path=p.string("delay_path", "command", choices=("command", "state", "both")),
+        state_delay=p.raw("state_delay", None),
+        log=_path(p, "log", Path.cwd()),
+        exit_when_done=p.boolean("exit_when_done", True),
+        auth=_auth(p, base),
+    )
+    if plant.state_delay is not None:
+        if not isinstance(plant.state_delay, dict):
+            raise p.error("state_delay", "expected a delay profile table")
+        profile_from_config(plant.state_delay, base, source=src, key="plant.state_delay")
+    elif plant.delay_path in ("state", "both"):
+        raise p.error("state_delay", f"required when delay_path = {plant.delay_path!r}")
+    p.done()
+    return plant
+
+
+def _gateway_settings(g: Section, base: Path, run_mode: str, plant_log: Path | None) -> GatewaySettings:
+    """The ``[gateway]`` table, every key checked; ``mavlink`` needs ``run_mode`` = realtime and the tlog
+    defaults beside the plant's log."""
+    mav = g.string("mavlink", "off", choices=MAVLINK_IDENTITIES)
+    if mav != "off" and run_mode != "realtime":
+        raise g.error("mavlink", f"mavlink = {mav!r} needs mode = \"realtime\" (a ground station flies on "
+                                 f"the wall clock; lockstep flies the scenario's trajectory), got mode = "
+                                 f"{run_mode!r}; set mavlink = \"off\" or mode = \"realtime\"")
+    mav_links = _endpoints(g, "mavlink_links")
+    if mav_links is not None and not mav_links:
+        raise g.error("mavlink_links", "expected at least one link URL (omit the key for the defaults)")
+    tlog = _path(g, "mavlink_tlog", Path.cwd())
+    if tlog is None and plant_log is not None:
+        tlog = plant_log.parent / "mavlink.tlog"
+    gateway = GatewaySettings(
+        zenoh=_path(g, "zenoh", base, layered=True),
+        listen=_endpoints(g, "listen"),
+        connect=_endpoints(g, "connect"),
+        log=_path(g, "log", Path.cwd()),
+        mavlink=mav,
+        mavlink_config=_path(g, "mavlink_config", base, layered=True),
+        mavlink_links=mav_links,
+        mavlink_tlog=tlog,
+        auth=_auth(g, base),
+    )
+    g.done()
+    return gateway
+
+
 def load_sitl_config(
     path: str | Path | None = None,
     *,
@@ -194,7 +273,6 @@ def load_sitl_config(
         ConfigError: naming the file and the key.
     """
     from qdelay_sitl.config.scenarios import load_scenario
-    from qdelay_sitl.delay import profile_from_config
 
     src = resolve_sitl_config(path)
     data = load_toml(src)
@@ -222,69 +300,9 @@ def load_sitl_config(
     sec.raw("scenario")
     sec.raw("controller", None)
     sec.raw("overrides", None)
-    vehicle_id = sec.string("vehicle_id", "uav1")
-    try:
-        check_vehicle(vehicle_id)
-    except ValueError as e:
-        raise sec.error("vehicle_id", str(e)) from None
-    run_mode = sec.string("mode", "lockstep", choices=("lockstep", "realtime"))
-    derived = SPLIT_FOR_DELAY_ON[scen.delay_on]
-    split = sec.string("split", derived, choices=tuple(DELAY_ON_FOR_SPLIT))
-    if split != derived:
-        raise sec.error(
-            "split",
-            f"split = {split!r} contradicts the scenario's delay_on = {scen.delay_on!r} "
-            f"(delay_on 'all' flies split 'full', 'position' flies 'outer')",
-        )
-    lockstep_cpu = sec.raw("lockstep_cpu", "auto")
-    if not (lockstep_cpu in ("auto", "off") or (type(lockstep_cpu) is int and lockstep_cpu >= 0)):
-        raise sec.error("lockstep_cpu", f'expected "auto", "off" or a CPU number >= 0, got {lockstep_cpu!r}')
-    p = sec.table("plant")
-    plant = PlantSettings(
-        zenoh=_path(p, "zenoh", base, layered=True),
-        listen=_endpoints(p, "listen"),
-        connect=_endpoints(p, "connect"),
-        watchdog_s=p.number("watchdog_s", 0.25, min=0.0, min_exclusive=True),
-        failsafe=p.string("failsafe", "cut", choices=("cut", "hover")),
-        resend_s=p.number("resend_s", 0.05, min=0.001),
-        link_rate_hz=p.number("link_rate_hz", 10.0, min=0.0, min_exclusive=True, max=1000.0),
-        delay_path=p.string("delay_path", "command", choices=("command", "state", "both")),
-        state_delay=p.raw("state_delay", None),
-        log=_path(p, "log", Path.cwd()),
-        exit_when_done=p.boolean("exit_when_done", True),
-        auth=_auth(p, base),
-    )
-    if plant.state_delay is not None:
-        if not isinstance(plant.state_delay, dict):
-            raise p.error("state_delay", "expected a delay profile table")
-        profile_from_config(plant.state_delay, base, source=src, key="plant.state_delay")
-    elif plant.delay_path in ("state", "both"):
-        raise p.error("state_delay", f"required when delay_path = {plant.delay_path!r}")
-    p.done()
-    g = sec.table("gateway")
-    mav = g.string("mavlink", "off", choices=MAVLINK_IDENTITIES)
-    if mav != "off" and run_mode != "realtime":
-        raise g.error("mavlink", f"mavlink = {mav!r} needs mode = \"realtime\" (a ground station flies on "
-                                 f"the wall clock; lockstep flies the scenario's trajectory), got mode = "
-                                 f"{run_mode!r}; set mavlink = \"off\" or mode = \"realtime\"")
-    mav_links = _endpoints(g, "mavlink_links")
-    if mav_links is not None and not mav_links:
-        raise g.error("mavlink_links", "expected at least one link URL (omit the key for the defaults)")
-    tlog = _path(g, "mavlink_tlog", Path.cwd())
-    if tlog is None and plant.log is not None:
-        tlog = plant.log.parent / "mavlink.tlog"
-    gateway = GatewaySettings(
-        zenoh=_path(g, "zenoh", base, layered=True),
-        listen=_endpoints(g, "listen"),
-        connect=_endpoints(g, "connect"),
-        log=_path(g, "log", Path.cwd()),
-        mavlink=mav,
-        mavlink_config=_path(g, "mavlink_config", base, layered=True),
-        mavlink_links=mav_links,
-        mavlink_tlog=tlog,
-        auth=_auth(g, base),
-    )
-    g.done()
+    vehicle_id, run_mode, split, lockstep_cpu = _top_level(sec, scen.delay_on)
+    plant = _plant_settings(sec.table("plant"), base, src)
+    gateway = _gateway_settings(sec.table("gateway"), base, run_mode, plant.log)
     sec.done()
     cfg = SitlConfig(
         source=src, scenario=scen_name, controller=ctrl_kind, vehicle_id=vehicle_id, mode=run_mode,
