@@ -15,7 +15,7 @@ import sys
 import time
 from pathlib import Path
 
-from qdelay_sitl.config.sitl import toml_value  # one TOML writer for configs the tests derive
+from qdelay_sitl.config.toml_writer import toml_value  # one TOML writer for configs the tests derive
 
 REPO = Path(__file__).resolve().parent.parent
 PY = sys.executable

@@ -40,8 +40,9 @@ def _free_ports(n: int) -> list[int]:
 def derived_config(args, out: Path) -> Path:
     """The SITL config this flight runs with: the user's (or none) + scenario, mode, fresh ports, logs."""
     from qdelay_sitl.config.paths import config_file
-    from qdelay_sitl.config.sitl import dump_sitl_config, resolve_sitl_config, scenario_cli_overrides
+    from qdelay_sitl.config.sitl import resolve_sitl_config, scenario_cli_overrides
     from qdelay_sitl.config.strict import load_toml
+    from qdelay_sitl.config.toml_writer import dump_sitl_config
 
     data: dict = {}
     if args.config is not None:

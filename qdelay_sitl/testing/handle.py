@@ -253,7 +253,7 @@ class Sitl:
 
     def set_delay(self, delay: dict) -> None:
         """Change the injected delay profile of the running plant (``qdelay/<vehicle>/delay/set``)."""
-        from qdelay_sitl.config.sitl import toml_value
+        from qdelay_sitl.config.toml_writer import toml_value
         from qdelay_sitl.delay import profile_from_config
 
         if self.options.security != "open":

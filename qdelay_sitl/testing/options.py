@@ -24,7 +24,8 @@ from pathlib import Path
 
 from qdelay_sitl.config.paths import config_file
 from qdelay_sitl.config.scenarios import resolve_scenario_path
-from qdelay_sitl.config.sitl import dump_sitl_config, load_sitl_config
+from qdelay_sitl.config.sitl import load_sitl_config
+from qdelay_sitl.config.toml_writer import dump_sitl_config
 
 MODES = ("lockstep", "realtime")
 IDENTITIES = ("px4", "ardupilot", "off")
