@@ -13,13 +13,17 @@ from qdelay_sitl.sim.runner import RunSpec, run_batch
 
 @pytest.mark.timeout(300)
 def test_given_offset_blowup_and_bounded_runs_then_each_is_named_for_what_it_did():
-    # nominal (no switching term, m_hat = 1 kg) on 1.9 kg: the weight deficit alone sags it ~8.8 m below
-    # the reference, plus the disturbance: out of the bound, but a steady offset.
-    offset = RunSpec(load_scenario("table3/0", overrides={"duration_s": 20.0}), "nominal")
+    import dataclasses
+
+    # nominal (no switching term, m_hat = 1 kg) with K1 = 1 (the lowgain set; the headline's K1 = 3 only
+    # sags 2.9 m) on 1.9 kg: the weight deficit alone, g (m/m_hat - 1) / K1, sags it ~8.8 m below the
+    # reference, plus the disturbance: out of the bound, but a steady offset.
+    lowgain = load_controller_config(resolve_controller_config("lowgain"))
+    s3 = load_scenario("table3/0", overrides={"duration_s": 20.0})
+    offset = RunSpec(dataclasses.replace(s3, controller=lowgain), "nominal")
     # the literal paper gains with eq (2)'s motor-command delay of 0.4 s blow up.
     paper = load_controller_config(resolve_controller_config("paper"))
     s = load_scenario("table2/0.4", overrides={"duration_s": 20.0})
-    import dataclasses
 
     blowup = RunSpec(dataclasses.replace(s, controller=paper), "adaptive", "all")
     fine = RunSpec(load_scenario("table2/0.2", overrides={"duration_s": 20.0}), "adaptive")

@@ -185,8 +185,8 @@ def test_the_sdist_builds_the_wheel_and_carries_the_example_project_and_the_test
 
 
 def test_the_dockerfile_copies_everything_pip_install_dot_needs():
-    """docker/Dockerfile runs ``pip install .`` on what it copied: the packages (configs inside) and the
-    files pyproject.toml refers to (readme, license files)."""
+    """docker/Dockerfile runs ``pip install .`` (into its build stage's venv) on what it copied: the
+    packages (configs inside) and the files pyproject.toml refers to (readme, license files)."""
     text = (REPO / "docker" / "Dockerfile").read_text(encoding="utf-8")
     copied = set()
     for line in text.splitlines():
@@ -194,7 +194,8 @@ def test_the_dockerfile_copies_everything_pip_install_dot_needs():
             copied.update(line.split()[1:-1])
     need = {"pyproject.toml", PROJECT["readme"], *PROJECT["license-files"], *PACKAGES}
     assert need <= copied, f"the Dockerfile does not copy {sorted(need - copied)}"
-    assert re.search(r"RUN pip install \.(\s|$)", text), "the image no longer installs with pip install ."
+    # the build stage installs into its venv with the pinned versions: RUN /opt/venv/bin/pip install ... .
+    assert re.search(r"^RUN \S*pip install (?:\S+ )*\.(\s|$)", text, re.M), "the image no longer installs ."
 
 
 # ------------------------------------------------------------------------------------ the fresh venv
