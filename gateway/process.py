@@ -180,6 +180,7 @@ class GatewayNode:
         s = open_session(cfg.gateway.zenoh, listen=cfg.gateway.listen, connect=cfg.gateway.connect,
                          low_latency=cfg.mode == "lockstep", auth=cfg.gateway.auth)
         colocate_lockstep(cfg.lockstep_cpu, vid, cfg.mode, self.log)  # with the plant, on one CPU
+        flight_over = False  # --result: the plant's flight ended (else a signal stopped us first)
         try:
             self.pub = s.declare_publisher(keys.command(vid, cfg.split),
                                            congestion_control=zenoh.CongestionControl.BLOCK, express=True)
@@ -200,6 +201,7 @@ class GatewayNode:
             while not self.stop.wait(0.1):
                 if self.result and self._flight_over():
                     self.log.info("plant done (its flight log is in): flight over")
+                    flight_over = True
                     break
             token.undeclare()
         finally:
@@ -210,6 +212,10 @@ class GatewayNode:
                       "%d malformed samples dropped, %d onboard configs sent", self.sent,
                       self.ignored_while_gone, self.decode.count, self.configs_sent)
         self._write_log()
+        if self.result and not flight_over:
+            # stopped by a signal before the plant's flight ended: a clean shutdown, not a failed flight
+            self.log.warning("stopped before the plant's flight ended: no result written")
+            return 0
         return self._write_result() if self.result else 0
 
     def _plant_log(self) -> Path | None:

@@ -1,7 +1,8 @@
 """docker/docker-compose.yml on a real Docker engine: build the images, fly the ``gcs`` profile from the host
 with the project's MAVLink pilot (arm, take off to 2.5 m, hold, land, disarm; ground truth over Zenoh and
 read back from the plant's log on the host), run the ``delay-0.2`` profile to its end with its result on
-the host, bring everything down and leave no container (and no dockerd this test started).
+the host, start every other profile and check it flies with no failsafe at its start, bring everything
+down and leave no container (and no dockerd this test started).
 
 Engine: one that answers already, or Debian's ``dockerd`` started here when we are root
 (``docker/offline/engine.sh``) and stopped at the end. Images: ``QDELAY_BASE_IMAGE`` /
@@ -284,3 +285,43 @@ def test_given_the_delay_0_2_profile_when_run_to_its_end_then_the_gateway_writes
     assert all(math.isfinite(v) and 0 < v < 1.0 for v in rmse), rmse
     meta = json.loads(str(np.load(out / "plant.npz")["meta"]))
     assert meta["complete"], meta
+
+
+OTHER_PROFILES = ["gcs-delay-0.2", "gcs-delay-variable", "delay-0", "delay-0.4", "delay-variable"]
+
+
+@pytest.mark.parametrize("profile", OTHER_PROFILES)
+def test_given_any_other_profile_when_started_then_it_flies_with_no_failsafe_at_start(stack, profile):
+    """Every shipped profile starts without a failsafe: the plant comes up, commands flow (the realtime
+    plant's clock only runs once the gateway's first command has arrived, so sim time advancing on the
+    wire means commanded steps), the state stays finite, and every service exits 0 on stop."""
+    from qdelay_sitl.config.paths import config_file
+    from qdelay_sitl.testing.truth import Observer
+
+    # profile delay-0's services are the compose file's plain ``plant`` / ``gateway``
+    plant, gateway = ("plant", "gateway") if profile == "delay-0" else (f"plant-{profile}", f"gateway-{profile}")
+    t_up = time.monotonic()
+    stack("--profile", profile, "up", "-d", timeout=300)
+    try:
+        with Observer(config_file("zenoh/client.json5"), ["tcp/127.0.0.1:7447"], "uav1") as obs:
+            deadline = time.monotonic() + 120
+            while "plant up" not in stack("--profile", profile, "logs", "--no-color", plant, timeout=60).stdout:
+                assert time.monotonic() < deadline, f"{plant} never logged 'plant up':\n{_logs(stack)[-3000:]}"
+                time.sleep(0.5)
+            t_plant_up = time.monotonic()
+            first = None
+            while time.monotonic() - t_plant_up < START_WINDOW_S + 1.0:
+                time.sleep(0.2)
+                s = obs.latest()
+                if s is not None and first is None:
+                    first = s
+                    print(f"\n[docker] {profile}: up -> first state sample {time.monotonic() - t_up:.1f} s")
+            last = obs.latest()
+            assert first is not None and last is not None, f"{profile}: no state on the wire"
+            advanced = last.t_s - first.t_s
+            assert advanced > 0.5 * START_WINDOW_S, f"{profile}: sim time advanced only {advanced:.2f} s"
+            assert np.all(np.isfinite(last.p_enu_m)), last
+        logs = _stop_and_check_exit_codes(stack, [plant, gateway])
+    finally:
+        stack.down()
+    _no_failsafe_at_start(logs, plant)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+import signal
 
 from _proc_helpers import Procs, loopback_config
 
@@ -50,3 +51,21 @@ def test_given_result_without_an_output_directory_when_started_then_it_refuses_w
         gw = procs.gateway(cfg, "gateway", "--result")
         assert gw.wait_exit(60) == 2
     assert "--result needs --out DIR" in gw.text
+
+
+def test_given_a_scripted_flight_when_the_gateway_is_stopped_before_it_ends_then_it_exits_0_without_a_result(
+        tmp_path):
+    # a user stopping a delay profile early (compose stop, Ctrl-C) shuts down cleanly: no failed verdict
+    cfg = loopback_config(tmp_path, "res3", {"duration_s": 600.0, "sim": {"control_dt_s": 0.004}},
+                          scenario="table2/0.2", mode="realtime")
+    with Procs(tmp_path) as procs:
+        gw = procs.gateway(cfg, "gateway", "--result")
+        gw.wait_for("gateway up", 120)
+        plant = procs.plant(cfg)
+        plant.wait_for("gateway alive", 60)
+        gw.p.send_signal(signal.SIGTERM)
+        gw_code = gw.wait_exit(10)
+        plant.stop()
+    assert gw_code == 0, gw.text
+    assert "stopped before the plant's flight ended: no result written" in gw.text
+    assert not (tmp_path / "results.json").exists()
