@@ -128,3 +128,64 @@ class Procs:
     def __exit__(self, *exc) -> None:
         for p in reversed(self.all):
             p.stop()
+
+
+def client_args(endpoint: str) -> list[str]:
+    """Process arguments making a plant or gateway a Zenoh client of the router at ``endpoint``."""
+    return ["--zenoh", str(ZENOH / "client.json5"), "--connect", endpoint, "--listen", "none"]
+
+
+class Routed:
+    """A ``qdelay-sitl router`` on a free loopback port with plant + gateway pairs as its clients, all
+    owned by ``procs`` (stopped on its exit). Every wait is bounded.
+
+    ::
+
+        with Procs(tmp_path) as procs:
+            r = Routed(procs).start()
+            plant, gw = r.pair(cfg)               # gateway first, then plant; both see each other
+            ...
+            r.restart_router("router2")           # same endpoint, after a SIGKILL of r.router
+    """
+
+    def __init__(self, procs: Procs, port: int | None = None) -> None:
+        self.procs = procs
+        self.endpoint = f"tcp/127.0.0.1:{port if port is not None else free_ports(1)[0]}"
+        self.net = client_args(self.endpoint)
+        self.router: Proc | None = None
+        self.pairs: list[tuple[Proc, Proc]] = []
+
+    @property
+    def router_argv(self) -> list[str]:
+        return [PY, "-m", "qdelay_sitl.cli", "router", "--listen", self.endpoint]
+
+    def start(self, name: str = "router", timeout: float = 20.0) -> Routed:
+        """Start the router and wait (``timeout`` [s]) for its ready line."""
+        self.router = self.procs.start(name, self.router_argv)
+        self.router.wait_for("router ready", timeout)
+        return self
+
+    def restart_router(self, name: str, timeout: float = 20.0) -> Proc:
+        """Start a fresh router on the same endpoint (the old one must be gone) and wait until it is ready."""
+        self.router = self.procs.start(name, self.router_argv)
+        self.router.wait_for("router ready", timeout)
+        return self.router
+
+    def pair(self, config: Path, plant: str = "plant", gateway: str = "gateway", *extra: str,
+             timeout: float = 30.0) -> tuple[Proc, Proc]:
+        """Start a gateway, then a plant, both with ``config`` + ``extra`` as clients of the router, and wait
+        (``timeout`` [s] each) until each has seen the other's liveliness token."""
+        gw = self.procs.gateway(config, gateway, *self.net, *extra)
+        pl = self.procs.plant(config, plant, *self.net, *extra)
+        pl.wait_for(r"gateway alive", timeout)
+        gw.wait_for(r"plant alive", timeout)
+        self.pairs.append((pl, gw))
+        return pl, gw
+
+    def plant(self, config: Path, name: str, *extra: str) -> Proc:
+        """Start (restart) one plant as a client of the router; no wait."""
+        return self.procs.plant(config, name, *self.net, *extra)
+
+    def gateway(self, config: Path, name: str, *extra: str) -> Proc:
+        """Start (restart) one gateway as a client of the router; no wait."""
+        return self.procs.gateway(config, name, *self.net, *extra)

@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 import pytest
-from _proc_helpers import PY, ZENOH, Procs, free_ports
+from _proc_helpers import Procs, Routed
 
 from gateway.mavlink.transport import mavlink as M
 
@@ -57,20 +57,13 @@ def _z_at_rest(z: np.ndarray) -> np.ndarray:
 @pytest.mark.parametrize("fault", ["router", "plant", "gateway"])
 def test_given_gcs_hover_when_process_sigkilled_and_restarted_then_vehicle_rests_and_gcs_flies_again(
         tmp_path, fault, record):
-    (port,) = free_ports(1)
-    ep = f"tcp/127.0.0.1:{port}"
     gcs = LiveGcs()
     cfg = sitl_config(tmp_path, f"rob_gcs_{fault}", gcs.port)
-    net = ["--zenoh", str(ZENOH / "client.json5"), "--connect", ep, "--listen", "none"]
-    router_argv = [PY, "-m", "qdelay_sitl.cli", "router", "--listen", ep]
     try:
         with Procs(tmp_path) as procs:
-            router = procs.start("router", router_argv)
-            router.wait_for("router ready", 20)
-            gw = procs.gateway(cfg, "gateway", *net)
-            plant = procs.plant(cfg, "plant", *net)
-            plant.wait_for(r"gateway alive", 30)
-            gw.wait_for(r"plant alive", 30)
+            net = Routed(procs).start()
+            router = net.router
+            plant, gw = net.pair(cfg)
             gcs.wait("HEARTBEAT", _vehicle_heartbeat, timeout=20.0)
             _climb_to(gcs, HEIGHT_M)
             time.sleep(1.0)  # hovering
@@ -94,11 +87,11 @@ def test_given_gcs_hover_when_process_sigkilled_and_restarted_then_vehicle_rests
             if fault == "gateway":  # the GCS's sign: the vehicle's heartbeats stopped
                 assert not gcs.heartbeats(t_kill + 0.1, t_restart), "heartbeats from a killed gateway"
             if fault == "router":
-                procs.start("router2", router_argv).wait_for("router ready", 20)
+                net.restart_router("router2")
             elif fault == "plant":
-                plant = procs.plant(cfg, "plant2", *net)
+                plant = net.plant(cfg, "plant2")
             else:
-                gw = procs.gateway(cfg, "gateway2", *net)
+                gw = net.gateway(cfg, "gateway2")
             if fault == "gateway":
                 plant.wait_for(r"commands resumed .*leaving failsafe", 30)
             else:

@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 import pytest
-from _proc_helpers import PY, ZENOH, Procs, free_ports
+from _proc_helpers import Procs, Routed
 
 from ._rob import Monitor, flight_config, load_flight_log, write_scenario
 
@@ -147,19 +147,12 @@ def test_given_realtime_flight_when_gateway_sigkilled_and_restarted_then_plant_f
 @pytest.mark.timeout(60)
 def test_given_client_mode_flight_when_router_sigkilled_and_restarted_then_both_detect_and_resync(
         tmp_path, record):
-    (port,) = free_ports(1)
-    ep = f"tcp/127.0.0.1:{port}"
     vehicle = "rob_rk"
     cfg = _cfg(tmp_path, vehicle, 14.0)
-    net = ["--zenoh", str(ZENOH / "client.json5"), "--connect", ep, "--listen", "none"]
-    router_argv = [PY, "-m", "qdelay_sitl.cli", "router", "--listen", ep]
     with Procs(tmp_path) as procs:
-        router = procs.start("router", router_argv)
-        router.wait_for("router ready", 20)
-        gw = procs.gateway(cfg, "gateway", *net)
-        plant = procs.plant(cfg, "plant", *net)
-        plant.wait_for(r"gateway alive", 20)
-        gw.wait_for(r"plant alive", 20)
+        net = Routed(procs).start()
+        router = net.router
+        plant, gw = net.pair(cfg, timeout=20)
         assert "mode=client" in plant.text and "mode=client" in gw.text
         time.sleep(1.5)
         t_kill, t_kill_wall = time.monotonic(), time.time()
@@ -171,7 +164,7 @@ def test_given_client_mode_flight_when_router_sigkilled_and_restarted_then_both_
         # a real outage, long enough for the cut vehicle to come down (< 0.8 s from the reference's 3 m top)
         time.sleep(1.5)
         t_restart = time.monotonic()
-        router2 = procs.start("router2", router_argv)
+        router2 = net.restart_router("router2")  # gw_back_s below: from the gateway's own mono stamp
         m = gw.wait_for(r"plant back \(mono ([0-9.]+)\): resync", 20)
         gw_back_s = float(m.group(1)) - t_restart
         t_resumed, _ = seen_at(plant, r"commands resumed .*leaving failsafe", 20)
