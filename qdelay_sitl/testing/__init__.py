@@ -11,7 +11,7 @@ import importlib
 
 _WHERE = {
     "Sitl": "handle", "SitlError": "handle", "SitlOptions": "options", "CommandedPath": "tracking",
-    "TrackingReport": "tracking", "Truth": "truth",
+    "TrackingReport": "tracking", "Truth": "truth", "FleetSitl": "fleet", "FleetVehicle": "fleet",
 }
 __all__ = sorted(_WHERE)
 

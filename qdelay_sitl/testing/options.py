@@ -31,6 +31,7 @@ MODES = ("lockstep", "realtime")
 IDENTITIES = ("px4", "ardupilot", "off")
 SECURITY = ("open", "usrpwd", "tls")  # qdelay_sitl.testing.secure
 CONTROLLERS = ("adaptive", "nominal", "lee")
+MAX_VEHICLES = 10  # qdelay_sitl.config.fleet.MAX_VEHICLES (API ports 14540..14549)
 
 
 @dataclass(frozen=True)
@@ -62,6 +63,12 @@ class SitlOptions:
             --credentials`` with the generated ACL; plant, gateway and the ground-truth tap log in, the
             tap as a read-only observer, so ``set_delay`` is refused) or ``"tls"`` (the same over mutual
             TLS with a throw-away CA; needs the ``cryptography`` package).
+        vehicles: fleet size N (1..10, issue 10). N > 1 starts ``qdelay-sitl up --vehicles N`` (router, one
+            plant and one gateway process; ``qdelay_sitl.testing.fleet``): vehicles ``uav1..uavN``, in real
+            time, open security; ``vehicle_id`` stays ``uav1``.
+        per_vehicle: the ``[[vehicle]]`` tables (``qdelay_sitl.config.fleet``), one per vehicle in order,
+            each overriding ``payload_kg``, ``position_enu_m``, ``yaw_rad`` or ``delay`` for that vehicle.
+        fleet_spacing_m: grid spacing of the start positions not given [m] (default 3.0).
     """
 
     scenario: str | Path = "sitl"
@@ -80,6 +87,9 @@ class SitlOptions:
     plant: dict = field(default_factory=dict)
     gateway: dict = field(default_factory=dict)
     security: str = "open"
+    vehicles: int = 1
+    per_vehicle: tuple = ()
+    fleet_spacing_m: float | None = None
 
     @property
     def run_mode(self) -> str | None:
@@ -87,7 +97,7 @@ class SitlOptions:
         table or the SITL default, lockstep)."""
         if self.mode is not None:
             return self.mode
-        return "realtime" if self.identity not in (None, "off") else None
+        return "realtime" if self.identity not in (None, "off") or self.vehicles > 1 else None
 
     def check(self) -> SitlOptions:
         """Raise ``ValueError`` naming the bad field; returns self."""
@@ -101,11 +111,29 @@ class SitlOptions:
             raise ValueError(f"sitl security must be one of {SECURITY}, got {self.security!r}")
         if self.delay is not None and not isinstance(self.delay, dict):
             raise ValueError(f"sitl delay must be a profile table (dict), got {self.delay!r}")
-        for name in ("payload_kg", "duration_s", "control_dt_s"):
+        for name in ("payload_kg", "duration_s", "control_dt_s", "fleet_spacing_m"):
             v = getattr(self, name)
             if v is not None and (isinstance(v, bool) or not isinstance(v, int | float)):
                 raise ValueError(f"sitl {name} must be a number, got {v!r}")
+        self._check_fleet()
         return self
+
+    def _check_fleet(self) -> None:
+        n = self.vehicles
+        if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_VEHICLES:
+            raise ValueError(f"sitl vehicles must be an integer in 1..{MAX_VEHICLES}, got {n!r}")
+        tables = self.per_vehicle
+        if not isinstance(tables, list | tuple) or not all(isinstance(t, dict) for t in tables):
+            raise ValueError(f"sitl per_vehicle must be a list of [[vehicle]] tables (dicts), got {tables!r}")
+        if len(tables) > n:
+            raise ValueError(f"sitl per_vehicle: {len(tables)} tables for {n} vehicles")
+        if n > 1:
+            if self.security != "open":
+                raise ValueError(f"sitl security={self.security!r} serves one vehicle; a fleet is open")
+            if self.mode == "lockstep":
+                raise ValueError("a fleet (vehicles > 1) flies in realtime only")
+            if self.vehicle_id != "uav1":
+                raise ValueError(f"a fleet's vehicles are uav1..uav{n}; vehicle_id={self.vehicle_id!r} is for one")
 
     def with_(self, **kw) -> SitlOptions:
         return replace(self, **kw)
@@ -143,6 +171,11 @@ def _delay_table(delay: dict) -> dict:
     if isinstance(base, dict) and isinstance(base.get("path"), str):
         out["base"] = {**base, "path": _abs(base["path"])}
     return out
+
+
+def _vehicle_table(t: dict) -> dict:
+    """A ``[[vehicle]]`` table with a delay trace path made absolute (the loader checks the keys)."""
+    return {**t, "delay": _delay_table(t["delay"])} if isinstance(t.get("delay"), dict) else dict(t)
 
 
 def _merge(base: dict, over: dict) -> dict:
@@ -209,6 +242,10 @@ def write_configs(opts: SitlOptions, directory: Path, gateway_extra: dict | None
     plant_ep, gw_ep = f"tcp/127.0.0.1:{pp}", f"tcp/127.0.0.1:{gp}"
     plant_log, gw_log = directory / "plant.npz", directory / "gateway.npz"
     top: dict = {"scenario": str(scen_path), "vehicle_id": opts.vehicle_id}
+    if opts.per_vehicle:
+        top["vehicle"] = [_vehicle_table(t) for t in opts.per_vehicle]
+    if opts.fleet_spacing_m is not None:
+        top["fleet_spacing_m"] = float(opts.fleet_spacing_m)
     if opts.run_mode is not None:
         top["mode"] = opts.run_mode
     if opts.controller is not None:

@@ -6,7 +6,9 @@ Fixtures:
 * ``sitl_factory``: ``sitl_factory(scenario=..., payload_kg=..., delay={...}, mode=..., controller=...,
   identity=..., duration_s=..., ...)`` (the fields of ``SitlOptions``) starts one instance in its own
   directory under the test's ``tmp_path`` and returns its ``Sitl`` handle; call it more than once for
-  several vehicles.
+  several independent vehicles. ``sitl_factory(vehicles=N, ...)`` with N > 1 starts a fleet over one Zenoh
+  router (``qdelay-sitl up --vehicles N``) and returns a ``FleetSitl``; ``.vehicles[i]`` is vehicle
+  ``uav{i+1}`` with the per-vehicle API of ``Sitl`` (a ``Sitl``'s ``.vehicles`` is ``[itself]``).
 * ``sitl``: one instance with the options of the test's ``@pytest.mark.sitl(...)`` marker (or an indirect
   parametrisation's ``request.param`` dict) over the defaults.
 
@@ -30,7 +32,7 @@ def pytest_configure(config) -> None:
     config.addinivalue_line(
         "markers",
         "sitl(**options): options of the `sitl` fixture (qdelay_sitl.testing.SitlOptions fields: scenario, "
-        "payload_kg, delay, mode, controller, identity, duration_s, ...)",
+        "payload_kg, delay, mode, controller, identity, duration_s, vehicles, ...)",
     )
 
 
@@ -62,11 +64,16 @@ def sitl_factory(request, tmp_path):
     """Start SITL instances (``sitl_factory(**SitlOptions fields) -> Sitl``); all are stopped afterwards."""
     from qdelay_sitl.testing.handle import Sitl
 
-    made: list[Sitl] = []
+    made: list = []
 
     def make(**kw) -> Sitl:
         opts = _options(**kw)
-        handle = Sitl(opts, tmp_path / f"sitl{len(made)}")
+        if opts.vehicles > 1:
+            from qdelay_sitl.testing.fleet import FleetSitl
+
+            handle = FleetSitl(opts, tmp_path / f"sitl{len(made)}")
+        else:
+            handle = Sitl(opts, tmp_path / f"sitl{len(made)}")
         made.append(handle)
         return handle.start()
 
