@@ -71,6 +71,8 @@ def mavlink_config(cfg):
     path = g.mavlink_config or config_file(f"mavlink/{g.mavlink}.toml")
     data = load_toml(path)
     data["identity"] = g.mavlink
+    if g.mavlink_sysid is not None:  # a fleet's vehicle (qdelay_sitl.config.fleet)
+        data["sysid"] = g.mavlink_sysid
     if g.mavlink_links is not None:
         for i, url in enumerate(g.mavlink_links):
             try:

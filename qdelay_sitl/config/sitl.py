@@ -94,6 +94,7 @@ class GatewaySettings:
     mavlink_links: tuple[str, ...] | None = None
     mavlink_tlog: Path | None = None
     auth: ClientAuth | None = None
+    mavlink_sysid: int | None = None  # a fleet's vehicle i: i + 1 (qdelay_sitl.config.fleet); None: the file's
 
 
 MAVLINK_IDENTITIES = ("px4", "ardupilot", "off")
@@ -116,8 +117,8 @@ class SitlConfig:
 
 def _merge(base: dict, over: dict) -> dict:
     out = dict(base)
-    for k, v in over.items():
-        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    for k, v in over.items():  # a delay profile of another kind shares no keys: replaced whole
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) and k != "delay" else v
     return out
 
 
@@ -300,6 +301,8 @@ def load_sitl_config(
     sec.raw("scenario")
     sec.raw("controller", None)
     sec.raw("overrides", None)
+    sec.raw("vehicle", None)  # a fleet's [[vehicle]] tables and spacing: checked by qdelay_sitl.config.fleet
+    sec.raw("fleet_spacing_m", None)
     vehicle_id, run_mode, split, lockstep_cpu = _top_level(sec, scen.delay_on)
     plant = _plant_settings(sec.table("plant"), base, src)
     gateway = _gateway_settings(sec.table("gateway"), base, run_mode, plant.log)
