@@ -1,299 +1,103 @@
-"""``qdelay-plant --config FILE``: the simulated quadrotor as a Zenoh process (issue 3).
+"""``qdelay-plant --config FILE [--vehicles N]``: the simulated quadrotor(s) as a Zenoh process (issue 3;
+issue 10: one process simulates a fleet of N vehicles on one session).
 
-Publishes ``qdelay/<vehicle>/state`` once per control step, receives rotor commands (split "full") or
-outer commands (split "outer", attitude loop onboard) on ``.../motors`` / ``.../outer``, applies them
-through the delay line, declares ``.../alive/plant``, publishes ``.../link`` statistics, accepts a new
-delay profile on ``.../delay/set`` (TOML text of a profile table) while running. Split "outer": takes
-the attitude-loop parameters the gateway sends on ``.../onboard/config`` (checked, applied at the next
-control-step boundary; a bad sample is dropped, counted and logged once) and publishes the onboard
-loop's status (config applied, k_hat_q, actual rotor speeds) on ``.../onboard/status`` at
+Per vehicle (``plant/node.py``): publishes ``qdelay/<vehicle>/state`` once per control step, receives rotor
+commands (split "full") or outer commands (split "outer", attitude loop onboard) on ``.../motors`` /
+``.../outer``, applies them through its delay line, declares ``.../alive/plant``, publishes ``.../link``
+statistics, accepts a new delay profile on ``.../delay/set`` (TOML text of a profile table) while running.
+Split "outer": takes the attitude-loop parameters the gateway sends on ``.../onboard/config`` (checked,
+applied at the next control-step boundary; a bad sample is dropped, counted and logged once) and publishes
+the onboard loop's status (config applied, k_hat_q, actual rotor speeds) on ``.../onboard/status`` at
 ``ONBOARD_STATUS_RATE_HZ`` (wall clock, `plant/publishing.py`).
+
+This shell owns the session, the signals and the loop; a fleet (``--vehicles N`` or ``[[vehicle]]`` tables,
+``qdelay_sitl.config.fleet``) is N such vehicles, ``uav1`` .. ``uavN``, each with its own keys, delay line,
+watchdog and token, their log lines prefixed with the vehicle id. One vehicle is the same code path.
 
 Modes:
 * ``lockstep``: control step k is simulated only once the command for state k arrived (the state is
-  re-sent every ``resend_s`` until it does); injected delay in sim time. Deterministic.
-* ``realtime``: physics paced by the wall clock (one RK4 step per ``physics_dt_s``); commands enter
-  the delay line at their measured arrival time, the injected delay adds on top, the line is read
-  every physics step (split "full") or control step (split "outer").
-
-The command watchdog runs on arrival times (wall clock), so long injected delays never trip it. When it
-expires the rotors go to the configured failsafe (realtime) and the plant says so; lockstep holds sim
-time instead (nothing to simulate without commands) and also reports it. In realtime the injected loss is
-decided when a command reaches the plant, before the watchdog and the delay line: a lost command never
-arrived, so a loss burst longer than the watchdog trips the failsafe and short losses do not (in lockstep
-a lost command still completes its step with the held command, as in the in-process runner).
+  re-sent every ``resend_s`` until it does); injected delay in sim time. Deterministic. One vehicle only:
+  a fleet's steps would each wait on their own gateway, so N > 1 in lockstep is refused (ConfigError).
+* ``realtime``: physics paced by the wall clock (one RK4 step per ``physics_dt_s`` and vehicle, one paced
+  loop for all: ``plant/realtime.py``); commands enter the delay line at their measured arrival time, the
+  injected delay adds on top, the line is read every physics step (split "full") or control step (split
+  "outer").
 """
 
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 import threading
 import time
-import tomllib
 from pathlib import Path
 
-import numpy as np
-import zenoh
-
-from plant.core import PlantCore
-from plant.crash import divergence_ends_session, session_ground_z_m
-from plant.flight_report import FlightReport
-from plant.link import AgeStats, CommandTracker, Watchdog
-from plant.publishing import Publishing
-from plant.realtime import RealtimeLoop
-from qdelay_sitl import keys, wire
+from plant.node import PlantNode
+from plant.realtime import run_realtime
 from qdelay_sitl.affinity import colocate_lockstep
-from qdelay_sitl.config.sitl import check_no_conflict, cli_overrides, load_sitl_config
+from qdelay_sitl.config.fleet import load_fleet
+from qdelay_sitl.config.sitl import check_no_conflict, cli_overrides
 from qdelay_sitl.config.strict import ConfigError
-from qdelay_sitl.delay import DelayLine, profile_from_config
 from qdelay_sitl.procutil import add_process_arguments, setup_logging, stop_event_on_signals
 from qdelay_sitl.zenoh_session import close_quietly, open_session
 
-GATEWAY_WAIT_LOG_S = 5.0
+__all__ = ["PlantNode", "PlantProcess", "main"]
 
 
-class PlantNode(Publishing, RealtimeLoop, FlightReport):
-    """One plant process: the Zenoh callbacks, the lockstep loop and the session (publishing, the realtime
-    loop and the flight report are its mixins: ``plant/publishing.py``, ``realtime.py``, ``flight_report.py``)."""
+class VehicleLog(logging.LoggerAdapter):
+    """A fleet vehicle's log lines, prefixed with its id (``uav2: ...``)."""
 
-    def __init__(self, cfg, scen, stop: threading.Event, log) -> None:
-        self.cfg, self.scen, self.stop, self.log = cfg, scen, stop, log
-        ps = cfg.plant
-        self.realtime = cfg.mode == "realtime"
-        cmd_profile = profile_from_config(scen.delay, scen.base_dir, source=scen.source)
-        if ps.delay_path == "state":
-            cmd_profile = None
-        self.core = PlantCore(scen, cfg.split, cmd_profile, pop_every_substep=self.realtime,
-                              controller_kind=cfg.controller)
-        if ps.delay_path == "state":
-            self.core.line = DelayLine(None)
-        if self.realtime:  # a vehicle that comes down rests on the ground; the session goes on (plant/crash.py)
-            self.core.pp.ground_z[0] = session_ground_z_m(scen.ground_z_m, self.core.ref_p, self.core.x)
-            self.core.divergence_stops = divergence_ends_session(cfg.gateway.mavlink)
-        # load the numba kernels now (a first call costs ~0.3 s warm, tens of seconds cold), not inside the
-        # paced loop, where a cold compile also delayed a Ctrl-C past the launcher's 1.5 s: lockstep's step
-        # and realtime's per-substep physics are different kernels
-        warm = PlantCore(scen, cfg.split, None, controller_kind=cfg.controller)
-        warm.push_command(0, warm.hold0)
-        warm.step_lockstep()
-        warm.physics(0, warm.begin_step())
-        self.state_line = None
-        if ps.delay_path in ("state", "both"):
-            self.state_line = DelayLine(
-                profile_from_config(ps.state_delay, cfg.source.resolve().parent, source=cfg.source,
-                                    key="plant.state_delay"))
-        self.vh = wire.vehicle_hash(cfg.vehicle_id)
-        self.cmd_kind = wire.Kind.ROTOR if cfg.split == "full" else wire.Kind.OUTER
-        v = scen.vehicle
-        self.failsafe_rotor = (np.full(4, v.rotor_speed_min_rad_s) if ps.failsafe == "cut"
-                               else np.full(4, v.hover_rotor_speed_rad_s))
-        self.lock = threading.RLock()  # re-entered: a lockstep step runs inside the command callback
-        self.cv = threading.Condition(self.lock)
-        self.pending: dict[int, np.ndarray] = {}
-        self.tracker = CommandTracker()
-        self.watchdog = Watchdog(ps.watchdog_s)
-        self.ages = AgeStats()
-        self.decode = wire.DecodeCounter(log)
-        self.config_refused = wire.DecodeCounter(log)  # onboard configs that decoded but were refused
-        self.config_rejected = 0  # onboard config samples dropped (malformed or refused)
-        self._last_status = 0.0
-        self.status_pub = None
-        self.in_failsafe = False
-        self.failsafe_events = 0
-        self.gateway_alive = threading.Event()
-        self.t0 = time.monotonic()
-        self.delay_errors: list[float] = []
-        self.period_lateness: list[float] = []
-        self.state_intervals: list[float] = []
-        self._last_link = 0.0
-        self._link_seq = 0
-        self.session = None
-        self.handshake = False
-        self._progress = 0.0
+    def process(self, msg, kwargs):
+        return f"{self.extra['vehicle']}: {msg}", kwargs
 
-    # ---- Zenoh callbacks (Zenoh threads) -------------------------------------------------------------
-    def _on_command(self, sample: zenoh.Sample) -> None:
-        now = time.monotonic()
-        try:
-            msg = wire.decode(sample.payload, expect_kind=self.cmd_kind, expect_vehicle=self.vh)
-        except wire.WireError as e:
-            with self.lock:
-                self.decode.failed(str(sample.key_expr), e)
-            return
-        with self.cv:
-            fresh = self.tracker.arrived(msg.seq)  # transport: duplicates, reordering, gaps
-            live = self.realtime and not self.handshake
-            if fresh and live and self.core.line.drop_lost(msg.seq):
-                return  # injected loss: this command never arrived, so the watchdog sees the gap
-            self.watchdog.arrived(now)
-            if self.in_failsafe:
-                self.in_failsafe = False
-                self.core.failsafe = None
-                self.log.warning("commands resumed (seq %d): leaving failsafe", msg.seq)
-            self.ages.answered(msg.seq, now)
-            if not fresh:
-                return
-            if self.handshake:
-                self.pending[msg.seq] = msg.values
-                self.cv.notify()
-            elif self.realtime:
-                self.core.push_command(msg.seq, msg.values, t_arrival_s=now - self.t0, loss_drawn=True)
-            else:
-                self._lockstep_advance(msg.seq, msg.values)
 
-    def _on_gateway_alive(self, sample: zenoh.Sample) -> None:
-        if sample.kind == zenoh.SampleKind.PUT:
-            self.gateway_alive.set()
-            self.log.info("gateway alive (%s)", sample.key_expr)
-        else:
-            self.gateway_alive.clear()
-            self.log.warning("gateway liveliness lost (%s)", sample.key_expr)
+class PlantProcess:
+    """The process shell: one Zenoh session, the signals' stop event and one loop for every vehicle."""
 
-    def _on_delay_set(self, sample: zenoh.Sample) -> None:
-        text = sample.payload.to_bytes().decode("utf-8", errors="replace")
-        try:
-            table = tomllib.loads(text)
-            prof = profile_from_config(table, self.cfg.source.resolve().parent,
-                                       source=str(sample.key_expr), key="delay")
-        except (tomllib.TOMLDecodeError, ConfigError) as e:
-            with self.lock:
-                self.decode.failed(str(sample.key_expr), e)
-            return
-        with self.lock:
-            self.core.set_profile(prof)
-        self.log.info("delay profile changed: %s", prof.describe())
-
-    def _on_onboard_config(self, sample: zenoh.Sample) -> None:
-        key = str(sample.key_expr)
-        try:
-            msg = wire.decode(sample.payload, expect_kind=wire.Kind.ONBOARD_CONFIG, expect_vehicle=self.vh)
-        except wire.WireError as e:
-            with self.lock:
-                self.decode.failed(key, e)
-                self.config_rejected += 1
-            return
-        with self.lock:
-            try:
-                self.core.offer_onboard_config(msg.seq, msg.config)
-            except ValueError as e:
-                self.config_refused.failed(key, ValueError(f"onboard config #{msg.seq} refused, not applied: {e}"))
-                self.config_rejected += 1
-
-    # ---- helpers ----------------------------------------------------------------------------------------
-    def _check_watchdog(self, now_wall: float) -> None:
-        if not self.in_failsafe and self.watchdog.expired(now_wall):
-            self.in_failsafe = True
-            self.failsafe_events += 1
-            if self.realtime:
-                self.core.failsafe = self.failsafe_rotor
-            self.log.error(
-                "FAILSAFE: no command for %.3f s (watchdog %.3f s): rotors -> %s %s",
-                now_wall - self.watchdog.last_arrival_s, self.watchdog.timeout_s, self.cfg.plant.failsafe,
-                "(sim time held)" if not self.realtime else f"{self.failsafe_rotor[0]:.1f} rad/s",
-            )
-
-    def _log_events(self) -> None:
-        for text in self.core.events:
-            self.log.info("%s", text)
-        self.core.events.clear()
-
-    def _wait_for_gateway(self) -> bool:
-        waited = 0.0
-        while not self.stop.is_set():
-            if self.gateway_alive.wait(0.1):
-                return True
-            waited += 0.1
-            if waited >= GATEWAY_WAIT_LOG_S:
-                self.log.info("waiting for the gateway (qdelay/%s/alive/gateway) ...", self.cfg.vehicle_id)
-                waited = 0.0
-        return False
-
-    # ---- loops ------------------------------------------------------------------------------------------
-    def _lockstep_advance(self, seq: int, values: np.ndarray) -> None:
-        """Called with the lock held when the command for state ``seq`` arrives (Zenoh thread): simulate
-        control step k = seq and send the next state from right here, so a lockstep step costs no thread
-        hand-off (the main thread only re-sends and watches)."""
-        core = self.core
-        if seq != core.k or core.done or self.stop.is_set():
-            return
-        core.push_command(seq, values)
-        core.step_lockstep()
-        if core.events:
-            self._log_events()
-        self._progress = time.monotonic()
-        if core.done:
-            self.cv.notify_all()
-            return
-        self._publish_state(self._progress)
-        self._maybe_link(self._progress)
-        self._maybe_status(self._progress)
-
-    def _run_lockstep(self) -> None:
-        core = self.core
-        resend = self.cfg.plant.resend_s
-        now = time.monotonic()
-        self.watchdog.arm(now)
-        with self.cv:
-            self._progress = now
-            self._publish_state(now)
-            while not core.done and not self.stop.is_set():
-                k = core.k
-                self.cv.wait(resend)
-                now = time.monotonic()
-                if core.k == k and not core.done and now - self._progress >= resend:
-                    self._check_watchdog(now)
-                    self._publish_state(now)  # command lost or gateway not listening yet: ask again
-                    self._maybe_link(now)
+    def __init__(self, fleet: list, stop: threading.Event, log) -> None:
+        """``fleet``: ``(SitlConfig, Scenario)`` per vehicle (``load_fleet``); the session's settings are the
+        first vehicle's (every vehicle of a fleet has the same [plant] table)."""
+        self.cfg = fleet[0][0]
+        if len(fleet) > 1 and self.cfg.mode != "realtime":
+            raise ConfigError(self.cfg.source, "mode", f"a fleet ({len(fleet)} vehicles) flies in realtime only: "
+                              "each lockstep step waits on its own gateway; use --mode realtime or one vehicle")
+        self.stop, self.log = stop, log
+        self.vehicles = [
+            PlantNode(cfg, scen, stop, log if len(fleet) == 1 else VehicleLog(log, {"vehicle": cfg.vehicle_id}),
+                      warm=i == 0)
+            for i, (cfg, scen) in enumerate(fleet)
+        ]
 
     def run(self) -> int:
-        cfg, log = self.cfg, self.log
-        vid = cfg.vehicle_id
-        self._x_initial = self.core.state_for_step()
-        self.session = open_session(cfg.plant.zenoh, listen=cfg.plant.listen, connect=cfg.plant.connect,
-                                    low_latency=not self.realtime, auth=cfg.plant.auth)
-        s = self.session
-        colocate_lockstep(cfg.lockstep_cpu, vid, cfg.mode, log)  # with the gateway, on one CPU
-        cc = zenoh.CongestionControl.BLOCK
+        cfg = self.cfg
+        realtime = cfg.mode == "realtime"
+        s = open_session(cfg.plant.zenoh, listen=cfg.plant.listen, connect=cfg.plant.connect,
+                         low_latency=not realtime, auth=cfg.plant.auth)
         try:
-            self.state_pub = s.declare_publisher(keys.state(vid), congestion_control=cc, express=True)
-            self.link_pub = s.declare_publisher(keys.link(vid), congestion_control=cc)
-            s.declare_subscriber(keys.command(vid, cfg.split),
-                                 zenoh.handlers.Callback(self._on_command, indirect=False))
-            s.declare_subscriber(keys.delay_set(vid), zenoh.handlers.Callback(self._on_delay_set))
-            if cfg.split == "outer":
-                self.status_pub = s.declare_publisher(keys.onboard_status(vid), congestion_control=cc)
-                s.declare_subscriber(keys.onboard_config(vid), zenoh.handlers.Callback(self._on_onboard_config))
-            s.liveliness().declare_subscriber(keys.alive(vid, "gateway"),
-                                              zenoh.handlers.Callback(self._on_gateway_alive), history=True)
-            token = s.liveliness().declare_token(keys.alive(vid, "plant"))
-            log.info("plant up: vehicle %s, scenario %s, mode %s, split %s, %d steps of %.4f s, delay %s",
-                     vid, self.scen.name, cfg.mode, cfg.split, self.core.k_steps, self.core.dtc,
-                     self.core.profile.describe() if self.core.profile else "none")
-            if self.realtime:
-                log.info("ground at z = %.3f m: a vehicle that comes down rests there and the session goes on%s",
-                         self.core.pp.ground_z[0],
-                         "" if self.core.divergence_stops else " (no divergence stop: a ground station flies it)")
-            if not self._wait_for_gateway():
+            if len(self.vehicles) == 1:
+                colocate_lockstep(cfg.lockstep_cpu, cfg.vehicle_id, cfg.mode, self.log)  # with the gateway
+            for v in self.vehicles:
+                v.declare(s)
+            if not all(v._wait_for_gateway() for v in self.vehicles):
                 return 0
             wall0, cpu0 = time.monotonic(), time.process_time()
-            if self.realtime:
-                self._run_realtime()
+            if realtime:
+                run_realtime(self.vehicles, self.stop, cfg.plant.resend_s)
             else:
-                self._run_lockstep()
+                self.vehicles[0]._run_lockstep()
             wall, cpu = time.monotonic() - wall0, time.process_time() - cpu0
-            self._maybe_link(time.monotonic(), force=True)
-            self._report(wall, cpu)
-            token.undeclare()
+            for v in self.vehicles:
+                v.finish(wall, cpu)
         finally:
             close_quietly(s)
         return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="qdelay-plant", description="Simulated quadrotor over Zenoh (issue 3).")
+    p = argparse.ArgumentParser(prog="qdelay-plant", description="Simulated quadrotor(s) over Zenoh (issues 3, 10).")
     add_process_arguments(p)
-    p.add_argument("--out", type=Path, help="write the flight log (plant.npz) in this directory")
+    p.add_argument("--out", type=Path, help="write the flight log (plant.npz; a fleet: uav<i>/plant.npz) here")
     return p
 
 
@@ -302,11 +106,11 @@ def main(argv: list[str] | None = None) -> int:
     log = setup_logging("plant", args.log_level)
     stop = stop_event_on_signals()
     try:
-        cfg, scen = load_sitl_config(args.config, scenario=args.scenario, controller=args.controller,
-                                     extra=cli_overrides(args, "plant"),
-                                     mode=args.mode)
-        check_no_conflict(cfg)
-        node = PlantNode(cfg, scen, stop, log)
+        fleet = load_fleet(args.config, args.vehicles, scenario=args.scenario, controller=args.controller,
+                           extra=cli_overrides(args, "plant"), mode=args.mode)
+        for cfg, _ in fleet:
+            check_no_conflict(cfg)
+        node = PlantProcess(fleet, stop, log)
     except ConfigError as e:
         log.error("bad configuration: %s", e)
         return 2

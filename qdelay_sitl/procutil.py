@@ -49,4 +49,7 @@ def add_process_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--connect", action="append", metavar="ENDPOINT", help="override connect endpoints")
     p.add_argument("--username", help="log in to a secured router as this user (e.g. uav1.plant)")
     p.add_argument("--password-file", type=Path, metavar="FILE", help="file holding that user's password")
+    p.add_argument("--vehicles", type=int, metavar="N",
+                   help="fleet of N vehicles uav1..uavN in this one process (default: the config's [[vehicle]] "
+                   "tables, or 1; qdelay_sitl.config.fleet)")
     p.add_argument("--log-level", default="INFO")

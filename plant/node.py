@@ -1,0 +1,262 @@
+"""One vehicle of the plant process (issue 3; issue 10: a process simulates one or several): its Zenoh
+callbacks, its ``PlantCore``, delay line, watchdog, tracker, link statistics, publishers, liveliness token and
+lockstep loop. The process shell (``plant/process.py``) owns the session, the signals and the one paced
+realtime loop that ticks every vehicle (``plant/realtime.py``); see there for the modes.
+
+The command watchdog runs on arrival times (wall clock), so long injected delays never trip it. When it
+expires the rotors go to the configured failsafe (realtime) and the plant says so; lockstep holds sim
+time instead (nothing to simulate without commands) and also reports it. In realtime the injected loss is
+decided when a command reaches the plant, before the watchdog and the delay line: a lost command never
+arrived, so a loss burst longer than the watchdog trips the failsafe and short losses do not (in lockstep
+a lost command still completes its step with the held command, as in the in-process runner).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+import tomllib
+
+import numpy as np
+import zenoh
+
+from plant.core import PlantCore
+from plant.crash import divergence_ends_session, session_ground_z_m
+from plant.flight_report import FlightReport
+from plant.link import AgeStats, CommandTracker, Watchdog
+from plant.publishing import Publishing
+from plant.realtime import RealtimeVehicle
+from qdelay_sitl import keys, wire
+from qdelay_sitl.config.strict import ConfigError
+from qdelay_sitl.delay import DelayLine, profile_from_config
+
+GATEWAY_WAIT_LOG_S = 5.0
+
+
+class PlantNode(Publishing, RealtimeVehicle, FlightReport):
+    """One vehicle of the plant process: its Zenoh callbacks, core and lockstep loop (publishing, its realtime
+    tick and the flight report are its mixins: ``plant/publishing.py``, ``realtime.py``, ``flight_report.py``)."""
+
+    def __init__(self, cfg, scen, stop: threading.Event, log, warm: bool = True) -> None:
+        self.cfg, self.scen, self.stop, self.log = cfg, scen, stop, log
+        ps = cfg.plant
+        self.realtime = cfg.mode == "realtime"
+        cmd_profile = profile_from_config(scen.delay, scen.base_dir, source=scen.source)
+        if ps.delay_path == "state":
+            cmd_profile = None
+        self.core = PlantCore(scen, cfg.split, cmd_profile, pop_every_substep=self.realtime,
+                              controller_kind=cfg.controller)
+        if ps.delay_path == "state":
+            self.core.line = DelayLine(None)
+        if self.realtime:  # a vehicle that comes down rests on the ground; the session goes on (plant/crash.py)
+            self.core.pp.ground_z[0] = session_ground_z_m(scen.ground_z_m, self.core.ref_p, self.core.x)
+            self.core.divergence_stops = divergence_ends_session(cfg.gateway.mavlink)
+        # load the numba kernels now (a first call costs ~0.3 s warm, tens of seconds cold), not inside the
+        # paced loop, where a cold compile also delayed a Ctrl-C past the launcher's 1.5 s: lockstep's step
+        # and realtime's per-substep physics are different kernels
+        if warm:  # once per process (the kernels are the process's): a fleet warms with its first vehicle
+            w = PlantCore(scen, cfg.split, None, controller_kind=cfg.controller)
+            w.push_command(0, w.hold0)
+            w.step_lockstep()
+            w.physics(0, w.begin_step())
+        self.state_line = None
+        if ps.delay_path in ("state", "both"):
+            self.state_line = DelayLine(
+                profile_from_config(ps.state_delay, cfg.source.resolve().parent, source=cfg.source,
+                                    key="plant.state_delay"))
+        self.vh = wire.vehicle_hash(cfg.vehicle_id)
+        self.cmd_kind = wire.Kind.ROTOR if cfg.split == "full" else wire.Kind.OUTER
+        v = scen.vehicle
+        self.failsafe_rotor = (np.full(4, v.rotor_speed_min_rad_s) if ps.failsafe == "cut"
+                               else np.full(4, v.hover_rotor_speed_rad_s))
+        self.lock = threading.RLock()  # re-entered: a lockstep step runs inside the command callback
+        self.cv = threading.Condition(self.lock)
+        self.pending: dict[int, np.ndarray] = {}
+        self.tracker = CommandTracker()
+        self.watchdog = Watchdog(ps.watchdog_s)
+        self.ages = AgeStats()
+        self.decode = wire.DecodeCounter(log)
+        self.config_refused = wire.DecodeCounter(log)  # onboard configs that decoded but were refused
+        self.config_rejected = 0  # onboard config samples dropped (malformed or refused)
+        self._last_status = 0.0
+        self.status_pub = None
+        self.in_failsafe = False
+        self.failsafe_events = 0
+        self.gateway_alive = threading.Event()
+        self.t0 = time.monotonic()
+        self.delay_errors: list[float] = []
+        self.period_lateness: list[float] = []
+        self.state_intervals: list[float] = []
+        self._last_link = 0.0
+        self._link_seq = 0
+        self.session = None
+        self.handshake = False
+        self._progress = 0.0
+
+    # ---- Zenoh callbacks (Zenoh threads) -------------------------------------------------------------
+    def _on_command(self, sample: zenoh.Sample) -> None:
+        now = time.monotonic()
+        try:
+            msg = wire.decode(sample.payload, expect_kind=self.cmd_kind, expect_vehicle=self.vh)
+        except wire.WireError as e:
+            with self.lock:
+                self.decode.failed(str(sample.key_expr), e)
+            return
+        with self.cv:
+            fresh = self.tracker.arrived(msg.seq)  # transport: duplicates, reordering, gaps
+            live = self.realtime and not self.handshake
+            if fresh and live and self.core.line.drop_lost(msg.seq):
+                return  # injected loss: this command never arrived, so the watchdog sees the gap
+            self.watchdog.arrived(now)
+            if self.in_failsafe:
+                self.in_failsafe = False
+                self.core.failsafe = None
+                self.log.warning("commands resumed (seq %d): leaving failsafe", msg.seq)
+            self.ages.answered(msg.seq, now)
+            if not fresh:
+                return
+            if self.handshake:
+                self.pending[msg.seq] = msg.values
+                self.cv.notify()
+            elif self.realtime:
+                self.core.push_command(msg.seq, msg.values, t_arrival_s=now - self.t0, loss_drawn=True)
+            else:
+                self._lockstep_advance(msg.seq, msg.values)
+
+    def _on_gateway_alive(self, sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            self.gateway_alive.set()
+            self.log.info("gateway alive (%s)", sample.key_expr)
+        else:
+            self.gateway_alive.clear()
+            self.log.warning("gateway liveliness lost (%s)", sample.key_expr)
+
+    def _on_delay_set(self, sample: zenoh.Sample) -> None:
+        text = sample.payload.to_bytes().decode("utf-8", errors="replace")
+        try:
+            table = tomllib.loads(text)
+            prof = profile_from_config(table, self.cfg.source.resolve().parent,
+                                       source=str(sample.key_expr), key="delay")
+        except (tomllib.TOMLDecodeError, ConfigError) as e:
+            with self.lock:
+                self.decode.failed(str(sample.key_expr), e)
+            return
+        with self.lock:
+            self.core.set_profile(prof)
+        self.log.info("delay profile changed: %s", prof.describe())
+
+    def _on_onboard_config(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        try:
+            msg = wire.decode(sample.payload, expect_kind=wire.Kind.ONBOARD_CONFIG, expect_vehicle=self.vh)
+        except wire.WireError as e:
+            with self.lock:
+                self.decode.failed(key, e)
+                self.config_rejected += 1
+            return
+        with self.lock:
+            try:
+                self.core.offer_onboard_config(msg.seq, msg.config)
+            except ValueError as e:
+                self.config_refused.failed(key, ValueError(f"onboard config #{msg.seq} refused, not applied: {e}"))
+                self.config_rejected += 1
+
+    # ---- helpers ----------------------------------------------------------------------------------------
+    def _check_watchdog(self, now_wall: float) -> None:
+        if not self.in_failsafe and self.watchdog.expired(now_wall):
+            self.in_failsafe = True
+            self.failsafe_events += 1
+            if self.realtime:
+                self.core.failsafe = self.failsafe_rotor
+            self.log.error(
+                "FAILSAFE: no command for %.3f s (watchdog %.3f s): rotors -> %s %s",
+                now_wall - self.watchdog.last_arrival_s, self.watchdog.timeout_s, self.cfg.plant.failsafe,
+                "(sim time held)" if not self.realtime else f"{self.failsafe_rotor[0]:.1f} rad/s",
+            )
+
+    def _log_events(self) -> None:
+        for text in self.core.events:
+            self.log.info("%s", text)
+        self.core.events.clear()
+
+    def _wait_for_gateway(self) -> bool:
+        waited = 0.0
+        while not self.stop.is_set():
+            if self.gateway_alive.wait(0.1):
+                return True
+            waited += 0.1
+            if waited >= GATEWAY_WAIT_LOG_S:
+                self.log.info("waiting for the gateway (qdelay/%s/alive/gateway) ...", self.cfg.vehicle_id)
+                waited = 0.0
+        return False
+
+    # ---- loops ------------------------------------------------------------------------------------------
+    def _lockstep_advance(self, seq: int, values: np.ndarray) -> None:
+        """Called with the lock held when the command for state ``seq`` arrives (Zenoh thread): simulate
+        control step k = seq and send the next state from right here, so a lockstep step costs no thread
+        hand-off (the main thread only re-sends and watches)."""
+        core = self.core
+        if seq != core.k or core.done or self.stop.is_set():
+            return
+        core.push_command(seq, values)
+        core.step_lockstep()
+        if core.events:
+            self._log_events()
+        self._progress = time.monotonic()
+        if core.done:
+            self.cv.notify_all()
+            return
+        self._publish_state(self._progress)
+        self._maybe_link(self._progress)
+        self._maybe_status(self._progress)
+
+    def _run_lockstep(self) -> None:
+        core = self.core
+        resend = self.cfg.plant.resend_s
+        now = time.monotonic()
+        self.watchdog.arm(now)
+        with self.cv:
+            self._progress = now
+            self._publish_state(now)
+            while not core.done and not self.stop.is_set():
+                k = core.k
+                self.cv.wait(resend)
+                now = time.monotonic()
+                if core.k == k and not core.done and now - self._progress >= resend:
+                    self._check_watchdog(now)
+                    self._publish_state(now)  # command lost or gateway not listening yet: ask again
+                    self._maybe_link(now)
+
+    # ---- on the process's session ---------------------------------------------------------------------
+    def declare(self, s: zenoh.Session) -> None:
+        """Declare this vehicle's publishers, subscribers and liveliness token on session ``s`` and log its
+        ready line (``plant up: vehicle <id>``)."""
+        cfg, log = self.cfg, self.log
+        vid = cfg.vehicle_id
+        self.session = s
+        self._x_initial = self.core.state_for_step()
+        cc = zenoh.CongestionControl.BLOCK
+        self.state_pub = s.declare_publisher(keys.state(vid), congestion_control=cc, express=True)
+        self.link_pub = s.declare_publisher(keys.link(vid), congestion_control=cc)
+        s.declare_subscriber(keys.command(vid, cfg.split), zenoh.handlers.Callback(self._on_command, indirect=False))
+        s.declare_subscriber(keys.delay_set(vid), zenoh.handlers.Callback(self._on_delay_set))
+        if cfg.split == "outer":
+            self.status_pub = s.declare_publisher(keys.onboard_status(vid), congestion_control=cc)
+            s.declare_subscriber(keys.onboard_config(vid), zenoh.handlers.Callback(self._on_onboard_config))
+        s.liveliness().declare_subscriber(keys.alive(vid, "gateway"),
+                                          zenoh.handlers.Callback(self._on_gateway_alive), history=True)
+        self.token = s.liveliness().declare_token(keys.alive(vid, "plant"))
+        log.info("plant up: vehicle %s, scenario %s, mode %s, split %s, %d steps of %.4f s, delay %s",
+                 vid, self.scen.name, cfg.mode, cfg.split, self.core.k_steps, self.core.dtc,
+                 self.core.profile.describe() if self.core.profile else "none")
+        if self.realtime:
+            log.info("ground at z = %.3f m: a vehicle that comes down rests there and the session goes on%s",
+                     self.core.pp.ground_z[0],
+                     "" if self.core.divergence_stops else " (no divergence stop: a ground station flies it)")
+
+    def finish(self, wall: float, cpu: float) -> None:
+        """After the flight: the last link statistics, the report and log, and the token withdrawn (the
+        gateway's --result waits for it going, after the log is written)."""
+        self._maybe_link(time.monotonic(), force=True)
+        self._report(wall, cpu)
+        self.token.undeclare()
