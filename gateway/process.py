@@ -37,15 +37,18 @@ from gateway.mavlink_side import MavlinkSide
 from gateway.onboard import OnboardSync
 from qdelay_sitl import keys, wire
 from qdelay_sitl.affinity import colocate_lockstep
+from qdelay_sitl.config.fleet import load_fleet
 from qdelay_sitl.config.scenarios import nominal_vehicle
-from qdelay_sitl.config.sitl import check_no_conflict, cli_overrides, load_sitl_config
+from qdelay_sitl.config.sitl import check_no_conflict, cli_overrides
 from qdelay_sitl.config.strict import ConfigError
 from qdelay_sitl.control.api import Controller
-from qdelay_sitl.procutil import add_process_arguments, setup_logging, stop_event_on_signals
+from qdelay_sitl.procutil import add_process_arguments, setup_logging, stop_event_on_signals, vehicle_log
 from qdelay_sitl.zenoh_session import close_quietly, open_session
 
 
 class GatewayNode:
+    """One vehicle of the gateway process: its controller core, MAVLink vehicle, Zenoh callbacks and token."""
+
     def __init__(self, cfg, scen, stop: threading.Event, log, reference=None) -> None:
         self.cfg, self.scen, self.stop, self.log = cfg, scen, stop, log
         ctrl_cfg = scen.controller if cfg.controller is None else scen.controller.with_kind(cfg.controller)
@@ -174,40 +177,34 @@ class GatewayNode:
                     self.mav.set_plant_alive(False)
                 self.log.warning("plant liveliness lost (mono %.6f): stopped commanding", mono)
 
-    def run(self) -> int:
+    def declare(self, s: zenoh.Session) -> None:
+        """Declare this vehicle's publishers, subscribers and token on session ``s``, start its MAVLink
+        vehicle and log its ready line (``gateway up: vehicle <id>``)."""
         cfg = self.cfg
         vid = cfg.vehicle_id
-        s = open_session(cfg.gateway.zenoh, listen=cfg.gateway.listen, connect=cfg.gateway.connect,
-                         low_latency=cfg.mode == "lockstep", auth=cfg.gateway.auth)
-        colocate_lockstep(cfg.lockstep_cpu, vid, cfg.mode, self.log)  # with the plant, on one CPU
-        flight_over = False  # --result: the plant's flight ended (else a signal stopped us first)
-        try:
-            self.pub = s.declare_publisher(keys.command(vid, cfg.split),
-                                           congestion_control=zenoh.CongestionControl.BLOCK, express=True)
-            if self.onboard is not None:
-                self.config_pub = s.declare_publisher(keys.onboard_config(vid),
-                                                      congestion_control=zenoh.CongestionControl.BLOCK)
-                s.declare_subscriber(keys.onboard_status(vid), zenoh.handlers.Callback(self._on_onboard_status))
-            s.liveliness().declare_subscriber(keys.alive(vid, "plant"),
-                                              zenoh.handlers.Callback(self._on_plant_alive), history=True)
-            s.declare_subscriber(keys.state(vid), zenoh.handlers.Callback(self._on_state, indirect=False))
-            if self.mav is not None:
-                s.declare_subscriber(keys.link(vid), zenoh.handlers.Callback(self._on_link))
-                self.mav.start()
-                self.log.info("%s", self.mav.describe)
-            token = s.liveliness().declare_token(keys.alive(vid, "gateway"))
-            self.log.info("gateway up: vehicle %s, scenario %s, controller %s, split %s",
-                          vid, self.scen.name, cfg.controller or self.scen.controller.kind, cfg.split)
-            while not self.stop.wait(0.1):
-                if self.result and self._flight_over():
-                    self.log.info("plant done (its flight log is in): flight over")
-                    flight_over = True
-                    break
-            token.undeclare()
-        finally:
-            close_quietly(s)
-            if self.mav is not None:
-                self.mav.close()  # flushes the .tlog
+        self.pub = s.declare_publisher(keys.command(vid, cfg.split),
+                                       congestion_control=zenoh.CongestionControl.BLOCK, express=True)
+        if self.onboard is not None:
+            self.config_pub = s.declare_publisher(keys.onboard_config(vid),
+                                                  congestion_control=zenoh.CongestionControl.BLOCK)
+            s.declare_subscriber(keys.onboard_status(vid), zenoh.handlers.Callback(self._on_onboard_status))
+        s.liveliness().declare_subscriber(keys.alive(vid, "plant"),
+                                          zenoh.handlers.Callback(self._on_plant_alive), history=True)
+        s.declare_subscriber(keys.state(vid), zenoh.handlers.Callback(self._on_state, indirect=False))
+        if self.mav is not None:
+            s.declare_subscriber(keys.link(vid), zenoh.handlers.Callback(self._on_link))
+            self.mav.start()
+            self.log.info("%s", self.mav.describe)
+        self.token = s.liveliness().declare_token(keys.alive(vid, "gateway"))
+        self.log.info("gateway up: vehicle %s, scenario %s, controller %s, split %s",
+                      vid, self.scen.name, cfg.controller or self.scen.controller.kind, cfg.split)
+
+    def close_mavlink(self) -> None:
+        if self.mav is not None:
+            self.mav.close()  # flushes the .tlog
+
+    def finish(self, flight_over: bool) -> int:
+        """After the session closed: the summary line, gateway.npz and (--result) results.json; the exit code."""
         self.log.info("gateway stopped: %d commands sent, %d states ignored while the plant was gone, "
                       "%d malformed samples dropped, %d onboard configs sent", self.sent,
                       self.ignored_while_gone, self.decode.count, self.configs_sent)
@@ -263,13 +260,56 @@ class GatewayNode:
         self.log.info("gateway log written to %s", path)
 
 
+class GatewayProcess:
+    """The process shell: one Zenoh session for every vehicle's ``GatewayNode`` (a fleet: issue 10)."""
+
+    def __init__(self, fleet: list, stop: threading.Event, log, result: bool = False) -> None:
+        """``fleet``: ``(SitlConfig, Scenario)`` per vehicle (``load_fleet``); the session's settings are the
+        first vehicle's (every vehicle of a fleet has the same [gateway] table)."""
+        self.cfg = fleet[0][0]
+        self.stop, self.log = stop, log
+        self.nodes = [GatewayNode(cfg, scen, stop, vehicle_log(log, cfg.vehicle_id, len(fleet)))
+                      for cfg, scen in fleet]
+        for n in self.nodes:
+            n.result = result
+
+    def run(self) -> int:
+        cfg = self.cfg
+        s = open_session(cfg.gateway.zenoh, listen=cfg.gateway.listen, connect=cfg.gateway.connect,
+                         low_latency=cfg.mode == "lockstep", auth=cfg.gateway.auth)
+        if len(self.nodes) == 1:
+            colocate_lockstep(cfg.lockstep_cpu, cfg.vehicle_id, cfg.mode, self.log)  # with the plant, on one CPU
+        over = [False] * len(self.nodes)  # --result: each plant's flight ended (else a signal stopped us first)
+        try:
+            for n in self.nodes:
+                n.declare(s)
+            while not self.stop.wait(0.1):
+                for i, n in enumerate(self.nodes):
+                    if n.result and not over[i] and n._flight_over():
+                        n.log.info("plant done (its flight log is in): flight over")
+                        over[i] = True
+                if self.nodes[0].result and all(over):
+                    break
+            for n in self.nodes:
+                n.token.undeclare()
+        finally:
+            close_quietly(s)
+            for n in self.nodes:
+                n.close_mavlink()
+        return max(n.finish(o) for n, o in zip(self.nodes, over, strict=True))
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="qdelay-gateway", description="Controller over Zenoh (issue 3).")
     add_process_arguments(p)
     p.add_argument("--mavlink", choices=("px4", "ardupilot", "off"), help="override [gateway] mavlink")
     p.add_argument("--mavlink-link", action="append", metavar="URL",
                    help="override the MAVLink links (e.g. udpout:127.0.0.1:14550; repeat for several)")
-    p.add_argument("--out", type=Path, help="write gateway.npz and mavlink.tlog in this directory")
+    p.add_argument("--out", type=Path, help="write gateway.npz and mavlink.tlog in this directory (a fleet: in "
+                   "uav<i>/ there)")
+    p.add_argument("--gcs-port", type=int, default=14550, help="a fleet's GCS UDP port (every vehicle sends there)")
+    p.add_argument("--api-port-base", type=int, default=14540,
+                   help="a fleet's API UDP port of vehicle 0 (vehicle i: this + i)")
     p.add_argument("--result", action="store_true",
                    help="scripted flight: after the plant's log appears in --out, write results.json there, "
                         "print the row and exit (1 if it diverged)")
@@ -281,14 +321,15 @@ def main(argv: list[str] | None = None) -> int:
     log = setup_logging("gateway", args.log_level)
     stop = stop_event_on_signals()
     try:
-        cfg, scen = load_sitl_config(args.config, scenario=args.scenario, controller=args.controller,
-                                     extra=cli_overrides(args, "gateway"), mode=args.mode)
-        check_no_conflict(cfg)
-        if args.result and (cfg.gateway.log is None or cfg.gateway.mavlink != "off"):
-            raise ConfigError(cfg.source, "gateway", "--result needs --out DIR and a scripted flight "
-                                                     "(mavlink = \"off\")")
-        node = GatewayNode(cfg, scen, stop, log)
-        node.result = args.result
+        fleet = load_fleet(args.config, args.vehicles, scenario=args.scenario, controller=args.controller,
+                           extra=cli_overrides(args, "gateway"), mode=args.mode, gcs_port=args.gcs_port,
+                           api_port_base=args.api_port_base)
+        for cfg, _ in fleet:
+            check_no_conflict(cfg)
+            if args.result and (cfg.gateway.log is None or cfg.gateway.mavlink != "off"):
+                raise ConfigError(cfg.source, "gateway", "--result needs --out DIR and a scripted flight "
+                                                         "(mavlink = \"off\")")
+        node = GatewayProcess(fleet, stop, log, result=args.result)
     except ConfigError as e:
         log.error("bad configuration: %s", e)
         return 2

@@ -27,7 +27,6 @@ Modes:
 from __future__ import annotations
 
 import argparse
-import logging
 import sys
 import threading
 import time
@@ -39,17 +38,10 @@ from qdelay_sitl.affinity import colocate_lockstep
 from qdelay_sitl.config.fleet import load_fleet
 from qdelay_sitl.config.sitl import check_no_conflict, cli_overrides
 from qdelay_sitl.config.strict import ConfigError
-from qdelay_sitl.procutil import add_process_arguments, setup_logging, stop_event_on_signals
+from qdelay_sitl.procutil import add_process_arguments, setup_logging, stop_event_on_signals, vehicle_log
 from qdelay_sitl.zenoh_session import close_quietly, open_session
 
 __all__ = ["PlantNode", "PlantProcess", "main"]
-
-
-class VehicleLog(logging.LoggerAdapter):
-    """A fleet vehicle's log lines, prefixed with its id (``uav2: ...``)."""
-
-    def process(self, msg, kwargs):
-        return f"{self.extra['vehicle']}: {msg}", kwargs
 
 
 class PlantProcess:
@@ -64,7 +56,7 @@ class PlantProcess:
                               "each lockstep step waits on its own gateway; use --mode realtime or one vehicle")
         self.stop, self.log = stop, log
         self.vehicles = [
-            PlantNode(cfg, scen, stop, log if len(fleet) == 1 else VehicleLog(log, {"vehicle": cfg.vehicle_id}),
+            PlantNode(cfg, scen, stop, vehicle_log(log, cfg.vehicle_id, len(fleet)),
                       warm=i == 0)
             for i, (cfg, scen) in enumerate(fleet)
         ]

@@ -21,6 +21,17 @@ def setup_logging(role: str, level: str = "INFO") -> logging.Logger:
     return logging.getLogger(role)
 
 
+class _VehicleLog(logging.LoggerAdapter):
+    def process(self, msg, kwargs):
+        return f"{self.extra['vehicle']}: {msg}", kwargs
+
+
+def vehicle_log(log: logging.Logger, vehicle: str, fleet_size: int):
+    """The logger of one vehicle of a process serving ``fleet_size`` vehicles: ``log`` itself for one, else
+    its lines prefixed with the vehicle id (``uav2: ...``)."""
+    return log if fleet_size == 1 else _VehicleLog(log, {"vehicle": vehicle})
+
+
 def stop_event_on_signals() -> threading.Event:
     """An Event set by SIGINT or SIGTERM (main thread only): the process's loops poll it and exit cleanly."""
     ev = threading.Event()
