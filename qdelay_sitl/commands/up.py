@@ -5,6 +5,12 @@ scenario in real time, the vehicle landed and disarmed at the origin, the gatewa
 (``--identity px4`` by default, or ``ardupilot``) to ``udpout:127.0.0.1:14550`` (QGroundControl) and
 ``udpout:127.0.0.1:14540`` (MAVSDK), ground truth and .tlog in ``out/sitl/`` (``--out`` to move them).
 
+``--vehicles N`` (issue 10; or a config with ``[[vehicle]]`` tables, ``qdelay_sitl.config.fleet``) with N > 1
+brings up a fleet: a Python Zenoh router and ONE plant process simulating the N vehicles and ONE gateway
+process serving them, both clients of the router; vehicle i is ``uav{i+1}``, MAVLink system id i + 1, sending
+to the GCS port (``--gcs-port``, 14550) and to its API port ``--api-port-base`` + i (14540 + i) from its own
+socket, its logs in ``<out>/uav{i+1}/``. N = 1 is the single vehicle as before.
+
 ``--secure`` (issue 13) runs plant and gateway as clients of a ``qdelay-sitl router --credentials`` with
 passwords generated for this session into ``<out>/secrets/`` (0600), so only this vehicle's gateway can
 command its plant.
@@ -43,6 +49,12 @@ def add_parser(subparsers) -> None:
     p.add_argument("--router", action="store_true",
                    help="also run a Python Zenoh router; plant and gateway connect to it as clients")
     p.add_argument("--router-endpoint", default="tcp/127.0.0.1:7447", help="router listen endpoint")
+    p.add_argument("--vehicles", type=int, metavar="N",
+                   help="fleet of N vehicles (1..10) uav1..uavN: a router, one plant and one gateway process "
+                   "(default: the config's [[vehicle]] tables, or 1)")
+    p.add_argument("--gcs-port", type=int, default=14550, help="a fleet's GCS UDP port (default 14550)")
+    p.add_argument("--api-port-base", type=int, default=14540,
+                   help="a fleet's API UDP port of uav1; uav<i+1> gets this + i (default 14540)")
     p.add_argument("--secure", action="store_true",
                    help="router with user + password login and the vehicle's ACL (implies --router); fresh "
                    "credentials for this session go to <out>/secrets/ (0600; --out, default out/sitl)")
@@ -50,13 +62,24 @@ def add_parser(subparsers) -> None:
 
 
 def children(args) -> list:
+    from qdelay_sitl.config.fleet import fleet_size
     from qdelay_sitl.config.paths import config_file
     from qdelay_sitl.config.sitl import resolve_sitl_config
+    from qdelay_sitl.config.strict import ConfigError
     from qdelay_sitl.launcher import ChildSpec
 
     py = sys.executable
     config = resolve_sitl_config(args.config if args.config is not None else GCS_CONFIG)
     common: list[str] = ["--config", str(config.resolve())]
+    n = fleet_size(config, getattr(args, "vehicles", None))
+    fleet: dict = {"plant": [], "gateway": []}
+    if n > 1:
+        if getattr(args, "secure", False):
+            raise ConfigError(config, "vehicles", "--secure serves one vehicle (its ACL is per vehicle); a fleet "
+                                                  "with logins is not supported yet")
+        fleet["plant"] = ["--vehicles", str(n)]
+        fleet["gateway"] = ["--vehicles", str(n), "--gcs-port", str(args.gcs_port),
+                            "--api-port-base", str(args.api_port_base)]
     if args.scenario is not None:
         scen = args.scenario
         common += ["--scenario", str(Path(scen).resolve()) if scen.endswith(".toml") else scen]
@@ -79,15 +102,17 @@ def children(args) -> list:
     specs = []
     net: list[str] = []
     login = {"plant": [], "gateway": []}
-    if args.router or getattr(args, "secure", False):
+    if args.router or getattr(args, "secure", False) or n > 1:
         router = [py, "-m", "qdelay_sitl.cli", "router", "--listen", args.router_endpoint]
         if getattr(args, "secure", False):
             router += secure_session(args, config, login)
         specs.append(ChildSpec("router", router))
         client = str(config_file("zenoh/client.json5"))
         net = ["--zenoh", client, "--connect", args.router_endpoint, "--listen", "none"]
-    specs.append(ChildSpec("gateway", [py, "-m", "gateway.process", *common, *mav, *net, *login["gateway"]]))
-    specs.append(ChildSpec("plant", [py, "-m", "plant.process", *common, *net, *login["plant"]], primary=True))
+    specs.append(ChildSpec("gateway", [py, "-m", "gateway.process", *common, *mav, *net, *login["gateway"],
+                                       *fleet["gateway"]]))
+    specs.append(ChildSpec("plant", [py, "-m", "plant.process", *common, *net, *login["plant"], *fleet["plant"]],
+                           primary=True))
     return specs
 
 
@@ -101,7 +126,9 @@ def check_configs(specs) -> None:
     """
     import argparse
 
-    from qdelay_sitl.config.sitl import check_no_conflict, cli_overrides, load_sitl_config
+    from qdelay_sitl.config.fleet import load_fleet
+    from qdelay_sitl.config.sitl import check_no_conflict, cli_overrides
+    from qdelay_sitl.config.strict import ConfigError
     from qdelay_sitl.procutil import add_process_arguments
 
     parser = argparse.ArgumentParser(add_help=False)
@@ -109,12 +136,18 @@ def check_configs(specs) -> None:
     parser.add_argument("--out", type=Path)
     parser.add_argument("--mavlink")
     parser.add_argument("--mavlink-link", action="append")
+    parser.add_argument("--gcs-port", type=int, default=14550)
+    parser.add_argument("--api-port-base", type=int, default=14540)
     for spec in specs:
         if spec.name in ("plant", "gateway"):
             a, _ = parser.parse_known_args(spec.argv[3:])  # after [python, -m, module]
-            cfg, _ = load_sitl_config(a.config, scenario=a.scenario, controller=a.controller,
-                                      extra=cli_overrides(a, spec.name), mode=a.mode)
-            check_no_conflict(cfg)
+            fleet = load_fleet(a.config, a.vehicles, scenario=a.scenario, controller=a.controller,
+                               extra=cli_overrides(a, spec.name), mode=a.mode, gcs_port=a.gcs_port,
+                               api_port_base=a.api_port_base)
+            if len(fleet) > 1 and fleet[0][0].mode != "realtime":
+                raise ConfigError(fleet[0][0].source, "mode", "a fleet flies in realtime only (--mode realtime)")
+            for cfg, _ in fleet:
+                check_no_conflict(cfg)
 
 
 def secure_session(args, config: Path, login: dict) -> list[str]:

@@ -137,6 +137,17 @@ def _fleet_member(cfg: SitlConfig, i: int, gcs_port: int, api_port_base: int) ->
     return replace(cfg, vehicle_id=vid, plant=plant, gateway=gateway)
 
 
+def fleet_size(config: str | Path | None = None, vehicles: int | None = None) -> int:
+    """The number of vehicles ``load_fleet(config, vehicles)`` gives (reads only the file's fleet keys).
+
+    Raises:
+        ConfigError: as ``load_fleet`` for the count (``vehicles``, ``vehicle``, ``fleet_spacing_m``).
+    """
+    src = resolve_sitl_config(config)
+    tables, _ = _fleet_tables(src)
+    return _count(vehicles, len(tables), src)
+
+
 def load_fleet(
     config: str | Path | None = None,
     vehicles: int | None = None,
