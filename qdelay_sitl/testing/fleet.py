@@ -119,9 +119,12 @@ class FleetVehicle(VehicleApi):
     def gateway_log(self) -> Path | None:
         return self.config.gateway.log
 
-    @property
-    def tlog(self) -> Path | None:
-        return self.config.gateway.mavlink_tlog
+    def tlogs(self) -> list[Path]:
+        """This vehicle's MAVLink .tlog files (one per session: ``<stem>-<UTC stamp>.tlog`` beside its logs)."""
+        t = self.config.gateway.mavlink_tlog
+        if t is None or not t.parent.is_dir():
+            return []
+        return sorted(t.parent.glob(f"{t.stem}*{t.suffix}"))
 
     def _plant_running(self) -> bool:
         return self.fleet.up is not None and self.fleet.up.alive()
@@ -252,12 +255,11 @@ class FleetSitl:
             if self.up is not None:
                 self.up.stop(grace_s)
         finally:
-            if self.files is not None:  # anything `up` left (it was killed, or a child hung): by its config
-                for pid in processes_naming(str(self.files.config_path)):
-                    try:
-                        os.kill(pid, signal.SIGKILL)
-                    except ProcessLookupError:
-                        pass
+            for pid in self._ours():  # anything `up` left (it was killed, or a child hung)
+                try:
+                    os.kill(pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
             for v in self.vehicles:
                 if v.observer is not None:
                     v.observer.close()
@@ -269,11 +271,18 @@ class FleetSitl:
     def __exit__(self, *exc) -> None:
         self.stop()
 
+    def _ours(self) -> set[int]:
+        """Live processes of this fleet: plant and gateway name its config, the router its endpoint."""
+        found: set[int] = set()
+        if self.files is not None:
+            found |= set(processes_naming(str(self.files.config_path)))
+        if self.router_endpoint:
+            found |= set(processes_naming(f"--listen {self.router_endpoint}"))
+        return found
+
     def pids(self) -> list[int]:
         """``up`` and, while it runs, every process it started (router, plant, gateway)."""
-        if self.files is None:
-            return []
-        return sorted(set(processes_naming(str(self.files.config_path))) | {c.pid for c in self.children})
+        return sorted(self._ours() | {c.pid for c in self.children if c.alive()})
 
     def logs(self, lines: int = 60) -> str:
         return "\n".join(f"--- {c.name} ({c.log_path}) ---\n{tail(c.text, lines)}" for c in self.children)
