@@ -160,14 +160,33 @@ def test_given_four_vehicles_when_mavsdk_flies_vehicle_2_then_gcs_sees_all_and_t
     assert abs(v2.truth().p_enu_m[2]) < 0.1  # landed
 
     moved = {v.vehicle_id: _deviation_m(v, t_fly0, t_fly1, centres[v.vehicle_id]) for v in hovering}
+    heights = {v.vehicle_id: float(v.truth().p_enu_m[2]) for v in hovering}
     print(f"heartbeats {seen}; vehicle 2 corner errors {np.round(log['corner_errors_m'], 3)} m; hover error "
           f"(quiet {QUIET_S} s) {hover_err} m; largest move while vehicle 2 flew {moved} m "
           f"over {t_fly1 - t_fly0:.1f} s")
-    for vid, m in moved.items():
-        assert m <= hover_err[vid] + HOVER_SLACK_M, \
-            f"{vid} moved {m:.3f} m while vehicle 2 flew (its hover error {hover_err[vid]:.3f} m): cross-talk"
+    fleet.stop()  # the tlogs are complete now: what each vehicle told its ground station, for the messages
     for v in hovering:
-        assert abs(v.truth().p_enu_m[2] - HOVER_M) < 0.3
+        vid = v.vehicle_id
+        why = f"its hover error {hover_err[vid]:.3f} m; its status texts: {_statustexts(v)}"
+        assert moved[vid] <= hover_err[vid] + HOVER_SLACK_M, \
+            f"{vid} moved {moved[vid]:.3f} m while vehicle 2 flew ({why})"
+        assert abs(heights[vid] - HOVER_M) < 0.3, f"{vid} at {heights[vid]:.2f} m at the end ({why})"
+
+
+def _statustexts(v) -> list[str]:
+    """The STATUSTEXTs vehicle ``v``'s gateway sent (its .tlog): a failsafe there says why it moved."""
+    from pymavlink import mavutil
+
+    out = []
+    for path in v.tlogs():
+        m = mavutil.mavlink_connection(str(path))
+        try:
+            while (x := m.recv_match(type="STATUSTEXT")) is not None:
+                if not out or out[-1] != x.text:  # every link logs it once
+                    out.append(x.text)
+        finally:
+            m.close()
+    return out
 
 
 def _free_tcp_port() -> int:
