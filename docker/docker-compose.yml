@@ -5,10 +5,10 @@
 #   docker compose -f docker/docker-compose.yml --profile '*' down     # stops every service, any profile
 #
 # Pick exactly one profile: gcs, gcs-delay-0.2, gcs-delay-variable (a ground-station session: landed,
-# disarmed, MAVLink on 14550/14540) or delay-0, delay-0.2, delay-0.4, delay-variable (the Table 2 flight,
-# no MAVLink). Each starts its own
-# plant + gateway pair on vehicle uav1 and publishes the same MAVLink ports, so two profiles at once would
-# fight over both. The router has no profile and starts with any of them.
+# disarmed, MAVLink on 14550/14540), fleet (4 vehicles uav1..uav4 for one ground station: 14550 and
+# 14540-14543) or delay-0, delay-0.2, delay-0.4, delay-variable (the Table 2 flight, no MAVLink). Each starts
+# its own plant + gateway pair (vehicle uav1 first) and uses the same MAVLink ports, so two profiles at once
+# would fight over them. The router has no profile and starts with any of them.
 # Validated without a Docker engine by tests/test_docker_compose.py (Compose v2 binary from compose-go).
 # Secure mode (login + access control on the router): add -f docker/docker-compose.secure.yml (see there).
 #
@@ -187,3 +187,23 @@ services:
     <<: *gateway
     profiles: ["gcs-delay-variable"]
     command: ["qdelay-gateway", "--config", "docker-gcs", "--scenario", "sitl_delay_variable", "--out", "/opt/qdelay-sitl/out/gcs-delay-variable"]
+
+  # --- profile fleet: 4 vehicles uav1..uav4 (issue 10), one plant and one gateway container, landed and
+  # disarmed on a 3 m grid; fly them from QGroundControl (14550: all four, system ids 1-4) or MAVSDK
+  # (14540 + i for vehicle i). The gateway uses the host's network (PX4 SITL's arrangement: each vehicle
+  # sends from its own UDP socket to 127.0.0.1:14550 and :14540+i on the host) and reaches the router at its
+  # published 127.0.0.1:7447. Open mode only: docker-compose.secure.yml does not cover it (a fleet's logins
+  # are per vehicle, not supported yet). ---
+  plant-fleet:
+    <<: *plant
+    profiles: ["fleet"]
+    command: ["qdelay-plant", "--config", "docker-fleet", "--vehicles", "4", "--out", "/opt/qdelay-sitl/out/fleet"]
+  gateway-fleet:
+    <<: *gateway
+    profiles: ["fleet"]
+    network_mode: host
+    ports: []
+    extra_hosts: []
+    environment:
+      QDELAY_HEALTH_ROUTER: tcp/127.0.0.1:7447
+    command: ["qdelay-gateway", "--config", "docker-fleet", "--vehicles", "4", "--gcs-port", "14550", "--api-port-base", "14540", "--out", "/opt/qdelay-sitl/out/fleet"]

@@ -29,6 +29,7 @@ PYPROJECT = tomllib.loads((REPO / "pyproject.toml").read_text(encoding="utf-8"))
 SCRIPTS = PYPROJECT["project"]["scripts"]
 OUR_ROLES = {"qdelay-plant": "plant", "qdelay-gateway": "gateway"}
 PATH_OPTIONS = ("--config", "--scenario", "--zenoh")
+FLEET = "fleet"  # the fleet profile (issue 10): one plant and one gateway process for 4 vehicles
 
 
 @pytest.fixture(scope="module")
@@ -81,6 +82,15 @@ def _host_path(service: dict, container_path: str) -> Path:
     if best is None:
         raise AssertionError(f"{container_path} is not under any volume of the service")
     return Path(best[1]) / container_path[len(best[0]):].lstrip("/")
+
+
+def _gcs_session(profile: str) -> bool:
+    """A ground-station profile (MAVLink, no scripted result): ``gcs*`` and the ``fleet``."""
+    return profile.startswith("gcs") or profile == FLEET
+
+
+def _host_network(svc: dict) -> bool:
+    return svc.get("network_mode") == "host"
 
 
 def _option(cmd: list[str], name: str) -> str | None:
@@ -182,7 +192,7 @@ def test_every_profile_writes_its_logs_to_its_own_folder_of_the_host_out_mount(m
         cmd = svc["command"]
         assert _option(cmd, "--out") == f"/opt/qdelay-sitl/out/{prof}", name
         seen.add((prof, cmd[0]))
-        scripted = not prof.startswith("gcs")
+        scripted = not _gcs_session(prof)
         if cmd[0] == "qdelay-gateway":  # a scripted flight's gateway writes results.json and exits with it
             assert ("--result" in cmd) == scripted, name
     assert len(seen) == len(_ours(model)), "two services of one profile share a role"
@@ -252,7 +262,14 @@ def test_our_services_are_zenoh_clients_of_the_router_without_multicast(model, i
         role = getattr(cfg, OUR_ROLES[svc["command"][0]])
         z = zenoh.Config.from_file(str(role.zenoh))
         assert json.loads(z.get_json("mode")) == "client", name
-        assert json.loads(z.get_json("connect/endpoints")) == ["tcp/router:7447"], name
+        # on the compose network by the service name; with the host's network (the fleet's gateway) at the
+        # router's port published on the host's loopback
+        want = "tcp/127.0.0.1:7447" if _host_network(svc) else "tcp/router:7447"
+        assert json.loads(z.get_json("connect/endpoints")) == [want], name
+        if _host_network(svc):
+            published = {(p["target"], p.get("host_ip"), p["published"]) for p in model["services"]["router"]["ports"]}
+            assert (7447, "127.0.0.1", "7447") in published, "the router must publish 7447 for host-network clients"
+            assert svc["environment"]["QDELAY_HEALTH_ROUTER"] == want, f"{name}: its healthcheck asks {want}"
         assert json.loads(z.get_json("scouting/multicast/enabled")) is False, name
         assert role.listen == (), f"{name}: a client needs no listen endpoint"
         assert svc["depends_on"]["router"]["condition"] == "service_healthy"
@@ -275,9 +292,48 @@ def test_gateways_publish_mavlink_ports_for_a_host_gcs(model):
         if svc["command"][0] != "qdelay-gateway":
             assert not svc.get("ports"), f"{name}: only the gateway speaks MAVLink"
             continue
+        if _host_network(svc):  # the fleet's gateway sends from the host itself (test_fleet_profile_...)
+            assert not svc.get("ports"), f"{name}: a host-network service publishes nothing"
+            continue
         published = {(p["target"], p["published"], p["protocol"]) for p in svc["ports"]}
         assert {(14550, "14550", "udp"), (14540, "14540", "udp")} <= published, name
         assert "host.docker.internal=host-gateway" in svc["extra_hosts"], name
+
+
+def test_fleet_profile_runs_4_vehicles_in_one_plant_and_one_gateway_with_px4_multi_vehicle_ports(model):
+    """Issue 10: the ``fleet`` profile is one plant and one gateway process, both ``--vehicles 4`` of the same
+    scenario; as the processes load it, vehicle i is uav{i+1} (MAVLink sysid i+1) sending from the host's
+    network to QGroundControl on 127.0.0.1:14550 and to its API port 127.0.0.1:14540+i, with its logs in its
+    own folder of the profile's out mount; the plant stays on the compose network."""
+    from qdelay_sitl.config.fleet import load_fleet
+    from qdelay_sitl.config.sitl import cli_overrides
+
+    members = {n: s for n, s in _ours(model).items() if FLEET in s.get("profiles", [])}
+    by_role = {OUR_ROLES[s["command"][0]]: (n, s) for n, s in members.items()}
+    assert sorted(by_role) == ["gateway", "plant"] and len(members) == 2, sorted(members)
+    plant, gateway = by_role["plant"][1], by_role["gateway"][1]
+    assert _host_network(gateway) and not _host_network(plant), "the gateway on the host's network, the plant not"
+    loaded = {}
+    for role, (name, svc) in by_role.items():
+        cmd = svc["command"]
+        args = importlib.import_module(SCRIPTS[cmd[0]].split(":")[0]).build_parser().parse_args(cmd[1:])
+        assert args.vehicles == 4, f"{name}: --vehicles {args.vehicles}"
+        ports = {"gcs_port": args.gcs_port, "api_port_base": args.api_port_base} if role == "gateway" else {}
+        loaded[role] = load_fleet(args.config, args.vehicles, scenario=args.scenario,
+                                  extra=cli_overrides(args, role), **ports)
+    out = "/opt/qdelay-sitl/out/fleet"
+    for i, ((pc, ps), (gc, gs)) in enumerate(zip(loaded["plant"], loaded["gateway"], strict=True)):
+        vid = f"uav{i + 1}"
+        assert pc.vehicle_id == gc.vehicle_id == vid and pc.mode == "realtime"
+        assert ps.initial_position_enu_m == gs.initial_position_enu_m, f"{vid}: plant and gateway disagree"
+        assert gc.gateway.mavlink == "px4" and gc.gateway.mavlink_sysid == i + 1
+        assert gc.gateway.mavlink_links == ("udpout:127.0.0.1:14550", f"udpout:127.0.0.1:{14540 + i}"), vid
+        assert pc.plant.log == Path(out) / vid / "plant.npz" and gc.gateway.log.parent == Path(out) / vid
+    starts = {tuple(s.initial_position_enu_m) for _, s in loaded["plant"]}
+    assert len(starts) == 4, f"vehicles share a start position: {starts}"
+    for name, svc in members.items():
+        key = svc["healthcheck"]["test"][-1]
+        assert key == f"qdelay/uav1/alive/{OUR_ROLES[svc['command'][0]]}", f"{name}: {key}"
 
 
 def _free_port() -> int:
@@ -365,8 +421,12 @@ def _container_config_view(svc: dict, dest: Path) -> Path:
 def test_secure_mode_every_service_logs_in_as_its_role_of_uav1(secure_model, model, tmp_path, monkeypatch):
     from qdelay_sitl.config.sitl import load_sitl_config
 
-    ours = _ours(secure_model)
-    assert set(ours) == set(_ours(model)), "the secure override must cover every plant and gateway service"
+    # every service but the fleet's: its logins would be per vehicle, which the secure mode cannot give yet
+    ours = {n: s for n, s in _ours(secure_model).items() if FLEET not in s.get("profiles", [])}
+    fleet = {n for n, s in _ours(model).items() if FLEET in s.get("profiles", [])}
+    assert set(ours) == set(_ours(model)) - fleet, "the secure override must cover every plant and gateway service"
+    for n in fleet:  # open only, and said so in the compose file: the secure override leaves it as it is
+        assert _ours(secure_model)[n]["volumes"] == _ours(model)[n]["volumes"], n
     monkeypatch.chdir(tmp_path)
     for name, svc in ours.items():
         cmd = svc["command"]

@@ -167,7 +167,9 @@ def test_given_four_vehicles_when_mavsdk_flies_vehicle_2_then_gcs_sees_all_and_t
     fleet.stop()  # the tlogs are complete now: what each vehicle told its ground station, for the messages
     for v in hovering:
         vid = v.vehicle_id
-        why = f"its hover error {hover_err[vid]:.3f} m; its status texts: {_statustexts(v)}"
+        failsafes = [ln for ln in fleet.up.text.splitlines() if f"{vid}: FAILSAFE" in ln]
+        why = (f"its hover error {hover_err[vid]:.3f} m; its status texts: {_statustexts(v)}; its plant's watchdog "
+               f"failsafes (a command gap: the gateway process stalled): {failsafes}")
         assert moved[vid] <= hover_err[vid] + HOVER_SLACK_M, \
             f"{vid} moved {moved[vid]:.3f} m while vehicle 2 flew ({why})"
         assert abs(heights[vid] - HOVER_M) < 0.3, f"{vid} at {heights[vid]:.2f} m at the end ({why})"
