@@ -88,6 +88,7 @@ class GatewayNode:
         self.config_pub = None
         self.configs_sent = 0
         self._t_s = 0.0  # sim time of the newest state (stamps onboard config samples)
+        self.released = False  # set (under the lock) before the session closes: callbacks publish nothing after
         self.result = False  # --result: write results.json after the plant's flight (see the docstring)
         self._started_wall = time.time()  # a plant log older than this is a previous run's
 
@@ -105,6 +106,8 @@ class GatewayNode:
         if msg is None:
             return
         with self.lock:
+            if self.released:  # the session is closing: nothing goes out any more
+                return
             if not self.plant_alive:
                 self.ignored_while_gone += 1
                 return
@@ -127,7 +130,7 @@ class GatewayNode:
     def _sync_onboard(self, now_mono: float) -> None:
         """Publish the onboard attitude config if ``OnboardSync`` says so (lock held)."""
         out = self.onboard.poll(self.core.controller.row, now_mono)
-        if out is None:
+        if out is None or self.released:
             return
         try:
             buf = wire.encode_onboard_config(self.vh, out.seq, self._t_s, out.config)
@@ -198,6 +201,19 @@ class GatewayNode:
         self.token = s.liveliness().declare_token(keys.alive(vid, "gateway"))
         self.log.info("gateway up: vehicle %s, scenario %s, controller %s, split %s",
                       vid, self.scen.name, cfg.controller or self.scen.controller.kind, cfg.split)
+
+    def release(self) -> None:
+        """Before the session closes: no callback publishes any more (one racing the close raised "session
+        closed" in a Zenoh thread, and the exception's frames, Zenoh samples among them, were left to the
+        interpreter's final garbage collection, which then hung the exit); the token is withdrawn."""
+        with self.lock:
+            self.released = True
+        token, self.token = getattr(self, "token", None), None
+        if token is not None:
+            try:
+                token.undeclare()
+            except Exception:  # noqa: BLE001 - the session may be gone already; nothing left to withdraw
+                pass
 
     def close_mavlink(self) -> None:
         if self.mav is not None:
@@ -290,9 +306,9 @@ class GatewayProcess:
                         over[i] = True
                 if self.nodes[0].result and all(over):
                     break
-            for n in self.nodes:
-                n.token.undeclare()
         finally:
+            for n in self.nodes:
+                n.release()
             close_quietly(s)
             for n in self.nodes:
                 n.close_mavlink()

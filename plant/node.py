@@ -92,6 +92,7 @@ class PlantNode(Publishing, RealtimeVehicle, FlightReport):
         self.session = None
         self.handshake = False
         self._progress = 0.0
+        self.released = False  # set (under the lock) before the session closes: callbacks publish nothing after
 
     # ---- Zenoh callbacks (Zenoh threads) -------------------------------------------------------------
     def _on_command(self, sample: zenoh.Sample) -> None:
@@ -196,7 +197,7 @@ class PlantNode(Publishing, RealtimeVehicle, FlightReport):
         control step k = seq and send the next state from right here, so a lockstep step costs no thread
         hand-off (the main thread only re-sends and watches)."""
         core = self.core
-        if seq != core.k or core.done or self.stop.is_set():
+        if seq != core.k or core.done or self.stop.is_set() or self.released:
             return
         core.push_command(seq, values)
         core.step_lockstep()
@@ -259,4 +260,16 @@ class PlantNode(Publishing, RealtimeVehicle, FlightReport):
         gateway's --result waits for it going, after the log is written)."""
         self._maybe_link(time.monotonic(), force=True)
         self._report(wall, cpu)
-        self.token.undeclare()
+        self.release()
+
+    def release(self) -> None:
+        """Before the session closes: callbacks publish nothing any more (a put racing the close raises in
+        a Zenoh thread; the gateway's hung its exit) and the liveliness token is withdrawn."""
+        with self.lock:
+            self.released = True
+        token, self.token = getattr(self, "token", None), None
+        if token is not None:
+            try:
+                token.undeclare()
+            except Exception:  # noqa: BLE001 - the session may be gone already; nothing left to withdraw
+                pass

@@ -82,6 +82,8 @@ class PlantProcess:
             for v in self.vehicles:
                 v.finish(wall, cpu)
         finally:
+            for v in self.vehicles:
+                v.release()
             close_quietly(s)
         return 0
 
