@@ -1,5 +1,6 @@
-"""The plant's end-of-flight report (mixin of ``plant.process.PlantNode``): one summary log line and the
-flight log ``plant.npz`` (state log, command ages [s], delay errors [s], state intervals [s], meta)."""
+"""The plant's end-of-flight report (mixin of ``plant.node.PlantNode``): one summary log line and the
+flight log ``plant.npz`` (state log, command ages [s], delay errors [s], state intervals [s], realtime
+period lateness [s] = wall time of each control step's first tick minus its sim time, meta)."""
 
 from __future__ import annotations
 
@@ -39,7 +40,7 @@ class FlightReport:
             "realtime_factor": sim / wall if wall > 0 else math.nan,
             "age_p50_s": age50, "age_p99_s": age99, "delay_error_p50_s": err50, "delay_error_p99_s": err99,
             "period_jitter_p50_s": jit50, "period_jitter_p99_s": jit99,
-            "failsafe_events": self.failsafe_events,
+            "failsafe_events": self.failsafe_events, "vehicle_id": self.cfg.vehicle_id,
             "onboard_config_seq": core.onboard_config_seq,
             "onboard_configs_applied": core.onboard_configs_applied,
             "onboard_config_rejected": self.config_rejected,
@@ -60,6 +61,7 @@ class FlightReport:
             tmp = path.with_name(path.name + ".tmp.npz")
             np.savez(tmp, **arrays, ages_s=self.ages.samples, age_hist_counts=self.ages.counts,
                      age_bin_edges_s=AGE_BIN_EDGES_S, delay_errors_s=np.asarray(self.delay_errors),
-                     state_intervals_s=np.asarray(self.state_intervals), meta=json.dumps(meta))
+                     state_intervals_s=np.asarray(self.state_intervals),
+                     period_lateness_s=np.asarray(self.period_lateness), meta=json.dumps(meta))
             os.replace(tmp, path)
             log.info("flight log written to %s", path)
