@@ -122,7 +122,8 @@ def main() -> int:
           f"{'plant':>6} {'gateway':>8} {'router':>7}  {'load 1m':>11}  complete")
     for r in rows:
         c = r["cpu"]
-        print(f"{r['n']:>3} {r['miss_pct']:>9.2f} {r['cmd_pct']:>5.2f}/{r['tick_pct']:<6.2f} {r['age_p50_ms']:>11.2f} {r['age_p99_ms']:>11.2f} "
+        print(f"{r['n']:>3} {r['miss_pct']:>9.2f} {r['cmd_pct']:>5.2f}/{r['tick_pct']:<6.2f} "
+              f"{r['age_p50_ms']:>11.2f} {r['age_p99_ms']:>11.2f} "
               f"{r['cpu_per_vehicle']:>12.3f}  {c['plant']:>6.2f} {c['gateway']:>8.2f} {c['router']:>7.2f}  "
               f"{r['load'][0]:>5.1f}->{r['load'][1]:<5.1f}  {r['complete']}")
     ok = [r["n"] for r in rows if r["miss_pct"] < 1.0]
