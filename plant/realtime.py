@@ -106,17 +106,21 @@ def run_realtime(vehicles: list, stop: threading.Event, resend_s: float) -> None
     if any(v.core.dtp != dtp or v.core.substeps != sub for v in vehicles):
         raise ValueError("the vehicles of one plant process must share physics_dt_s and control_dt_s")
     t0 = time.monotonic()
-    for v in vehicles:
-        v.rt_start(t0)
-    live = [v for v in vehicles if not v.core.done]
+    # vehicle n starts its control steps n % substeps physics ticks after vehicle 0: the fleet's state
+    # samples, their commands and the control-step work spread over the period instead of all in one tick
+    offsets = [n % sub for n in range(len(vehicles))]
+    for v, off in zip(vehicles, offsets, strict=True):
+        v.rt_start(t0 + off * dtp)
+    live = [(v, off) for v, off in zip(vehicles, offsets, strict=True) if not v.core.done]
     i = 0
     while live and not stop.is_set():
         d = t0 + i * dtp - time.monotonic()
         if d > 0:
             time.sleep(d)
         wall = time.monotonic()
-        for v in live:
-            v.rt_tick(i, wall)
+        for v, off in live:
+            if i >= off:
+                v.rt_tick(i - off, wall)
         if i % sub == sub - 1:
-            live = [v for v in live if not v.core.done]
+            live = [(v, off) for v, off in live if not v.core.done]
         i += 1
