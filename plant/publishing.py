@@ -1,4 +1,4 @@
-"""What the plant process publishes (mixin of ``plant.process.PlantNode``): the state sample once per
+"""What the plant process publishes (mixin of ``plant.node.PlantNode``): the state sample once per
 control step (through the optional state delay line), the link statistics at ``plant.link_rate_hz`` and,
 split "outer", the onboard loop's status at ``ONBOARD_STATUS_RATE_HZ`` (wall clock)."""
 
