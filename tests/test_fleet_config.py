@@ -130,3 +130,44 @@ def test_given_cli_extra_when_a_fleet_then_every_vehicle_gets_it_and_tables_win(
     fleet = load_fleet(_config(tmp_path, "[[vehicle]]\n[[vehicle]]\npayload_kg = 0.4\n"), extra=extra,
                        mode="realtime")
     assert [s.payload_kg for _, s in fleet] == [0.2, 0.4]
+
+
+def _up_args(**kw):
+    import argparse
+
+    base = dict(config=None, scenario=None, controller=None, controller_config=None, payload_kg=None, mode=None,
+                out=None, identity=None, mavlink_link=None, router=False, router_endpoint="tcp/127.0.0.1:7447",
+                secure=False, vehicles=None, gcs_port=14550, api_port_base=14540)
+    return argparse.Namespace(**{**base, **kw})
+
+
+def test_given_up_with_three_vehicles_when_children_built_then_a_router_and_one_plant_and_one_gateway_serve_them():
+    from qdelay_sitl.commands.up import children
+
+    specs = {s.name: s.argv for s in children(_up_args(vehicles=3, gcs_port=15550, api_port_base=15540,
+                                                      payload_kg=0.2, mode="realtime"))}
+    assert set(specs) == {"router", "plant", "gateway"}
+    for role in ("plant", "gateway"):
+        argv = specs[role]
+        assert argv[argv.index("--vehicles") + 1] == "3" and "--connect" in argv
+        assert argv[argv.index("--payload-kg") + 1] == "0.2" and argv[argv.index("--mode") + 1] == "realtime"
+    gw = specs["gateway"]
+    assert gw[gw.index("--gcs-port") + 1] == "15550" and gw[gw.index("--api-port-base") + 1] == "15540"
+
+
+def test_given_up_with_one_vehicle_when_children_built_then_no_router_and_no_fleet_options():
+    from qdelay_sitl.commands.up import children
+
+    specs = {s.name: s.argv for s in children(_up_args())}
+    assert set(specs) == {"plant", "gateway"}
+    assert all("--vehicles" not in argv for argv in specs.values())
+
+
+def test_given_a_lockstep_fleet_when_up_checks_configs_then_a_config_error_before_anything_starts(tmp_path):
+    from qdelay_sitl.commands.up import check_configs, children
+
+    cfg = _config(tmp_path, base=BASE.replace('mode = "realtime"', 'mode = "lockstep"').replace('"sitl"', '"table1/0"'))
+    with pytest.raises(ConfigError, match="realtime only"):
+        check_configs(children(_up_args(config=str(cfg), vehicles=2)))
+    with pytest.raises(ConfigError, match="--secure"):
+        children(_up_args(config=str(cfg), vehicles=2, secure=True))
