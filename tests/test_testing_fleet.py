@@ -158,3 +158,18 @@ def _alive(pid: int) -> bool:
             return f.read().rsplit(")", 1)[1].split()[0] != "Z"
     except OSError:
         return False
+
+
+def test_given_a_scripted_two_vehicle_fleet_when_run_to_end_then_each_vehicle_gets_its_bounded_result(sitl_factory):
+    start = [1.0, -1.0, 0.0]  # the paper trajectory's p_d(0): uav2 starts on it too, not 3 m off on the grid
+    fleet = sitl_factory(vehicles=2, identity="off", scenario="table2/0", duration_s=4.0,
+                         per_vehicle=[{}, {"position_enu_m": start, "delay": {"kind": "constant", "delay_s": 0.1}}])
+    results = fleet.run_to_end()
+    assert [r.scenario for r in results] == ["table2/0", "table2/0"] and fleet.pids() == []
+    for v, r in zip(fleet.vehicles, results, strict=True):
+        assert v.result is r and not r.diverged, (v.vehicle_id, r.meta)
+        err = np.linalg.norm(r.p_enu_m - r.p_ref_enu_m, axis=1)
+        assert np.nanmax(err) < 0.5, f"{v.vehicle_id}: error up to {np.nanmax(err):.3f} m"
+        assert v.link_stats().received > 900  # from its own flight log, after the flight
+    d1, d2 = (float(np.nanmedian(r.delay_s)) for r in results)
+    assert d1 == pytest.approx(0.0, abs=0.01) and d2 == pytest.approx(0.1, abs=0.01)  # each its own delay line
