@@ -183,5 +183,5 @@ class MissionProtocol:
             return
         seq = msg.seq - self._mission_offset()
         if 0 <= seq < len(self.manager.mission):
-            self.manager.mission_seq = seq
+            self.manager.set_mission_current(seq)
         link.send(self._telemetry(now).build(M.MAVLINK_MSG_ID_MISSION_CURRENT)[0], peer)

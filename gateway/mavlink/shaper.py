@@ -120,7 +120,7 @@ class SetpointShaper:
         self.kind = self.VELOCITY
         self.xy_hold = None if xy_hold is None else np.array(xy_hold[0:2], dtype=float)
         self.v_target = np.array(v_enu, dtype=float)
-        self._set_yaw(yaw_rad, yaw_rate_rad_s)
+        self.set_yaw(yaw_rad, yaw_rate_rad_s)
 
     def pass_through(self, t_s: float, p_enu, v_enu, a_enu, yaw_rad=None, yaw_rate_rad_s=None) -> None:
         """Use a full (p, v, a) setpoint as is (a = 0 when only p and v are given)."""
@@ -136,14 +136,54 @@ class SetpointShaper:
         _sat_xy(a, lim.a_xy_max_m_s2)
         a[2] = min(lim.a_z_max_m_s2, max(-lim.a_z_max_m_s2, a[2]))
         self._pt = (np.array(p_enu, dtype=float), v, a)
-        self._set_yaw(yaw_rad, yaw_rate_rad_s)
+        self.set_yaw(yaw_rad, yaw_rate_rad_s)
 
-    def _set_yaw(self, yaw_rad, yaw_rate_rad_s) -> None:
+    def set_yaw(self, yaw_rad: float | None, yaw_rate_rad_s: float | None) -> None:
+        """Slew to ``yaw_rad`` [rad], else turn at ``yaw_rate_rad_s`` [rad/s] (None, None: no change)."""
         if yaw_rad is not None:
             self.yaw_target = float(yaw_rad)
             self.yaw_rate_target = None
         elif yaw_rate_rad_s is not None:
             self.yaw_rate_target = float(yaw_rate_rad_s)
+
+    def land(self, xy_enu, speed_m_s: float) -> None:
+        """Descend at ``speed_m_s`` [m/s] (also the descent-speed limit) holding ``xy_enu`` [m]."""
+        self.fly_velocity([0.0, 0.0, -speed_m_s], xy_hold=xy_enu)
+        self.v_down_override = speed_m_s
+
+    @property
+    def landing(self) -> bool:
+        """True from :meth:`land` until the next target."""
+        return self.v_down_override is not None
+
+    @property
+    def descending(self) -> bool:
+        """True while the landing descent (velocity shaping) is flown."""
+        return self.v_down_override is not None and self.kind == self.VELOCITY
+
+    def set_descent_speed(self, speed_m_s: float) -> None:
+        """A new landing descent speed [m/s] (live-tuned) while descending."""
+        if self.descending:
+            self.v_target[2] = -speed_m_s
+
+    def pin_height(self, z_m: float) -> None:
+        """Put the reference at height ``z_m`` [m] at rest vertically (a landing reference that waits)."""
+        self.p[2] = z_m
+        self.v[2] = 0.0
+        self.a[2] = 0.0
+
+    def hold_point(self) -> np.ndarray:
+        """Where the reference is heading to stop [m] (ENU): the position target, else the stopping point."""
+        return self.p_target if self.kind == self.POSITION else self.stopping_point()
+
+    def aim_z(self) -> float:
+        """The height the reference aims at [m]: the target's, one second of the velocity ahead, or the
+        passed-through setpoint's."""
+        if self.kind == self.POSITION:
+            return self.p_target[2]
+        if self.kind == self.VELOCITY:
+            return self.p[2] + self.v_target[2]
+        return self._pt[0][2]
 
     def arrived(self, radius_m: float, speed_m_s: float = 0.2) -> bool:
         """True when the reference is within ``radius_m`` of its position target and slow."""
