@@ -1,8 +1,9 @@
 """The MAVLink vehicle's commands: COMMAND_LONG / COMMAND_INT (exactly one COMMAND_ACK each, on the
 link it came from) and SET_MODE.
 
-``CommandProtocol`` is one part of ``MavlinkVehicle`` (``vehicle.py``), which owns the links and the dispatch table;
-its methods use the vehicle's state.
+``CommandProtocol`` is one part of ``MavlinkVehicle`` (``vehicle.py``), which owns the links and the dispatch table
+(and checks the addressing there); its methods use the vehicle's state (the flight manager, the stream
+schedule, the parameters, the geodetic reference).
 """
 
 from __future__ import annotations
@@ -44,8 +45,6 @@ class CommandProtocol:
     """Handlers of ``MavlinkVehicle`` (see the module docstring)."""
 
     def _on_command(self, link: Link, peer, msg, now: float) -> None:
-        if not self._for_us(msg.target_system, msg.target_component):
-            return
         is_int = msg.get_type() == "COMMAND_INT"
         self.stats.commands += 1
         self.stats.by_command[msg.command] = self.stats.by_command.get(msg.command, 0) + 1
@@ -120,12 +119,10 @@ class CommandProtocol:
         if c == M.MAV_CMD_GET_HOME_POSITION:
             return self._request_message(M.MAVLINK_MSG_ID_HOME_POSITION, now, after)
         if c == M.MAV_CMD_SET_MESSAGE_INTERVAL:
-            return self._set_interval(link, int_param(p[0], -1), p[1], now)
+            return self.streams.set_interval(link, int_param(p[0], -1), p[1], now)
         if c == M.MAV_CMD_GET_MESSAGE_INTERVAL:
             mid = int_param(p[0], -1)
-            slot = self._sched[id(link)].get(mid)
-            iv = -1 if slot is None or slot[0] == math.inf else int(slot[0] * 1e6)
-            after.append(M.MAVLink_message_interval_message(mid, iv if Telemetry.supports(mid) else 0))
+            after.append(M.MAVLink_message_interval_message(mid, self.streams.interval_us(link, mid)))
             return Outcome(ACCEPTED)
         if c == M.MAV_CMD_RUN_PREARM_CHECKS:
             return Outcome(ACCEPTED)
@@ -217,8 +214,6 @@ class CommandProtocol:
         )
 
     def _on_set_mode(self, link, peer, msg, now) -> None:
-        if not self._for_us(msg.target_system):
-            return
         if not msg.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             self._reject_text(now, "SET_MODE without CUSTOM_MODE_ENABLED ignored")
             return

@@ -3,33 +3,14 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
-from gateway.mavlink.transport import Link
 from gateway.mavlink.transport import mavlink as M
 
 FORCE_MAGIC = 21196  # param2 of ARM_DISARM that forces arming / disarming
-PARAMS_PER_POLL = 40
-MISSION_RETRY_S = 0.5
-MISSION_RETRIES = 6
 REJECT_TEXT_PERIOD_S = 2.0
 GLOBAL_FRAMES_AMSL = (M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT)
 GLOBAL_FRAMES_REL = (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
 LOCAL_FRAMES = (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED, M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED)
-
-
-
-@dataclass
-class Upload:
-    link: Link
-    peer: object
-    sysid: int
-    compid: int
-    mission_type: int
-    items: list
-    next_seq: int = 0
-    last_t: float = 0.0
-    retries: int = 0
 
 
 def int_param(v: float, default: int = 0) -> int:

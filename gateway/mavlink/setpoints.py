@@ -24,16 +24,12 @@ class SetpointProtocol:
     """Handlers of ``MavlinkVehicle`` (see the module docstring)."""
 
     def _on_local_setpoint(self, link, peer, msg, now) -> None:
-        if not self._for_us(msg.target_system, msg.target_component):
-            return
         self.stats.setpoints += 1
         x = self._x()
         sp, err = self._local_setpoint(msg, x)
         self._submit_setpoint(now, x, sp, err)
 
     def _on_global_setpoint(self, link, peer, msg, now) -> None:
-        if not self._for_us(msg.target_system, msg.target_component):
-            return
         self.stats.setpoints += 1
         x = self._x()
         sp, err = self._global_setpoint(msg, x)

@@ -26,7 +26,7 @@ import logging
 import math
 import threading
 import time
-from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -34,19 +34,10 @@ import numpy as np
 from gateway.mavlink import frames
 from gateway.mavlink.backend import BackendSnapshot, VehicleBackend
 from gateway.mavlink.commands import CommandProtocol
-from gateway.mavlink.common import (
-    MISSION_RETRIES,
-    MISSION_RETRY_S,
-    PARAMS_PER_POLL,
-    REJECT_TEXT_PERIOD_S,
-    Upload,
-)
+from gateway.mavlink.common import REJECT_TEXT_PERIOD_S
 from gateway.mavlink.config import MavlinkConfig
-from gateway.mavlink.flight import (
-    SEV_WARNING,
-    FlightManager,
-    Health,
-)
+from gateway.mavlink.flight import FlightManager
+from gateway.mavlink.flight_types import SEV_WARNING, Health
 from gateway.mavlink.missions import MissionProtocol
 from gateway.mavlink.modes import Identity, custom_mode
 from gateway.mavlink.param_protocol import ParamProtocol
@@ -57,13 +48,15 @@ from gateway.mavlink.params import (
     bind_flight_settings,
 )
 from gateway.mavlink.setpoints import SetpointProtocol
-from gateway.mavlink.streams import StreamProtocol
+from gateway.mavlink.streams import StreamSchedule
 from gateway.mavlink.telemetry import STREAMS, Telemetry
 from gateway.mavlink.transport import Link, TlogWriter
 from gateway.mavlink.transport import mavlink as M
 from qdelay_sitl.config.strict import ConfigError
 
 log = logging.getLogger(__name__)
+
+_TO_ANYONE, _TO_SYSTEM, _TO_COMPONENT = 0, 1, 2  # how a message must be addressed to reach a handler
 
 @dataclass
 class VehicleStats:
@@ -78,7 +71,7 @@ class VehicleStats:
     by_command: dict[int, int] = field(default_factory=dict)
 
 
-class MavlinkVehicle(CommandProtocol, SetpointProtocol, ParamProtocol, MissionProtocol, StreamProtocol):
+class MavlinkVehicle(CommandProtocol, SetpointProtocol):
     """One simulated vehicle on MAVLink. See the module docstring for the protocol rules.
 
     Args:
@@ -116,25 +109,51 @@ class MavlinkVehicle(CommandProtocol, SetpointProtocol, ParamProtocol, MissionPr
         except OSError:
             self.close()
             raise
-        self._default_interval = {
-            STREAMS[name]: (1.0 / hz if hz > 0 else math.inf) for name, hz in cfg.rates_hz.items()
-        }
-        self._sched: dict[int, dict[int, list[float]]] = {}
-        self._param_queue: dict[int, deque] = {id(link): deque() for link in self.links}
-        self._missions: dict[int, list] = {
-            M.MAV_MISSION_TYPE_MISSION: [], M.MAV_MISSION_TYPE_FENCE: [], M.MAV_MISSION_TYPE_RALLY: []
-        }
-        self._uploads: dict[int, Upload] = {}
-        self._reject_texts: dict[str, float] = {}
-        self._reached_sent = 0
+        default_interval = {STREAMS[name]: (1.0 / hz if hz > 0 else math.inf) for name, hz in cfg.rates_hz.items()}
         self._boot_s = clock()
+        self.streams = StreamSchedule(default_interval, self._boot_s)
+        self.param_protocol = ParamProtocol(self.params, self.bytewise, self._send_all, self._reject_text,
+                                            self._count_param_sent)
+        self.missions = MissionProtocol(self.manager, self.geo, self.identity, self.statustext,
+                                        lambda now: self._telemetry(now).build(M.MAVLINK_MSG_ID_MISSION_CURRENT)[0])
+        for link in self.links:
+            self.streams.add_link(link)
+            self.param_protocol.add_link(link)
+        self._dispatch = self._dispatch_table()
+        self._reject_texts: dict[str, float] = {}
         self._last_snap: BackendSnapshot | None = None
         self._health = Health(False, False)
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._lock = threading.Lock()
-        for link in self.links:
-            self._sched[id(link)] = {mid: [iv, self._boot_s] for mid, iv in self._default_interval.items()}
+
+    def _dispatch_table(self) -> dict[str, tuple[int, Callable]]:
+        """Message type -> (how it must be addressed to us, handler(link, peer, msg, now))."""
+        comp, system = _TO_COMPONENT, _TO_SYSTEM
+        params, missions = self.param_protocol, self.missions
+        return {
+            "COMMAND_LONG": (comp, self._on_command),
+            "COMMAND_INT": (comp, self._on_command),
+            "SET_MODE": (system, self._on_set_mode),
+            "SET_POSITION_TARGET_LOCAL_NED": (comp, self._on_local_setpoint),
+            "SET_POSITION_TARGET_GLOBAL_INT": (comp, self._on_global_setpoint),
+            "REQUEST_DATA_STREAM": (comp, self.streams.on_request_data_stream),
+            "PARAM_REQUEST_LIST": (comp, params.on_request_list),
+            "PARAM_REQUEST_READ": (comp, params.on_request_read),
+            "PARAM_SET": (comp, params.on_set),
+            "MISSION_REQUEST_LIST": (comp, missions.on_request_list),
+            "MISSION_REQUEST_INT": (comp, missions.on_request),
+            "MISSION_REQUEST": (comp, missions.on_request),
+            "MISSION_COUNT": (comp, missions.on_count),
+            "MISSION_ITEM_INT": (comp, missions.on_item),
+            "MISSION_ITEM": (comp, missions.on_item),
+            "MISSION_CLEAR_ALL": (comp, missions.on_clear_all),
+            "MISSION_SET_CURRENT": (comp, missions.on_set_current),
+            "TIMESYNC": (_TO_ANYONE, self._on_timesync),
+        }
+
+    def _count_param_sent(self) -> None:
+        self.stats.params_sent += 1
 
     # ================================================================== driving
     def poll(self, now_s: float | None = None):
@@ -277,31 +296,13 @@ class MavlinkVehicle(CommandProtocol, SetpointProtocol, ParamProtocol, MissionPr
     def _after_tick(self, now: float) -> None:
         for sev, text in self.manager.drain_events():
             self.statustext(sev, text)
-        fm = self.manager
-        while self._reached_sent < len(fm.mission_reached):
-            seq = fm.mission_reached[self._reached_sent] + self._mission_offset()
-            self._send_all(M.MAVLink_mission_item_reached_message(seq))
-            self._reached_sent += 1
+        self.missions.send_reached(self._send_all)
         for link in self.links:
-            q = self._param_queue[id(link)]
-            for _ in range(min(PARAMS_PER_POLL, len(q))):
-                self._send_param(link, q.popleft())
-        for key, up in list(self._uploads.items()):
-            if now - up.last_t > MISSION_RETRY_S:
-                if up.retries >= MISSION_RETRIES:
-                    del self._uploads[key]
-                    self._mission_ack(up.link, up.peer, up.sysid, up.compid, up.mission_type,
-                                      M.MAV_MISSION_OPERATION_CANCELLED)
-                else:
-                    up.retries += 1
-                    self._request_item(up, now)
+            self.param_protocol.pump(link)
+        self.missions.retry_uploads(now)
         tele = None
         for link in self.links:
-            sched = self._sched[id(link)]
-            for mid, slot in sched.items():
-                if slot[0] == math.inf or now < slot[1]:
-                    continue
-                slot[1] = max(slot[1] + slot[0], now)
+            for mid in self.streams.due(link, now):
                 if tele is None:
                     tele = self._telemetry(now)
                 for msg in tele.build(mid):
@@ -315,10 +316,16 @@ class MavlinkVehicle(CommandProtocol, SetpointProtocol, ParamProtocol, MissionPr
 
     def _handle(self, link: Link, peer, msg, now: float) -> None:
         t = msg.get_type()
+        entry = self._dispatch.get(t)
+        if entry is None:
+            return
+        to, handler = entry
+        if to == _TO_COMPONENT and not self._for_us(msg.target_system, msg.target_component):
+            return
+        if to == _TO_SYSTEM and not self._for_us(msg.target_system):
+            return
         try:
-            handler = _HANDLERS.get(t)
-            if handler is not None:
-                handler(self, link, peer, msg, now)
+            handler(link, peer, msg, now)
         except Exception:
             log.exception("MAVLink: handling %s failed", t)  # a command's ack was sent by _on_command's finally
 
@@ -331,31 +338,8 @@ class MavlinkVehicle(CommandProtocol, SetpointProtocol, ParamProtocol, MissionPr
     def _home_amsl(self) -> float:
         return self.geo.global_from_enu(self.manager.home_enu)[2]
 
-    # ------------------------------------------------------------------ modes (SET_MODE message)
-    # ------------------------------------------------------------------ legacy streams
-    # ------------------------------------------------------------------ misc
     def _on_timesync(self, link, peer, msg, now) -> None:
         if msg.tc1 == 0:
             link.send(M.MAVLink_timesync_message(int(now * 1e9), msg.ts1), peer)
 
 
-_HANDLERS = {
-    "COMMAND_LONG": MavlinkVehicle._on_command,
-    "COMMAND_INT": MavlinkVehicle._on_command,
-    "SET_MODE": MavlinkVehicle._on_set_mode,
-    "SET_POSITION_TARGET_LOCAL_NED": MavlinkVehicle._on_local_setpoint,
-    "SET_POSITION_TARGET_GLOBAL_INT": MavlinkVehicle._on_global_setpoint,
-    "REQUEST_DATA_STREAM": MavlinkVehicle._on_request_data_stream,
-    "PARAM_REQUEST_LIST": MavlinkVehicle._on_param_request_list,
-    "PARAM_REQUEST_READ": MavlinkVehicle._on_param_request_read,
-    "PARAM_SET": MavlinkVehicle._on_param_set,
-    "MISSION_REQUEST_LIST": MavlinkVehicle._on_mission_request_list,
-    "MISSION_REQUEST_INT": MavlinkVehicle._on_mission_request,
-    "MISSION_REQUEST": MavlinkVehicle._on_mission_request,
-    "MISSION_COUNT": MavlinkVehicle._on_mission_count,
-    "MISSION_ITEM_INT": MavlinkVehicle._on_mission_item,
-    "MISSION_ITEM": MavlinkVehicle._on_mission_item,
-    "MISSION_CLEAR_ALL": MavlinkVehicle._on_mission_clear_all,
-    "MISSION_SET_CURRENT": MavlinkVehicle._on_mission_set_current,
-    "TIMESYNC": MavlinkVehicle._on_timesync,
-}
