@@ -88,10 +88,66 @@ def run_variants(
     return out
 
 
-def _notes(variants: tuple[Variant, ...], wall_s: float, duration_s: float) -> str:
+#: The report's notes after the variants: the extensions beyond the paper and where each controller breaks.
+_EXTENSION_NOTES = (
+    "## Extension A: thrust-to-acceleration mass estimate",
+    "",
+    "- Inside its boundary layer the switching term (14) is a linear gain G = alpha k_hat / omega, so a",
+    "  weight deficit leaves z offset by g (m/m_hat - 1) / (K1 + G/2) (0.85 m predicted, 0.835 m measured",
+    "  on table1/0 with an earlier headline); law (15) does not raise k_hat enough to remove it.",
+    "- `laws.mass_estimate` replaces m_hat in eq (5) by the least-squares ratio of the low-passed",
+    "  commanded force to the low-passed specific force (the filtered regressor of Slotine & Li's",
+    "  composite adaptation, Automatica 25(4) 1989), projected on [0.5, 5] kg, passed through a 0.2 s",
+    "  low-pass. With the predictor on, its regressor is the command in force (known from the delay echo),",
+    "  not the one just sent, so the delay does not bias it and it can be fast. `kind = \"off\"` is the",
+    "  paper's eq (5) exactly (tested bit for bit); it never integrates the tracking error.",
+    "",
+    "## Extension B (ours, beyond the paper): delay-compensating predictor on the outer loop",
+    "",
+    "- The paper treats h(t) as unknown. We measure it: the plant echoes in every state sample the age of",
+    "  the command in force when it took effect (wire STATE, version 2; shared SITL clock; a real",
+    "  deployment needs synchronised clocks or RTT/2). The in-process runner feeds the law exactly that",
+    "  echo, never the delay profile.",
+    "- `control/predictor.py` (Smith 1959; Manitius & Olbrot 1979 finite spectrum assignment; Artstein",
+    "  1982; Krstic 2009 predictor feedback) predicts p(t+h), v(t+h) from the measured state and the",
+    "  commands already sent and not yet in force, on the model p_dd = tau_p / m_est - g e3 (the onboard",
+    "  attitude loop is fast, K_1q = 100), and the law compares that with the reference at t + h. With an",
+    "  exact model the delay leaves the loop (exact on a double integrator, tested). Before the first",
+    "  command lands every command sent is taken as in flight. Its feedback is scheduled on the measured",
+    "  delay, 1 / (1 + (h / 0.6 s)^2): a mass-estimate error eps puts about eps g h^2 / 2 into the",
+    "  prediction and that part still sees the delay (without the schedule the headline gains kept",
+    "  0.9 s bounded without payload and not 0.8 s with 0.7 kg). `kind = \"off\"` is the law without it",
+    "  bit for bit (tested; also checked against the previous build's runs).",
+    "- Assumptions and limits: outer loop only, adaptive controller only (nominal and Lee fly without",
+    "  it); delay constant over the horizon (time-varying delay is re-measured every step); with the",
+    "  headline gains the echo must be right within about 10 % at 0.8 s (25 % at 0.4 s; measured on a",
+    "  point mass, tests/test_predictor.py). With the delay on all loops (motor commands) there is no",
+    "  echo in our kernels and the predictor stays idle: the attitude loop breaks there first.",
+    "",
+    "## Where each controller breaks",
+    "",
+    "- Literal paper gains (`paper.toml`, alpha_p = 20, omega_p = 0.3, K = Q = I): no-delay rows at or",
+    "  below the paper in x/y (its switching term is a gain of ~67 inside the layer), but with K_q = I",
+    "  the attitude loop is capped near 0.5 rad/s and every row with 0.2 s or more diverges.",
+    "- Delay margins: see `qdelay-sitl margin` (margin.md) and the README table for the measured values",
+    "  per controller, payload and delay placement. The baselines `nominal` and `lee` share robust.toml's",
+    "  position gains / model but fly without the estimator and the predictor.",
+    "- Remaining misses of the headline (tables above): x/y of table3/0.4 (1.25-1.33x) and of",
+    "  table3/variable (~1.8x). There the gain schedule lowers the feedback (0.5x at 0.6 s, 0.36x at",
+    "  0.8 s) while the paper's disturbance d_p = cos(0.5 t) N, which the predictor cannot see coming,",
+    "  still acts; a smaller schedule scale (h0 0.4-0.5 s) loses more, a larger one loses the 0.8 s",
+    "  margin with payload.",
+    "- Start-up: before the first command arrives the plant holds m_hat g, so a 1.9 kg vehicle sinks at",
+    "  ~4.6 m/s^2 for h seconds; the estimator learns the mass from that response (the trim is the",
+    "  command in force), and the settled tables show what is left after 10 s.",
+)
+
+
+def _setup_notes(wall_s: float, duration_s: float) -> list[str]:
+    """The setup and the choices the paper leaves open (run length, initial state, rows, delay, outcomes)."""
     from qdelay_sitl.sim.metrics import SETTLE_S
 
-    lines = [
+    return [
         "## Setup and choices",
         "",
         f"- Run length {duration_s:g} s (the paper gives none), RK4 at 1 kHz, controller at 1 kHz. The tables",
@@ -118,62 +174,18 @@ def _notes(variants: tuple[Variant, ...], wall_s: float, duration_s: float) -> s
         "  implemented and scored no better in the search.",
         f"- Wall time of the whole batch: {wall_s:.1f} s.",
         "",
+    ]
+
+
+def _notes(variants: tuple[Variant, ...], wall_s: float, duration_s: float) -> str:
+    """report.md's notes: setup and choices, the variants, the extensions, where each controller breaks."""
+    variant_lines = [
         "## Variants",
         "",
         *(f"- `{v.label}`: {v.description} (`configs/controllers/{v.controller}.toml`)" for v in variants),
         "",
-        "## Extension A: thrust-to-acceleration mass estimate",
-        "",
-        "- Inside its boundary layer the switching term (14) is a linear gain G = alpha k_hat / omega, so a",
-        "  weight deficit leaves z offset by g (m/m_hat - 1) / (K1 + G/2) (0.85 m predicted, 0.835 m measured",
-        "  on table1/0 with an earlier headline); law (15) does not raise k_hat enough to remove it.",
-        "- `laws.mass_estimate` replaces m_hat in eq (5) by the least-squares ratio of the low-passed",
-        "  commanded force to the low-passed specific force (the filtered regressor of Slotine & Li's",
-        "  composite adaptation, Automatica 25(4) 1989), projected on [0.5, 5] kg, passed through a 0.2 s",
-        "  low-pass. With the predictor on, its regressor is the command in force (known from the delay echo),",
-        "  not the one just sent, so the delay does not bias it and it can be fast. `kind = \"off\"` is the",
-        "  paper's eq (5) exactly (tested bit for bit); it never integrates the tracking error.",
-        "",
-        "## Extension B (ours, beyond the paper): delay-compensating predictor on the outer loop",
-        "",
-        "- The paper treats h(t) as unknown. We measure it: the plant echoes in every state sample the age of",
-        "  the command in force when it took effect (wire STATE, version 2; shared SITL clock; a real",
-        "  deployment needs synchronised clocks or RTT/2). The in-process runner feeds the law exactly that",
-        "  echo, never the delay profile.",
-        "- `control/predictor.py` (Smith 1959; Manitius & Olbrot 1979 finite spectrum assignment; Artstein",
-        "  1982; Krstic 2009 predictor feedback) predicts p(t+h), v(t+h) from the measured state and the",
-        "  commands already sent and not yet in force, on the model p_dd = tau_p / m_est - g e3 (the onboard",
-        "  attitude loop is fast, K_1q = 100), and the law compares that with the reference at t + h. With an",
-        "  exact model the delay leaves the loop (exact on a double integrator, tested). Before the first",
-        "  command lands every command sent is taken as in flight. Its feedback is scheduled on the measured",
-        "  delay, 1 / (1 + (h / 0.6 s)^2): a mass-estimate error eps puts about eps g h^2 / 2 into the",
-        "  prediction and that part still sees the delay (without the schedule the headline gains kept",
-        "  0.9 s bounded without payload and not 0.8 s with 0.7 kg). `kind = \"off\"` is the law without it",
-        "  bit for bit (tested; also checked against the previous build's runs).",
-        "- Assumptions and limits: outer loop only, adaptive controller only (nominal and Lee fly without",
-        "  it); delay constant over the horizon (time-varying delay is re-measured every step); with the",
-        "  headline gains the echo must be right within about 10 % at 0.8 s (25 % at 0.4 s; measured on a",
-        "  point mass, tests/test_predictor.py). With the delay on all loops (motor commands) there is no",
-        "  echo in our kernels and the predictor stays idle: the attitude loop breaks there first.",
-        "",
-        "## Where each controller breaks",
-        "",
-        "- Literal paper gains (`paper.toml`, alpha_p = 20, omega_p = 0.3, K = Q = I): no-delay rows at or",
-        "  below the paper in x/y (its switching term is a gain of ~67 inside the layer), but with K_q = I",
-        "  the attitude loop is capped near 0.5 rad/s and every row with 0.2 s or more diverges.",
-        "- Delay margins: see `qdelay-sitl margin` (margin.md) and the README table for the measured values",
-        "  per controller, payload and delay placement. The baselines `nominal` and `lee` share robust.toml's",
-        "  position gains / model but fly without the estimator and the predictor.",
-        "- Remaining misses of the headline (tables above): x/y of table3/0.4 (1.25-1.33x) and of",
-        "  table3/variable (~1.8x). There the gain schedule lowers the feedback (0.5x at 0.6 s, 0.36x at",
-        "  0.8 s) while the paper's disturbance d_p = cos(0.5 t) N, which the predictor cannot see coming,",
-        "  still acts; a smaller schedule scale (h0 0.4-0.5 s) loses more, a larger one loses the 0.8 s",
-        "  margin with payload.",
-        "- Start-up: before the first command arrives the plant holds m_hat g, so a 1.9 kg vehicle sinks at",
-        "  ~4.6 m/s^2 for h seconds; the estimator learns the mass from that response (the trim is the",
-        "  command in force), and the settled tables show what is left after 10 s.",
     ]
-    return "\n".join(lines)
+    return "\n".join([*_setup_notes(wall_s, duration_s), *variant_lines, *_EXTENSION_NOTES])
 
 
 def reproduce(out_dir: Path, quick: bool = False, progress: bool = True) -> dict[str, list[RunResult]]:
@@ -195,7 +207,7 @@ def reproduce(out_dir: Path, quick: bool = False, progress: bool = True) -> dict
         for label, rs in by_variant.items() if label != head
     }
     doc["wall_s"] = round(wall, 2)
-    (out_dir / "results.json").write_text(json.dumps(report._json_safe(doc), indent=2, sort_keys=True) + "\n")
+    (out_dir / "results.json").write_text(json.dumps(report.json_safe(doc), indent=2, sort_keys=True) + "\n")
     fig_dir = out_dir / "figures"
     fig_dir.mkdir(exist_ok=True)
     figs = plots.plot_all(headline, fig_dir)

@@ -182,18 +182,8 @@ def monte_carlo_draws(n: int, seed: int) -> list[dict]:
     return draws
 
 
-def run_study(settings: Settings = Settings(), progress: Callable[[str], None] | None = None) -> dict:
-    """Margins, map and Monte Carlo. Returns a dict with ``margin_json`` (the file's content: margins,
-    montecarlo, wall_s), ``map`` (per controller: delays, payloads, rmse_3d grid, outcome grid) and the
-    Monte-Carlo runs' details for the report."""
-    say = progress or (lambda _msg: None)
-    t0 = time.perf_counter()
-    runner = _Runner(settings)
-    cases = [Case(k, v, d, p) for k, v in CONTROLLERS for d in DELAY_ONS for p in PAYLOADS_KG]
-    say(f"margins: {len(cases)} bisections in lockstep")
-    margins = bisect_margins(runner.bounded, cases, settings.lo_s, settings.hi_s, settings.resolution_s)
-
-    say("map: delay x payload")
+def _delay_payload_map(runner: _Runner, settings: Settings) -> dict[tuple[str, str], dict]:
+    """Per controller the delay x payload grid (position delay): 3-D RMSE [m] and outcome of each cell."""
     grid_specs, where = [], []
     for k, v in CONTROLLERS:
         for i, h in enumerate(settings.map_delays_s):
@@ -210,8 +200,11 @@ def run_study(settings: Settings = Settings(), progress: Callable[[str], None] |
     for (k, v, i, j), r in zip(where, runner.run(grid_specs), strict=True):
         maps[k, v]["rmse_3d_m"][i, j] = rmse_3d(r)
         maps[k, v]["outcome"][i][j] = r.outcome or ("diverged" if r.diverged else "bounded")
+    return maps
 
-    say(f"Monte Carlo: {settings.mc_runs} draws x {len(CONTROLLERS)} controllers")
+
+def _monte_carlo(runner: _Runner, settings: Settings) -> tuple[list[dict], dict[tuple[str, str], list[RunResult]]]:
+    """The seeded draws (payload, delay, phase) flown by every controller: (draws, runs per controller)."""
     draws = monte_carlo_draws(settings.mc_runs, settings.seed)
     mc_specs, mc_where = [], []
     for d in draws:
@@ -222,6 +215,11 @@ def run_study(settings: Settings = Settings(), progress: Callable[[str], None] |
     per: dict[tuple[str, str], list[RunResult]] = {kv: [] for kv in CONTROLLERS}
     for kv, r in zip(mc_where, runner.run(mc_specs), strict=True):
         per[kv].append(r)
+    return draws, per
+
+
+def _mc_summary(per: dict[tuple[str, str], list[RunResult]]) -> list[dict]:
+    """Per controller: runs, bounded runs, median and 95th percentile of the bounded runs' 3-D RMSE [m]."""
     montecarlo = []
     for (k, v), rs in per.items():
         ok = [rmse_3d(r) for r in rs if not r.diverged]
@@ -230,6 +228,24 @@ def run_study(settings: Settings = Settings(), progress: Callable[[str], None] |
             "rmse_3d_p50_m": float(np.percentile(ok, 50)) if ok else None,
             "rmse_3d_p95_m": float(np.percentile(ok, 95)) if ok else None,
         })
+    return montecarlo
+
+
+def run_study(settings: Settings = Settings(), progress: Callable[[str], None] | None = None) -> dict:
+    """Margins, map and Monte Carlo. Returns a dict with ``margin_json`` (the file's content: margins,
+    montecarlo, wall_s), ``map`` (per controller: delays, payloads, rmse_3d grid, outcome grid) and the
+    Monte-Carlo runs' details for the report."""
+    say = progress or (lambda _msg: None)
+    t0 = time.perf_counter()
+    runner = _Runner(settings)
+    cases = [Case(k, v, d, p) for k, v in CONTROLLERS for d in DELAY_ONS for p in PAYLOADS_KG]
+    say(f"margins: {len(cases)} bisections in lockstep")
+    margins = bisect_margins(runner.bounded, cases, settings.lo_s, settings.hi_s, settings.resolution_s)
+    say("map: delay x payload")
+    maps = _delay_payload_map(runner, settings)
+    say(f"Monte Carlo: {settings.mc_runs} draws x {len(CONTROLLERS)} controllers")
+    draws, per = _monte_carlo(runner, settings)
+    montecarlo = _mc_summary(per)
     wall = time.perf_counter() - t0
     doc = {
         "margins": [

@@ -26,7 +26,7 @@ from matplotlib.figure import Figure
 
 from qdelay_sitl.sim.metrics import DIVERGENCE_BOUND_M
 from qdelay_sitl.sim.results import RunResult
-from qdelay_sitl.tools.report import (
+from qdelay_sitl.tools.tables import (
     AXES,
     PAPER_ROWS,
     controller_sort_key,
