@@ -54,7 +54,9 @@ sends no status falls back to its own estimates.
 
 Decoding is strict: wrong magic, version, kind, vehicle, length, or any non-finite number raises
 ``WireError`` (a ``ValueError``) that says what was wrong. A receiver drops such a sample, counts it,
-and logs the first one (``DecodeCounter``); it never applies it.
+and logs the first one (``DecodeCounter``); it never applies it. After the header checks, each kind's
+payload has its decoder (``_PAYLOAD_DECODERS``). The records (``LinkStats``, ``OnboardConfig``,
+``OnboardStatus``) are defined in ``wire_payloads.py`` and importable from here.
 """
 
 from __future__ import annotations
@@ -68,6 +70,10 @@ from dataclasses import dataclass
 from enum import IntEnum
 
 import numpy as np
+
+from qdelay_sitl.wire_payloads import CONFIG_RESET as CONFIG_RESET
+from qdelay_sitl.wire_payloads import FLAG_FAILSAFE as FLAG_FAILSAFE
+from qdelay_sitl.wire_payloads import LinkStats, OnboardConfig, OnboardStatus
 
 MAGIC = b"QD"
 VERSION = 2
@@ -98,8 +104,6 @@ _STATUS = struct.Struct("<2I5d")
 _PAYLOAD_SIZE = {**{k: s.size for k, s in _VEC.items()}, Kind.LINK: _LINK.size, Kind.ONBOARD_STATUS: _STATUS.size}
 MAX_SECTION = 1024  # most f64 values an ONBOARD_CONFIG may carry
 
-FLAG_FAILSAFE = 1  # LinkStats.flags bit: the plant is in its command-loss failsafe
-CONFIG_RESET = 1  # OnboardConfig.flags bit: reset the onboard adaptive state when applying
 _CONFIG_FLAGS = CONFIG_RESET
 
 
@@ -110,70 +114,6 @@ class WireError(ValueError):
 def vehicle_hash(vehicle_id: str) -> int:
     """CRC-32 of the UTF-8 vehicle id: the 32-bit vehicle field of the header."""
     return zlib.crc32(vehicle_id.encode("utf-8")) & 0xFFFFFFFF
-
-
-@dataclass(frozen=True)
-class LinkStats:
-    """Command-path statistics the plant publishes on ``qdelay/<vehicle>/link``.
-
-    Attributes:
-        received: commands decoded and accepted.
-        applied: commands that reached the motors (after the injected delay).
-        late: commands that arrived but were never applied because a newer one was applied first.
-        lost: command sequence numbers skipped (never arrived, counted when a later one arrives).
-        duplicated: commands whose sequence number had already arrived.
-        out_of_order: commands older than the newest one already received.
-        decode_errors: samples dropped because they failed to decode.
-        flags: bit field, ``FLAG_FAILSAFE``.
-        applied_delay_s: injected delay of the command applied now [s] (NaN before any).
-        age_last_s: state-to-command age of the last command (state sent -> command arrived) [s].
-        age_p50_s / age_p99_s: median / 99th percentile of that age over the run so far [s].
-    """
-
-    received: int = 0
-    applied: int = 0
-    late: int = 0
-    lost: int = 0
-    duplicated: int = 0
-    out_of_order: int = 0
-    decode_errors: int = 0
-    flags: int = 0
-    applied_delay_s: float = math.nan
-    age_last_s: float = math.nan
-    age_p50_s: float = math.nan
-    age_p99_s: float = math.nan
-
-
-@dataclass(frozen=True)
-class OnboardConfig:
-    """Attitude-loop parameters for the plant's onboard loop (split "outer"), ``qdelay/<v>/onboard/config``.
-
-    Attributes:
-        values: (n,) attitude section of a parameter row (``qdelay_sitl.control.onboard``), SI units.
-        layout_id: ``onboard.LAYOUT_ID`` of the sender's build.
-        reset: also reset the onboard adaptive state (k_hat_q, filters) when applying.
-    """
-
-    values: np.ndarray
-    layout_id: int
-    reset: bool = False
-
-
-@dataclass(frozen=True)
-class OnboardStatus:
-    """What the onboard attitude loop does, ``qdelay/<v>/onboard/status`` (plant -> gateway).
-
-    Attributes:
-        config_seq: generation of the last onboard config applied (0: none yet).
-        config_rejected: onboard config samples dropped so far (malformed or refused).
-        k_hat_q: onboard adaptive gain k_hat_q of eq (27).
-        rotor_rad_s: (4,) actual rotor speeds [rad/s] (rotor order of ``qdelay_sitl.model.airframe``).
-    """
-
-    config_seq: int
-    config_rejected: int
-    k_hat_q: float
-    rotor_rad_s: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -249,12 +189,12 @@ def encode_state(
     return _encode_vec(Kind.STATE, vehicle, seq, t_s, np.append(xs, e), stamp_ns)
 
 
-def _state_message(kind, vehicle, seq, t_s, stamp_ns, vals) -> Message:
-    """A STATE message from its 14 decoded floats (the echo checked: -1 or >= 0)."""
+def _state_fields(vals) -> dict:
+    """A STATE message's fields from its 14 decoded floats (the echo checked: -1 or >= 0)."""
     e = vals[13]
     if not (e == NO_ECHO or e >= 0.0):
         raise WireError(f"STATE delay echo {e!r} is negative (only {NO_ECHO:g} = none is allowed)")
-    return Message(kind, vehicle, seq, t_s, stamp_ns, values=np.array(vals[:13]), delay_echo_s=float(e))
+    return {"values": np.array(vals[:13]), "delay_echo_s": float(e)}
 
 
 def encode_rotor(vehicle: int, seq: int, t_s: float, rotor_rad_s, stamp_ns: int | None = None) -> bytes:
@@ -330,30 +270,26 @@ def _decode_config(buf: bytes, size: int) -> OnboardConfig:
     return OnboardConfig(values, layout_id, bool(flags & CONFIG_RESET))
 
 
-def decode(buf, expect_kind: Kind | None = None, expect_vehicle: int | None = None) -> Message:
-    """Decode one sample; raise ``WireError`` naming what was wrong.
-
-    Args:
-        buf: bytes-like (``bytes``, ``memoryview``, or a ``zenoh.ZBytes``).
-        expect_kind: reject other kinds (or any of a tuple of kinds) when given.
-        expect_vehicle: reject samples of another vehicle hash when given.
-    """
-    if hasattr(buf, "to_bytes"):
-        buf = buf.to_bytes()
-    buf = bytes(buf)
-    # Fast path for a well-formed float sample (one unpack); anything it does not accept goes through
-    # the checks below, which say what was wrong.
+def _decode_fast(buf: bytes, expect_kind, expect_vehicle) -> Message | None:
+    """A well-formed float sample (STATE / ROTOR / OUTER) in one unpack; None: let :func:`decode`'s
+    checks say what is wrong (or decode another kind)."""
     fast = _FULL_BY_CODE.get(buf[3]) if len(buf) > 3 else None
-    if fast is not None and len(buf) == fast[1].size and buf[:3] == _PREFIX:
-        kind = fast[0]
-        if expect_kind is None or kind == expect_kind or (isinstance(expect_kind, tuple) and kind in expect_kind):
-            fields = fast[1].unpack(buf)
-            vals = fields[7:]
-            if ((expect_vehicle is None or fields[3] == expect_vehicle) and math.isfinite(fields[5])
-                    and _all_finite(vals)):
-                if kind == Kind.STATE:
-                    return _state_message(kind, fields[3], fields[4], fields[5], fields[6], vals)
-                return Message(kind, fields[3], fields[4], fields[5], fields[6], values=np.array(vals))
+    if fast is None or len(buf) != fast[1].size or buf[:3] != _PREFIX:
+        return None
+    kind = fast[0]
+    if not (expect_kind is None or kind == expect_kind or (isinstance(expect_kind, tuple) and kind in expect_kind)):
+        return None
+    fields = fast[1].unpack(buf)
+    vals = fields[7:]
+    if not ((expect_vehicle is None or fields[3] == expect_vehicle) and math.isfinite(fields[5])
+            and _all_finite(vals)):
+        return None
+    payload = _state_fields(vals) if kind == Kind.STATE else {"values": np.array(vals)}
+    return Message(kind, fields[3], fields[4], fields[5], fields[6], **payload)
+
+
+def _decode_header(buf: bytes, expect_kind, expect_vehicle) -> tuple[Kind, int, int, float, int]:
+    """(kind, vehicle, seq, t_s, stamp_ns) of a sample whose header is ours and as expected."""
     if len(buf) < HEADER_SIZE:
         raise WireError(f"sample too short: {len(buf)} bytes, header needs {HEADER_SIZE}")
     magic, version, kind_raw, vehicle, seq, t_s, stamp_ns = _HEADER.unpack_from(buf)
@@ -371,30 +307,61 @@ def decode(buf, expect_kind: Kind | None = None, expect_vehicle: int | None = No
             raise WireError(f"unexpected kind {kind.name}, expected {'/'.join(k.name for k in allowed)}")
     if expect_vehicle is not None and vehicle != expect_vehicle:
         raise WireError(f"sample for vehicle hash {vehicle:#010x}, expected {expect_vehicle:#010x}")
-    size = len(buf) - HEADER_SIZE
-    if kind == Kind.ONBOARD_CONFIG:
-        if not math.isfinite(t_s):
-            raise WireError(f"non-finite sim time {t_s!r}")
-        return Message(kind, vehicle, seq, t_s, stamp_ns, config=_decode_config(buf, size))
-    if size != _PAYLOAD_SIZE[kind]:
-        raise WireError(f"{kind.name} payload is {size} bytes, expected {_PAYLOAD_SIZE[kind]}")
-    if not math.isfinite(t_s):
-        raise WireError(f"non-finite sim time {t_s!r}")
-    if kind == Kind.ONBOARD_STATUS:
-        cseq, rejected, *floats = _STATUS.unpack_from(buf, HEADER_SIZE)
-        if not all(map(math.isfinite, floats)):
-            raise WireError(f"ONBOARD_STATUS payload has a non-finite value: {floats}")
-        status = OnboardStatus(cseq, rejected, floats[0], np.array(floats[1:5]))
-        return Message(kind, vehicle, seq, t_s, stamp_ns, status=status)
-    if kind == Kind.LINK:
-        fields = _LINK.unpack_from(buf, HEADER_SIZE)
-        return Message(kind, vehicle, seq, t_s, stamp_ns, link=LinkStats(*fields))
+    return kind, vehicle, seq, t_s, stamp_ns
+
+
+def _payload_status(kind: Kind, buf: bytes, size: int) -> dict:
+    cseq, rejected, *floats = _STATUS.unpack_from(buf, HEADER_SIZE)
+    if not all(map(math.isfinite, floats)):
+        raise WireError(f"ONBOARD_STATUS payload has a non-finite value: {floats}")
+    return {"status": OnboardStatus(cseq, rejected, floats[0], np.array(floats[1:5]))}
+
+
+def _payload_link(kind: Kind, buf: bytes, size: int) -> dict:
+    return {"link": LinkStats(*_LINK.unpack_from(buf, HEADER_SIZE))}
+
+
+def _payload_config(kind: Kind, buf: bytes, size: int) -> dict:
+    return {"config": _decode_config(buf, size)}
+
+
+def _payload_vec(kind: Kind, buf: bytes, size: int) -> dict:
     values = np.array(_VEC[kind].unpack_from(buf, HEADER_SIZE))
     if not np.all(np.isfinite(values)):
         raise WireError(f"{kind.name} payload has a non-finite value: {values.tolist()}")
-    if kind == Kind.STATE:
-        return _state_message(kind, vehicle, seq, t_s, stamp_ns, values.tolist())
-    return Message(kind, vehicle, seq, t_s, stamp_ns, values=values)
+    return _state_fields(values.tolist()) if kind == Kind.STATE else {"values": values}
+
+
+#: The payload decoder of each kind: (kind, buf, payload size) -> the Message fields it fills.
+_PAYLOAD_DECODERS = {
+    Kind.ONBOARD_CONFIG: _payload_config,
+    Kind.ONBOARD_STATUS: _payload_status,
+    Kind.LINK: _payload_link,
+    **{k: _payload_vec for k in _VEC},
+}
+
+
+def decode(buf, expect_kind: Kind | None = None, expect_vehicle: int | None = None) -> Message:
+    """Decode one sample; raise ``WireError`` naming what was wrong.
+
+    Args:
+        buf: bytes-like (``bytes``, ``memoryview``, or a ``zenoh.ZBytes``).
+        expect_kind: reject other kinds (or any of a tuple of kinds) when given.
+        expect_vehicle: reject samples of another vehicle hash when given.
+    """
+    if hasattr(buf, "to_bytes"):
+        buf = buf.to_bytes()
+    buf = bytes(buf)
+    msg = _decode_fast(buf, expect_kind, expect_vehicle)  # the per-step path; the checks below say why not
+    if msg is not None:
+        return msg
+    kind, vehicle, seq, t_s, stamp_ns = _decode_header(buf, expect_kind, expect_vehicle)
+    size = len(buf) - HEADER_SIZE
+    if kind != Kind.ONBOARD_CONFIG and size != _PAYLOAD_SIZE[kind]:  # a config says its own size
+        raise WireError(f"{kind.name} payload is {size} bytes, expected {_PAYLOAD_SIZE[kind]}")
+    if not math.isfinite(t_s):
+        raise WireError(f"non-finite sim time {t_s!r}")
+    return Message(kind, vehicle, seq, t_s, stamp_ns, **_PAYLOAD_DECODERS[kind](kind, buf, size))
 
 
 class DecodeCounter:
