@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 from gateway.mavlink.params import controller_with
 from gateway.onboard import STATUS_FRESH_S, OnboardSync
 from plant.core import PlantCore
-from qdelay_sitl.config.scenarios import load_scenario, nominal_vehicle
+from qdelay_sitl.config.scenarios import controller_airframe, load_scenario
 from qdelay_sitl.control import onboard
 from qdelay_sitl.control.api import Controller
 from qdelay_sitl.delay import DelayProfile
@@ -34,7 +34,7 @@ def _scen():
 
 def _controller(cfg=None) -> Controller:
     s = _scen()
-    return Controller.from_config(cfg or s.controller, nominal_vehicle(s), s.control_dt_s)
+    return Controller.from_config(cfg or s.controller, controller_airframe(s), s.control_dt_s)
 
 
 def _fly(core: PlantCore, steps: int) -> None:

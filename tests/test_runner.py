@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from qdelay_sitl.config.scenarios import SCENARIO_DIR, load_scenario, nominal_vehicle
+from qdelay_sitl.config.scenarios import SCENARIO_DIR, controller_airframe, load_scenario
 from qdelay_sitl.config.strict import ConfigError
 from qdelay_sitl.control.api import Controller, OuterCommand, Reference
 from qdelay_sitl.model.dynamics import Plant, hover_state
@@ -76,7 +76,7 @@ def _reference_loop(scenario, kind: str, delay_steps: int, delay_on: str) -> np.
     # sampled past the end too: the headline's predictor reads the reference at t + h (the runner's way)
     ref_p, ref_v, ref_a, ref_yaw = TRAJECTORIES[scenario.trajectory](np.arange(2 * k_steps + 1) * dt)
     cfg = scenario.controller.with_kind(kind)
-    vn = nominal_vehicle(scenario)
+    vn = controller_airframe(scenario)
     ctrl = Controller(cfg, vn, dt)
     x0 = hover_state(tuple(ref_p[0]), scenario.initial_yaw_rad)
     x0[3:6] = ref_v[0]

@@ -292,6 +292,15 @@ def scenario_controller(s: Scenario, cfg: ControllerConfig | None = None) -> Con
     return cfg.with_model(s.vehicle) if s.model == "exact" else cfg
 
 
-def nominal_vehicle(s: Scenario) -> VehicleParams:
-    """What the controller knows of the airframe: geometry, C_T, C_M, rotor limits (not mass/inertia)."""
+def controller_airframe(s: Scenario) -> VehicleParams:
+    """The airframe the controller is built on: the true vehicle ``s.vehicle`` itself, of which the
+    controller reads only gravity, the mixer geometry (l, C_T, C_M of eq 4) and the rotor limits; its mass
+    and inertia are the controller config's model (m_hat, J_hat), never this vehicle's
+    (``control.params.controller_row``)."""
     return s.vehicle
+
+
+def nominal_vehicle(s: Scenario) -> VehicleParams:
+    """Old name of :func:`controller_airframe` (it returns the true vehicle, not a nominal one); kept for
+    ``plant/core.py`` and ``gateway/process.py`` until they switch (issue 9)."""
+    return controller_airframe(s)

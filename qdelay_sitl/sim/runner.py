@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import prange
 
-from qdelay_sitl.config.scenarios import Scenario, nominal_vehicle, scenario_controller
+from qdelay_sitl.config.scenarios import Scenario, controller_airframe, scenario_controller
 from qdelay_sitl.control.laws import full_controller, position_loop
 from qdelay_sitl.control.layout import CP_DT, CS_DIM, CS_KP, CS_KQ, CS_MEST, PRED_RING_LEN
 from qdelay_sitl.control.params import controller_row
@@ -196,7 +196,7 @@ def _prepare(specs: list[RunSpec]) -> _Batch:
     for sp in specs:
         s = sp.scenario
         cfg = scenario_controller(s).with_kind(sp.controller)
-        vn = nominal_vehicle(s)
+        vn = controller_airframe(s)
         vehicles.append(s.vehicle)
         dists.append(scenario_disturbance(s))
         x0s.append(initial_state(s, ref_p0_enu_m=ref_p[0], ref_v0_enu_m_s=ref_v[0]))

@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from qdelay_sitl.config.scenarios import Scenario, nominal_vehicle
+from qdelay_sitl.config.scenarios import Scenario, controller_airframe
 from qdelay_sitl.control.laws import attitude_loop
 from qdelay_sitl.control.params import ControllerConfig
 from qdelay_sitl.delay.site import DELAY_ON_CODES, MOTORS_DELAYED
@@ -93,7 +93,7 @@ def initial_hold(scenario: Scenario, controller_cfg: ControllerConfig, delay_on:
     inverse mixer (4); ``"position"``: (tau_p = (0, 0, m_hat g) [N], psi_d = initial yaw [rad])."""
     s = scenario
     code = DELAY_ON_CODES[delay_on]
-    vn = nominal_vehicle(s)
+    vn = controller_airframe(s)
     trim = np.array([controller_cfg.m_hat_kg * vn.gravity_m_s2, 0.0, 0.0, 0.0])
     if code == MOTORS_DELAYED:
         return np.sqrt(np.clip(np.linalg.inv(vehicle_mixer(vn)) @ trim, 0.0, None))
