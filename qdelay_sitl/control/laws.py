@@ -34,6 +34,7 @@ import math
 
 import numpy as np
 
+from qdelay_sitl.control.desired_attitude import desired_attitude, desired_rates
 from qdelay_sitl.control.layout import (
     CP_ALPHA_P,
     CP_ALPHA_Q,
@@ -71,8 +72,6 @@ from qdelay_sitl.control.layout import (
     CP_RATE_DOWN_Q,
     CP_RATE_P,
     CP_RATE_Q,
-    CP_RATES_MODE,
-    CP_RATES_TAU,
     CP_THRUST_MODE,
     CP_WMAX,
     CP_WMIN,
@@ -83,7 +82,6 @@ from qdelay_sitl.control.layout import (
     CS_MRAW,
     CS_P_INIT,
     CS_Q_INIT,
-    CS_RD_PREV,
     CS_SP_PREV,
     CS_SQ_PREV,
     CS_TAU,
@@ -93,8 +91,6 @@ from qdelay_sitl.control.layout import (
     CS_VF,
     CS_WD,
     CS_WD_DOT,
-    CS_XB_PREV,
-    CS_ZB_PREV,
     KIND_ADAPTIVE,
     KIND_LEE,
     KIND_NOMINAL,
@@ -140,6 +136,38 @@ def _finite_or_zero(v: np.ndarray) -> bool:
         if not math.isfinite(v[i]):
             return False
     return True
+
+
+@kernel
+def robust_term(
+    cp: np.ndarray, cs: np.ndarray, e1: np.ndarray, e1d: np.ndarray, c_btp: int, c_k0: int, c_alpha: int,
+    c_omega: int, c_gamma: int, c_rate: int, c_rate_down: int, s_khat: int, s_prev: int, s_init: int,
+) -> np.ndarray:
+    """The adaptive robust term of one loop, the same for both (position: eqs 13-15, attitude: 25-27).
+
+    ``s = B^T P (e_1, e_1_dot)`` (eq 13 / 25, ``B^T P`` the 3x6 block at ``cp[c_btp]``); on the loop's
+    first call (``cs[s_init] == 0``) ``k_hat = k_hat0`` and ``s_prev = s``; returns the switching term
+    ``du`` of eq (14) / (26) with the current ``k_hat``, then integrates ``k_hat`` by eq (15) / (27) and
+    stores ``s`` as ``s_prev`` (both skipped when ``s`` is not finite). ``c_*`` index the parameter row,
+    ``s_*`` the state row.
+    """
+    s = np.zeros(3)
+    for i in range(3):
+        acc = 0.0
+        for j in range(3):
+            acc += cp[c_btp + 6 * i + j] * e1[j] + cp[c_btp + 6 * i + 3 + j] * e1d[j]
+        s[i] = acc
+    if cs[s_init] == 0.0:
+        cs[s_khat] = cp[c_k0]
+        cs[s_prev : s_prev + 3] = s
+    k_hat = cs[s_khat]
+    du = switching_term(s, k_hat, cp[c_alpha], cp[c_omega])
+    if _finite_or_zero(s):
+        cs[s_khat] = adapt_gain(
+            k_hat, s, cs[s_prev : s_prev + 3], cp[c_gamma], cp[c_rate], cp[CP_DT], cp[c_rate_down]
+        )
+        cs[s_prev : s_prev + 3] = s
+    return du
 
 
 @kernel
@@ -241,24 +269,11 @@ def position_loop(
     for i in range(3):
         u[i] = a_d[i] + cp[CP_K1P + i] * e1[i] + cp[CP_K2P + i] * e1d[i]  # eq (7)
     if kind != KIND_NOMINAL:
-        s = np.zeros(3)  # eq (13): s_p = B_p^T P_p e_p
-        for i in range(3):
-            acc = 0.0
-            for j in range(3):
-                acc += cp[CP_BTPP + 6 * i + j] * e1[j] + cp[CP_BTPP + 6 * i + 3 + j] * e1d[j]
-            s[i] = acc
-        if cs[CS_P_INIT] == 0.0:
-            cs[CS_KP] = cp[CP_K0_P]
-            cs[CS_SP_PREV : CS_SP_PREV + 3] = s
-            cs[CS_P_INIT] = 1.0
-        k_hat = cs[CS_KP]
-        du = switching_term(s, k_hat, cp[CP_ALPHA_P], cp[CP_OMEGA_P])  # eq (14)
-        u += du  # eq (6)
-        if _finite_or_zero(s):
-            cs[CS_KP] = adapt_gain(
-                k_hat, s, cs[CS_SP_PREV : CS_SP_PREV + 3], cp[CP_GAMMA_P], cp[CP_RATE_P], cp[CP_DT], cp[CP_RATE_DOWN_P]
-            )  # eq (15)
-            cs[CS_SP_PREV : CS_SP_PREV + 3] = s
+        u += robust_term(  # eqs (13)-(15), added as eq (6)
+            cp, cs, e1, e1d, CP_BTPP, CP_K0_P, CP_ALPHA_P, CP_OMEGA_P, CP_GAMMA_P, CP_RATE_P, CP_RATE_DOWN_P,
+            CS_KP, CS_SP_PREV, CS_P_INIT,
+        )
+        cs[CS_P_INIT] = 1.0
     if pred and d > 0:
         f = gain_scale(cp, d)  # extension: feedback scheduled on the measured delay
         for i in range(3):
@@ -273,59 +288,6 @@ def position_loop(
 
 
 @kernel
-def desired_attitude(cs: np.ndarray, tau_p: np.ndarray, yaw_d: float) -> np.ndarray:
-    """eq (18): columns (x_B, y_B, z_B) of R_d from tau_p and psi_d, with the paper's fallback to the
-    previous z_B when |tau_p| = 0 (or is not finite)."""
-    n = math.sqrt(tau_p[0] ** 2 + tau_p[1] ** 2 + tau_p[2] ** 2)
-    zb = np.empty(3)
-    if n > 1e-9 and math.isfinite(n):
-        zb[:] = tau_p / n  # eq (18a)
-        cs[CS_ZB_PREV : CS_ZB_PREV + 3] = zb
-    else:
-        zb[:] = cs[CS_ZB_PREV : CS_ZB_PREV + 3]
-        if zb[0] == 0.0 and zb[1] == 0.0 and zb[2] == 0.0:
-            zb[2] = 1.0  # no valid z_B yet (first call): level
-    ya = np.array([-math.sin(yaw_d), math.cos(yaw_d), 0.0])  # eq (18b)
-    xb = np.cross(ya, zb)
-    nx = math.sqrt(xb[0] ** 2 + xb[1] ** 2 + xb[2] ** 2)
-    if nx > 1e-9 and math.isfinite(nx):
-        xb = xb / nx  # eq (18c)
-        cs[CS_XB_PREV : CS_XB_PREV + 3] = xb
-    else:
-        xb = cs[CS_XB_PREV : CS_XB_PREV + 3].copy()
-        if xb[0] == 0.0 and xb[1] == 0.0 and xb[2] == 0.0:
-            xb[0] = math.cos(yaw_d)  # no valid x_B yet (first call): the desired heading
-            xb[1] = math.sin(yaw_d)
-    yb = np.cross(zb, xb)  # eq (18d)
-    rd = np.empty((3, 3))
-    for i in range(3):
-        rd[i, 0] = xb[i]
-        rd[i, 1] = yb[i]
-        rd[i, 2] = zb[i]
-    return rd
-
-
-@kernel
-def _desired_rates(cp: np.ndarray, cs: np.ndarray, rd: np.ndarray) -> None:
-    """Update the filtered desired body rate and acceleration in ``cs`` from R_d's finite difference."""
-    dt = cp[CP_DT]
-    rd_prev = cs[CS_RD_PREV : CS_RD_PREV + 9].copy().reshape(3, 3)
-    if cp[CP_RATES_MODE] == 0.0 or cs[CS_Q_INIT] == 0.0:
-        cs[CS_WD : CS_WD + 3] = 0.0
-        cs[CS_WD_DOT : CS_WD_DOT + 3] = 0.0
-    else:
-        d = rd_prev.T @ rd
-        w_raw = vee(0.5 * (d - d.T)) / dt
-        a = dt / (cp[CP_RATES_TAU] + dt)
-        w_old = cs[CS_WD : CS_WD + 3].copy()
-        w_new = w_old + a * (w_raw - w_old)
-        acc_raw = (w_new - w_old) / dt
-        cs[CS_WD_DOT : CS_WD_DOT + 3] += a * (acc_raw - cs[CS_WD_DOT : CS_WD_DOT + 3])
-        cs[CS_WD : CS_WD + 3] = w_new
-    cs[CS_RD_PREV : CS_RD_PREV + 9] = rd.copy().reshape(9)
-
-
-@kernel
 def attitude_loop(cp: np.ndarray, cs: np.ndarray, x: np.ndarray, tau_p: np.ndarray, yaw_d: float) -> np.ndarray:
     """Inner loop: tau_p, psi_d -> rotor speeds (4,) [rad/s] through the inverse mixer (4), saturated.
 
@@ -335,7 +297,7 @@ def attitude_loop(cp: np.ndarray, cs: np.ndarray, x: np.ndarray, tau_p: np.ndarr
     r = quat_to_matrix(x[6:10])
     w = x[10:13]
     rd = desired_attitude(cs, tau_p, yaw_d)
-    _desired_rates(cp, cs, rd)
+    desired_rates(cp, cs, rd)
     wd = cs[CS_WD : CS_WD + 3]
     wd_dot = cs[CS_WD_DOT : CS_WD_DOT + 3]
     rtrd = r.T @ rd
@@ -363,23 +325,10 @@ def attitude_loop(cp: np.ndarray, cs: np.ndarray, x: np.ndarray, tau_p: np.ndarr
         for i in range(3):
             u[i] = qdd_d[i] + cp[CP_K1Q + i] * e1[i] + cp[CP_K2Q + i] * e1d[i]  # eq (21)
         if kind != KIND_NOMINAL:
-            s = np.zeros(3)  # eq (25)
-            for i in range(3):
-                acc = 0.0
-                for j in range(3):
-                    acc += cp[CP_BTPQ + 6 * i + j] * e1[j] + cp[CP_BTPQ + 6 * i + 3 + j] * e1d[j]
-                s[i] = acc
-            if cs[CS_Q_INIT] == 0.0:
-                cs[CS_KQ] = cp[CP_K0_Q]
-                cs[CS_SQ_PREV : CS_SQ_PREV + 3] = s
-            k_hat = cs[CS_KQ]
-            u += switching_term(s, k_hat, cp[CP_ALPHA_Q], cp[CP_OMEGA_Q])  # eq (26), (20)
-            if _finite_or_zero(s):
-                s_prev = cs[CS_SQ_PREV : CS_SQ_PREV + 3]
-                cs[CS_KQ] = adapt_gain(
-                    k_hat, s, s_prev, cp[CP_GAMMA_Q], cp[CP_RATE_Q], cp[CP_DT], cp[CP_RATE_DOWN_Q]
-                )  # eq (27)
-                cs[CS_SQ_PREV : CS_SQ_PREV + 3] = s
+            u += robust_term(  # eqs (25)-(27), added as eq (20)
+                cp, cs, e1, e1d, CP_BTPQ, CP_K0_Q, CP_ALPHA_Q, CP_OMEGA_Q, CP_GAMMA_Q, CP_RATE_Q, CP_RATE_DOWN_Q,
+                CS_KQ, CS_SQ_PREV, CS_Q_INIT,
+            )
         if cp[CP_CHAT_MODE] == 0.0:
             chat = cp[CP_CHAT : CP_CHAT + 9].copy().reshape(3, 3)
             tau_q[:] = jhat * u + chat @ w  # eq (19)
