@@ -138,7 +138,7 @@ def _finite_or_zero(v: np.ndarray) -> bool:
     return True
 
 
-@kernel
+@kernel(inline="always")  # IR-inlined into both loops: no call cost over the two copies it replaced
 def robust_term(
     cp: np.ndarray, cs: np.ndarray, e1: np.ndarray, e1d: np.ndarray, c_btp: int, c_k0: int, c_alpha: int,
     c_omega: int, c_gamma: int, c_rate: int, c_rate_down: int, s_khat: int, s_prev: int, s_init: int,
