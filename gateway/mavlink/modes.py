@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from enum import StrEnum
 
+from gateway.mavlink.transport import mavlink as M
+
 
 class Identity(StrEnum):
     """Which autopilot the vehicle presents itself as."""
@@ -32,6 +34,7 @@ class Mode(StrEnum):
     LOITER = "LOITER"
 
 
+# PX4 custom modes are not in the MAVLink dialects: numbers of px4_custom_mode.hpp
 PX4_MAIN_POSCTL = 3
 PX4_MAIN_AUTO = 4
 PX4_MAIN_OFFBOARD = 6
@@ -48,7 +51,13 @@ _PX4 = {
 }
 _PX4_BACK = {v: k for k, v in _PX4.items()}
 
-_ARDUPILOT = {Mode.MISSION: 3, Mode.GUIDED: 4, Mode.LOITER: 5, Mode.RTL: 6, Mode.LAND: 9}
+_ARDUPILOT = {  # the ardupilotmega dialect's COPTER_MODE numbers
+    Mode.MISSION: M.COPTER_MODE_AUTO,
+    Mode.GUIDED: M.COPTER_MODE_GUIDED,
+    Mode.LOITER: M.COPTER_MODE_LOITER,
+    Mode.RTL: M.COPTER_MODE_RTL,
+    Mode.LAND: M.COPTER_MODE_LAND,
+}
 _ARDUPILOT_BACK = {v: k for k, v in _ARDUPILOT.items()}
 
 INITIAL_MODE = {Identity.PX4: Mode.HOLD, Identity.ARDUPILOT: Mode.LOITER}

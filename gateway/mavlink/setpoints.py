@@ -56,7 +56,8 @@ class SetpointProtocol:
         if any(g not in (0, 0b111) for g in groups):
             return False, False, False, False, False, "Setpoint rejected: partial axis type_mask"
         use = [g == 0 for g in groups]
-        return use[0], use[1], use[2], not mask & 1024, not mask & 2048, ""
+        yaw, rate = M.POSITION_TARGET_TYPEMASK_YAW_IGNORE, M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+        return use[0], use[1], use[2], not mask & yaw, not mask & rate, ""
 
     def _local_setpoint(self, msg, x) -> tuple[Setpoint | None, str]:
         frame = msg.coordinate_frame

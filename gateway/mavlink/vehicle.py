@@ -312,7 +312,7 @@ class MavlinkVehicle(CommandProtocol, SetpointProtocol):
     def _for_us(self, target_system: int, target_component: int | None = None) -> bool:
         if target_system not in (0, self.sysid):
             return False
-        return target_component is None or target_component in (0, 1)
+        return target_component is None or target_component in (M.MAV_COMP_ID_ALL, M.MAV_COMP_ID_AUTOPILOT1)
 
     def _handle(self, link: Link, peer, msg, now: float) -> None:
         t = msg.get_type()
