@@ -38,7 +38,7 @@ from gateway.onboard import OnboardSync
 from qdelay_sitl import keys, wire
 from qdelay_sitl.affinity import colocate_lockstep
 from qdelay_sitl.config.fleet import load_fleet
-from qdelay_sitl.config.scenarios import nominal_vehicle
+from qdelay_sitl.config.scenarios import controller_airframe
 from qdelay_sitl.config.sitl import check_no_conflict, cli_overrides
 from qdelay_sitl.config.strict import ConfigError
 from qdelay_sitl.control.api import Controller
@@ -52,7 +52,7 @@ class GatewayNode:
     def __init__(self, cfg, scen, stop: threading.Event, log, reference=None) -> None:
         self.cfg, self.scen, self.stop, self.log = cfg, scen, stop, log
         ctrl_cfg = scen.controller if cfg.controller is None else scen.controller.with_kind(cfg.controller)
-        vn = nominal_vehicle(scen)
+        vn = controller_airframe(scen)
         self.onboard = OnboardSync() if cfg.split == "outer" else None
         bridge = MavlinkSide.make_bridge(vn) if cfg.gateway.mavlink != "off" else None
 

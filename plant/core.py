@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from qdelay_sitl.config.scenarios import Scenario, nominal_vehicle
+from qdelay_sitl.config.scenarios import Scenario, controller_airframe
 from qdelay_sitl.control import onboard as onboard_section
 from qdelay_sitl.control.api import Controller, OuterCommand
 from qdelay_sitl.delay import DelayLine, DelayProfile, profile_from_config
@@ -162,7 +162,7 @@ class PlantCore:
         self.set_profile(command_profile)
         self.onboard: Controller | None = None
         if split == "outer":
-            self.onboard = Controller.from_config(ctrl_cfg, nominal_vehicle(s), self.dtc)
+            self.onboard = Controller.from_config(ctrl_cfg, controller_airframe(s), self.dtc)
         self.onboard_config_seq = 0  # generation of the last onboard config applied (0: none)
         self.onboard_configs_applied = 0
         self._staged: tuple[int, OnboardConfig] | None = None

@@ -299,8 +299,3 @@ def controller_airframe(s: Scenario) -> VehicleParams:
     (``control.params.controller_row``)."""
     return s.vehicle
 
-
-def nominal_vehicle(s: Scenario) -> VehicleParams:
-    """Old name of :func:`controller_airframe` (it returns the true vehicle, not a nominal one); kept for
-    ``plant/core.py`` and ``gateway/process.py`` until they switch (issue 9)."""
-    return controller_airframe(s)
