@@ -17,6 +17,7 @@ import numpy as np
 
 from qdelay_sitl.control.api import Controller, Reference
 from qdelay_sitl.delay.site import DELAY_ON_FOR_SPLIT
+from qdelay_sitl.spill import SpillColumn
 from qdelay_sitl.wire import Kind
 
 
@@ -68,30 +69,28 @@ class Command:
     values: np.ndarray
 
 
-@dataclass
 class GatewayLog:
-    """Per control step record of what the gateway computed (for ``fly`` results)."""
+    """Per control step record of what the gateway computed (for ``fly`` results), in bounded memory:
+    each field is a ``SpillColumn`` (``qdelay_sitl/spill.py``), appended to as a list was."""
 
-    seq: list
-    t_s: list
-    p_ref_enu_m: list
-    yaw_ref_rad: list
-    k_hat_p: list
-    k_hat_q: list
+    def __init__(self) -> None:
+        self.seq = SpillColumn(np.int64)
+        self.t_s = SpillColumn(float)
+        self.p_ref_enu_m = SpillColumn(float, (3,))
+        self.yaw_ref_rad = SpillColumn(float)
+        self.k_hat_p = SpillColumn(float)
+        self.k_hat_q = SpillColumn(float)
 
     @staticmethod
     def empty() -> GatewayLog:
-        return GatewayLog([], [], [], [], [], [])
+        return GatewayLog()
+
+    def columns(self) -> dict[str, SpillColumn]:
+        """The columns by their ``gateway.npz`` names (for ``save_npz``)."""
+        return dict(vars(self))
 
     def as_arrays(self) -> dict[str, np.ndarray]:
-        return {
-            "seq": np.asarray(self.seq, dtype=np.int64),
-            "t_s": np.asarray(self.t_s, dtype=float),
-            "p_ref_enu_m": np.asarray(self.p_ref_enu_m, dtype=float).reshape(-1, 3),
-            "yaw_ref_rad": np.asarray(self.yaw_ref_rad, dtype=float),
-            "k_hat_p": np.asarray(self.k_hat_p, dtype=float),
-            "k_hat_q": np.asarray(self.k_hat_q, dtype=float),
-        }
+        return {name: col.to_array() for name, col in self.columns().items()}
 
 
 class GatewayCore:

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import threading
 import time
@@ -42,6 +41,7 @@ from qdelay_sitl.config.sitl import check_no_conflict, cli_overrides, load_sitl_
 from qdelay_sitl.config.strict import ConfigError
 from qdelay_sitl.control.api import Controller
 from qdelay_sitl.procutil import add_process_arguments, setup_logging, stop_event_on_signals
+from qdelay_sitl.spill import save_npz
 from qdelay_sitl.zenoh_session import close_quietly, open_session
 
 
@@ -256,10 +256,8 @@ class GatewayNode:
         if path is None:
             return
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp.npz")
         meta = {"sent": self.sent, "decode_errors": self.decode.count, "split": self.cfg.split}
-        np.savez(tmp, **self.core.log.as_arrays(), meta=json.dumps(meta))
-        os.replace(tmp, path)
+        save_npz(path, **self.core.log.columns(), meta=json.dumps(meta))  # streamed: bounded memory
         self.log.info("gateway log written to %s", path)
 
 

@@ -31,7 +31,6 @@ drops from up to one control period to one physics step. Lockstep is unchanged (
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -44,31 +43,29 @@ from qdelay_sitl.model.dynamics import plant_params, plant_step
 from qdelay_sitl.sim.step import initial_hold, physics_substeps, scenario_disturbance
 from qdelay_sitl.sim.step import initial_state as runner_initial_state
 from qdelay_sitl.sim.trajectories import reference_grid
+from qdelay_sitl.spill import SpillColumn
 from qdelay_sitl.wire import OnboardConfig, OnboardStatus
 
 
-@dataclass
 class PlantLog:
-    """Samples every ``log_every`` control steps (the runner's log grid)."""
+    """Samples every ``log_every`` control steps (the runner's log grid), in bounded memory: each field
+    is a ``SpillColumn`` (``qdelay_sitl/spill.py``), appended to as a list was."""
 
-    step: list = field(default_factory=list)
-    p_enu_m: list = field(default_factory=list)
-    q_wxyz: list = field(default_factory=list)
-    rotor_rad_s: list = field(default_factory=list)
-    applied_seq: list = field(default_factory=list)
-    injected_delay_s: list = field(default_factory=list)
-    k_hat_q: list = field(default_factory=list)
+    def __init__(self) -> None:
+        self.step = SpillColumn(np.int64)
+        self.p_enu_m = SpillColumn(float, (3,))
+        self.q_wxyz = SpillColumn(float, (4,))
+        self.rotor_rad_s = SpillColumn(float, (4,))
+        self.applied_seq = SpillColumn(np.int64)
+        self.injected_delay_s = SpillColumn(float)
+        self.k_hat_q = SpillColumn(float)
+
+    def columns(self) -> dict[str, SpillColumn]:
+        """The columns by their ``plant.npz`` names (for ``save_npz``)."""
+        return dict(vars(self))
 
     def as_arrays(self) -> dict[str, np.ndarray]:
-        return {
-            "step": np.asarray(self.step, np.int64),
-            "p_enu_m": np.asarray(self.p_enu_m, float).reshape(-1, 3),
-            "q_wxyz": np.asarray(self.q_wxyz, float).reshape(-1, 4),
-            "rotor_rad_s": np.asarray(self.rotor_rad_s, float).reshape(-1, 4),
-            "applied_seq": np.asarray(self.applied_seq, np.int64),
-            "injected_delay_s": np.asarray(self.injected_delay_s, float),
-            "k_hat_q": np.asarray(self.k_hat_q, float),
-        }
+        return {name: col.to_array() for name, col in self.columns().items()}
 
 
 def initial_state(s: Scenario) -> tuple[np.ndarray, np.ndarray]:

@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import json
 import math
-import os
 
 import numpy as np
 
 from plant.link import AGE_BIN_EDGES_S
+from qdelay_sitl.spill import save_npz
 
 
 def _percentiles(a, qs=(50, 99)) -> list[float]:
@@ -56,10 +56,7 @@ class FlightReport:
         path = self.cfg.plant.log
         if path is not None:
             path.parent.mkdir(parents=True, exist_ok=True)
-            arrays = core.log.as_arrays()
-            tmp = path.with_name(path.name + ".tmp.npz")
-            np.savez(tmp, **arrays, ages_s=self.ages.samples, age_hist_counts=self.ages.counts,
-                     age_bin_edges_s=AGE_BIN_EDGES_S, delay_errors_s=np.asarray(self.delay_errors),
-                     state_intervals_s=np.asarray(self.state_intervals), meta=json.dumps(meta))
-            os.replace(tmp, path)
+            save_npz(path, **core.log.columns(), ages_s=self.ages.column, age_hist_counts=self.ages.counts,
+                     age_bin_edges_s=AGE_BIN_EDGES_S, delay_errors_s=self.delay_errors,
+                     state_intervals_s=self.state_intervals, meta=json.dumps(meta))
             log.info("flight log written to %s", path)

@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from qdelay_sitl.spill import CHUNK_ROWS, SpillColumn
+
 # Age histogram bin edges [s]: 0 .. 10 ms in 0.1 ms steps, then coarse up to 1 s.
 AGE_BIN_EDGES_S = np.concatenate(
     [np.arange(0.0, 0.0100001, 0.0001), [0.02, 0.05, 0.1, 0.2, 0.5, 1.0, math.inf]]
@@ -74,15 +76,35 @@ class Watchdog:
         return math.isfinite(self.last_arrival_s) and now_s - self.last_arrival_s > self.timeout_s
 
 
-class AgeStats:
-    """State-to-command age: wall time from sending state ``seq`` to the arrival of command ``seq``."""
+def histogram_percentile(counts: np.ndarray, edges: np.ndarray, q: float) -> float:
+    """The ``q``-th percentile [s] of samples counted in the bins ``[edges[i], edges[i+1])``, linear
+    within the bin (the open last bin answers its lower edge); NaN if nothing is counted. Exact to one
+    bin: 0.1 ms below 10 ms with ``AGE_BIN_EDGES_S``."""
+    n = int(counts.sum())
+    if n == 0:
+        return math.nan
+    rank = q / 100.0 * n
+    cum = np.cumsum(counts)
+    i = min(int(np.searchsorted(cum, rank, side="left")), len(counts) - 1)
+    lo, hi = float(edges[i]), float(edges[i + 1])
+    if not math.isfinite(hi) or counts[i] == 0:
+        return lo
+    below = float(cum[i] - counts[i])
+    return lo + (hi - lo) * min(1.0, max(0.0, (rank - below) / float(counts[i])))
 
-    def __init__(self, capacity: int = 1 << 16) -> None:
+
+class AgeStats:
+    """State-to-command age: wall time from sending state ``seq`` to the arrival of command ``seq``.
+
+    Bounded memory for a session of any length: the live percentiles come from the fixed histogram
+    ``counts`` (``histogram_percentile``); every age is also kept for the flight log in a ``SpillColumn``
+    (one chunk in memory, the rest on disk), whose exact percentiles the end-of-flight report uses."""
+
+    def __init__(self, chunk_rows: int = CHUNK_ROWS) -> None:
         self._sent: dict[int, float] = {}
         self.counts = np.zeros(len(AGE_BIN_EDGES_S) - 1, dtype=np.int64)
         self._edges = AGE_BIN_EDGES_S.tolist()  # bisect on a list: no numpy call per sample
-        self._samples = np.empty(capacity)
-        self._n = 0
+        self._samples = SpillColumn(float, chunk_rows=chunk_rows)
         self.last_s = math.nan
 
     def sent(self, seq: int, now_s: float) -> None:
@@ -100,15 +122,19 @@ class AgeStats:
         age = now_s - t0
         self.last_s = age
         self.counts[bisect.bisect_right(self._edges, age) - 1] += 1
-        if self._n == len(self._samples):
-            self._samples = np.concatenate([self._samples, np.empty(len(self._samples))])
-        self._samples[self._n] = age
-        self._n += 1
+        self._samples.append(age)
         return age
 
     @property
+    def column(self) -> SpillColumn:
+        """Every age [s] in arrival order (for ``save_npz``)."""
+        return self._samples
+
+    @property
     def samples(self) -> np.ndarray:
-        return self._samples[: self._n]
+        """Every age [s] in arrival order, loaded whole (end of flight)."""
+        return self._samples.to_array()
 
     def percentile(self, q: float) -> float:
-        return float(np.percentile(self.samples, q)) if self._n else math.nan
+        """Live percentile [s] of the ages so far, from the histogram (cost independent of the length)."""
+        return histogram_percentile(self.counts, AGE_BIN_EDGES_S, q)

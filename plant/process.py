@@ -48,6 +48,7 @@ from qdelay_sitl.config.sitl import check_no_conflict, cli_overrides, load_sitl_
 from qdelay_sitl.config.strict import ConfigError
 from qdelay_sitl.delay import DelayLine, profile_from_config
 from qdelay_sitl.procutil import add_process_arguments, setup_logging, stop_event_on_signals
+from qdelay_sitl.spill import SpillColumn
 from qdelay_sitl.zenoh_session import close_quietly, open_session
 
 GATEWAY_WAIT_LOG_S = 5.0
@@ -103,9 +104,9 @@ class PlantNode(Publishing, RealtimeLoop, FlightReport):
         self.failsafe_events = 0
         self.gateway_alive = threading.Event()
         self.t0 = time.monotonic()
-        self.delay_errors: list[float] = []
-        self.period_lateness: list[float] = []
-        self.state_intervals: list[float] = []
+        self.delay_errors = SpillColumn(float)  # bounded memory in a session of any length (spill.py)
+        self.period_lateness = SpillColumn(float)
+        self.state_intervals = SpillColumn(float)
         self._last_link = 0.0
         self._link_seq = 0
         self.session = None
