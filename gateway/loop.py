@@ -38,19 +38,21 @@ class ReferenceSource(Protocol):
 class ScenarioReference:
     """Default ``ReferenceSource`` of a flight: the scenario's trajectory, sampled on the control grid
     exactly as the in-process runner samples it (one vectorised evaluation over ``arange(K) * dt``), so
-    lockstep flights see bit-identical references. Off-grid times are evaluated directly."""
+    lockstep flights see bit-identical references; a session with no end (``duration_s = inf``) samples
+    it one chunk at a time (``ReferenceChunks``). Off-grid times are evaluated directly."""
 
     def __init__(self, scenario) -> None:
-        from qdelay_sitl.sim.trajectories import TRAJECTORIES, reference_grid
+        from qdelay_sitl.sim.trajectories import TRAJECTORIES, ReferenceChunks
 
         self._fn = TRAJECTORIES[scenario.trajectory]
         self._dt = scenario.control_dt_s
-        self._t, self._p, self._v, self._a, self._yaw = reference_grid(scenario)
+        self._grid = ReferenceChunks(scenario)
 
     def reference(self, t_s: float) -> Reference:
         k = int(round(t_s / self._dt))
-        if 0 <= k < len(self._t) and abs(self._t[k] - t_s) <= 1e-9:
-            return Reference(self._p[k], self._v[k], self._a[k], float(self._yaw[k]))
+        if self._grid.on_grid(k) and abs(k * self._dt - t_s) <= 1e-9:
+            p, v, a, yaw = self._grid.at(k)
+            return Reference(p, v, a, float(yaw))
         p, v, a, yaw = self._fn(np.array([t_s]))
         return Reference(p[0], v[0], a[0], float(yaw[0]))
 

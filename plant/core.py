@@ -42,7 +42,7 @@ from qdelay_sitl.delay.site import DELAY_ON_FOR_SPLIT
 from qdelay_sitl.model.dynamics import plant_params, plant_step
 from qdelay_sitl.sim.step import initial_hold, physics_substeps, scenario_disturbance
 from qdelay_sitl.sim.step import initial_state as runner_initial_state
-from qdelay_sitl.sim.trajectories import reference_grid
+from qdelay_sitl.sim.trajectories import REFERENCE_CHUNK_STEPS, ReferenceChunks, control_steps
 from qdelay_sitl.spill import SpillColumn
 from qdelay_sitl.wire import OnboardConfig, OnboardStatus
 
@@ -68,56 +68,71 @@ class PlantLog:
         return {name: col.to_array() for name, col in self.columns().items()}
 
 
-def initial_state(s: Scenario) -> tuple[np.ndarray, np.ndarray]:
-    """The runner's x0 (``qdelay_sitl.sim.step.initial_state``) and the reference positions of the
-    control grid (for the divergence test)."""
-    _, ref_p, ref_v, _, _ = reference_grid(s)
-    return runner_initial_state(s, ref_p0_enu_m=ref_p[0], ref_v0_enu_m_s=ref_v[0]), ref_p
+def initial_state(s: Scenario) -> tuple[np.ndarray, ReferenceChunks]:
+    """The runner's x0 (``qdelay_sitl.sim.step.initial_state``) and the reference of the control grid
+    (for the divergence test; lazily in chunks for a session with no end)."""
+    ref = ReferenceChunks(s)
+    p0, v0, _, _ = ref.at(0)
+    return runner_initial_state(s, ref_p0_enu_m=p0, ref_v0_enu_m_s=v0), ref
 
 
 class GridProfile:
-    """A ``DelayProfile`` with its delays, losses and duplicates evaluated once, vectorised, on the
-    control grid (seq k sent at ``k * control_dt``, as the plant sends them), as the runner evaluates it.
+    """A ``DelayProfile`` with its delays, losses and duplicates evaluated vectorised on the control grid
+    (seq k sent at ``k * control_dt``, as the plant sends them), as the runner evaluates it.
 
     ``DelayLine.push`` and ``push_command`` ask the profile about one sample at a time; answering from
     the table costs a slice instead of a profile evaluation per command (~15 us a step). Any other
     (seq, time) goes to the profile; everything else (``describe``, ``max_delay_s``, ...) is the
-    wrapped profile's.
+    wrapped profile's. With ``k_steps`` the table is the whole grid; with None (a session with no end)
+    it holds one chunk of ``chunk_steps`` sequence numbers and moves on to the chunk of a newer seq
+    (jitter, loss and duplication are pure functions of (seed, seq), so a chunk answers as the whole
+    grid would); an older seq than the chunk's goes to the profile.
     """
 
-    def __init__(self, profile: DelayProfile, k_steps: int, control_dt_s: float) -> None:
+    def __init__(self, profile: DelayProfile, k_steps: int | None, control_dt_s: float,
+                 chunk_steps: int = REFERENCE_CHUNK_STEPS) -> None:
         self.profile = profile
-        seq = np.arange(k_steps)
-        self._t = (seq * control_dt_s).tolist()
-        self._h = np.asarray(profile.delays_s(seq * control_dt_s, seq), dtype=np.float64)
-        self._lost = np.asarray(profile.lost(seq), dtype=bool)
-        self._dup = np.asarray(profile.duplicated(seq), dtype=bool)
-        self._n = k_steps
+        self._dtc = control_dt_s
+        self._end = k_steps  # None: no end
+        self._n = k_steps if k_steps is not None else int(chunk_steps)
+        self._load(0)
+
+    def _load(self, k0: int) -> None:
+        seq = np.arange(k0, k0 + self._n)
+        t = seq * self._dtc
+        self._t = t.tolist()
+        self._h = np.asarray(self.profile.delays_s(t, seq), dtype=np.float64)
+        self._lost = np.asarray(self.profile.lost(seq), dtype=bool)
+        self._dup = np.asarray(self.profile.duplicated(seq), dtype=bool)
+        self._k0 = k0
 
     def _one(self, seq) -> int:
-        """The grid index of a one-sample query (a (1,) array or a scalar), else -1."""
+        """The table index of a one-sample query (a (1,) array or a scalar), else -1."""
         if isinstance(seq, np.ndarray):
             if seq.shape != (1,):
                 return -1
             seq = seq[0]
         k = int(seq)
-        return k if 0 <= k < self._n else -1
+        if self._end is None and k >= self._k0 + self._n:
+            self._load((k // self._n) * self._n)
+        i = k - self._k0
+        return i if 0 <= i < self._n else -1
 
     def delays_s(self, t_send_s, seq) -> np.ndarray:
-        k = self._one(seq)
-        if k >= 0 and isinstance(t_send_s, np.ndarray) and t_send_s.shape == (1,) and t_send_s[0] == self._t[k]:
-            return self._h[k : k + 1]
+        i = self._one(seq)
+        if i >= 0 and isinstance(t_send_s, np.ndarray) and t_send_s.shape == (1,) and t_send_s[0] == self._t[i]:
+            return self._h[i : i + 1]
         return self.profile.delays_s(t_send_s, seq)
 
     def lost(self, seq) -> np.ndarray:
-        k = self._one(seq)
-        return self._lost[k : k + 1] if k >= 0 and isinstance(seq, np.ndarray) else self.profile.lost(seq)
+        i = self._one(seq)
+        return self._lost[i : i + 1] if i >= 0 and isinstance(seq, np.ndarray) else self.profile.lost(seq)
 
     def duplicated(self, seq) -> np.ndarray:
-        k = self._one(seq)
-        if k < 0:
+        i = self._one(seq)
+        if i < 0:
             return self.profile.duplicated(seq)
-        return self._dup[k : k + 1] if isinstance(seq, np.ndarray) else self._dup[k]
+        return self._dup[i : i + 1] if isinstance(seq, np.ndarray) else self._dup[i]
 
     def __getattr__(self, name: str):
         return getattr(self.profile, name)
@@ -142,10 +157,10 @@ class PlantCore:
         self.dtc = s.control_dt_s
         self.dtp = s.physics_dt_s
         self.substeps = s.substeps
-        self.k_steps = int(round(s.duration_s / self.dtc))
+        self.k_steps = control_steps(s)  # None: no end (duration_s = inf), the session runs until stopped
         self.log_every = max(1, int(round(s.log_dt_s / self.dtc)))
         self.pop_every_substep = pop_every_substep
-        self.x, self.ref_p = initial_state(s)
+        self.x, self.reference = initial_state(s)
         self.pp = plant_params(
             [s.vehicle], [scenario_disturbance(s)], [math.nan if s.ground_z_m is None else s.ground_z_m]
         )
@@ -191,8 +206,24 @@ class PlantCore:
         return self.k * self.dtc
 
     @property
+    def ref_p(self) -> np.ndarray:
+        """Reference positions of the control grid (K, 3) [m, ENU]; with no end, the chunk in memory."""
+        return self.reference.p_chunk
+
+    @property
+    def complete(self) -> bool:
+        """The flight reached its end: its duration, or a stop (never True for a session with no end
+        that is still flying)."""
+        return (self.k_steps is not None and self.k >= self.k_steps) or self.stopped_at >= 0
+
+    @property
     def done(self) -> bool:
-        return self.k >= self.k_steps or self.stopped_at >= 0
+        return self.complete
+
+    @property
+    def length_text(self) -> str:
+        """The flight's length for a log line: ``"3500 steps"`` or ``"steps without end (until SIGINT/SIGTERM)"``."""
+        return "steps without end (until SIGINT/SIGTERM)" if self.k_steps is None else f"{self.k_steps} steps"
 
     def push_command(
         self, seq: int, values: np.ndarray, t_arrival_s: float | None = None, *, loss_drawn: bool = False
@@ -293,7 +324,7 @@ class PlantCore:
         advance k."""
         k = self.k
         if err_m is None:
-            d = self.x[0:3] - self.ref_p[k]
+            d = self.x[0:3] - self.reference.p(k)
             err_m = math.sqrt(float(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]))
         if not (err_m <= self.scenario.divergence_bound_m) and (self.divergence_stops or not math.isfinite(err_m)):
             self.stopped_at = k
@@ -314,7 +345,7 @@ class PlantCore:
         """One whole control step in sim time (the command for step k must have been pushed)."""
         cmd = self.begin_step()
         err = physics_substeps(self.x, self.rotor, cmd, self.k, self.substeps, self.dtp, self.pp, 0,
-                               self.ref_p[self.k])
+                               self.reference.p(self.k))
         self.end_step(err)
 
     def state_for_step(self) -> np.ndarray:

@@ -33,7 +33,7 @@ class FlightReport:
             "mode": self.cfg.mode, "split": self.cfg.split, "scenario": self.scen.name,
             "controller": self.cfg.controller or self.scen.controller.kind,
             "steps": core.k, "k_steps": core.k_steps,
-            "complete": core.k >= core.k_steps or core.stopped_at >= 0,
+            "complete": core.complete,
             "stopped_at_step": core.stopped_at, "log_every": core.log_every,
             "sim_s": sim, "wall_s": wall, "cpu_s": cpu,
             "realtime_factor": sim / wall if wall > 0 else math.nan,
@@ -46,10 +46,10 @@ class FlightReport:
             "link": stats.__dict__,
         }
         log.info(
-            "flight %s: %d/%d steps, sim %.3f s in wall %.3f s (%.1fx), cpu %.3f s; age p50 %.3f ms"
+            "flight %s: %d/%s steps, sim %.3f s in wall %.3f s (%.1fx), cpu %.3f s; age p50 %.3f ms"
             " p99 %.3f ms; delay error p50 %.3f ms p99 %.3f ms; period jitter p50 %.3f ms p99 %.3f ms;"
             " onboard configs applied %d (last #%d), dropped %d; link %s",
-            "done" if meta["complete"] else "stopped", core.k, core.k_steps, sim, wall,
+            "done" if meta["complete"] else "stopped", core.k, core.k_steps or "no end", sim, wall,
             meta["realtime_factor"], cpu, 1e3 * age50, 1e3 * age99, 1e3 * err50, 1e3 * err99, 1e3 * jit50,
             1e3 * jit99, core.onboard_configs_applied, core.onboard_config_seq, self.config_rejected, stats,
         )

@@ -268,8 +268,8 @@ class PlantNode(Publishing, RealtimeLoop, FlightReport):
             s.liveliness().declare_subscriber(keys.alive(vid, "gateway"),
                                               zenoh.handlers.Callback(self._on_gateway_alive), history=True)
             token = s.liveliness().declare_token(keys.alive(vid, "plant"))
-            log.info("plant up: vehicle %s, scenario %s, mode %s, split %s, %d steps of %.4f s, delay %s",
-                     vid, self.scen.name, cfg.mode, cfg.split, self.core.k_steps, self.core.dtc,
+            log.info("plant up: vehicle %s, scenario %s, mode %s, split %s, %s of %.4f s, delay %s",
+                     vid, self.scen.name, cfg.mode, cfg.split, self.core.length_text, self.core.dtc,
                      self.core.profile.describe() if self.core.profile else "none")
             if self.realtime:
                 log.info("ground at z = %.3f m: a vehicle that comes down rests there and the session goes on%s",

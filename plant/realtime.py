@@ -33,7 +33,6 @@ class RealtimeLoop:
         if not self._handshake():
             return
         core = self.core
-        total = core.k_steps * core.substeps
         dtp, sub = core.dtp, core.substeps
         self.t0 = time.monotonic()
         self.watchdog.arm(self.t0)
@@ -41,7 +40,7 @@ class RealtimeLoop:
         last_state_wall = math.nan
         last_applied = -1
         i = 0
-        while i < total and not core.done and not self.stop.is_set():
+        while not core.done and not self.stop.is_set():  # done: the duration (if any) or a stop
             target = self.t0 + i * dtp
             d = target - time.monotonic()
             if d > 0:

@@ -4,6 +4,7 @@ one scenario in-process."""
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -35,6 +36,9 @@ def _run(args: argparse.Namespace) -> int:
         if args.controller_config is not None:
             ov["controller"] = str(resolve_controller_config(args.controller_config))
         s = load_scenario(args.scenario, overrides=ov or None)
+        if math.isinf(s.duration_s):
+            raise ConfigError(s.source, "duration_s", "inf (a ground-station session with no end) cannot be "
+                                                      "flown in-process: give --duration SECONDS")
     except ConfigError as exc:
         print(f"qdelay-sitl run: {exc}", file=sys.stderr)
         return 2

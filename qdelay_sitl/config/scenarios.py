@@ -20,7 +20,7 @@ scenario of one's own can build on a shipped one. Keys (all checked, unknown key
     payload_kg = 0.0
     disturbance = "none"         # "none" | "paper"
     disturbance_phase_rad = 0.0  # phase of the paper's cosines (0 in the paper)
-    duration_s = 60.0
+    duration_s = 60.0            # inf: no end, until stopped (realtime ground-station sessions only)
     ground_z_m = 0.0             # optional flat ground [m] (absent: no ground, as in the paper runs)
     delay_on = "position"        # "all" (eq 2 literally: motor commands delayed) | "position"
     [delay]                      # a delay profile table, see qdelay_sitl.delay.profile_from_config
@@ -43,6 +43,7 @@ scenario of one's own can build on a shipped one. Keys (all checked, unknown key
 from __future__ import annotations
 
 import copy
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -217,6 +218,14 @@ def load_vehicle(path: Path, payload_kg: float) -> VehicleParams:
     return v.with_payload(payload_kg, ref_mass, ref_j)
 
 
+def _duration(sec: Section) -> float:
+    """``duration_s`` [s]: > 0, or ``inf`` = no end (a ground-station session runs until SIGINT/SIGTERM;
+    only realtime ground-station sessions accept it, ``qdelay_sitl/config/sitl.py``)."""
+    if sec.raw("duration_s", 60.0) == math.inf:
+        return math.inf
+    return sec.number("duration_s", 60.0, min=0.0, min_exclusive=True)
+
+
 def load_scenario(name_or_path: str, *, controller_kind: str | None = None, overrides: dict | None = None) -> Scenario:
     """Load and check a scenario. ``overrides`` is merged over the file (e.g. ``{"delay_on": "all"}``)."""
     from qdelay_sitl.sim.trajectories import TRAJECTORIES
@@ -242,7 +251,7 @@ def load_scenario(name_or_path: str, *, controller_kind: str | None = None, over
     payload = sec.number("payload_kg", 0.0, min=0.0)
     disturbance = sec.string("disturbance", "none", choices=("none", "paper"))
     dist_phase = sec.number("disturbance_phase_rad", 0.0)
-    duration = sec.number("duration_s", 60.0, min=0.0, min_exclusive=True)
+    duration = _duration(sec)
     delay_on = sec.string("delay_on", "position", choices=tuple(DELAY_ON_CODES))
     ground = sec.number("ground_z_m") if sec.has("ground_z_m") else None
     delay = sec.raw("delay", {"kind": "constant", "delay_s": 0.0})

@@ -55,6 +55,7 @@ through ``$QDELAY_SITL_CONFIG_DIR``, ``./configs`` and the shipped configs (``qd
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -304,6 +305,9 @@ def load_sitl_config(
     plant = _plant_settings(sec.table("plant"), base, src)
     gateway = _gateway_settings(sec.table("gateway"), base, run_mode, plant.log)
     sec.done()
+    if math.isinf(scen.duration_s) and gateway.mavlink == "off":  # mavlink on implies realtime
+        raise ConfigError(scen.source, "duration_s", 'inf (no end) is for ground-station sessions (mode = '
+                          '"realtime", [gateway] mavlink = "px4" | "ardupilot"); a scripted flight needs a duration')
     cfg = SitlConfig(
         source=src, scenario=scen_name, controller=ctrl_kind, vehicle_id=vehicle_id, mode=run_mode,
         split=split, overrides=overrides, plant=plant, gateway=gateway, lockstep_cpu=lockstep_cpu,

@@ -171,6 +171,9 @@ class _Batch:
 
 def _check_shared(specs: list[RunSpec]) -> None:
     s0 = specs[0].scenario
+    if math.isinf(s0.duration_s):
+        raise ValueError(f"{s0.name}: duration_s = inf (a ground-station session with no end) cannot be "
+                         "flown in-process; give it a duration (e.g. --duration 60)")
     for sp in specs:
         s = sp.scenario
         if (s.duration_s, s.control_dt_s, s.physics_dt_s, s.log_dt_s, s.trajectory) != (

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -36,14 +38,81 @@ def hover_trajectory(p_enu_m, yaw_rad: float = 0.0):
 TRAJECTORIES = {"paper": paper_trajectory}
 
 
+REFERENCE_CHUNK_STEPS = 1 << 15  # control steps per chunk of a flight with no end (131 s at 250 Hz, ~2.6 MB)
+
+
+def control_steps(s) -> int | None:
+    """Control steps of scenario ``s``: ``round(duration_s / control_dt_s)``; None for ``duration_s = inf``
+    (a ground-station session that runs until it is stopped)."""
+    return None if math.isinf(s.duration_s) else int(round(s.duration_s / s.control_dt_s))
+
+
 def reference_grid(s, extra_steps: int = 0):
     """The reference samples for scenario ``s``: the trajectory evaluated once, vectorised, over
     ``t_k = arange(K + extra_steps) * control_dt`` (evaluating it the same way keeps lockstep
     bit-identical; ``extra_steps`` past the end serve a predictor that reads the reference at t + h).
 
     Returns ``(t_ctrl (K,), p (K+e,3), v (K+e,3), a (K+e,3), yaw (K+e,))`` [s, m, m/s, m/s^2, rad].
+
+    Raises:
+        ValueError: ``s`` has no end (``duration_s = inf``): use ``ReferenceChunks``.
     """
-    k_steps = int(round(s.duration_s / s.control_dt_s))
+    k_steps = control_steps(s)
+    if k_steps is None:
+        raise ValueError(f"{s.name}: duration_s = inf (until stopped) has no finite reference grid")
     t_ctrl = np.arange(k_steps) * s.control_dt_s
     t_ref = np.arange(k_steps + extra_steps) * s.control_dt_s
     return (t_ctrl, *TRAJECTORIES[s.trajectory](t_ref))
+
+
+class ReferenceChunks:
+    """The reference of scenario ``s`` on the control grid ``t_k = k * control_dt``, evaluated lazily one
+    chunk of steps at a time, so a flight with no end (``duration_s = inf``) holds one chunk in memory.
+
+    A flight with a duration has one chunk: ``reference_grid(s)`` itself (bit-identical, as lockstep
+    needs). With no end, chunk ``c`` is the trajectory evaluated over ``arange(c n, (c + 1) n) * dt``
+    (the same times, element by element). ``k_steps`` is None then, and every k >= 0 is on the grid.
+    """
+
+    def __init__(self, s, chunk_steps: int = REFERENCE_CHUNK_STEPS) -> None:
+        self.k_steps = control_steps(s)
+        self.dt = s.control_dt_s
+        self._fn = TRAJECTORIES[s.trajectory]
+        self._n = self.k_steps if self.k_steps is not None else int(chunk_steps)
+        self._k0 = -1
+        if self.k_steps is not None:
+            _, *self._rows = reference_grid(s)
+            self._k0 = 0
+        else:
+            self._load(0)
+
+    def _load(self, k: int) -> None:
+        k0 = (k // self._n) * self._n
+        self._rows = list(self._fn(np.arange(k0, k0 + self._n) * self.dt))
+        self._k0 = k0
+
+    def on_grid(self, k: int) -> bool:
+        """Whether control step ``k`` has a reference sample (0 <= k < K; any k >= 0 with no end)."""
+        return k >= 0 and (self.k_steps is None or k < self.k_steps)
+
+    def at(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """``(p (3,), v (3,), a (3,), yaw)`` at step ``k`` [m, m/s, m/s^2, rad] (``on_grid(k)`` must hold)."""
+        i = k - self._k0
+        if not 0 <= i < self._n:
+            self._load(k)
+            i = k - self._k0
+        p, v, a, yaw = self._rows
+        return p[i], v[i], a[i], yaw[i]
+
+    def p(self, k: int) -> np.ndarray:
+        """Reference position at step ``k`` [m, ENU] (``on_grid(k)`` must hold)."""
+        i = k - self._k0
+        if not 0 <= i < self._n:
+            self._load(k)
+            i = k - self._k0
+        return self._rows[0][i]
+
+    @property
+    def p_chunk(self) -> np.ndarray:
+        """The positions of the chunk in memory (K, 3) [m]: the whole grid of a flight with a duration."""
+        return self._rows[0]
