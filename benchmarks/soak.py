@@ -5,12 +5,13 @@ injected outer-loop delay with jitter and 5 % command loss; a pymavlink ground s
 ``MavlinkPilot``) takes off and then alternates a 20 s hover (Hold) with a 40 s pattern (two laps of a
 2 m circle in Offboard, with a height wave) until the time is up, then lands. Printed:
 
-* per minute: RSS of the plant and the gateway; command age p50/p99 and missed control deadlines seen by
-  a passive Zenoh peer (age = state k seen -> command k seen, i.e. the gateway's turnaround plus the
-  hops; a missed deadline = state k seen more than one control period after its due time, the due
-  times anchored at the earliest state); the plant's link counters (received, lost);
-* at the end: RSS at start / end and the growth rate of each process, the plant's own age p50/p99 and
-  state-interval p99, the MAVLink totals against the .tlog: records counted in the file = received + sent;
+* per minute: RSS of the plant and the gateway, the 1-minute load average; command age p50/p99 and missed
+  control deadlines seen by a passive Zenoh peer (age = state k seen -> command k seen, i.e. the gateway's
+  turnaround plus the hops; a missed deadline = state k seen more than one control period after its due
+  time, the due times anchored at the earliest state); the plant's link counters (received, lost);
+* at the end: RSS at start / end and the growth rate of each process, the load average seen per minute,
+  the plant's own age p50/p99 and state-interval p99, the MAVLink totals against the .tlog: records
+  counted in the file = received + sent;
 * a GROWS flag for anything that keeps growing (RSS, age p99, missed deadlines per minute): the slope of a
   line through the per-minute values after the first minute against a limit (RSS 0.5 MB/min), with the
   last third above the first.
@@ -23,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import re
 import sys
 import tempfile
@@ -176,7 +178,7 @@ def main(argv: list[str] | None = None) -> int:
     delay = {"kind": "constant", "delay_s": a.delay_ms / 1e3,
              "jitter": {"kind": "uniform", "width_s": a.jitter_ms / 1e3, "seed": 1},
              "loss": {"probability": a.loss, "seed": 2}}
-    opts = SitlOptions(scenario="sitl", identity="px4", delay=delay, duration_s=run_s + 300.0)
+    opts = SitlOptions(scenario="sitl", identity="px4", delay=delay)  # no end: runs until stopped
     print(f"soak: {a.minutes:g} min real time, sitl scenario, PX4 identity, outer-loop delay {a.delay_ms:g} ms "
           f"+ uniform jitter {a.jitter_ms:g} ms, loss {100 * a.loss:g} %; logs in {out}", flush=True)
     old_tlogs = set(out.glob("mavlink*.tlog"))  # an earlier session's in the same --out directory
@@ -216,12 +218,13 @@ def main(argv: list[str] | None = None) -> int:
                    "age_p99_ms": 1e3 * float(np.percentile(a_min, 99)) if a_min.size else math.nan,
                    "missed": int(np.count_nonzero(late_min > dtc)), "states": int(late_min.size),
                    "late_max_ms": 1e3 * float(late_min.max()) if late_min.size else math.nan,
-                   "received": st.received, "lost": st.lost}
+                   "received": st.received, "lost": st.lost, "load": os.getloadavg()[0]}
             minutes.append(row)
             print(f"minute {row['minute']:3d}: RSS plant {row['rss_plant_kb'] / 1024:6.1f} MB, gateway "
                   f"{row['rss_gateway_kb'] / 1024:6.1f} MB; command age p50 {row['age_p50_ms']:.2f} ms p99 "
                   f"{row['age_p99_ms']:.2f} ms; missed deadlines {row['missed']}/{row['states']} (latest "
-                  f"{row['late_max_ms']:.1f} ms late); plant received {st.received}, lost {st.lost}", flush=True)
+                  f"{row['late_max_ms']:.1f} ms late); plant received {st.received}, lost {st.lost}; load "
+                  f"{row['load']:.2f}", flush=True)
 
         while time.monotonic() - t_start < run_s:
             seg_end = min(time.monotonic() + (HOVER_S if phase % 2 == 0 else PATTERN_S), t_start + run_s)
@@ -281,6 +284,10 @@ def main(argv: list[str] | None = None) -> int:
     print("  " + growth_flag([m["age_p99_ms"] for m in minutes], "command age p99 [ms]", AGE_SLOPE_MS_MIN))
     print("  " + growth_flag([100 * m["missed"] / max(m["states"], 1) for m in minutes],
                              "missed deadlines [% of states]", MISSED_SLOPE_PCT_MIN))
+    loads = [m["load"] for m in minutes]
+    if loads:
+        print(f"load average (1 min) during the run: min {min(loads):.2f}, median {float(np.median(loads)):.2f}, "
+              f"max {max(loads):.2f} on {os.cpu_count()} CPUs")
     missed = sum(m["missed"] for m in minutes)
     states = sum(m["states"] for m in minutes)
     print(f"missed control deadlines (state seen > {1e3 * sitl.scenario.control_dt_s:.0f} ms after due): "
