@@ -14,9 +14,10 @@ import numpy as np
 
 from qdelay_sitl.spill import CHUNK_ROWS, SpillColumn
 
-# Age histogram bin edges [s]: 0 .. 10 ms in 0.1 ms steps, then coarse up to 1 s.
+# Age histogram bin edges [s]: 0 .. 10 ms in 0.1 ms steps, .. 100 ms in 1 ms, .. 2 s in 10 ms, then open.
+# Fine enough that the live percentiles (``histogram_percentile``) are within one bin of the exact ones.
 AGE_BIN_EDGES_S = np.concatenate(
-    [np.arange(0.0, 0.0100001, 0.0001), [0.02, 0.05, 0.1, 0.2, 0.5, 1.0, math.inf]]
+    [np.arange(100) * 1e-4, 0.01 + np.arange(90) * 1e-3, 0.1 + np.arange(191) * 1e-2, [math.inf]]
 )
 
 
@@ -79,7 +80,7 @@ class Watchdog:
 def histogram_percentile(counts: np.ndarray, edges: np.ndarray, q: float) -> float:
     """The ``q``-th percentile [s] of samples counted in the bins ``[edges[i], edges[i+1])``, linear
     within the bin (the open last bin answers its lower edge); NaN if nothing is counted. Exact to one
-    bin: 0.1 ms below 10 ms with ``AGE_BIN_EDGES_S``."""
+    bin with ``AGE_BIN_EDGES_S``: 0.1 ms below 10 ms, 1 ms below 100 ms, 10 ms below 2 s."""
     n = int(counts.sum())
     if n == 0:
         return math.nan

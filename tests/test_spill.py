@@ -71,17 +71,19 @@ def test_given_plant_log_when_columns_taken_then_the_npz_names_and_shapes_are_th
     assert lg.as_arrays()["step"].tolist() == [3] and np.isnan(lg.as_arrays()["p_enu_m"]).all()
 
 
-@settings(max_examples=60, deadline=None)
-@given(ages=st.lists(st.floats(0.0, 0.0099), min_size=1, max_size=300), q=st.sampled_from([1, 50, 90, 99]))
-def test_given_ages_below_10ms_when_live_percentile_taken_then_it_is_within_one_bin_of_the_exact(ages, q):
+@settings(max_examples=80, deadline=None)
+@given(ages=st.lists(st.one_of(st.floats(0.0, 0.0099), st.floats(0.0101, 0.099), st.floats(0.101, 1.99)),
+                     min_size=1, max_size=300), q=st.sampled_from([1, 50, 90, 99]))
+def test_given_ages_below_2s_when_live_percentile_taken_then_it_is_within_one_bin_of_the_exact(ages, q):
     """Exact = the sample of rank ceil(q n / 100) (numpy's inverted CDF): the histogram answers a point
-    of that sample's 0.1 ms bin."""
+    of that sample's bin (0.1 ms wide below 10 ms, 1 ms below 100 ms, 10 ms below 2 s)."""
     s = AgeStats(chunk_rows=16)
     for i, a in enumerate(ages):
         s.sent(i, 100.0)
         s.answered(i, 100.0 + a)
     exact = float(np.percentile(np.asarray(ages), q, method="inverted_cdf"))
-    assert abs(s.percentile(q) - exact) <= 1e-4 + 1e-12
+    width = 1e-4 if exact < 0.01 else 1e-3 if exact < 0.1 else 1e-2
+    assert abs(s.percentile(q) - exact) <= width + 1e-12
     np.testing.assert_array_equal(s.samples, np.asarray([100.0 + a - 100.0 for a in ages]))
 
 
