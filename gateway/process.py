@@ -40,7 +40,7 @@ from qdelay_sitl.config.scenarios import nominal_vehicle
 from qdelay_sitl.config.sitl import check_no_conflict, cli_overrides, load_sitl_config
 from qdelay_sitl.config.strict import ConfigError
 from qdelay_sitl.control.api import Controller
-from qdelay_sitl.procutil import add_process_arguments, setup_logging, stop_event_on_signals
+from qdelay_sitl.procutil import add_process_arguments, settle_heap, setup_logging, stop_event_on_signals
 from qdelay_sitl.spill import save_npz
 from qdelay_sitl.zenoh_session import close_quietly, open_session
 
@@ -74,6 +74,7 @@ class GatewayNode:
             warm.delay_echo(-1.0)  # the predictor's entry points, called with every state
             _ = warm.horizon_s
             warm.position(0.0, x0, ref0)
+        settle_heap()  # start-up's objects out of the GC's reach: no long pause in the paced loop
         self.vh = wire.vehicle_hash(cfg.vehicle_id)
         self.lock = threading.Lock()
         self.plant_alive = False

@@ -47,7 +47,7 @@ from qdelay_sitl.affinity import colocate_lockstep
 from qdelay_sitl.config.sitl import check_no_conflict, cli_overrides, load_sitl_config
 from qdelay_sitl.config.strict import ConfigError
 from qdelay_sitl.delay import DelayLine, profile_from_config
-from qdelay_sitl.procutil import add_process_arguments, setup_logging, stop_event_on_signals
+from qdelay_sitl.procutil import add_process_arguments, settle_heap, setup_logging, stop_event_on_signals
 from qdelay_sitl.spill import SpillColumn
 from qdelay_sitl.zenoh_session import close_quietly, open_session
 
@@ -79,6 +79,7 @@ class PlantNode(Publishing, RealtimeLoop, FlightReport):
         warm.push_command(0, warm.hold0)
         warm.step_lockstep()
         warm.physics(0, warm.begin_step())
+        settle_heap()  # start-up's objects out of the GC's reach: no long pause in the paced loop
         self.state_line = None
         if ps.delay_path in ("state", "both"):
             self.state_line = DelayLine(

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import logging
 import signal
 import sys
@@ -19,6 +20,17 @@ def setup_logging(role: str, level: str = "INFO") -> logging.Logger:
     root.handlers[:] = [handler]
     root.setLevel(level)
     return logging.getLogger(role)
+
+
+def settle_heap() -> None:
+    """End of a realtime process's start-up: collect once, then freeze every object start-up left (modules,
+    numba dispatchers, configs: ~120k objects in the gateway) into the permanent generation, which the
+    cyclic GC never scans again. Without it the first full collections in the paced loop scan them all:
+    50-100 ms of CPU measured in a freshly started gateway, which a loaded 2-core machine stretched past
+    the 0.25 s state timeout and command watchdog in the middle of a takeoff (the gateway-restart case of
+    tests/robustness/test_gcs_resync.py). Objects made later are collected as usual."""
+    gc.collect()
+    gc.freeze()
 
 
 def stop_event_on_signals() -> threading.Event:
