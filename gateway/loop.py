@@ -17,6 +17,7 @@ import numpy as np
 
 from qdelay_sitl.control.api import Controller, Reference
 from qdelay_sitl.delay.site import DELAY_ON_FOR_SPLIT
+from qdelay_sitl.spill import SpillColumn
 from qdelay_sitl.wire import Kind
 
 
@@ -37,19 +38,21 @@ class ReferenceSource(Protocol):
 class ScenarioReference:
     """Default ``ReferenceSource`` of a flight: the scenario's trajectory, sampled on the control grid
     exactly as the in-process runner samples it (one vectorised evaluation over ``arange(K) * dt``), so
-    lockstep flights see bit-identical references. Off-grid times are evaluated directly."""
+    lockstep flights see bit-identical references; a session with no end (``duration_s = inf``) samples
+    it one chunk at a time (``ReferenceChunks``). Off-grid times are evaluated directly."""
 
     def __init__(self, scenario) -> None:
-        from qdelay_sitl.sim.trajectories import TRAJECTORIES, reference_grid
+        from qdelay_sitl.sim.trajectories import TRAJECTORIES, ReferenceChunks
 
         self._fn = TRAJECTORIES[scenario.trajectory]
         self._dt = scenario.control_dt_s
-        self._t, self._p, self._v, self._a, self._yaw = reference_grid(scenario)
+        self._grid = ReferenceChunks(scenario)
 
     def reference(self, t_s: float) -> Reference:
         k = int(round(t_s / self._dt))
-        if 0 <= k < len(self._t) and abs(self._t[k] - t_s) <= 1e-9:
-            return Reference(self._p[k], self._v[k], self._a[k], float(self._yaw[k]))
+        if self._grid.on_grid(k) and abs(k * self._dt - t_s) <= 1e-9:
+            p, v, a, yaw = self._grid.at(k)
+            return Reference(p, v, a, float(yaw))
         p, v, a, yaw = self._fn(np.array([t_s]))
         return Reference(p[0], v[0], a[0], float(yaw[0]))
 
@@ -68,30 +71,28 @@ class Command:
     values: np.ndarray
 
 
-@dataclass
 class GatewayLog:
-    """Per control step record of what the gateway computed (for ``fly`` results)."""
+    """Per control step record of what the gateway computed (for ``fly`` results), in bounded memory:
+    each field is a ``SpillColumn`` (``qdelay_sitl/spill.py``), appended to as a list was."""
 
-    seq: list
-    t_s: list
-    p_ref_enu_m: list
-    yaw_ref_rad: list
-    k_hat_p: list
-    k_hat_q: list
+    def __init__(self) -> None:
+        self.seq = SpillColumn(np.int64)
+        self.t_s = SpillColumn(float)
+        self.p_ref_enu_m = SpillColumn(float, (3,))
+        self.yaw_ref_rad = SpillColumn(float)
+        self.k_hat_p = SpillColumn(float)
+        self.k_hat_q = SpillColumn(float)
 
     @staticmethod
     def empty() -> GatewayLog:
-        return GatewayLog([], [], [], [], [], [])
+        return GatewayLog()
+
+    def columns(self) -> dict[str, SpillColumn]:
+        """The columns by their ``gateway.npz`` names (for ``save_npz``)."""
+        return dict(vars(self))
 
     def as_arrays(self) -> dict[str, np.ndarray]:
-        return {
-            "seq": np.asarray(self.seq, dtype=np.int64),
-            "t_s": np.asarray(self.t_s, dtype=float),
-            "p_ref_enu_m": np.asarray(self.p_ref_enu_m, dtype=float).reshape(-1, 3),
-            "yaw_ref_rad": np.asarray(self.yaw_ref_rad, dtype=float),
-            "k_hat_p": np.asarray(self.k_hat_p, dtype=float),
-            "k_hat_q": np.asarray(self.k_hat_q, dtype=float),
-        }
+        return {name: col.to_array() for name, col in self.columns().items()}
 
 
 class GatewayCore:

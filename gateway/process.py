@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import threading
 import time
@@ -42,7 +41,14 @@ from qdelay_sitl.config.scenarios import controller_airframe
 from qdelay_sitl.config.sitl import check_no_conflict, cli_overrides
 from qdelay_sitl.config.strict import ConfigError
 from qdelay_sitl.control.api import Controller
-from qdelay_sitl.procutil import add_process_arguments, setup_logging, stop_event_on_signals, vehicle_log
+from qdelay_sitl.procutil import (
+    add_process_arguments,
+    settle_heap,
+    setup_logging,
+    stop_event_on_signals,
+    vehicle_log,
+)
+from qdelay_sitl.spill import save_npz
 from qdelay_sitl.zenoh_session import close_quietly, open_session
 
 
@@ -269,10 +275,8 @@ class GatewayNode:
         if path is None:
             return
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp.npz")
         meta = {"sent": self.sent, "decode_errors": self.decode.count, "split": self.cfg.split}
-        np.savez(tmp, **self.core.log.as_arrays(), meta=json.dumps(meta))
-        os.replace(tmp, path)
+        save_npz(path, **self.core.log.columns(), meta=json.dumps(meta))  # streamed: bounded memory
         self.log.info("gateway log written to %s", path)
 
 
@@ -288,6 +292,7 @@ class GatewayProcess:
                       for cfg, scen in fleet]
         for n in self.nodes:
             n.result = result
+        settle_heap()  # start-up's objects out of the GC's reach: no long pause in the paced loop
 
     def run(self) -> int:
         cfg = self.cfg

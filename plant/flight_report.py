@@ -6,11 +6,11 @@ from __future__ import annotations
 
 import json
 import math
-import os
 
 import numpy as np
 
 from plant.link import AGE_BIN_EDGES_S
+from qdelay_sitl.spill import save_npz
 
 
 def _percentiles(a, qs=(50, 99)) -> list[float]:
@@ -34,7 +34,7 @@ class FlightReport:
             "mode": self.cfg.mode, "split": self.cfg.split, "scenario": self.scen.name,
             "controller": self.cfg.controller or self.scen.controller.kind,
             "steps": core.k, "k_steps": core.k_steps,
-            "complete": core.k >= core.k_steps or core.stopped_at >= 0,
+            "complete": core.complete,
             "stopped_at_step": core.stopped_at, "log_every": core.log_every,
             "sim_s": sim, "wall_s": wall, "cpu_s": cpu,
             "realtime_factor": sim / wall if wall > 0 else math.nan,
@@ -47,21 +47,18 @@ class FlightReport:
             "link": stats.__dict__,
         }
         log.info(
-            "flight %s: %d/%d steps, sim %.3f s in wall %.3f s (%.1fx), cpu %.3f s; age p50 %.3f ms"
+            "flight %s: %d/%s steps, sim %.3f s in wall %.3f s (%.1fx), cpu %.3f s; age p50 %.3f ms"
             " p99 %.3f ms; delay error p50 %.3f ms p99 %.3f ms; period jitter p50 %.3f ms p99 %.3f ms;"
             " onboard configs applied %d (last #%d), dropped %d; link %s",
-            "done" if meta["complete"] else "stopped", core.k, core.k_steps, sim, wall,
+            "done" if meta["complete"] else "stopped", core.k, core.k_steps or "no end", sim, wall,
             meta["realtime_factor"], cpu, 1e3 * age50, 1e3 * age99, 1e3 * err50, 1e3 * err99, 1e3 * jit50,
             1e3 * jit99, core.onboard_configs_applied, core.onboard_config_seq, self.config_rejected, stats,
         )
         path = self.cfg.plant.log
         if path is not None:
             path.parent.mkdir(parents=True, exist_ok=True)
-            arrays = core.log.as_arrays()
-            tmp = path.with_name(path.name + ".tmp.npz")
-            np.savez(tmp, **arrays, ages_s=self.ages.samples, age_hist_counts=self.ages.counts,
-                     age_bin_edges_s=AGE_BIN_EDGES_S, delay_errors_s=np.asarray(self.delay_errors),
-                     state_intervals_s=np.asarray(self.state_intervals),
-                     period_lateness_s=np.asarray(self.period_lateness), meta=json.dumps(meta))
-            os.replace(tmp, path)
+            save_npz(path, **core.log.columns(), ages_s=self.ages.column, age_hist_counts=self.ages.counts,
+                     age_bin_edges_s=AGE_BIN_EDGES_S, delay_errors_s=self.delay_errors,
+                     state_intervals_s=self.state_intervals,
+                     period_lateness_s=self.period_lateness, meta=json.dumps(meta))
             log.info("flight log written to %s", path)

@@ -29,6 +29,7 @@ from plant.realtime import RealtimeVehicle
 from qdelay_sitl import keys, wire
 from qdelay_sitl.config.strict import ConfigError
 from qdelay_sitl.delay import DelayLine, profile_from_config
+from qdelay_sitl.spill import SpillColumn
 
 GATEWAY_WAIT_LOG_S = 5.0
 
@@ -84,9 +85,9 @@ class PlantNode(Publishing, RealtimeVehicle, FlightReport):
         self.failsafe_events = 0
         self.gateway_alive = threading.Event()
         self.t0 = time.monotonic()
-        self.delay_errors: list[float] = []
-        self.period_lateness: list[float] = []
-        self.state_intervals: list[float] = []
+        self.delay_errors = SpillColumn(float)  # bounded memory in a session of any length (spill.py)
+        self.period_lateness = SpillColumn(float)
+        self.state_intervals = SpillColumn(float)
         self._last_link = 0.0
         self._link_seq = 0
         self.session = None
@@ -247,8 +248,8 @@ class PlantNode(Publishing, RealtimeVehicle, FlightReport):
         s.liveliness().declare_subscriber(keys.alive(vid, "gateway"),
                                           zenoh.handlers.Callback(self._on_gateway_alive), history=True)
         self.token = s.liveliness().declare_token(keys.alive(vid, "plant"))
-        log.info("plant up: vehicle %s, scenario %s, mode %s, split %s, %d steps of %.4f s, delay %s",
-                 vid, self.scen.name, cfg.mode, cfg.split, self.core.k_steps, self.core.dtc,
+        log.info("plant up: vehicle %s, scenario %s, mode %s, split %s, %s of %.4f s, delay %s",
+                 vid, self.scen.name, cfg.mode, cfg.split, self.core.length_text, self.core.dtc,
                  self.core.profile.describe() if self.core.profile else "none")
         if self.realtime:
             log.info("ground at z = %.3f m: a vehicle that comes down rests there and the session goes on%s",

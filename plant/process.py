@@ -38,7 +38,13 @@ from qdelay_sitl.affinity import colocate_lockstep
 from qdelay_sitl.config.fleet import load_fleet
 from qdelay_sitl.config.sitl import check_no_conflict, cli_overrides
 from qdelay_sitl.config.strict import ConfigError
-from qdelay_sitl.procutil import add_process_arguments, setup_logging, stop_event_on_signals, vehicle_log
+from qdelay_sitl.procutil import (
+    add_process_arguments,
+    settle_heap,
+    setup_logging,
+    stop_event_on_signals,
+    vehicle_log,
+)
 from qdelay_sitl.zenoh_session import close_quietly, open_session
 
 __all__ = ["PlantNode", "PlantProcess", "main"]
@@ -60,6 +66,7 @@ class PlantProcess:
                       warm=i == 0)
             for i, (cfg, scen) in enumerate(fleet)
         ]
+        settle_heap()  # start-up's objects out of the GC's reach: no long pause in the paced loop
 
     def run(self) -> int:
         cfg = self.cfg

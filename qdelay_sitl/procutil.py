@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import logging
 import signal
 import sys
@@ -30,6 +31,17 @@ def vehicle_log(log: logging.Logger, vehicle: str, fleet_size: int):
     """The logger of one vehicle of a process serving ``fleet_size`` vehicles: ``log`` itself for one, else
     its lines prefixed with the vehicle id (``uav2: ...``)."""
     return log if fleet_size == 1 else _VehicleLog(log, {"vehicle": vehicle})
+
+
+def settle_heap() -> None:
+    """End of a realtime process's start-up: collect once, then freeze every object start-up left (modules,
+    numba dispatchers, configs: ~120k objects in the gateway) into the permanent generation, which the
+    cyclic GC never scans again. Without it the first full collections in the paced loop scan them all:
+    50-100 ms of CPU measured in a freshly started gateway, which a loaded 2-core machine stretched past
+    the 0.25 s state timeout and command watchdog in the middle of a takeoff (the gateway-restart case of
+    tests/robustness/test_gcs_resync.py). Objects made later are collected as usual."""
+    gc.collect()
+    gc.freeze()
 
 
 def stop_event_on_signals() -> threading.Event:
