@@ -190,16 +190,17 @@ def _clock_s(line: str, after: str) -> float | None:
     return None if m is None else int(m[1]) * 3600 + int(m[2]) * 60 + float(m[3])
 
 
-def _no_failsafe_at_start(logs: str, plant: str) -> None:
+def _no_failsafe_at_start(logs: str, plant: str, vehicles: int = 1) -> None:
     """No failsafe in the first START_WINDOW_S after the plant is up (the cold-start defect: a kernel
     compiling or a clock started before the first command), and no process failure at all. Later
     failsafes are printed: on a loaded machine a 250 Hz real-time loop can miss its 0.25 s watchdog."""
     lines = [ln for ln in logs.splitlines() if ln.startswith(plant)]
     failed = [ln for ln in logs.splitlines() if " failed" in ln or "Traceback" in ln]
     assert not failed, "a process failed:\n" + "\n".join(failed[:10])
-    up = [t for t in (_clock_s(ln, r"plant INFO plant up") for ln in lines) if t is not None]
-    assert len(up) == 1, f"{plant}: expected one 'plant up' line, got {len(up)}"
-    fs = [(t, ln) for ln in lines if (t := _clock_s(ln, r"plant ERROR FAILSAFE")) is not None]
+    # a fleet's plant prefixes each vehicle's lines with its id (``uav2: plant up ...``)
+    up = [t for t in (_clock_s(ln, r"plant INFO (?:uav\d+: )?plant up") for ln in lines) if t is not None]
+    assert len(up) == vehicles, f"{plant}: expected {vehicles} 'plant up' line(s), got {len(up)}"
+    fs = [(t, ln) for ln in lines if (t := _clock_s(ln, r"plant ERROR (?:uav\d+: )?FAILSAFE")) is not None]
     early = [ln for t, ln in fs if t - up[0] < START_WINDOW_S]
     if early:
         context = [ln for ln in logs.splitlines() if (t := _clock_s(ln, r"\w+ ")) is not None
@@ -287,7 +288,8 @@ def test_given_the_delay_0_2_profile_when_run_to_its_end_then_the_gateway_writes
     assert meta["complete"], meta
 
 
-OTHER_PROFILES = ["gcs-delay-0.2", "gcs-delay-variable", "delay-0", "delay-0.4", "delay-variable"]
+FLEET_VEHICLES = 4  # the fleet profile's --vehicles
+OTHER_PROFILES = ["gcs-delay-0.2", "gcs-delay-variable", "delay-0", "delay-0.4", "delay-variable", "fleet"]
 
 
 @pytest.mark.parametrize("profile", OTHER_PROFILES)
@@ -302,8 +304,9 @@ def test_given_any_other_profile_when_started_then_it_flies_with_no_failsafe_at_
     plant, gateway = ("plant", "gateway") if profile == "delay-0" else (f"plant-{profile}", f"gateway-{profile}")
     t_up = time.monotonic()
     stack("--profile", profile, "up", "-d", timeout=300)
+    watched = f"uav{FLEET_VEHICLES}" if profile == "fleet" else "uav1"  # a fleet: its last vehicle flies too
     try:
-        with Observer(config_file("zenoh/client.json5"), ["tcp/127.0.0.1:7447"], "uav1") as obs:
+        with Observer(config_file("zenoh/client.json5"), ["tcp/127.0.0.1:7447"], watched) as obs:
             deadline = time.monotonic() + 120
             while "plant up" not in stack("--profile", profile, "logs", "--no-color", plant, timeout=60).stdout:
                 assert time.monotonic() < deadline, f"{plant} never logged 'plant up':\n{_logs(stack)[-3000:]}"
@@ -324,4 +327,4 @@ def test_given_any_other_profile_when_started_then_it_flies_with_no_failsafe_at_
         logs = _stop_and_check_exit_codes(stack, [plant, gateway])
     finally:
         stack.down()
-    _no_failsafe_at_start(logs, plant)
+    _no_failsafe_at_start(logs, plant, vehicles=FLEET_VEHICLES if profile == "fleet" else 1)
