@@ -49,7 +49,7 @@ from qdelay_sitl.procutil import (
     vehicle_log,
 )
 from qdelay_sitl.spill import save_npz
-from qdelay_sitl.zenoh_session import close_quietly, open_session
+from qdelay_sitl.zenoh_session import close_quietly, open_session, undeclare_quietly
 
 
 class GatewayNode:
@@ -215,11 +215,7 @@ class GatewayNode:
         with self.lock:
             self.released = True
         token, self.token = getattr(self, "token", None), None
-        if token is not None:
-            try:
-                token.undeclare()
-            except Exception:  # noqa: BLE001 - the session may be gone already; nothing left to withdraw
-                pass
+        undeclare_quietly(token)
 
     def close_mavlink(self) -> None:
         if self.mav is not None:

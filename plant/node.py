@@ -30,6 +30,7 @@ from qdelay_sitl import keys, wire
 from qdelay_sitl.config.strict import ConfigError
 from qdelay_sitl.delay import DelayLine, profile_from_config
 from qdelay_sitl.spill import SpillColumn
+from qdelay_sitl.zenoh_session import undeclare_quietly
 
 GATEWAY_WAIT_LOG_S = 5.0
 
@@ -269,8 +270,4 @@ class PlantNode(Publishing, RealtimeVehicle, FlightReport):
         with self.lock:
             self.released = True
         token, self.token = getattr(self, "token", None), None
-        if token is not None:
-            try:
-                token.undeclare()
-            except Exception:  # noqa: BLE001 - the session may be gone already; nothing left to withdraw
-                pass
+        undeclare_quietly(token)

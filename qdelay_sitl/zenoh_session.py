@@ -141,3 +141,14 @@ def close_quietly(s: zenoh.Session | None) -> None:
             s.close()
     except Exception as e:  # pragma: no cover - shutdown path
         log.warning("closing zenoh session failed: %s", e)
+
+
+def undeclare_quietly(token) -> None:
+    """Withdraw a liveliness token (or any declared entity) if there is one; the session may already be
+    gone on a shutdown path, and then there is nothing left to withdraw."""
+    if token is None:
+        return
+    try:
+        token.undeclare()
+    except Exception:  # noqa: BLE001 - shutdown path: the session may be closed already
+        pass

@@ -23,6 +23,7 @@ import time
 
 import numpy as np
 import pytest
+from _async_helpers import first_matching
 
 mavsdk = pytest.importorskip("mavsdk", reason="MAVSDK-Python is in the test extra: pip install -e '.[test]'")
 from mavsdk import System  # noqa: E402
@@ -65,43 +66,34 @@ def _heartbeats(sock: socket.socket, seconds: float) -> dict[int, set[int]]:
     return seen
 
 
-async def _first(aiter, cond, timeout: float):
-    async def run():
-        async for item in aiter:
-            if cond(item):
-                return item
-
-    return await asyncio.wait_for(run(), timeout)
-
-
 async def _fly_square(drone: System, port: int, log: dict) -> None:
     await drone.connect(system_address=f"udpin://127.0.0.1:{port}")
-    await _first(drone.core.connection_state(), lambda s: s.is_connected, 30.0)
-    await _first(drone.telemetry.health(), lambda h: h.is_armable and h.is_local_position_ok, 30.0)
+    await first_matching(drone.core.connection_state(), lambda s: s.is_connected, 30.0)
+    await first_matching(drone.telemetry.health(), lambda h: h.is_armable and h.is_local_position_ok, 30.0)
     await drone.action.set_takeoff_altitude(V2_ALT_M)
     await drone.action.arm()
-    await _first(drone.telemetry.armed(), lambda a: a, 10.0)
+    await first_matching(drone.telemetry.armed(), lambda a: a, 10.0)
     await drone.action.takeoff()
-    await _first(drone.telemetry.position(), lambda p: p.relative_altitude_m > V2_ALT_M - 0.3, 30.0)
-    pv = await _first(drone.telemetry.position_velocity_ned(), lambda _: True, 5.0)
+    await first_matching(drone.telemetry.position(), lambda p: p.relative_altitude_m > V2_ALT_M - 0.3, 30.0)
+    pv = await first_matching(drone.telemetry.position_velocity_ned(), lambda _: True, 5.0)
     n0, e0 = pv.position.north_m, pv.position.east_m
     await drone.offboard.set_position_ned(PositionNedYaw(n0, e0, -V2_ALT_M, 0.0))
     await drone.offboard.start()
-    await _first(drone.telemetry.flight_mode(), lambda m: m.name == "OFFBOARD", 10.0)
+    await first_matching(drone.telemetry.flight_mode(), lambda m: m.name == "OFFBOARD", 10.0)
     log["t_square_start"] = time.monotonic()
     errs = []
     for dn, de in SQUARE_NE_M:
         target = (n0 + dn, e0 + de, -V2_ALT_M)
         await drone.offboard.set_position_ned(PositionNedYaw(*target, 0.0))
         await asyncio.sleep(CORNER_HOLD_S)
-        pv = await _first(drone.telemetry.position_velocity_ned(), lambda _: True, 5.0)
+        pv = await first_matching(drone.telemetry.position_velocity_ned(), lambda _: True, 5.0)
         p = pv.position
         errs.append(math.dist((p.north_m, p.east_m, p.down_m), target))
     log["corner_errors_m"] = errs
     await drone.offboard.stop()
     await drone.action.land()
-    await _first(drone.telemetry.landed_state(), lambda s: s.name == "ON_GROUND", 40.0)
-    await _first(drone.telemetry.armed(), lambda a: not a, 15.0)
+    await first_matching(drone.telemetry.landed_state(), lambda s: s.name == "ON_GROUND", 40.0)
+    await first_matching(drone.telemetry.armed(), lambda a: not a, 15.0)
     log["t_landed"] = time.monotonic()
 
 

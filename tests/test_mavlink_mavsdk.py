@@ -11,6 +11,7 @@ import socket
 
 import numpy as np
 import pytest
+from _async_helpers import first_matching
 
 mavsdk = pytest.importorskip("mavsdk", reason="MAVSDK-Python is in the test extra: pip install -e '.[test]'")
 from mavsdk import System  # noqa: E402
@@ -30,18 +31,9 @@ def _free_port(kind=socket.SOCK_DGRAM) -> int:
         return s.getsockname()[1]
 
 
-async def _first(aiter, cond, timeout: float):
-    async def run():
-        async for item in aiter:
-            if cond(item):
-                return item
-
-    return await asyncio.wait_for(run(), timeout)
-
-
 async def _mission(drone: System, vehicle: MavlinkVehicle, backend: InProcessBackend, log: list) -> None:
-    await _first(drone.core.connection_state(), lambda s: s.is_connected, 20.0)
-    health = await _first(
+    await first_matching(drone.core.connection_state(), lambda s: s.is_connected, 20.0)
+    health = await first_matching(
         drone.telemetry.health(),
         lambda h: h.is_global_position_ok and h.is_home_position_ok and h.is_armable and h.is_local_position_ok,
         20.0,
@@ -50,14 +42,14 @@ async def _mission(drone: System, vehicle: MavlinkVehicle, backend: InProcessBac
     await drone.action.set_takeoff_altitude(3.0)  # PARAM_SET MIS_TAKEOFF_ALT
     assert vehicle.manager.settings.takeoff_alt_m == pytest.approx(3.0)
     await drone.action.arm()
-    await _first(drone.telemetry.armed(), lambda a: a, 5.0)
+    await first_matching(drone.telemetry.armed(), lambda a: a, 5.0)
     await drone.action.takeoff()  # NAV_TAKEOFF with NaN altitude
-    await _first(drone.telemetry.position(), lambda p: p.relative_altitude_m > 2.6, 25.0)
-    await _first(drone.telemetry.in_air(), lambda a: a, 5.0)
+    await first_matching(drone.telemetry.position(), lambda p: p.relative_altitude_m > 2.6, 25.0)
+    await first_matching(drone.telemetry.in_air(), lambda a: a, 5.0)
     # offboard: a setpoint first (MAVSDK requires it), then start; 20 Hz stream from MAVSDK itself
     await drone.offboard.set_position_ned(PositionNedYaw(0.0, 0.0, -3.0, 90.0))
     await drone.offboard.start()
-    await _first(drone.telemetry.flight_mode(), lambda m: m.name == "OFFBOARD", 5.0)
+    await first_matching(drone.telemetry.flight_mode(), lambda m: m.name == "OFFBOARD", 5.0)
     assert vehicle.manager.mode == Mode.OFFBOARD
     target_ned = (2.0, 1.0, -3.0)
     await drone.offboard.set_position_ned(PositionNedYaw(*target_ned, 90.0))
@@ -75,8 +67,8 @@ async def _mission(drone: System, vehicle: MavlinkVehicle, backend: InProcessBac
     assert errs and float(np.median(errs)) < 0.4, errs
     await drone.offboard.stop()
     await drone.action.land()
-    await _first(drone.telemetry.landed_state(), lambda s: s.name == "ON_GROUND", 25.0)
-    await _first(drone.telemetry.armed(), lambda a: not a, 10.0)
+    await first_matching(drone.telemetry.landed_state(), lambda s: s.name == "ON_GROUND", 25.0)
+    await first_matching(drone.telemetry.armed(), lambda a: not a, 10.0)
     assert np.allclose(backend.plant.x[0:2], [1.0, 2.0], atol=0.4)  # ENU (east, north)
 
 

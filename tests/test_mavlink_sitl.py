@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import test_mavlink_udp as udp
+from _async_helpers import first_matching
 from _proc_helpers import PY, REPO, Procs, loopback_config
 
 from gateway.mavlink.modes import Identity, Mode, custom_mode
@@ -191,20 +192,11 @@ def test_given_sitl_up_when_qgc_style_client_flies_over_zenoh_then_it_lands_disa
     print(identity.value, figures, {k: v for k, v in logs.items() if k != "truth"})
 
 
-async def _first(aiter, cond, timeout: float):
-    async def run():
-        async for item in aiter:
-            if cond(item):
-                return item
-
-    return await asyncio.wait_for(run(), timeout)
-
-
 async def _mavsdk_mission(drone, log: list) -> None:
     from mavsdk.offboard import PositionNedYaw
 
-    await _first(drone.core.connection_state(), lambda s: s.is_connected, 30.0)
-    health = await _first(
+    await first_matching(drone.core.connection_state(), lambda s: s.is_connected, 30.0)
+    health = await first_matching(
         drone.telemetry.health(),
         lambda h: h.is_global_position_ok and h.is_home_position_ok and h.is_armable and h.is_local_position_ok,
         20.0,
@@ -212,13 +204,13 @@ async def _mavsdk_mission(drone, log: list) -> None:
     log.append(("health", health))
     await drone.action.set_takeoff_altitude(3.0)  # PARAM_SET MIS_TAKEOFF_ALT
     await drone.action.arm()
-    await _first(drone.telemetry.armed(), lambda a: a, 5.0)
+    await first_matching(drone.telemetry.armed(), lambda a: a, 5.0)
     await drone.action.takeoff()  # NAV_TAKEOFF with NaN altitude -> MIS_TAKEOFF_ALT
-    await _first(drone.telemetry.position(), lambda p: p.relative_altitude_m > 2.6, 25.0)
-    await _first(drone.telemetry.in_air(), lambda a: a, 5.0)
+    await first_matching(drone.telemetry.position(), lambda p: p.relative_altitude_m > 2.6, 25.0)
+    await first_matching(drone.telemetry.in_air(), lambda a: a, 5.0)
     await drone.offboard.set_position_ned(PositionNedYaw(0.0, 0.0, -3.0, 90.0))
     await drone.offboard.start()
-    await _first(drone.telemetry.flight_mode(), lambda m: m.name == "OFFBOARD", 5.0)
+    await first_matching(drone.telemetry.flight_mode(), lambda m: m.name == "OFFBOARD", 5.0)
     target_ned = (2.0, 1.0, -3.0)
     await drone.offboard.set_position_ned(PositionNedYaw(*target_ned, 90.0))
     await asyncio.sleep(8.0)
@@ -235,8 +227,8 @@ async def _mavsdk_mission(drone, log: list) -> None:
     assert errs and float(np.median(errs)) < 0.4, errs
     await drone.offboard.stop()
     await drone.action.land()
-    await _first(drone.telemetry.landed_state(), lambda s: s.name == "ON_GROUND", 25.0)
-    await _first(drone.telemetry.armed(), lambda a: not a, 10.0)
+    await first_matching(drone.telemetry.landed_state(), lambda s: s.name == "ON_GROUND", 25.0)
+    await first_matching(drone.telemetry.armed(), lambda a: not a, 10.0)
 
 
 def test_given_sitl_up_when_mavsdk_flies_offboard_over_zenoh_then_it_lands_where_it_was_sent(tmp_path):
