@@ -42,6 +42,7 @@ from qdelay_sitl.config.sitl import check_no_conflict, cli_overrides
 from qdelay_sitl.config.strict import ConfigError
 from qdelay_sitl.control.api import Controller
 from qdelay_sitl.procutil import (
+    add_fleet_port_arguments,
     add_process_arguments,
     settle_heap,
     setup_logging,
@@ -324,9 +325,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override the MAVLink links (e.g. udpout:127.0.0.1:14550; repeat for several)")
     p.add_argument("--out", type=Path, help="write gateway.npz and mavlink.tlog in this directory (a fleet: in "
                    "uav<i>/ there)")
-    p.add_argument("--gcs-port", type=int, default=14550, help="a fleet's GCS UDP port (every vehicle sends there)")
-    p.add_argument("--api-port-base", type=int, default=14540,
-                   help="a fleet's API UDP port of vehicle 0 (vehicle i: this + i)")
+    add_fleet_port_arguments(p)
     p.add_argument("--result", action="store_true",
                    help="scripted flight: after the plant's log appears in --out, write results.json there, "
                         "print the row and exit (1 if it diverged)")

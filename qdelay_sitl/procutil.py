@@ -56,6 +56,17 @@ def stop_event_on_signals() -> threading.Event:
     return ev
 
 
+def add_fleet_port_arguments(p: argparse.ArgumentParser) -> None:
+    """A fleet's MAVLink UDP ports (PX4's multi-vehicle convention): every vehicle sends to the GCS port, and
+    vehicle i (0-based) has the API port base + i (``qdelay_sitl.config.fleet``)."""
+    from qdelay_sitl.config.fleet import DEFAULT_API_PORT_BASE, DEFAULT_GCS_PORT
+
+    p.add_argument("--gcs-port", type=int, default=DEFAULT_GCS_PORT,
+                   help=f"a fleet's GCS UDP port, every vehicle sends there (default {DEFAULT_GCS_PORT})")
+    p.add_argument("--api-port-base", type=int, default=DEFAULT_API_PORT_BASE,
+                   help=f"a fleet's API UDP port of uav1; uav<i+1> gets this + i (default {DEFAULT_API_PORT_BASE})")
+
+
 def add_process_arguments(p: argparse.ArgumentParser) -> None:
     """The command-line options ``qdelay-plant`` and ``qdelay-gateway`` share (config, overrides, endpoints)."""
     p.add_argument("--config", type=Path, help="SITL config TOML (default configs/sitl/default.toml)")

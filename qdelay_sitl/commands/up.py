@@ -25,6 +25,8 @@ GCS_CONFIG = "gcs"  # sitl/gcs.toml through the config layers (qdelay_sitl.confi
 
 
 def add_parser(subparsers) -> None:
+    from qdelay_sitl.procutil import add_fleet_port_arguments
+
     p = subparsers.add_parser(
         "up", help="start plant and gateway processes (and a Zenoh router with --router)",
         description="Start qdelay-plant and qdelay-gateway with one SITL config, prefix their logs, stop all "
@@ -52,9 +54,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--vehicles", type=int, metavar="N",
                    help="fleet of N vehicles (1..10) uav1..uavN: a router, one plant and one gateway process "
                    "(default: the config's [[vehicle]] tables, or 1)")
-    p.add_argument("--gcs-port", type=int, default=14550, help="a fleet's GCS UDP port (default 14550)")
-    p.add_argument("--api-port-base", type=int, default=14540,
-                   help="a fleet's API UDP port of uav1; uav<i+1> gets this + i (default 14540)")
+    add_fleet_port_arguments(p)
     p.add_argument("--secure", action="store_true",
                    help="router with user + password login and the vehicle's ACL (implies --router); fresh "
                    "credentials for this session go to <out>/secrets/ (0600; --out, default out/sitl)")
@@ -129,15 +129,14 @@ def check_configs(specs) -> None:
     from qdelay_sitl.config.fleet import load_fleet
     from qdelay_sitl.config.sitl import check_no_conflict, cli_overrides
     from qdelay_sitl.config.strict import ConfigError
-    from qdelay_sitl.procutil import add_process_arguments
+    from qdelay_sitl.procutil import add_fleet_port_arguments, add_process_arguments
 
     parser = argparse.ArgumentParser(add_help=False)
     add_process_arguments(parser)
     parser.add_argument("--out", type=Path)
     parser.add_argument("--mavlink")
     parser.add_argument("--mavlink-link", action="append")
-    parser.add_argument("--gcs-port", type=int, default=14550)
-    parser.add_argument("--api-port-base", type=int, default=14540)
+    add_fleet_port_arguments(parser)
     for spec in specs:
         if spec.name in ("plant", "gateway"):
             a, _ = parser.parse_known_args(spec.argv[3:])  # after [python, -m, module]
