@@ -10,8 +10,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from gateway.mavlink.commands import cmd_params, takeoff_height
+from gateway.mavlink.common import home_amsl_m
 from gateway.mavlink.config import MavlinkConfig
 from gateway.mavlink.modes import Identity
+from gateway.mavlink.setpoints import local_setpoint
 from gateway.mavlink.transport import mavlink as M
 from gateway.mavlink.vehicle import MavlinkVehicle
 from qdelay_sitl.testing.mavlink_backend import InProcessBackend
@@ -40,22 +43,23 @@ def local(frame, mask, xyz=(0, 0, 0), v=(0, 0, 0), a=(0, 0, 0), yaw=0.0, rate=0.
 
 
 def test_local_ned_absolute_position_and_yaw(vehicle):
-    sp, err = vehicle._local_setpoint(local(M.MAV_FRAME_LOCAL_NED, POS_YAW, (3, 4, -5), yaw=0.0), state([9, 9, 9], 1))
+    msg = local(M.MAV_FRAME_LOCAL_NED, POS_YAW, (3, 4, -5), yaw=0.0)
+    sp, err = vehicle.setpoints.local_setpoint(msg, state([9, 9, 9], 1))
     assert not err and np.allclose(sp.p_enu, [4, 3, 5]) and sp.v_enu is None and sp.a_enu is None
     assert math.isclose(sp.yaw_rad, math.pi / 2)  # north in NED = +90 deg from east in ENU
 
 
 def test_local_offset_ned_adds_to_current_position(vehicle):
-    sp, _ = vehicle._local_setpoint(local(M.MAV_FRAME_LOCAL_OFFSET_NED, POS_ONLY, (1, 0, -1)), state([2, 3, 4], 0.7))
+    msg = local(M.MAV_FRAME_LOCAL_OFFSET_NED, POS_ONLY, (1, 0, -1))
+    sp, _ = vehicle.setpoints.local_setpoint(msg, state([2, 3, 4], 0.7))
     assert np.allclose(sp.p_enu, [2, 4, 5]) and sp.yaw_rad is None
 
 
 @settings(max_examples=50, deadline=None)
 @given(st.floats(-math.pi, math.pi), st.floats(-10, 10), st.floats(-10, 10))
 def test_body_frames_turn_with_heading(yaw_enu, fwd, right):
-    v = MavlinkVehicle.__new__(MavlinkVehicle)  # conversion only: no sockets needed
-    for frame in (M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED):
-        sp, _ = MavlinkVehicle._local_setpoint(v, local(frame, POS_ONLY, (fwd, right, -1.0)), state([1, 2, 3], yaw_enu))
+    for frame in (M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED):  # conversion only: no sockets needed
+        sp, _ = local_setpoint(local(frame, POS_ONLY, (fwd, right, -1.0)), state([1, 2, 3], yaw_enu))
         nose = np.array([math.cos(yaw_enu), math.sin(yaw_enu), 0.0])
         right_enu = np.array([math.sin(yaw_enu), -math.cos(yaw_enu), 0.0])
         assert np.allclose(sp.p_enu, np.array([1, 2, 4.0]) + fwd * nose + right * right_enu, atol=1e-9)
@@ -63,7 +67,7 @@ def test_body_frames_turn_with_heading(yaw_enu, fwd, right):
 
 def test_body_velocity_and_relative_yaw(vehicle):
     yaw = math.radians(30)
-    sp, _ = vehicle._local_setpoint(
+    sp, _ = vehicle.setpoints.local_setpoint(
         local(M.MAV_FRAME_BODY_OFFSET_NED, VEL_YAW, v=(1.0, 0, 0), yaw=math.radians(10)), state([0, 0, 2], yaw)
     )
     assert sp.p_enu is None and np.allclose(sp.v_enu, [math.cos(yaw), math.sin(yaw), 0])
@@ -79,7 +83,7 @@ def test_body_velocity_and_relative_yaw(vehicle):
     ],
 )
 def test_unsupported_frames_and_masks_are_rejected_with_a_reason(vehicle, frame, mask, why):
-    sp, err = vehicle._local_setpoint(local(frame, mask, (1, 1, -1)), state([0, 0, 0], 0))
+    sp, err = vehicle.setpoints.local_setpoint(local(frame, mask, (1, 1, -1)), state([0, 0, 0], 0))
     assert sp is None and why in err
 
 
@@ -90,7 +94,7 @@ def test_global_int_relative_and_amsl_altitudes(vehicle):
         msg = M.MAVLink_set_position_target_global_int_message(
             0, 1, 1, frame, POS_ONLY, int(round(lat * 1e7)), int(round(lon * 1e7)), alt, 0, 0, 0, 0, 0, 0, 0, 0
         )
-        sp, err = vehicle._global_setpoint(msg, state([0, 0, 0], 0))
+        sp, err = vehicle.setpoints.global_setpoint(msg, state([0, 0, 0], 0))
         assert not err and np.allclose(sp.p_enu, [10.0, 20.0, 5.0], atol=0.02)
 
 
@@ -104,17 +108,15 @@ def test_global_int_relative_and_amsl_altitudes(vehicle):
     ],
 )
 def test_takeoff_altitude_semantics_per_identity(identity, alt, is_int_rel, expect):
-    v = MavlinkVehicle.__new__(MavlinkVehicle)
-    v.identity = identity
-    v.manager = type("FM", (), {"home_enu": np.zeros(3)})()
+    manager = type("FM", (), {"home_enu": np.zeros(3)})()
     from gateway.mavlink.frames import GeoReference
 
-    v.geo = GeoReference(47.397742, 8.545594, 488.0)
+    geo = GeoReference(47.397742, 8.545594, 488.0)
     if is_int_rel:
         msg = M.MAVLink_command_int_message(1, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 22, 0, 0, 0, 0, 0, 0, 0, 0, alt)
-        params = v._cmd_params(msg, True)
+        params = cmd_params(msg, True)
     else:
         msg = M.MAVLink_command_long_message(1, 1, 22, 0, 0, 0, 0, math.nan, math.nan, math.nan, alt)
-        params = v._cmd_params(msg, False)
-    got = v._takeoff_height(msg, params, is_int_rel)
+        params = cmd_params(msg, False)
+    got = takeoff_height(msg, params, is_int_rel, identity, home_amsl_m(geo, manager))
     assert (got is None and expect is None) or math.isclose(got, expect, abs_tol=1e-6)

@@ -1,15 +1,18 @@
 """The MAVLink vehicle's commands: COMMAND_LONG / COMMAND_INT (exactly one COMMAND_ACK each, on the
 link it came from) and SET_MODE.
 
-``CommandProtocol`` is one part of ``MavlinkVehicle`` (``vehicle.py``), which owns the links and the dispatch table
-(and checks the addressing there); its methods use the vehicle's state (the flight manager, the stream
-schedule, the parameters, the geodetic reference).
+``CommandProtocol`` is the part of ``MavlinkVehicle`` (``vehicle.py``, which owns the links and the dispatch table
+and checks the addressing there) that runs them. It is given what it needs (constructor arguments): the
+flight manager, the identity and system id, the geodetic reference, the parameters, the stream schedule, the
+vehicle's counters, its STATUSTEXT / rejection text, its last valid state and health, and its telemetry.
+``cmd_params`` and ``takeoff_height`` decode (pure).
 """
 
 from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -18,6 +21,7 @@ from gateway.mavlink.common import (
     FORCE_MAGIC,
     GLOBAL_FRAMES_AMSL,
     GLOBAL_FRAMES_REL,
+    home_amsl_m,
     int_param,
 )
 from gateway.mavlink.extra_messages import MAVLINK_MSG_ID_PROTOCOL_VERSION, MAVLink_protocol_version_message
@@ -28,12 +32,12 @@ from gateway.mavlink.flight import (
     SEV_INFO,
     SEV_WARNING,
     UNSUPPORTED,
+    FlightManager,
     Outcome,
 )
 from gateway.mavlink.modes import Identity, Mode, mode_from_ardupilot, mode_from_custom, mode_from_px4
-from gateway.mavlink.params import (
-    ParamError,
-)
+from gateway.mavlink.params import ParamError, ParamStore
+from gateway.mavlink.streams import StreamSchedule
 from gateway.mavlink.telemetry import Telemetry
 from gateway.mavlink.transport import Link
 from gateway.mavlink.transport import mavlink as M
@@ -41,10 +45,53 @@ from gateway.mavlink.transport import mavlink as M
 log = logging.getLogger("gateway.mavlink.vehicle")  # one logger for the whole vehicle
 
 
-class CommandProtocol:
-    """Handlers of ``MavlinkVehicle`` (see the module docstring)."""
+def cmd_params(msg, is_int: bool) -> tuple[float, ...]:
+    """(p1..p7) of COMMAND_LONG / COMMAND_INT, with p5/p6 as degrees for global COMMAND_INT frames."""
+    if not is_int:
+        return (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+    if msg.frame in GLOBAL_FRAMES_AMSL + GLOBAL_FRAMES_REL:
+        return (msg.param1, msg.param2, msg.param3, msg.param4, msg.x / 1e7, msg.y / 1e7, msg.z)
+    return (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
 
-    def _on_command(self, link: Link, peer, msg, now: float) -> None:
+
+def takeoff_height(msg, p, is_int: bool, identity: Identity, home_amsl: float) -> float | None:
+    """Height above home [m] for NAV_TAKEOFF, by identity and frame (None: MIS_TAKEOFF_ALT); ``home_amsl``:
+    home above mean sea level [m]."""
+    alt = p[6]
+    if not math.isfinite(alt):
+        return None  # MAVSDK (PX4) sends NaN: use MIS_TAKEOFF_ALT
+    if identity == Identity.ARDUPILOT:
+        return float(alt)  # ArduPilot / MAVProxy: height above home
+    if is_int and msg.frame in GLOBAL_FRAMES_REL:
+        return float(alt)
+    return float(alt) - home_amsl  # PX4 / QGC: AMSL
+
+
+class CommandProtocol:
+    """COMMAND_LONG / COMMAND_INT / SET_MODE handlers of ``MavlinkVehicle`` (module docstring).
+
+    Args:
+        manager: the flight manager the commands act on.
+        identity, sysid: the vehicle's autopilot identity and MAVLink system id.
+        geo: the vehicle's geodetic reference.
+        params: its parameter store (DO_CHANGE_SPEED sets ``MPC_XY_VEL_MAX``).
+        streams: its stream schedule (SET_MESSAGE_INTERVAL / GET_MESSAGE_INTERVAL).
+        stats: its counters (``commands``, ``acks``, ``by_command``).
+        statustext: ``(severity, text)`` to every link; reject_text: ``(now_s, text)``, rate-limited.
+        state: the last finite state (13,) or None; health: the current ``Health``.
+        telemetry: ``now_s`` -> the ``Telemetry`` of this instant (REQUEST_MESSAGE).
+    """
+
+    def __init__(self, *, manager: FlightManager, identity: Identity, sysid: int, geo: frames.GeoReference,
+                 params: ParamStore, streams: StreamSchedule, stats, statustext: Callable[[int, str], None],
+                 reject_text: Callable[[float, str], None], state: Callable[[], np.ndarray | None],
+                 health: Callable[[], object], telemetry: Callable[[float], Telemetry]) -> None:
+        self.manager, self.identity, self.sysid, self.geo = manager, identity, sysid, geo
+        self.params, self.streams, self.stats = params, streams, stats
+        self._statustext, self._reject_text = statustext, reject_text
+        self._state, self._health, self._telemetry = state, health, telemetry
+
+    def on_command(self, link: Link, peer, msg, now: float) -> None:
         is_int = msg.get_type() == "COMMAND_INT"
         self.stats.commands += 1
         self.stats.by_command[msg.command] = self.stats.by_command.get(msg.command, 0) + 1
@@ -60,34 +107,27 @@ class CommandProtocol:
             link.send(M.MAVLink_command_ack_message(msg.command, outcome.result, 0, 0, src[0], src[1]), peer)
             self.stats.acks += 1
         if outcome.text:
-            self.statustext(SEV_INFO if outcome.accepted else SEV_WARNING, outcome.text)
+            self._statustext(SEV_INFO if outcome.accepted else SEV_WARNING, outcome.text)
         for m in after:
             link.send(m, peer)
 
-    def _cmd_params(self, msg, is_int: bool) -> tuple[float, ...]:
-        """(p1..p7) with p5/p6 as degrees for global COMMAND_INT frames."""
-        if not is_int:
-            return (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
-        if msg.frame in GLOBAL_FRAMES_AMSL + GLOBAL_FRAMES_REL:
-            return (msg.param1, msg.param2, msg.param3, msg.param4, msg.x / 1e7, msg.y / 1e7, msg.z)
-        return (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
-
     def _command(self, link: Link, msg, is_int: bool, now: float, after: list) -> Outcome:
         c = msg.command
-        p = self._cmd_params(msg, is_int)
-        fm = self.manager
-        x = self._x()
+        p = cmd_params(msg, is_int)
+        fm, health = self.manager, self._health()
+        x = self._state()
         if c == M.MAV_CMD_COMPONENT_ARM_DISARM:
             force = int_param(p[1]) == FORCE_MAGIC
             if p[0] >= 0.5:
                 if x is None:
                     return Outcome(DENIED, "Arming denied: no vehicle state")
-                return fm.arm(now, x, self._health, force)
+                return fm.arm(now, x, health, force)
             return fm.disarm(now, force)
         if c == M.MAV_CMD_NAV_TAKEOFF:
             if x is None:
                 return Outcome(DENIED, "Takeoff denied: no vehicle state")
-            return fm.takeoff(now, x, self._health, self._takeoff_height(msg, p, is_int))
+            height = takeoff_height(msg, p, is_int, self.identity, home_amsl_m(self.geo, fm))
+            return fm.takeoff(now, x, health, height)
         if c == M.MAV_CMD_NAV_LAND:
             return fm.land(now, x)
         if c == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
@@ -128,17 +168,6 @@ class CommandProtocol:
             return Outcome(ACCEPTED)
         return Outcome(UNSUPPORTED)
 
-    def _takeoff_height(self, msg, p, is_int: bool) -> float | None:
-        """Height above home [m] for NAV_TAKEOFF, by identity and frame (None: MIS_TAKEOFF_ALT)."""
-        alt = p[6]
-        if not math.isfinite(alt):
-            return None  # MAVSDK (PX4) sends NaN: use MIS_TAKEOFF_ALT
-        if self.identity == Identity.ARDUPILOT:
-            return float(alt)  # ArduPilot / MAVProxy: height above home
-        if is_int and msg.frame in GLOBAL_FRAMES_REL:
-            return float(alt)
-        return float(alt) - self._home_amsl()  # PX4 / QGC: AMSL
-
     def _mode_from_command(self, p) -> Mode | None:
         if self.identity == Identity.ARDUPILOT:
             return mode_from_ardupilot(int_param(p[1], -1))
@@ -152,7 +181,7 @@ class CommandProtocol:
         lat, lon, alt = p[4], p[5], p[6]
         cur_lat, cur_lon, cur_alt = self.geo.global_from_enu(x[0:3])
         if is_int and msg.frame in GLOBAL_FRAMES_REL and math.isfinite(alt):
-            alt = alt + self._home_amsl()
+            alt = alt + home_amsl_m(self.geo, self.manager)
         if is_int and (msg.x == 0 and msg.y == 0):
             lat = lon = math.nan
         lat = lat if math.isfinite(lat) else cur_lat
@@ -202,7 +231,7 @@ class CommandProtocol:
             | M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
             | (
                 M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
-                if self.bytewise
+                if self.identity == Identity.PX4  # bytewise parameter encoding (the vehicle's ``bytewise``)
                 else M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
             )
         )
@@ -213,10 +242,10 @@ class CommandProtocol:
             caps, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, uid, [0] * 18
         )
 
-    def _on_set_mode(self, link, peer, msg, now) -> None:
+    def on_set_mode(self, link, peer, msg, now) -> None:
         if not msg.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             self._reject_text(now, "SET_MODE without CUSTOM_MODE_ENABLED ignored")
             return
-        out = self.manager.set_mode(now, self._x(), mode_from_custom(self.identity, msg.custom_mode))
+        out = self.manager.set_mode(now, self._state(), mode_from_custom(self.identity, msg.custom_mode))
         if out.text:
-            self.statustext(SEV_INFO if out.accepted else SEV_WARNING, out.text)
+            self._statustext(SEV_INFO if out.accepted else SEV_WARNING, out.text)

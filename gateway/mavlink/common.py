@@ -37,3 +37,8 @@ def int_frame(frame: int) -> int:
 
 def float_frame(frame: int) -> int:
     return _TO_FLOAT_FRAME.get(frame, frame)
+
+
+def home_amsl_m(geo, manager) -> float:
+    """The flight manager's home altitude above mean sea level [m] (``geo``: the vehicle's ``GeoReference``)."""
+    return geo.global_from_enu(manager.home_enu)[2]

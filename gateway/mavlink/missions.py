@@ -17,6 +17,7 @@ from gateway.mavlink.common import (
     GLOBAL_FRAMES_AMSL,
     GLOBAL_FRAMES_REL,
     float_frame,
+    home_amsl_m,
     int_frame,
 )
 from gateway.mavlink.flight import FlightManager
@@ -98,9 +99,6 @@ class MissionProtocol:
                 else:
                     up.retries += 1
                     self._request_item(up, now)
-
-    def _home_amsl(self) -> float:
-        return self.geo.global_from_enu(self.manager.home_enu)[2]
 
     def _ack(self, link, peer, sysid, compid, mission_type, result) -> None:
         link.send(M.MAVLink_mission_ack_message(sysid, compid, result, mission_type), peer)
@@ -200,7 +198,7 @@ class MissionProtocol:
 
     def _convert(self, items: list) -> tuple[list[MissionItem], int]:
         out: list[MissionItem] = []
-        home_amsl = self._home_amsl()
+        home_amsl = home_amsl_m(self.geo, self.manager)
         for it in items[self.offset:]:
             frame = it.frame
             if it.command not in FLIGHT_COMMANDS:

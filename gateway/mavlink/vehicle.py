@@ -71,7 +71,7 @@ class VehicleStats:
     by_command: dict[int, int] = field(default_factory=dict)
 
 
-class MavlinkVehicle(CommandProtocol, SetpointProtocol):
+class MavlinkVehicle:
     """One simulated vehicle on MAVLink. See the module docstring for the protocol rules.
 
     Args:
@@ -119,6 +119,11 @@ class MavlinkVehicle(CommandProtocol, SetpointProtocol):
         for link in self.links:
             self.streams.add_link(link)
             self.param_protocol.add_link(link)
+        self.commands = CommandProtocol(
+            manager=self.manager, identity=self.identity, sysid=self.sysid, geo=self.geo, params=self.params,
+            streams=self.streams, stats=self.stats, statustext=self.statustext, reject_text=self._reject_text,
+            state=self._x, health=lambda: self._health, telemetry=self._telemetry)
+        self.setpoints = SetpointProtocol(self.manager, self.geo, self.stats, self._x, self._reject_text)
         self._dispatch = self._dispatch_table()
         self._reject_texts: dict[str, float] = {}
         self._last_snap: BackendSnapshot | None = None
@@ -130,13 +135,13 @@ class MavlinkVehicle(CommandProtocol, SetpointProtocol):
     def _dispatch_table(self) -> dict[str, tuple[int, Callable]]:
         """Message type -> (how it must be addressed to us, handler(link, peer, msg, now))."""
         comp, system = _TO_COMPONENT, _TO_SYSTEM
-        params, missions = self.param_protocol, self.missions
+        commands, setpoints, params, missions = self.commands, self.setpoints, self.param_protocol, self.missions
         return {
-            "COMMAND_LONG": (comp, self._on_command),
-            "COMMAND_INT": (comp, self._on_command),
-            "SET_MODE": (system, self._on_set_mode),
-            "SET_POSITION_TARGET_LOCAL_NED": (comp, self._on_local_setpoint),
-            "SET_POSITION_TARGET_GLOBAL_INT": (comp, self._on_global_setpoint),
+            "COMMAND_LONG": (comp, commands.on_command),
+            "COMMAND_INT": (comp, commands.on_command),
+            "SET_MODE": (system, commands.on_set_mode),
+            "SET_POSITION_TARGET_LOCAL_NED": (comp, setpoints.on_local),
+            "SET_POSITION_TARGET_GLOBAL_INT": (comp, setpoints.on_global),
             "REQUEST_DATA_STREAM": (comp, self.streams.on_request_data_stream),
             "PARAM_REQUEST_LIST": (comp, params.on_request_list),
             "PARAM_REQUEST_READ": (comp, params.on_request_read),
@@ -327,16 +332,13 @@ class MavlinkVehicle(CommandProtocol, SetpointProtocol):
         try:
             handler(link, peer, msg, now)
         except Exception:
-            log.exception("MAVLink: handling %s failed", t)  # a command's ack was sent by _on_command's finally
+            log.exception("MAVLink: handling %s failed", t)  # a command's ack was sent by on_command's finally
 
     def _x(self) -> np.ndarray | None:
         s = self._last_snap
         if s is None or not np.all(np.isfinite(s.x)):
             return None
         return s.x
-
-    def _home_amsl(self) -> float:
-        return self.geo.global_from_enu(self.manager.home_enu)[2]
 
     def _on_timesync(self, link, peer, msg, now) -> None:
         if msg.tc1 == 0:
