@@ -226,6 +226,44 @@ def _duration(sec: Section) -> float:
     return sec.number("duration_s", 60.0, min=0.0, min_exclusive=True)
 
 
+def _sim_steps(simsec: Section, path: Path) -> tuple[float, float, float]:
+    """``[sim]``: physics, control and log steps [s]; the control step a whole multiple of the physics step."""
+    physics_dt = simsec.number("physics_dt_s", 0.001, min=1e-5, max=0.1)
+    control_dt = simsec.number("control_dt_s", 0.001, min=1e-5, max=0.5)
+    log_dt = simsec.number("log_dt_s", 0.01, min=1e-5)
+    simsec.done()
+    if abs(control_dt / physics_dt - round(control_dt / physics_dt)) > 1e-9 or control_dt < physics_dt:
+        raise ConfigError(path, "sim.control_dt_s", "must be a whole multiple of sim.physics_dt_s")
+    return physics_dt, control_dt, log_dt
+
+
+def _initial(init: Section) -> tuple[tuple | None, float, tuple | None]:
+    """``[initial]``: start position (ENU) [m] or None, yaw [rad], velocity (ENU) [m/s] or None."""
+    pos0 = init.vector("position_enu_m", 3) if init.has("position_enu_m") else None
+    yaw0 = init.number("yaw_rad", 0.0)
+    vel0 = init.vector("velocity_enu_m_s", 3) if init.has("velocity_enu_m_s") else None
+    init.done()
+    return pos0, yaw0, vel0
+
+
+def _metrics(met: Section) -> tuple[float, float]:
+    """``[metrics]``: start of the RMSE window [s] and the divergence bound [m]."""
+    t_start = met.number("t_start_s", 0.0, min=0.0)
+    bound = met.number("divergence_bound_m", 10.0, min=0.0, min_exclusive=True)
+    met.done()
+    return t_start, bound
+
+
+def _controller(path: Path, kind: str | None, model: str, vehicle: VehicleParams) -> ControllerConfig:
+    """The controller file at ``path``, of ``kind`` if given; ``model = "exact"``: the true vehicle's model."""
+    ctrl = load_controller_config(path)
+    if kind is not None:
+        ctrl = ctrl.with_kind(kind)
+    if model == "exact":
+        ctrl = ctrl.with_model(vehicle)
+    return ctrl
+
+
 def load_scenario(name_or_path: str, *, controller_kind: str | None = None, overrides: dict | None = None) -> Scenario:
     """Load and check a scenario. ``overrides`` is merged over the file (e.g. ``{"delay_on": "all"}``)."""
     from qdelay_sitl.sim.trajectories import TRAJECTORIES
@@ -257,30 +295,13 @@ def load_scenario(name_or_path: str, *, controller_kind: str | None = None, over
     delay = sec.raw("delay", {"kind": "constant", "delay_s": 0.0})
     if not isinstance(delay, dict):
         raise sec.error("delay", "expected a table")
-    simsec = sec.table("sim")
-    physics_dt = simsec.number("physics_dt_s", 0.001, min=1e-5, max=0.1)
-    control_dt = simsec.number("control_dt_s", 0.001, min=1e-5, max=0.5)
-    log_dt = simsec.number("log_dt_s", 0.01, min=1e-5)
-    simsec.done()
-    if abs(control_dt / physics_dt - round(control_dt / physics_dt)) > 1e-9 or control_dt < physics_dt:
-        raise ConfigError(path, "sim.control_dt_s", "must be a whole multiple of sim.physics_dt_s")
-    init = sec.table("initial")
-    pos0 = init.vector("position_enu_m", 3) if init.has("position_enu_m") else None
-    yaw0 = init.number("yaw_rad", 0.0)
-    vel0 = init.vector("velocity_enu_m_s", 3) if init.has("velocity_enu_m_s") else None
-    init.done()
-    met = sec.table("metrics")
-    t_start = met.number("t_start_s", 0.0, min=0.0)
-    bound = met.number("divergence_bound_m", 10.0, min=0.0, min_exclusive=True)
-    met.done()
+    physics_dt, control_dt, log_dt = _sim_steps(sec.table("sim"), path)
+    pos0, yaw0, vel0 = _initial(sec.table("initial"))
+    t_start, bound = _metrics(sec.table("metrics"))
     sitl = sec.raw("sitl", {})
     sec.done()
     vehicle = load_vehicle(vehicle_path, payload)
-    ctrl = load_controller_config(controller_path)
-    if controller_kind is not None:
-        ctrl = ctrl.with_kind(controller_kind)
-    if model == "exact":
-        ctrl = ctrl.with_model(vehicle)
+    ctrl = _controller(controller_path, controller_kind, model, vehicle)
     from qdelay_sitl.delay import profile_from_config
 
     profile_from_config(delay, base, source=path)  # validate now: a broken delay table fails at load
