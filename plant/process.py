@@ -34,10 +34,9 @@ from pathlib import Path
 
 from plant.node import PlantNode
 from plant.realtime import run_realtime
-from plant.settings import check_plant_files, with_plant_settings
 from qdelay_sitl.affinity import colocate_lockstep
 from qdelay_sitl.config.fleet import load_fleet
-from qdelay_sitl.config.sitl import cli_overrides
+from qdelay_sitl.config.sitl import check_no_conflict, cli_overrides
 from qdelay_sitl.config.strict import ConfigError
 from qdelay_sitl.procutil import (
     add_process_arguments,
@@ -108,11 +107,10 @@ def main(argv: list[str] | None = None) -> int:
     log = setup_logging("plant", args.log_level)
     stop = stop_event_on_signals()
     try:
-        fleet = [(with_plant_settings(cfg), scen) for cfg, scen in load_fleet(
-            args.config, args.vehicles, scenario=args.scenario, controller=args.controller,
-            extra=cli_overrides(args, "plant"), mode=args.mode)]
+        fleet = load_fleet(args.config, args.vehicles, scenario=args.scenario, controller=args.controller,
+                           extra=cli_overrides(args, "plant"), mode=args.mode)
         for cfg, _ in fleet:
-            check_plant_files(cfg)
+            check_no_conflict(cfg)
         node = PlantProcess(fleet, stop, log)
     except ConfigError as e:
         log.error("bad configuration: %s", e)
