@@ -1,11 +1,21 @@
 """The plant's realtime mode: the start handshake and ONE loop paced by the wall clock for every vehicle of
-the process (issue 10: a fleet costs one sleep per physics tick, not one per vehicle), one RK4 step per
-``physics_dt_s`` and vehicle; the delay line is read every physics step (split "full") or control step
-(split "outer"). ``RealtimeVehicle`` is a vehicle's part (mixin of ``plant.node.PlantNode``),
-``run_realtime`` the loop (``plant/process.py`` calls it with one vehicle or several).
+the process (issue 10): it wakes once per control period and runs each vehicle's control step that just
+ended (``RealtimeVehicle.rt_step``: its physics ticks at their own flight times, the delay line read at
+each, split "full" every physics step, split "outer" when a new command applies), then sends that
+vehicle's next state. A fleet of N costs one wake-up per period, not one per physics tick and vehicle,
+and its N states leave together, so their Zenoh sends (and the gateway's answers) come in one burst.
 
-The loop ends when every vehicle's flight is done (``core.done``: its duration, or its divergence stop)
-or on the stop event, never on a step count computed up front.
+Stepping a period after it ended changes nothing a tick woken every physics step would give: a command
+is stamped with its arrival time when it arrives (``PlantNode._on_command``, a Zenoh thread), so the
+tick at t applies the newest command arrived by t whenever it is computed, and no state leaves before
+its time. The state stream (the plant's only output) is the same; what the vehicle does between two
+states is computed at the end of the period instead of during it. (Measured side by side,
+``benchmarks/bench_fleet.py`` at N = 8: plant 0.53 vs 0.76 CPU, gateway 0.33 vs 0.49, same misses.)
+
+``RealtimeVehicle`` is a vehicle's part (mixin of ``plant.node.PlantNode``), ``run_realtime`` the loop
+(``plant/process.py`` calls it with one vehicle or several). The loop ends when every vehicle's flight
+is done (``core.done``: its duration, or its divergence stop) or on the stop event, never on a step
+count computed up front.
 """
 
 from __future__ import annotations
@@ -18,7 +28,7 @@ from plant.link import AgeStats, CommandTracker
 
 
 class RealtimeVehicle:
-    """Realtime start and physics tick of one ``PlantNode``."""
+    """Realtime start and control step of one ``PlantNode``."""
 
     def _handshake_begin(self) -> None:
         self.handshake = True
@@ -36,43 +46,51 @@ class RealtimeVehicle:
             self.ages = AgeStats()
 
     def rt_start(self, t0: float) -> None:
-        """The wall clock of the flight starts at ``t0`` (monotonic [s])."""
+        """The wall clock of the flight starts at ``t0`` (monotonic [s]): state 0 goes out."""
         self.t0 = t0
         self.watchdog.arm(t0)
-        self._rt_cmd = None
-        self._rt_last_state_wall = math.nan
         self._rt_last_applied = -1
+        self._rt_last_state_wall = math.nan
+        if not self.core.done:
+            self._rt_publish(time.monotonic())
 
-    def rt_tick(self, i: int, wall: float) -> None:
-        """Physics tick ``i`` of the flight at wall time ``wall`` (monotonic [s]): at a control step's first
-        tick the state goes out and the newest command is applied; one RK4 step; at its last tick the step
-        ends (divergence test, log) and the link statistics / onboard status go out at their rates."""
+    def _rt_publish(self, wall: float) -> None:
+        """The state of control step ``core.k`` goes out at wall time ``wall`` (monotonic [s])."""
+        self._publish_state(wall)
+        self.period_lateness.append(wall - self.t0 - self.core.t_s)
+        if math.isfinite(self._rt_last_state_wall):
+            self.state_intervals.append(wall - self._rt_last_state_wall)
+        self._rt_last_state_wall = wall
+
+    def rt_step(self) -> None:
+        """Control step k = ``core.k``, run once its period is over (wall time >= t0 + t_{k+1}): its
+        ``substeps`` physics ticks at flight times t_k + j dtp, each reading the delay line at its own
+        time. A command is stamped with its arrival time when it arrives (``_on_command``), so tick j
+        applies exactly what a tick run at t_k + j dtp would have (and a command that came after that
+        time is not applied early); the state x(t_{k+1}) then goes out, so no state leaves before its
+        time and the only observable, the state stream, is the one a loop woken every physics step
+        gives. The command watchdog is looked at once per control step, at t_k."""
         core = self.core
-        sub = core.substeps
-        now = wall - self.t0
-        j = i % sub
-        if j == 0:
-            self._publish_state(wall)
-            self.period_lateness.append(now - core.t_s)
-            if math.isfinite(self._rt_last_state_wall):
-                self.state_intervals.append(wall - self._rt_last_state_wall)
-            self._rt_last_state_wall = wall
+        dtp = core.dtp
         with self.lock:
-            if j == 0:
-                self._check_watchdog(wall)
-                self._rt_cmd = core.begin_step(now)
-                if core.events:
-                    self._log_events()
-            self._rt_cmd = core.physics(j, self._rt_cmd, now)
-            st = core.line.stats
-            if st.last_seq != self._rt_last_applied and st.last_seq >= 0:
-                self._rt_last_applied = st.last_seq
-                self.delay_errors.append(now - (st.last_seq * core.dtc + st.last_delay_s))
-            if j == sub - 1:
-                core.end_step()
-        if j == sub - 1:
-            self._maybe_link(wall)
-            self._maybe_status(wall)
+            t_k = core.t_s
+            self._check_watchdog(self.t0 + t_k)
+            cmd = core.begin_step(t_k)
+            if core.events:
+                self._log_events()
+            line_stats = core.line.stats
+            for j in range(core.substeps):
+                t_j = t_k + j * dtp
+                cmd = core.physics(j, cmd, t_j)
+                if line_stats.last_seq != self._rt_last_applied and line_stats.last_seq >= 0:
+                    self._rt_last_applied = line_stats.last_seq
+                    self.delay_errors.append(t_j - (line_stats.last_seq * core.dtc + line_stats.last_delay_s))
+            core.end_step()
+        wall = time.monotonic()
+        if not core.done:
+            self._rt_publish(wall)
+        self._maybe_link(wall)
+        self._maybe_status(wall)
 
 
 def handshake(vehicles: list, stop: threading.Event, resend_s: float) -> bool:
@@ -98,29 +116,23 @@ def handshake(vehicles: list, stop: threading.Event, resend_s: float) -> bool:
 
 
 def run_realtime(vehicles: list, stop: threading.Event, resend_s: float) -> None:
-    """The handshake, then every vehicle ticked once per physics step on one wall clock until all are done."""
+    """The handshake, then every vehicle's control step run once per control period on one wall clock
+    (one wake-up per period for the whole fleet) until all are done."""
     if not handshake(vehicles, stop, resend_s):
         return
-    dtp = vehicles[0].core.dtp
-    sub = vehicles[0].core.substeps
-    if any(v.core.dtp != dtp or v.core.substeps != sub for v in vehicles):
+    dtc = vehicles[0].core.dtc
+    if any(v.core.dtc != dtc or v.core.dtp != vehicles[0].core.dtp for v in vehicles):
         raise ValueError("the vehicles of one plant process must share physics_dt_s and control_dt_s")
     t0 = time.monotonic()
-    # vehicle n starts its control steps n % substeps physics ticks after vehicle 0: the fleet's state
-    # samples, their commands and the control-step work spread over the period instead of all in one tick
-    offsets = [n % sub for n in range(len(vehicles))]
-    for v, off in zip(vehicles, offsets, strict=True):
-        v.rt_start(t0 + off * dtp)
-    live = [(v, off) for v, off in zip(vehicles, offsets, strict=True) if not v.core.done]
-    i = 0
+    for v in vehicles:
+        v.rt_start(t0)
+    live = [v for v in vehicles if not v.core.done]
+    k = 1
     while live and not stop.is_set():
-        d = t0 + i * dtp - time.monotonic()
+        d = t0 + k * dtc - time.monotonic()
         if d > 0:
             time.sleep(d)
-        wall = time.monotonic()
-        for v, off in live:
-            if i >= off:
-                v.rt_tick(i - off, wall)
-        if i % sub == sub - 1:
-            live = [(v, off) for v, off in live if not v.core.done]
-        i += 1
+        for v in live:
+            v.rt_step()
+        live = [v for v in live if not v.core.done]
+        k += 1
