@@ -49,6 +49,7 @@ from qdelay_sitl.procutil import (
     stop_event_on_signals,
     vehicle_log,
 )
+from qdelay_sitl.rt_sched import request_realtime
 from qdelay_sitl.spill import save_npz
 from qdelay_sitl.zenoh_session import close_quietly, open_session, undeclare_quietly
 
@@ -280,9 +281,11 @@ class GatewayNode:
 class GatewayProcess:
     """The process shell: one Zenoh session for every vehicle's ``GatewayNode`` (a fleet: issue 10)."""
 
-    def __init__(self, fleet: list, stop: threading.Event, log, result: bool = False) -> None:
+    def __init__(self, fleet: list, stop: threading.Event, log, result: bool = False, rt_priority: int = 0) -> None:
         """``fleet``: ``(SitlConfig, Scenario)`` per vehicle (``load_fleet``); the session's settings are the
-        first vehicle's (every vehicle of a fleet has the same [gateway] table)."""
+        first vehicle's (every vehicle of a fleet has the same [gateway] table). ``rt_priority``: realtime
+        mode runs under SCHED_FIFO at this priority when permitted (``qdelay_sitl.rt_sched``; 0: off)."""
+        self.rt_priority = rt_priority
         self.cfg = fleet[0][0]
         self.stop, self.log = stop, log
         self.nodes = [GatewayNode(cfg, scen, stop, vehicle_log(log, cfg.vehicle_id, len(fleet)))
@@ -293,6 +296,8 @@ class GatewayProcess:
 
     def run(self) -> int:
         cfg = self.cfg
+        if cfg.mode == "realtime":  # before the session and the MAVLink threads: they inherit the policy
+            request_realtime(self.rt_priority, self.log)
         s = open_session(cfg.gateway.zenoh, listen=cfg.gateway.listen, connect=cfg.gateway.connect,
                          low_latency=cfg.mode == "lockstep", auth=cfg.gateway.auth)
         if len(self.nodes) == 1:
@@ -345,7 +350,7 @@ def main(argv: list[str] | None = None) -> int:
             if args.result and (cfg.gateway.log is None or cfg.gateway.mavlink != "off"):
                 raise ConfigError(cfg.source, "gateway", "--result needs --out DIR and a scripted flight "
                                                          "(mavlink = \"off\")")
-        node = GatewayProcess(fleet, stop, log, result=args.result)
+        node = GatewayProcess(fleet, stop, log, result=args.result, rt_priority=args.rt_priority)
     except ConfigError as e:
         log.error("bad configuration: %s", e)
         return 2

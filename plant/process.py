@@ -18,10 +18,10 @@ Modes:
 * ``lockstep``: control step k is simulated only once the command for state k arrived (the state is
   re-sent every ``resend_s`` until it does); injected delay in sim time. Deterministic. One vehicle only:
   a fleet's steps would each wait on their own gateway, so N > 1 in lockstep is refused (ConfigError).
-* ``realtime``: physics paced by the wall clock (one RK4 step per ``physics_dt_s`` and vehicle, one paced
-  loop for all: ``plant/realtime.py``); commands enter the delay line at their measured arrival time, the
-  injected delay adds on top, the line is read every physics step (split "full") or control step (split
-  "outer").
+* ``realtime``: physics paced by the wall clock (one RK4 step per ``physics_dt_s`` of flight time and
+  vehicle; one loop for all, woken once per control period: ``plant/realtime.py``); commands enter the
+  delay line at their measured arrival time, the injected delay adds on top, the line is read at every
+  physics step's time. Under SCHED_FIFO when the OS permits (``--rt-priority``, ``qdelay_sitl/rt_sched.py``).
 """
 
 from __future__ import annotations
@@ -45,6 +45,7 @@ from qdelay_sitl.procutil import (
     stop_event_on_signals,
     vehicle_log,
 )
+from qdelay_sitl.rt_sched import request_realtime
 from qdelay_sitl.zenoh_session import close_quietly, open_session
 
 __all__ = ["PlantNode", "PlantProcess", "main"]
@@ -53,9 +54,11 @@ __all__ = ["PlantNode", "PlantProcess", "main"]
 class PlantProcess:
     """The process shell: one Zenoh session, the signals' stop event and one loop for every vehicle."""
 
-    def __init__(self, fleet: list, stop: threading.Event, log) -> None:
+    def __init__(self, fleet: list, stop: threading.Event, log, rt_priority: int = 0) -> None:
         """``fleet``: ``(SitlConfig, Scenario)`` per vehicle (``load_fleet``); the session's settings are the
-        first vehicle's (every vehicle of a fleet has the same [plant] table)."""
+        first vehicle's (every vehicle of a fleet has the same [plant] table). ``rt_priority``: realtime
+        mode runs under SCHED_FIFO at this priority when permitted (``qdelay_sitl.rt_sched``; 0: off)."""
+        self.rt_priority = rt_priority
         self.cfg = fleet[0][0]
         if len(fleet) > 1 and self.cfg.mode != "realtime":
             raise ConfigError(self.cfg.source, "mode", f"a fleet ({len(fleet)} vehicles) flies in realtime only: "
@@ -71,6 +74,8 @@ class PlantProcess:
     def run(self) -> int:
         cfg = self.cfg
         realtime = cfg.mode == "realtime"
+        if realtime:  # before the session: its runtime threads inherit the policy
+            request_realtime(self.rt_priority, self.log)
         s = open_session(cfg.plant.zenoh, listen=cfg.plant.listen, connect=cfg.plant.connect,
                          low_latency=not realtime, auth=cfg.plant.auth)
         try:
@@ -111,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
                            extra=cli_overrides(args, "plant"), mode=args.mode)
         for cfg, _ in fleet:
             check_no_conflict(cfg)
-        node = PlantProcess(fleet, stop, log)
+        node = PlantProcess(fleet, stop, log, rt_priority=args.rt_priority)
     except ConfigError as e:
         log.error("bad configuration: %s", e)
         return 2

@@ -10,6 +10,8 @@ import sys
 import threading
 from pathlib import Path
 
+from qdelay_sitl.rt_sched import add_rt_priority_argument
+
 
 def setup_logging(role: str, level: str = "INFO") -> logging.Logger:
     """Line-buffered stderr logging ``<time> <role> <level> <message>``; returns the role's logger."""
@@ -86,4 +88,5 @@ def add_process_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--vehicles", type=int, metavar="N",
                    help="fleet of N vehicles uav1..uavN in this one process (default: the config's [[vehicle]] "
                    "tables, or 1; qdelay_sitl.config.fleet)")
+    add_rt_priority_argument(p)
     p.add_argument("--log-level", default="INFO")

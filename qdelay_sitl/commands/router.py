@@ -11,6 +11,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from qdelay_sitl.rt_sched import add_rt_priority_argument
+
 DEFAULT = "zenoh/router.json5"  # through the config layers (qdelay_sitl.config.paths)
 _LOOPBACK = ("127.", "[::1]", "localhost")
 
@@ -35,6 +37,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--tls-ca", type=Path, metavar="PEM", help="CA certificate that signed every client's")
     p.add_argument("--tls-cert", type=Path, metavar="PEM", help="this router's certificate")
     p.add_argument("--tls-key", type=Path, metavar="PEM", help="this router's private key")
+    add_rt_priority_argument(p)
     p.set_defaults(func=run)
 
 
@@ -55,6 +58,7 @@ def run(args) -> int:
     from qdelay_sitl.config.paths import config_file
     from qdelay_sitl.config.strict import ConfigError
     from qdelay_sitl.procutil import setup_logging, stop_event_on_signals
+    from qdelay_sitl.rt_sched import request_realtime
     from qdelay_sitl.zenoh_security import TlsFiles, secure_router
     from qdelay_sitl.zenoh_session import close_quietly, load_config
 
@@ -75,6 +79,7 @@ def run(args) -> int:
     except ConfigError as e:
         log.error("%s", e)
         return 2
+    request_realtime(args.rt_priority, log)  # before the session: its routing threads inherit the policy
     try:
         s = zenoh.open(cfg)
     except Exception as e:  # e.g. the port is taken

@@ -26,6 +26,7 @@ GCS_CONFIG = "gcs"  # sitl/gcs.toml through the config layers (qdelay_sitl.confi
 
 def add_parser(subparsers) -> None:
     from qdelay_sitl.procutil import add_fleet_port_arguments
+    from qdelay_sitl.rt_sched import add_rt_priority_argument
 
     p = subparsers.add_parser(
         "up", help="start plant and gateway processes (and a Zenoh router with --router)",
@@ -55,6 +56,7 @@ def add_parser(subparsers) -> None:
                    help="fleet of N vehicles (1..10) uav1..uavN: a router, one plant and one gateway process "
                    "(default: the config's [[vehicle]] tables, or 1)")
     add_fleet_port_arguments(p)
+    add_rt_priority_argument(p)
     p.add_argument("--secure", action="store_true",
                    help="router with user + password login and the vehicle's ACL (implies --router); fresh "
                    "credentials for this session go to <out>/secrets/ (0600; --out, default out/sitl)")
@@ -94,6 +96,7 @@ def children(args) -> list:
         common += ["--mode", args.mode]
     if getattr(args, "out", None) is not None:
         common += ["--out", str(Path(args.out).resolve())]
+    rt = [] if getattr(args, "rt_priority", None) is None else ["--rt-priority", str(args.rt_priority)]
     mav: list[str] = []
     if getattr(args, "identity", None):
         mav += ["--mavlink", args.identity]
@@ -103,15 +106,15 @@ def children(args) -> list:
     net: list[str] = []
     login = {"plant": [], "gateway": []}
     if args.router or getattr(args, "secure", False) or n > 1:
-        router = [py, "-m", "qdelay_sitl.cli", "router", "--listen", args.router_endpoint]
+        router = [py, "-m", "qdelay_sitl.cli", "router", "--listen", args.router_endpoint, *rt]
         if getattr(args, "secure", False):
             router += secure_session(args, config, login)
         specs.append(ChildSpec("router", router))
         client = str(config_file("zenoh/client.json5"))
         net = ["--zenoh", client, "--connect", args.router_endpoint, "--listen", "none"]
-    specs.append(ChildSpec("gateway", [py, "-m", "gateway.process", *common, *mav, *net, *login["gateway"],
+    specs.append(ChildSpec("gateway", [py, "-m", "gateway.process", *common, *rt, *mav, *net, *login["gateway"],
                                        *fleet["gateway"]]))
-    specs.append(ChildSpec("plant", [py, "-m", "plant.process", *common, *net, *login["plant"], *fleet["plant"]],
+    specs.append(ChildSpec("plant", [py, "-m", "plant.process", *common, *rt, *net, *login["plant"], *fleet["plant"]],
                            primary=True))
     return specs
 
