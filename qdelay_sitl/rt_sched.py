@@ -11,7 +11,8 @@ and they preempt any normal-priority load on the machine (a build, a busy test n
 
 Linux applies the policy per thread; a thread inherits its creator's policy when it is created. So
 ``request_realtime`` is called once on the main thread *before* the Zenoh session opens and before the
-MAVLink threads start: every runtime thread the process creates afterwards runs FIFO too. Numba's
+MAVLink threads start (it also sets the threads that already exist): every runtime thread the process
+creates afterwards runs FIFO too. Numba's
 kernel loading runs before it, under the normal scheduler (a cold compile must not hold a core).
 
 Safety: the kernel's RT throttling (``/proc/sys/kernel/sched_rt_runtime_us``, 95 % by default) leaves
@@ -25,6 +26,7 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import threading
 
 DEFAULT_PRIORITY = 10  # low among real-time priorities (1..99): below the kernel's own RT threads
 MAX_PRIORITY = 99
@@ -41,16 +43,27 @@ def check_priority(priority: int) -> int:
     return priority
 
 
+def _threads() -> list[int]:
+    """The calling thread first, then the process's other threads (Linux: /proc/self/task)."""
+    try:
+        others = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        others = []
+    return [0] + [t for t in others if t != threading.get_native_id()]
+
+
 def request_realtime(priority: int, log: logging.Logger) -> bool:
-    """Put the calling thread (and every thread it creates from now on) under SCHED_FIFO at ``priority``
-    (0: leave the scheduler as it is). Returns True if the policy is in force; logs one line either way."""
+    """Put the process's threads (the calling one, those that exist, e.g. numpy's BLAS pool, and every
+    thread created from now on) under SCHED_FIFO at ``priority`` (0: leave the scheduler as it is).
+    Returns True if the policy is in force; logs one line either way."""
     if check_priority(priority) == 0:
         return False
     if not hasattr(os, "sched_setscheduler"):
         log.info("real-time scheduling unavailable on this OS: normal scheduler")
         return False
     try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        for tid in _threads():
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
     except OSError as e:  # EPERM: no CAP_SYS_NICE / rtprio limit; EINVAL: no RT budget (a cgroup)
         log.info("real-time scheduling not permitted (%s): normal scheduler; a fleet on a busy machine may "
                  "miss control deadlines (README: real-time scheduling)", e.strerror or e)
