@@ -19,6 +19,9 @@ Roles come from the user name, ``<prefix>.<role>``:
                        declares ``alive/gateway``; subscribes to (and receives) that vehicle's keys only
 ``<vehicle>.plant``    puts that vehicle's ``state``, ``link``, ``onboard/status``; declares ``alive/plant``;
                        subscribes to that vehicle's keys only
+``fleet.plant``,       a fleet process (issue 10: one plant or gateway process serving every vehicle, ``up
+``fleet.gateway``      --secure --vehicles N``): the rights of ``<vehicle>.plant`` / ``.gateway`` for every
+                       vehicle of the router's fleet (its ``--vehicle`` list), nothing else
 ``<name>.observer``    subscribes (samples and liveliness) to ``qdelay/**``; puts nothing
 =====================  =====================================================================================
 
@@ -46,6 +49,7 @@ from qdelay_sitl.config.strict import ConfigError
 log = logging.getLogger(__name__)
 
 ROLES = ("plant", "gateway", "observer")
+FLEET = "fleet"  # user prefix of a process serving the whole fleet (never a vehicle id)
 _USER_RE = re.compile(r"^[A-Za-z0-9_\-]{1,64}\.(plant|gateway|observer)$")
 
 # message kinds of zenoh's access_control rules
@@ -154,15 +158,18 @@ class Credentials:
 
 
 def generate_credentials(directory: str | Path, vehicles: Sequence[str],
-                         observers: Sequence[str] = ("kit",)) -> Credentials:
-    """Fresh random passwords for ``<v>.plant`` / ``<v>.gateway`` of every vehicle and
-    ``<o>.observer`` of every observer name, written 0600 into ``directory``: ``credentials`` (the
-    router's ``--credentials`` file) and ``<user>.password`` (a client's ``password_file``)."""
+                         observers: Sequence[str] = ("kit",), fleet: bool = False) -> Credentials:
+    """Fresh random passwords for ``<v>.plant`` / ``<v>.gateway`` of every vehicle, ``<o>.observer`` of
+    every observer name and (``fleet``) ``fleet.plant`` / ``fleet.gateway``, written 0600 into
+    ``directory``: ``credentials`` (the router's ``--credentials`` file) and ``<user>.password`` (a
+    client's ``password_file``)."""
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
     os.chmod(d, 0o700)
     users = [username(v, r) for v in vehicles for r in ("plant", "gateway")]
     users += [username(o, "observer") for o in observers]
+    if fleet:
+        users += [f"{FLEET}.plant", f"{FLEET}.gateway"]
     pws = {u: secrets.token_urlsafe(24) for u in users}
     files = {u: write_secret(d / f"{u}.password", pws[u] + "\n") for u in users}
     dictionary = write_secret(d / "credentials", "".join(f"{u}:{pws[u]}\n" for u in users))
@@ -172,7 +179,7 @@ def generate_credentials(directory: str | Path, vehicles: Sequence[str],
 # ---- the access-control list ------------------------------------------------------------------------------
 def vehicles_of(users: Iterable[str]) -> list[str]:
     """Vehicle ids named by the plant / gateway users of a credentials dictionary (sorted)."""
-    return sorted({parse_username(u)[0] for u in users if parse_username(u)[1] != "observer"})
+    return sorted({p for p, r in map(parse_username, users) if r != "observer" and p != FLEET})
 
 
 def acl(users: Iterable[str], vehicles: Sequence[str] | None = None, by_cert: bool = False) -> dict:
@@ -188,6 +195,8 @@ def acl(users: Iterable[str], vehicles: Sequence[str] | None = None, by_cert: bo
     fleet = sorted(set(vehicles if vehicles is not None else vehicles_of(users)))
     for v in fleet:
         keys.check_vehicle(v)
+        if v == FLEET:
+            raise ValueError(f"vehicle id {FLEET!r} is reserved for the user of a fleet process")
     rules: list[dict] = []
     subjects: list[dict] = []
     policies: list[dict] = []
@@ -213,6 +222,8 @@ def acl(users: Iterable[str], vehicles: Sequence[str] | None = None, by_cert: bo
         prefix, role = parse_username(u)
         if role == "observer":
             mine = ["observer-receive", "observer-subscribe"]
+        elif prefix == FLEET and fleet:
+            mine = [f"{v}-{r}" for v in fleet for r in ("receive", "subscribe", f"{role}-put", f"{role}-token")]
         elif prefix in fleet:
             mine = [f"{prefix}-receive", f"{prefix}-subscribe", f"{prefix}-{role}-put", f"{prefix}-{role}-token"]
         else:
@@ -295,7 +306,10 @@ def secure_router(cfg, credentials: str | Path | None, vehicles: Sequence[str] |
     if credentials is not None:
         users = read_credentials(credentials)
         cfg.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(str(Path(credentials).resolve())))
-        block = acl(users, vehicles, by_cert=tls is not None and tls.certificate is not None)
+        try:
+            block = acl(users, vehicles, by_cert=tls is not None and tls.certificate is not None)
+        except ValueError as e:  # a vehicle id that cannot be a key chunk, or the reserved one
+            raise ConfigError(credentials, "vehicle", str(e)) from None
         cfg.insert_json5("access_control", json.dumps(block))
         parts.append(f"usrpwd ({len(users)} users), ACL default deny over vehicles "
                      f"{sorted(set(vehicles)) if vehicles is not None else vehicles_of(users)}: "

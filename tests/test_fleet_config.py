@@ -169,5 +169,3 @@ def test_given_a_lockstep_fleet_when_up_checks_configs_then_a_config_error_befor
     cfg = _config(tmp_path, base=BASE.replace('mode = "realtime"', 'mode = "lockstep"').replace('"sitl"', '"table1/0"'))
     with pytest.raises(ConfigError, match="realtime only"):
         check_configs(children(_up_args(config=str(cfg), vehicles=2)))
-    with pytest.raises(ConfigError, match="--secure"):
-        children(_up_args(config=str(cfg), vehicles=2, secure=True))

@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 import pytest
-from _proc_helpers import PY, Procs, loopback_config
+from _proc_helpers import PY, Procs, free_ports, loopback_config
 
 from qdelay_sitl import keys, wire
 from qdelay_sitl.testing.secure import secure_network
@@ -325,7 +325,6 @@ def test_given_up_secure_when_flying_then_fresh_0600_credentials_in_out_and_no_p
 
 
 def test_given_relay_logged_in_as_observer_when_the_plant_publishes_then_it_forwards_onto_an_open_side(tmp_path):
-    from _proc_helpers import free_ports
 
     net = secure_network(tmp_path / "secrets", ["uav1"], "usrpwd", observers=["relay"])
     (out_port,) = free_ports(1)
@@ -353,3 +352,27 @@ def test_given_relay_logged_in_as_observer_when_the_plant_publishes_then_it_forw
     assert got.is_set(), relay.text
     assert "(user relay.observer)" in relay.text
     assert net.credentials.password_file("relay.observer").read_text().strip() not in relay.text
+
+
+def test_given_up_secure_with_two_vehicles_when_flying_then_fleet_logins_fly_both_and_no_password_in_the_logs(
+    tmp_path,
+):
+    # issue 10 + 13: one plant and one gateway process serve the fleet, each logged in once as fleet.<role>
+    cfg = loopback_config(tmp_path, "uav1", {"duration_s": 1.0, "sim": {"control_dt_s": 0.004}}, mode="realtime")
+    out = tmp_path / "out"
+    (port,) = free_ports(1)
+    with Procs(tmp_path) as procs:
+        up = procs.start("up", [*CLI, "up", "--config", str(cfg), "--secure", "--vehicles", "2", "--out", str(out),
+                                "--router-endpoint", f"tcp/127.0.0.1:{port}"])
+        assert up.wait_exit(120) == 0, up.text
+    secrets = out / "secrets"
+    files = sorted(p.name for p in secrets.iterdir())
+    assert files == ["credentials", "fleet.gateway.password", "fleet.plant.password", "operator.observer.password"]
+    assert all(stat.S_IMODE(p.stat().st_mode) == 0o600 for p in secrets.iterdir())
+    assert "usrpwd (3 users), ACL default deny over vehicles ['uav1', 'uav2']" in up.text, up.text
+    assert "(user fleet.plant)" in up.text and "(user fleet.gateway)" in up.text
+    for v in ("uav1", "uav2"):
+        assert f"{v}: flight done: 250/250" in up.text, up.text
+        assert json.loads(str(np.load(out / v / "plant.npz")["meta"]))["complete"]
+    for p in secrets.glob("*.password"):
+        assert p.read_text().strip() not in up.text

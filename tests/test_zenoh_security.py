@@ -69,6 +69,27 @@ def test_acl_gives_no_rights_to_users_of_vehicles_outside_the_fleet():
     assert _rights(block, "uav1.gateway", "put", "ingress")
 
 
+@settings(max_examples=30, deadline=None)
+@given(st.lists(vehicle_ids.filter(lambda v: v != "fleet"), min_size=1, max_size=4, unique=True))
+def test_acl_gives_a_fleet_process_each_roles_rights_on_every_fleet_vehicle_and_nothing_more(fleet):
+    # issue 10: fleet.plant / fleet.gateway are the one plant / gateway process serving the whole fleet
+    block = acl(["fleet.plant", "fleet.gateway", "uavX.gateway", "kit.observer"], vehicles=fleet)
+    assert _rights(block, "fleet.plant", "put", "ingress") == {
+        k for v in fleet for k in (keys.state(v), keys.link(v), keys.onboard_status(v))}
+    assert _rights(block, "fleet.gateway", "put", "ingress") == {
+        k for v in fleet for k in (keys.motors(v), keys.outer(v), keys.onboard_config(v))}
+    assert _rights(block, "fleet.gateway", "liveliness_token", "ingress") == {keys.alive(v, "gateway") for v in fleet}
+    assert _rights(block, "fleet.plant", "put", "egress") == {f"qdelay/{v}/**" for v in fleet}
+    assert _rights(block, "uavX.gateway", "put", "ingress") == set()  # not in the fleet
+
+
+def test_acl_refuses_the_fleet_prefix_as_a_vehicle_id_and_gives_fleet_users_nothing_without_a_fleet():
+    with pytest.raises(ValueError, match="reserved"):
+        acl(["fleet.plant"], vehicles=["fleet"])
+    block = acl(["fleet.plant", "kit.observer"])  # no vehicle user and no --vehicle list: an empty fleet
+    assert _rights(block, "fleet.plant", "put", "ingress") == set()
+
+
 def test_acl_with_mutual_tls_requires_the_certificate_name_and_the_user_in_one_subject():
     block = acl(["uav1.plant"], by_cert=True)
     assert block["subjects"] == [{"id": "uav1.plant", "usernames": ["uav1.plant"],

@@ -13,7 +13,8 @@ socket, its logs in ``<out>/uav{i+1}/``. N = 1 is the single vehicle as before.
 
 ``--secure`` (issue 13) runs plant and gateway as clients of a ``qdelay-sitl router --credentials`` with
 passwords generated for this session into ``<out>/secrets/`` (0600), so only this vehicle's gateway can
-command its plant.
+command its plant; a fleet's one plant and one gateway process log in as ``fleet.plant`` /
+``fleet.gateway``, with their role's rights on every vehicle of the fleet (``qdelay_sitl.zenoh_security``).
 """
 
 from __future__ import annotations
@@ -58,7 +59,7 @@ def add_parser(subparsers) -> None:
     add_fleet_port_arguments(p)
     add_rt_priority_argument(p)
     p.add_argument("--secure", action="store_true",
-                   help="router with user + password login and the vehicle's ACL (implies --router); fresh "
+                   help="router with user + password login and the vehicles' ACL (implies --router); fresh "
                    "credentials for this session go to <out>/secrets/ (0600; --out, default out/sitl)")
     p.set_defaults(func=run)
 
@@ -67,7 +68,6 @@ def children(args) -> list:
     from qdelay_sitl.config.fleet import fleet_size
     from qdelay_sitl.config.paths import config_file
     from qdelay_sitl.config.sitl import resolve_sitl_config
-    from qdelay_sitl.config.strict import ConfigError
     from qdelay_sitl.launcher import ChildSpec
 
     py = sys.executable
@@ -76,9 +76,6 @@ def children(args) -> list:
     n = fleet_size(config, getattr(args, "vehicles", None))
     fleet: dict = {"plant": [], "gateway": []}
     if n > 1:
-        if getattr(args, "secure", False):
-            raise ConfigError(config, "vehicles", "--secure serves one vehicle (its ACL is per vehicle); a fleet "
-                                                  "with logins is not supported yet")
         fleet["plant"] = ["--vehicles", str(n)]
         fleet["gateway"] = ["--vehicles", str(n), "--gcs-port", str(args.gcs_port),
                             "--api-port-base", str(args.api_port_base)]
@@ -108,7 +105,7 @@ def children(args) -> list:
     if args.router or getattr(args, "secure", False) or n > 1:
         router = [py, "-m", "qdelay_sitl.cli", "router", "--listen", args.router_endpoint, *rt]
         if getattr(args, "secure", False):
-            router += secure_session(args, config, login)
+            router += secure_session(args, config, login, n)
         specs.append(ChildSpec("router", router))
         client = str(config_file("zenoh/client.json5"))
         net = ["--zenoh", client, "--connect", args.router_endpoint, "--listen", "none"]
@@ -152,23 +149,26 @@ def check_configs(specs) -> None:
                 check_no_conflict(cfg)
 
 
-def secure_session(args, config: Path, login: dict) -> list[str]:
-    """Generate this session's credentials into ``<out>/secrets`` (0600) for the config's vehicle; fill
-    ``login`` with each process's ``--username/--password-file`` and return the router's arguments."""
-    from qdelay_sitl.config.sitl import load_sitl_config
-    from qdelay_sitl.zenoh_security import generate_credentials
+def secure_session(args, config: Path, login: dict, n: int = 1) -> list[str]:
+    """Generate this session's credentials into ``<out>/secrets`` (0600) for the config's vehicle (a fleet of
+    ``n`` > 1: for ``fleet.plant`` / ``fleet.gateway``, the one plant and one gateway process serving all,
+    each with the rights of every vehicle's role and nothing else); fill ``login`` with each process's
+    ``--username/--password-file`` and return the router's arguments."""
+    from qdelay_sitl.config.fleet import load_fleet
+    from qdelay_sitl.zenoh_security import FLEET, generate_credentials
 
-    cfg, _ = load_sitl_config(config, scenario=args.scenario)
-    v = cfg.vehicle_id
+    vehicles = [cfg.vehicle_id for cfg, _ in load_fleet(config, n, scenario=args.scenario)]
+    prefix = FLEET if n > 1 else vehicles[0]
     out = Path(args.out) if getattr(args, "out", None) is not None else Path("out/sitl")
-    creds = generate_credentials(out.resolve() / "secrets", [v], observers=["operator"])
+    creds = generate_credentials(out.resolve() / "secrets", [] if n > 1 else vehicles, observers=["operator"],
+                                 fleet=n > 1)
     for role in login:
-        user = f"{v}.{role}"
+        user = f"{prefix}.{role}"
         login[role] = ["--username", user, "--password-file", str(creds.password_file(user))]
     print(f"[up] session credentials in {creds.dictionary.parent} (0600): router dictionary 'credentials', "
-          f"'<user>.password' per user ({v}.plant, {v}.gateway, operator.observer for your own read-only "
+          f"'<user>.password' per user ({prefix}.plant, {prefix}.gateway, operator.observer for your own read-only "
           "tools)", flush=True)
-    return ["--credentials", str(creds.dictionary), "--vehicle", v]
+    return ["--credentials", str(creds.dictionary), *(a for v in vehicles for a in ("--vehicle", v))]
 
 
 def run(args) -> int:
