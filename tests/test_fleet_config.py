@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from qdelay_sitl.config.fleet import grid_offset_m, load_fleet
@@ -58,6 +59,26 @@ def test_given_four_vehicles_without_positions_when_loaded_then_they_start_on_a_
     starts = [s.initial_position_enu_m for _, s in fleet]
     assert starts == [(0.0, 0.0, 0.0), (3.0, 0.0, 0.0), (0.0, 3.0, 0.0), (3.0, 3.0, 0.0)]
     assert grid_offset_m(4, 5, 2.0) == (2.0, 2.0, 0.0)  # 5 vehicles: 3 columns
+
+
+def test_given_a_scripted_fleet_when_loaded_then_each_vehicle_flies_the_pattern_translated_to_its_start(tmp_path):
+    from gateway.loop import ScenarioReference
+    from qdelay_sitl.sim.trajectories import ReferenceChunks
+
+    base = BASE.replace('"sitl"', '"table1/0"').replace('vehicle_id = "solo"',
+                                                        'vehicle_id = "solo"\nfleet_spacing_m = 2.0')
+    fleet = load_fleet(_config(tmp_path, base=base), 3)
+    (_, s0), (_, s1), (_, s2) = fleet
+    assert s0.reference_offset_enu_m == (0.0, 0.0, 0.0)
+    assert s1.reference_offset_enu_m == (2.0, 0.0, 0.0) and s2.reference_offset_enu_m == (0.0, 2.0, 0.0)
+    for s in (s1, s2):
+        off = np.array(s.reference_offset_enu_m)
+        for k in (0, 7, 123):
+            # the plant's divergence reference and the gateway's trajectory: the base one, translated
+            assert np.allclose(ReferenceChunks(s).at(k)[0], ReferenceChunks(s0).at(k)[0] + off)
+            np.testing.assert_allclose(ScenarioReference(s).reference(0.0105 + k * 0.004).p_enu,
+                                       ScenarioReference(s0).reference(0.0105 + k * 0.004).p_enu + off)
+        assert np.allclose(ReferenceChunks(s).at(0)[0], s.initial_position_enu_m)  # starts on its pattern
 
 
 def test_given_spacing_and_vehicle_tables_when_loaded_then_each_vehicle_gets_its_overrides(tmp_path):

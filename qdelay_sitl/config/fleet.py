@@ -19,9 +19,10 @@ the directory of the base config's log paths). A start position not given is on 
 scenario's start: ``+ spacing * (i % cols, i // cols, 0)``, ``cols = ceil(sqrt(N))``; vehicle 0 stays at it.
 N = 1 without tables is exactly ``load_sitl_config``'s result (the config's own vehicle id, paths, links).
 
-What this leaves open and we chose: a scripted (``mavlink = "off"``) flight's reference is the scenario's
-trajectory for every vehicle (not translated by the grid offset), so a vehicle started off it flies to it;
-a ``[[vehicle]]`` value wins over the same option on the command line (``--payload-kg``), being more specific.
+What this leaves open and we chose: a scripted (``mavlink = "off"``) vehicle flies the scenario's trajectory
+translated by its start offset from the base start (``Scenario.reference_offset_enu_m``), so a fleet flies the
+pattern in formation from its slots instead of every vehicle converging onto one path; a ``[[vehicle]]``
+value wins over the same option on the command line (``--payload-kg``), being more specific.
 """
 
 from __future__ import annotations
@@ -186,5 +187,9 @@ def load_fleet(
             cfg, scen = load_sitl_config(src, **{**kwargs, "extra": _merge_overrides(kwargs.get("extra"), ov)})
         else:
             cfg, scen = base_cfg, base_scen
+        if scen.initial_position_enu_m is not None:  # the pattern from this vehicle's own start
+            offset = tuple(float(p - s) for p, s in zip(scen.initial_position_enu_m, start, strict=True))
+            if any(offset):
+                scen = replace(scen, reference_offset_enu_m=offset)
         out.append((_fleet_member(cfg, i, gcs_port, api_port_base) if n > 1 else cfg, scen))
     return out

@@ -102,6 +102,9 @@ class Scenario:
     ground_z_m: float | None = None
     model: str = "nominal"
     disturbance_phase_rad: float = 0.0
+    # a fleet vehicle's start offset from the base scenario's start (qdelay_sitl.config.fleet): its
+    # trajectory is the scenario's translated by it [m, ENU]; (0, 0, 0) for every single-vehicle scenario
+    reference_offset_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     @property
     def substeps(self) -> int:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -47,6 +48,23 @@ def control_steps(s) -> int | None:
     return None if math.isinf(s.duration_s) else int(round(s.duration_s / s.control_dt_s))
 
 
+def trajectory_of(s) -> Callable[[np.ndarray], tuple]:
+    """Scenario ``s``'s trajectory ``t -> (p, v, a, yaw)``: ``TRAJECTORIES[s.trajectory]``, its positions
+    translated by ``s.reference_offset_enu_m`` when that is not zero (a fleet vehicle flies the pattern
+    from its own start slot; the function itself, so bit-identical, otherwise)."""
+    fn = TRAJECTORIES[s.trajectory]
+    offset = tuple(getattr(s, "reference_offset_enu_m", (0.0, 0.0, 0.0)))
+    if not any(offset):
+        return fn
+    o = np.asarray(offset, dtype=float)
+
+    def translated(t: np.ndarray) -> tuple:
+        p, v, a, yaw = fn(t)
+        return p + o, v, a, yaw
+
+    return translated
+
+
 def reference_grid(s, extra_steps: int = 0):
     """The reference samples for scenario ``s``: the trajectory evaluated once, vectorised, over
     ``t_k = arange(K + extra_steps) * control_dt`` (evaluating it the same way keeps lockstep
@@ -62,7 +80,7 @@ def reference_grid(s, extra_steps: int = 0):
         raise ValueError(f"{s.name}: duration_s = inf (until stopped) has no finite reference grid")
     t_ctrl = np.arange(k_steps) * s.control_dt_s
     t_ref = np.arange(k_steps + extra_steps) * s.control_dt_s
-    return (t_ctrl, *TRAJECTORIES[s.trajectory](t_ref))
+    return (t_ctrl, *trajectory_of(s)(t_ref))
 
 
 class ReferenceChunks:
@@ -77,7 +95,7 @@ class ReferenceChunks:
     def __init__(self, s, chunk_steps: int = REFERENCE_CHUNK_STEPS) -> None:
         self.k_steps = control_steps(s)
         self.dt = s.control_dt_s
-        self._fn = TRAJECTORIES[s.trajectory]
+        self._fn = trajectory_of(s)
         self._n = self.k_steps if self.k_steps is not None else int(chunk_steps)
         self._k0 = -1
         if self.k_steps is not None:
