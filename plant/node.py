@@ -106,6 +106,8 @@ class PlantNode(Publishing, RealtimeVehicle, FlightReport):
                 self.decode.failed(str(sample.key_expr), e)
             return
         with self.cv:
+            if self.released:  # the flight is over (its report is being written) or the session closes
+                return
             fresh = self.tracker.arrived(msg.seq)  # transport: duplicates, reordering, gaps
             live = self.realtime and not self.handshake
             if fresh and live and self.core.line.drop_lost(msg.seq):
@@ -258,8 +260,12 @@ class PlantNode(Publishing, RealtimeVehicle, FlightReport):
                      "" if self.core.divergence_stops else " (no divergence stop: a ground station flies it)")
 
     def finish(self, wall: float, cpu: float) -> None:
-        """After the flight: the last link statistics, the report and log, and the token withdrawn (the
-        gateway's --result waits for it going, after the log is written)."""
+        """After the flight: commands stop counting (a command arriving now no longer changes the tracker,
+        the ages or the delay line, which the report reads: one appended while a column was copied broke
+        the report at the end of a 30 min soak), the last link statistics, the report and log, and the
+        token withdrawn (the gateway's --result waits for it going, after the log is written)."""
+        with self.lock:
+            self.released = True
         self._maybe_link(time.monotonic(), force=True)
         self._report(wall, cpu)
         self.release()
