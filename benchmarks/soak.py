@@ -12,7 +12,8 @@ injected outer-loop delay with jitter and 5 % command loss; a pymavlink ground s
 * at the end: RSS at start / end and the growth rate of each process, the load average seen per minute,
   the plant's own age p50/p99 and state-interval p99, the MAVLink totals against the .tlog: records
   counted in the file = received + sent;
-* a GROWS flag for anything that keeps growing (RSS, age p99, missed deadlines per minute): the slope of a
+* a GROWS flag for anything that keeps growing (RSS, age p99, missed deadlines, the adaptive gain k_hat_p
+  of eq (15) per minute): the slope of a
   line through the per-minute values after the first minute against a limit (RSS 0.5 MB/min), with the
   last third above the first.
 
@@ -49,6 +50,7 @@ RADIUS_M = 2.0
 RSS_SLOPE_MB_MIN = 0.5  # 30 MB an hour: more than that is a leak or an unbounded in-memory log
 AGE_SLOPE_MS_MIN = 0.5
 MISSED_SLOPE_PCT_MIN = 0.5
+K_HAT_SLOPE_PER_MIN = 0.01  # the adaptive gain k_hat_p: +0.3 in 30 min is already a drift, not noise
 _TOTALS = re.compile(r"MAVLink stopped: (\d+) messages received, (\d+) sent, .*?tlog (\d+|no) records")
 
 
@@ -135,6 +137,23 @@ def count_tlog(path: Path) -> int:
         i += 8 + size
         n += 1
     return n
+
+
+def adaptive_gain_report(gateway_log: Path) -> str:
+    """The position loop's adaptive gain k_hat_p of eq (15) per minute (from the gateway's log) and its
+    GROWS flag: a gain that keeps rising ends a long session (a 30 min soak of 2026-12-16 drifted 0.5 ->
+    1.2 in 15 min, then ran away past the ~2.5 where this delay destabilises the loop)."""
+    try:
+        d = np.load(gateway_log)
+        t, k = np.asarray(d["t_s"], float), np.asarray(d["k_hat_p"], float)
+    except (OSError, KeyError, ValueError) as e:
+        return f"adaptive gain k_hat_p: no gateway log ({e})"
+    if t.size == 0:
+        return "adaptive gain k_hat_p: empty gateway log"
+    minute = (t // 60.0).astype(int)
+    per_min = [float(np.mean(k[minute == m])) for m in range(int(minute.max()) + 1) if np.any(minute == m)]
+    return (f"adaptive gain k_hat_p per minute: {' '.join(f'{v:.3g}' for v in per_min)}\n  "
+            + growth_flag(per_min, "k_hat_p", K_HAT_SLOPE_PER_MIN))
 
 
 def growth_flag(values, label: str, slope_limit: float) -> str:
@@ -313,6 +332,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{', '.join(p.name for p in tlogs) or 'no tlog'}: {counted} -> {'match' if ok else 'MISMATCH'}")
     else:
         print("MAVLink totals not found in the gateway's log")
+    print(adaptive_gain_report(out / "gateway.npz"))
     print(f"pilot events: {len(events)}" + "".join(f"\n  {e}" for e in events))
     if tmp is not None:
         tmp.cleanup()
