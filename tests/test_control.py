@@ -13,7 +13,7 @@ from qdelay_sitl.config.scenarios import CONFIG_DIR, load_vehicle
 from qdelay_sitl.control.api import Controller, OuterCommand, Reference
 from qdelay_sitl.control.laws import adapt_gain, desired_attitude, switching_term
 from qdelay_sitl.control.layout import CS_DIM
-from qdelay_sitl.control.params import KINDS, controller_config_from_dict, lyapunov_p
+from qdelay_sitl.control.params import KINDS, controller_config_from_dict, load_controller_config, lyapunov_p
 from qdelay_sitl.model.dynamics import hover_state
 from qdelay_sitl.model.rotations import euler_zyx_to_matrix, matrix_to_quat
 
@@ -133,6 +133,41 @@ def test_gain_shrinks_by_norm_s_when_s_approaches_zero():
     s_prev = np.array([0.0, 0.0, -0.5])
     s = np.array([0.0, 0.0, -0.4])  # s.(s - s_prev) < 0
     assert adapt_gain(1.0, s, s_prev, 0.01, 1.0, DT) == pytest.approx(1.0 - 0.4 * DT, rel=1e-15)
+
+
+@relaxed
+@given(
+    st.floats(min_value=0.0, max_value=3.0),
+    st.tuples(unit, unit, unit).map(np.array),
+    st.tuples(unit, unit, unit).map(np.array),
+    st.floats(min_value=0.05, max_value=2.0),
+)
+def test_projection_bound_keeps_k_hat_at_most_k_max_and_changes_nothing_below_it(k_hat, s, s_prev, k_max):
+    free = adapt_gain(k_hat, s, s_prev, 0.01, 5.0, 10 * DT)  # no bound: the paper's law (15)
+    bounded = adapt_gain(k_hat, s, s_prev, 0.01, 5.0, 10 * DT, -1.0, k_max)
+    assert bounded == (free if free <= k_max else k_max)  # exactly: below the bound the law is untouched
+    assert adapt_gain(k_hat, s, s_prev, 0.01, 5.0, 10 * DT, -1.0, math.inf) == free
+
+
+def test_given_a_persistent_error_when_the_controller_runs_long_then_k_hat_p_stops_at_k_hat_max():
+    # given the headline set (k_hat_max = 1.0) and a vehicle held 1 m off its reference, s moving a little
+    cfg = load_controller_config(CONFIG_DIR / "controllers" / "robust.toml")
+    assert cfg.position.k_hat_max == 1.0
+    free = replace(cfg, position=replace(cfg.position, k_hat_max=math.inf))  # the law without the bound
+    ref = Reference(np.array([0.0, 0.0, 1.0]), np.zeros(3), np.zeros(3), 0.0)
+    peaks = []
+    for c in (cfg, free):
+        ctrl = Controller.from_config(c, PAPER, 0.004)
+        x = hover_state(np.array([1.0, 0.0, 1.0]))
+        peak = 0.0
+        for k in range(20000):  # 80 s at 250 Hz
+            ctrl.position(k * 0.004, x, ref)
+            x[0] += 1e-6 if k % 2 else -1e-6  # both branches of (15) fire
+            peak = max(peak, ctrl.gains[0])
+        peaks.append((peak, ctrl.gains[0]))
+    (peak, last), (peak_free, _) = peaks
+    assert peak_free > 1.2  # the drift the bound is for
+    assert peak == 1.0 and last > 0.99  # then: reached, never passed, held there
 
 
 def test_adapt_rate_scales_only_the_plus_minus_norm_s_branches():

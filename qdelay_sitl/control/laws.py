@@ -59,6 +59,8 @@ from qdelay_sitl.control.layout import (
     CP_K2P,
     CP_K2Q,
     CP_KIND,
+    CP_KMAX_P,
+    CP_KMAX_Q,
     CP_LEE_KR,
     CP_LEE_KV,
     CP_LEE_KW,
@@ -112,14 +114,19 @@ def switching_term(s: np.ndarray, k_hat: float, alpha: float, omega: float) -> n
 
 @kernel
 def adapt_gain(
-    k_hat: float, s: np.ndarray, s_prev: np.ndarray, gamma: float, rate: float, dt: float, rate_down: float = -1.0
+    k_hat: float, s: np.ndarray, s_prev: np.ndarray, gamma: float, rate: float, dt: float, rate_down: float = -1.0,
+    k_max: float = math.inf,
 ) -> float:
     """eq (15)/(27) integrated over one step: ``+|s|`` if s^T s_dot >= 0, ``-|s|`` if < 0 while
     k_hat > gamma; ``gamma`` when k_hat <= gamma (the floor that keeps k_hat positive).
 
     Extension (the "tunable parameter in the adaptive laws" of the paper's Section 5): ``rate`` scales the
     ``+|s|`` branch and ``rate_down`` the ``-|s|`` branch (``rate_down < 0`` means "same as rate").
-    ``rate = rate_down = 1`` is the paper's law exactly."""
+    ``rate = rate_down = 1`` is the paper's law exactly.
+
+    Extension (projection, not in the paper): the result never exceeds ``k_max`` (inf: the paper's law). A
+    30 min ground-station soak with 20 ms + 10 ms jitter + 5 % loss drifted k_hat_p from 0.5 to 1.2 in 15 min,
+    then past ~2.5, where that delay destabilises the loop, and ran away."""
     ns = math.sqrt(s[0] ** 2 + s[1] ** 2 + s[2] ** 2)
     if k_hat > gamma:
         sds = s[0] * (s[0] - s_prev[0]) + s[1] * (s[1] - s_prev[1]) + s[2] * (s[2] - s_prev[2])
@@ -127,7 +134,8 @@ def adapt_gain(
         k_dot = rate * ns if sds >= 0.0 else -down * ns
     else:
         k_dot = gamma
-    return k_hat + k_dot * dt
+    k_next = k_hat + k_dot * dt
+    return k_next if k_next <= k_max else k_max
 
 
 @kernel
@@ -141,7 +149,7 @@ def _finite_or_zero(v: np.ndarray) -> bool:
 @kernel(inline="always")  # IR-inlined into both loops: no call cost over the two copies it replaced
 def robust_term(
     cp: np.ndarray, cs: np.ndarray, e1: np.ndarray, e1d: np.ndarray, c_btp: int, c_k0: int, c_alpha: int,
-    c_omega: int, c_gamma: int, c_rate: int, c_rate_down: int, s_khat: int, s_prev: int, s_init: int,
+    c_omega: int, c_gamma: int, c_rate: int, c_rate_down: int, c_kmax: int, s_khat: int, s_prev: int, s_init: int,
 ) -> np.ndarray:
     """The adaptive robust term of one loop, the same for both (position: eqs 13-15, attitude: 25-27).
 
@@ -164,7 +172,7 @@ def robust_term(
     du = switching_term(s, k_hat, cp[c_alpha], cp[c_omega])
     if _finite_or_zero(s):
         cs[s_khat] = adapt_gain(
-            k_hat, s, cs[s_prev : s_prev + 3], cp[c_gamma], cp[c_rate], cp[CP_DT], cp[c_rate_down]
+            k_hat, s, cs[s_prev : s_prev + 3], cp[c_gamma], cp[c_rate], cp[CP_DT], cp[c_rate_down], cp[c_kmax]
         )
         cs[s_prev : s_prev + 3] = s
     return du
@@ -271,7 +279,7 @@ def position_loop(
     if kind != KIND_NOMINAL:
         u += robust_term(  # eqs (13)-(15), added as eq (6)
             cp, cs, e1, e1d, CP_BTPP, CP_K0_P, CP_ALPHA_P, CP_OMEGA_P, CP_GAMMA_P, CP_RATE_P, CP_RATE_DOWN_P,
-            CS_KP, CS_SP_PREV, CS_P_INIT,
+            CP_KMAX_P, CS_KP, CS_SP_PREV, CS_P_INIT,
         )
         cs[CS_P_INIT] = 1.0
     if pred and d > 0:
@@ -327,7 +335,7 @@ def attitude_loop(cp: np.ndarray, cs: np.ndarray, x: np.ndarray, tau_p: np.ndarr
         if kind != KIND_NOMINAL:
             u += robust_term(  # eqs (25)-(27), added as eq (20)
                 cp, cs, e1, e1d, CP_BTPQ, CP_K0_Q, CP_ALPHA_Q, CP_OMEGA_Q, CP_GAMMA_Q, CP_RATE_Q, CP_RATE_DOWN_Q,
-                CS_KQ, CS_SQ_PREV, CS_Q_INIT,
+                CP_KMAX_Q, CS_KQ, CS_SQ_PREV, CS_Q_INIT,
             )
         if cp[CP_CHAT_MODE] == 0.0:
             chat = cp[CP_CHAT : CP_CHAT + 9].copy().reshape(3, 3)

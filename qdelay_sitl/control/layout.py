@@ -59,7 +59,9 @@ CP_PRED_MODE = 107  # 0: off (the law sees the measured state), 1: double-integr
 CP_PRED_HMAX = 108  # largest measured delay [s] the predictor trusts (the echo is clipped to it)
 CP_PRED_H0 = 109  # delay scale [s] of the feedback gain schedule 1 / (1 + (h / h0)^2) (0: no schedule)
 CP_PRED_HTAU = 110  # time constant [s] of the low-pass on the measured delay echo (0: the raw echo)
-CP_DIM = 111
+CP_KMAX_P = 111  # projection bound of k_hat_p (extension: eq 15 keeps k_hat_p <= it; inf = the paper's law)
+CP_KMAX_Q = 112  # projection bound of k_hat_q (eq 27)
+CP_DIM = 113
 
 # --- state row
 CS_KP = 0  # k_hat_p

@@ -20,6 +20,7 @@ A controller TOML (``configs/controllers/*.toml``) looks like::
     adapt_rate = 1.0             # extension: rate on the +|s| branch; 1 = eq (15)
     adapt_rate_down = -1.0       # extension: rate on the -|s| branch; -1 = same as adapt_rate (eq 15)
     k_hat0 = 0.01                # initial k_hat_p
+    k_hat_max = 1.0              # extension: projection bound, k_hat_p never above it; absent = eq (15)
     [attitude]                   # eqs (16)-(27), same keys
     [estimator]                  # extension (not in the paper): m_hat of eq (5) estimated, laws.mass_estimate
     kind = "off"                 # "off" (the paper's eq 5) | "thrust_ratio"
@@ -41,6 +42,7 @@ A controller TOML (``configs/controllers/*.toml``) looks like::
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -73,6 +75,8 @@ from qdelay_sitl.control.layout import (
     CP_K2P,
     CP_K2Q,
     CP_KIND,
+    CP_KMAX_P,
+    CP_KMAX_Q,
     CP_LEE_KR,
     CP_LEE_KV,
     CP_LEE_KW,
@@ -149,6 +153,7 @@ class LoopGains:
     adapt_rate: float
     adapt_rate_down: float
     k_hat0: float
+    k_hat_max: float = math.inf  # projection bound of k_hat (extension; inf: the paper's law)
 
     def btp(self) -> np.ndarray:
         """B^T P (3x6): the rows of P that give s = B^T P e (eq 13 / 25)."""
@@ -226,7 +231,10 @@ def _loop(sec: Section) -> LoopGains:
         adapt_rate=sec.number("adapt_rate", 1.0, min=0.0),
         adapt_rate_down=sec.number("adapt_rate_down", -1.0, min=-1.0),
         k_hat0=sec.number("k_hat0", 0.01, min=0.0),
+        k_hat_max=sec.number("k_hat_max", min=0.0, min_exclusive=True) if sec.has("k_hat_max") else math.inf,
     )
+    if g.k_hat_max < g.k_hat0:
+        raise sec.error("k_hat_max", f"must be >= k_hat0 ({g.k_hat0:g}), got {g.k_hat_max:g}")
     sec.done()
     return g
 
@@ -323,13 +331,14 @@ def controller_row(cfg: ControllerConfig, vehicle_nominal: VehicleParams, contro
     cp[CP_PRED_H0] = cfg.predictor.gain_delay_s
     cp[CP_PRED_HTAU] = cfg.predictor.echo_filter_s
     for base, g in (
-        ((CP_K1P, CP_K2P, CP_BTPP, CP_ALPHA_P, CP_OMEGA_P, CP_GAMMA_P, CP_RATE_P, CP_K0_P, CP_RATE_DOWN_P),
-         cfg.position),
-        ((CP_K1Q, CP_K2Q, CP_BTPQ, CP_ALPHA_Q, CP_OMEGA_Q, CP_GAMMA_Q, CP_RATE_Q, CP_K0_Q, CP_RATE_DOWN_Q),
-         cfg.attitude),
+        ((CP_K1P, CP_K2P, CP_BTPP, CP_ALPHA_P, CP_OMEGA_P, CP_GAMMA_P, CP_RATE_P, CP_K0_P, CP_RATE_DOWN_P,
+          CP_KMAX_P), cfg.position),
+        ((CP_K1Q, CP_K2Q, CP_BTPQ, CP_ALPHA_Q, CP_OMEGA_Q, CP_GAMMA_Q, CP_RATE_Q, CP_K0_Q, CP_RATE_DOWN_Q,
+          CP_KMAX_Q), cfg.attitude),
     ):
-        k1, k2, btp, alpha, omega, gamma, rate, k0, rate_down = base
+        k1, k2, btp, alpha, omega, gamma, rate, k0, rate_down, k_max = base
         cp[rate_down] = g.adapt_rate_down
+        cp[k_max] = g.k_hat_max
         cp[k1 : k1 + 3] = g.k1
         cp[k2 : k2 + 3] = g.k2
         cp[btp : btp + 18] = g.btp().ravel()
