@@ -40,15 +40,19 @@ def _fleet(tmp_path, procs: Procs):
     return ep, gw, plant
 
 
-def _track_error_m(npz) -> tuple[np.ndarray, np.ndarray, dict, np.ndarray]:
-    """(positions (K,3) [m], distance to the paper reference (K,) [m], meta, applied command seq (K,)) of a
-    plant log, on its log grid."""
+OFFSET_M = {"uav1": np.zeros(3), "uav2": np.array([SPACING_M, 0.0, 0.0])}  # start slot - base start
+
+
+def _track_error_m(npz, vid: str) -> tuple[np.ndarray, np.ndarray, dict, np.ndarray]:
+    """(positions (K,3) [m], distance to the vehicle's reference (K,) [m]: the paper's translated to its start
+    slot, a scripted fleet flying in formation, meta, applied command seq (K,)) of a plant log, on its log
+    grid."""
     d = np.load(npz)
     meta = json.loads(str(d["meta"]))
     t = np.asarray(d["step"]) * 0.004
     p = np.asarray(d["p_enu_m"])
     ref, _, _, _ = paper_trajectory(t)
-    return p, np.linalg.norm(p - ref, axis=1), meta, np.asarray(d["applied_seq"])
+    return p, np.linalg.norm(p - ref - OFFSET_M[vid], axis=1), meta, np.asarray(d["applied_seq"])
 
 
 @pytest.mark.timeout(120)
@@ -62,7 +66,7 @@ def test_given_two_vehicles_in_one_plant_and_one_gateway_when_flown_then_both_tr
         assert f"plant up: vehicle {vid}" in plant.text and f"gateway up: vehicle {vid}" in gw.text
         assert f"{vid}: flight done: 2000/2000 steps" in plant.text, plant.text[-3000:]
         assert (tmp_path / "out" / vid / "results.json").is_file()
-    (p1, e1, m1, _), (p2, e2, m2, _) = (_track_error_m(tmp_path / "out" / v / "plant.npz") for v in ("uav1", "uav2"))
+    (p1, e1, m1, _), (p2, e2, m2, _) = (_track_error_m(tmp_path / "out" / v / "plant.npz", v) for v in ("uav1", "uav2"))
     ref0, _, _, _ = paper_trajectory(np.zeros(1))
     # the first log sample is the state after step 0 (4 ms on, moving with the reference's velocity)
     np.testing.assert_allclose(p1[0], ref0[0], atol=0.02)  # vehicle 0 at the scenario's start
@@ -71,7 +75,9 @@ def test_given_two_vehicles_in_one_plant_and_one_gateway_when_flown_then_both_tr
         assert m["failsafe_events"] == 0 and m["stopped_at_step"] == -1
         settled = np.max(e[len(e) // 2:])
         assert settled < SETTLED_M, f"{m['vehicle_id']} off its reference: {settled:.3f} m"
-    assert e1[0] < 0.02 and e2[0] == pytest.approx(SPACING_M, abs=0.02)
+    assert e1[0] < 0.02 and e2[0] < 0.02  # each starts on its own (translated) pattern
+    half = len(p1) // 2  # in formation: the second flies the first's path SPACING_M to its side
+    assert np.max(np.linalg.norm(p2[half:] - p1[half:] - OFFSET_M["uav2"], axis=1)) < SETTLED_M
 
 
 @pytest.mark.timeout(120)
@@ -93,7 +99,7 @@ def test_given_a_fleet_when_a_command_is_injected_for_uav1_then_uav1_leaves_and_
             close_quietly(s)
         assert plant.wait_exit(90) == 0, plant.text[-3000:]
         assert gw.wait_exit(30) == 1, gw.text[-3000:]  # --result: uav1 diverged
-    (_, _, m1, seq1), (_, e2, m2, seq2) = (_track_error_m(tmp_path / "out" / v / "plant.npz")
+    (_, _, m1, seq1), (_, e2, m2, seq2) = (_track_error_m(tmp_path / "out" / v / "plant.npz", v)
                                            for v in ("uav1", "uav2"))
     assert INJECTED_SEQ in seq1, "the injected command never took effect on uav1"
     assert m1["stopped_at_step"] > 0, "uav1 never left its bound under the injected thrust"
