@@ -34,11 +34,12 @@ import zenoh
 from gateway.loop import GatewayCore, ScenarioReference
 from gateway.mavlink_side import MavlinkSide
 from gateway.onboard import OnboardSync
+from gateway.settings import check_gateway_files, with_gateway_settings
 from qdelay_sitl import keys, wire
 from qdelay_sitl.affinity import colocate_lockstep
 from qdelay_sitl.config.fleet import load_fleet
 from qdelay_sitl.config.scenarios import controller_airframe
-from qdelay_sitl.config.sitl import check_no_conflict, cli_overrides
+from qdelay_sitl.config.sitl import cli_overrides
 from qdelay_sitl.config.strict import ConfigError
 from qdelay_sitl.control.api import Controller
 from qdelay_sitl.procutil import (
@@ -342,11 +343,12 @@ def main(argv: list[str] | None = None) -> int:
     log = setup_logging("gateway", args.log_level)
     stop = stop_event_on_signals()
     try:
-        fleet = load_fleet(args.config, args.vehicles, scenario=args.scenario, controller=args.controller,
-                           extra=cli_overrides(args, "gateway"), mode=args.mode, gcs_port=args.gcs_port,
-                           api_port_base=args.api_port_base)
+        fleet = [(with_gateway_settings(cfg), scen) for cfg, scen in load_fleet(
+            args.config, args.vehicles, scenario=args.scenario, controller=args.controller,
+            extra=cli_overrides(args, "gateway"), mode=args.mode, gcs_port=args.gcs_port,
+            api_port_base=args.api_port_base)]
         for cfg, _ in fleet:
-            check_no_conflict(cfg)
+            check_gateway_files(cfg)
             if args.result and (cfg.gateway.log is None or cfg.gateway.mavlink != "off"):
                 raise ConfigError(cfg.source, "gateway", "--result needs --out DIR and a scripted flight "
                                                          "(mavlink = \"off\")")

@@ -52,7 +52,7 @@ class PlantNode(Publishing, RealtimeVehicle, FlightReport):
             self.core.line = DelayLine(None)
         if self.realtime:  # a vehicle that comes down rests on the ground; the session goes on (plant/crash.py)
             self.core.pp.ground_z[0] = session_ground_z_m(scen.ground_z_m, self.core.ref_p, self.core.x)
-            self.core.divergence_stops = divergence_ends_session(cfg.gateway.mavlink)
+            self.core.divergence_stops = divergence_ends_session(cfg.mavlink)
         # load the numba kernels now (a first call costs ~0.3 s warm, tens of seconds cold), not inside the
         # paced loop, where a cold compile also delayed a Ctrl-C past the launcher's 1.5 s: lockstep's step
         # and realtime's per-substep physics are different kernels

@@ -30,13 +30,15 @@ import argparse
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from plant.node import PlantNode
 from plant.realtime import run_realtime
+from plant.settings import check_plant_files, with_plant_settings
 from qdelay_sitl.affinity import colocate_lockstep
 from qdelay_sitl.config.fleet import load_fleet
-from qdelay_sitl.config.sitl import check_no_conflict, cli_overrides
+from qdelay_sitl.config.sitl import SitlConfig, cli_overrides
 from qdelay_sitl.config.strict import ConfigError
 from qdelay_sitl.procutil import (
     add_process_arguments,
@@ -107,15 +109,21 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None,
+         read_settings: Callable[[SitlConfig], SitlConfig] = with_plant_settings) -> int:
+    """The plant process. ``read_settings`` reads the process tables of each vehicle's SITL config: by
+    default this process's own (``[plant]``); the console script ``qdelay-plant``
+    (``qdelay_sitl.console_scripts``) passes the reader of both tables, so a broken table of either process
+    stops it at start (exit 2)."""
     args = build_parser().parse_args(argv)
     log = setup_logging("plant", args.log_level)
     stop = stop_event_on_signals()
     try:
-        fleet = load_fleet(args.config, args.vehicles, scenario=args.scenario, controller=args.controller,
-                           extra=cli_overrides(args, "plant"), mode=args.mode)
+        fleet = [(read_settings(cfg), scen) for cfg, scen in load_fleet(
+            args.config, args.vehicles, scenario=args.scenario, controller=args.controller,
+            extra=cli_overrides(args, "plant"), mode=args.mode)]
         for cfg, _ in fleet:
-            check_no_conflict(cfg)
+            check_plant_files(cfg)
         node = PlantProcess(fleet, stop, log, rt_priority=args.rt_priority)
     except ConfigError as e:
         log.error("bad configuration: %s", e)

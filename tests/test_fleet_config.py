@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from qdelay_sitl.config.fleet import grid_offset_m, load_fleet
-from qdelay_sitl.config.sitl import load_sitl_config
+from qdelay_sitl.config.fleet import grid_offset_m
 from qdelay_sitl.config.strict import ConfigError
+from qdelay_sitl.tools.sitl_config import load_fleet, load_sitl_config
 
 BASE = """
 scenario = "sitl"

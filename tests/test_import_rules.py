@@ -1,7 +1,8 @@
 """The dependency rules of docs/architecture.md, checked on the source (every import, also inside
-functions): plant/ and gateway/ never import each other; qdelay_sitl (the shared core and the tools)
-imports neither process package, except its testing kit (qdelay_sitl/testing), the one place where
-the two sides meet; the vehicle model (qdelay_sitl/model) depends on nothing but itself and jit."""
+functions): plant/ and gateway/ never import each other; qdelay_sitl's shared core imports neither process
+package; its tools (CLI, commands, tools/) import only the processes' settings (plant/settings.py,
+gateway/settings.py: a config loaded before both start), its testing kit (qdelay_sitl/testing) anything, the
+one place where the two sides meet; the vehicle model (qdelay_sitl/model) depends on nothing but itself and jit."""
 
 from __future__ import annotations
 
@@ -28,7 +29,8 @@ def _imports(path: Path) -> set[str]:
 
 def _violations(package: str, forbidden: tuple[str, ...], allowed_under: tuple[str, ...] = ()) -> list[str]:
     bad = []
-    for path in sorted((REPO / package).rglob("*.py")):
+    root = REPO / package
+    for path in [root] if root.is_file() else sorted(root.rglob("*.py")):
         rel = path.relative_to(REPO).as_posix()
         if any(rel.startswith(a) for a in allowed_under):
             continue
@@ -43,8 +45,22 @@ def test_given_the_two_process_packages_then_neither_imports_the_other(package, 
     assert _violations(package, (other,)) == []
 
 
-def test_given_the_shared_package_then_only_its_testing_kit_imports_a_process_package():
-    assert _violations("qdelay_sitl", ("plant", "gateway"), allowed_under=("qdelay_sitl/testing/",)) == []
+TOOLS = ("qdelay_sitl/testing/", "qdelay_sitl/commands/", "qdelay_sitl/tools/", "qdelay_sitl/cli.py")
+SETTINGS = ("plant.settings", "gateway.settings")
+
+
+def test_given_the_shared_core_then_it_imports_no_process_package():
+    assert _violations("qdelay_sitl", ("plant", "gateway"), allowed_under=TOOLS) == []
+
+
+def test_given_the_tools_then_only_the_testing_kit_imports_more_of_a_process_package_than_its_settings():
+    bad = []
+    for tools in TOOLS[1:]:
+        for line in _violations(tools.rstrip("/"), ("plant", "gateway")):
+            name = line.rsplit(" imports ", 1)[1]
+            if not any(name == s or name.startswith(s + ".") for s in SETTINGS):
+                bad.append(line)
+    assert bad == []
 
 
 def test_given_the_vehicle_model_then_it_imports_nothing_of_the_project_but_itself_and_jit():

@@ -79,12 +79,12 @@ def derived_config(args, out: Path) -> Path:
 
 def run(args) -> int:
     from qdelay_sitl.config.scenarios import resolve_scenario_path
-    from qdelay_sitl.config.sitl import load_sitl_config
     from qdelay_sitl.config.strict import ConfigError
     from qdelay_sitl.launcher import ChildSpec, Launcher
     from qdelay_sitl.procutil import stop_event_on_signals
     from qdelay_sitl.tools.flight_result import result_from_logs
     from qdelay_sitl.tools.report import write_results_json
+    from qdelay_sitl.tools.sitl_config import load_sitl_config
 
     out: Path = args.out.resolve()
     try:

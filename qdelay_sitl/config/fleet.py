@@ -31,6 +31,7 @@ import math
 from dataclasses import replace
 from pathlib import Path
 
+from qdelay_sitl.config.process_table import output_path
 from qdelay_sitl.config.sitl import SitlConfig, load_sitl_config, resolve_sitl_config
 from qdelay_sitl.config.strict import ConfigError, Section, load_toml
 
@@ -119,23 +120,21 @@ def _merge_overrides(extra: dict | None, ov: dict) -> dict:
     return out
 
 
-def _in_vehicle_dir(p: Path | None, vid: str) -> Path | None:
-    return None if p is None else p.parent / vid / p.name
-
-
 def _fleet_member(cfg: SitlConfig, i: int, gcs_port: int, api_port_base: int) -> SitlConfig:
-    """Vehicle ``i``'s id, MAVLink sysid and links, and log paths in its own directory (fleets of N > 1)."""
+    """Vehicle ``i``'s id, MAVLink sysid and links, and log paths in its own directory (fleets of N > 1), set in
+    the raw process tables each process reads (``mavlink_tlog`` not set: its default is beside the moved log)."""
     vid = fleet_vehicle_id(i)
-    if cfg.gateway.mavlink_links is not None:
+    if cfg.tables["gateway"].get("mavlink_links") is not None:
         raise ConfigError(cfg.source, "gateway.mavlink_links",
                           "a fleet's MAVLink links are per vehicle (udpout to the GCS port and to api_port_base + i, "
                           "--gcs-port / --api-port-base): remove the key to fly more than one vehicle")
-    links = (f"udpout:127.0.0.1:{gcs_port}", f"udpout:127.0.0.1:{api_port_base + i}")
-    plant = replace(cfg.plant, log=_in_vehicle_dir(cfg.plant.log, vid))
-    gw = cfg.gateway
-    gateway = replace(gw, log=_in_vehicle_dir(gw.log, vid), mavlink_tlog=_in_vehicle_dir(gw.mavlink_tlog, vid),
-                      mavlink_links=links, mavlink_sysid=i + 1)
-    return replace(cfg, vehicle_id=vid, plant=plant, gateway=gateway)
+    tables = {role: dict(t) for role, t in cfg.tables.items()}
+    for role, key in (("plant", "log"), ("gateway", "log"), ("gateway", "mavlink_tlog")):
+        p = output_path(cfg, role, key)
+        if p is not None:
+            tables[role][key] = str(p.parent / vid / p.name)
+    tables["gateway"]["mavlink_links"] = [f"udpout:127.0.0.1:{gcs_port}", f"udpout:127.0.0.1:{api_port_base + i}"]
+    return replace(cfg, vehicle_id=vid, tables=tables, mavlink_sysid=i + 1)
 
 
 def fleet_size(config: str | Path | None = None, vehicles: int | None = None) -> int:

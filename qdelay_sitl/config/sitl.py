@@ -1,4 +1,4 @@
-"""Configuration of the plant and gateway processes (issue 3), strict like every config here.
+"""SITL configs of the plant and gateway processes (issue 3), strict like every config here.
 
 A SITL config is a TOML file (``configs/sitl/*.toml``)::
 
@@ -48,6 +48,12 @@ realtime mode in its ``[sitl]`` table, so ``qdelay-sitl up`` serves a ground sta
 The scenario's own ``[sitl]`` table (if any) is the base and this file is merged over it, so a scenario
 can carry its process settings. Every key is checked; an unknown key is a ``ConfigError``.
 
+Who reads what: this loader checks the top level and ``[gateway] mavlink`` (``cfg.mavlink``: the duration
+check, the plant's divergence stop and the gateway depend on it) and keeps the ``[plant]`` / ``[gateway]``
+tables raw (``cfg.tables``); each process reads its own into ``cfg.plant`` / ``cfg.gateway``
+(``plant/settings.py``, ``gateway/settings.py``, every key checked there), and ``qdelay_sitl.tools.sitl_config``
+reads both for the tools that start them (``up``, ``fly``, the testing kit).
+
 A SITL config is addressed by name (``gcs`` is ``sitl/gcs.toml``) or by a ``.toml`` path; names and the
 relative paths of a file inside a config layer (``zenoh``, ``mavlink_config``, ``scenario``) are looked up
 through ``$QDELAY_SITL_CONFIG_DIR``, ``./configs`` and the shipped configs (``qdelay_sitl.config.paths``).
@@ -58,44 +64,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from qdelay_sitl.config import paths as config_paths
 from qdelay_sitl.config.strict import ConfigError, Section, load_toml
 from qdelay_sitl.delay.site import DELAY_ON_FOR_SPLIT, SPLIT_FOR_DELAY_ON
 from qdelay_sitl.keys import check_vehicle
-from qdelay_sitl.zenoh_security import ClientAuth, TlsFiles, parse_username
 
 DEFAULT_CONFIG = "default"  # sitl/default.toml through the config layers (qdelay_sitl.config.paths)
-
-
-@dataclass(frozen=True)
-class PlantSettings:
-    zenoh: Path | None
-    listen: tuple[str, ...] | None
-    connect: tuple[str, ...] | None
-    watchdog_s: float
-    failsafe: str
-    resend_s: float
-    link_rate_hz: float
-    delay_path: str
-    state_delay: dict | None
-    log: Path | None
-    exit_when_done: bool
-    auth: ClientAuth | None = None
-
-
-@dataclass(frozen=True)
-class GatewaySettings:
-    zenoh: Path | None
-    listen: tuple[str, ...] | None
-    connect: tuple[str, ...] | None
-    log: Path | None
-    mavlink: str = "off"
-    mavlink_config: Path | None = None
-    mavlink_links: tuple[str, ...] | None = None
-    mavlink_tlog: Path | None = None
-    auth: ClientAuth | None = None
-    mavlink_sysid: int | None = None  # a fleet's vehicle i: i + 1 (qdelay_sitl.config.fleet); None: the file's
 
 
 MAVLINK_IDENTITIES = ("px4", "ardupilot", "off")
@@ -110,10 +86,18 @@ class SitlConfig:
     mode: str
     split: str
     overrides: dict
-    plant: PlantSettings
-    gateway: GatewaySettings
+    tables: dict  # the raw (merged) [plant] and [gateway] tables: read by plant/settings.py, gateway/settings.py
+    mavlink: str = "off"  # [gateway] mavlink: "px4" | "ardupilot" | "off" (the whole flight depends on it)
+    mavlink_sysid: int | None = None  # a fleet's vehicle i: i + 1 (qdelay_sitl.config.fleet); None: the file's
     lockstep_cpu: str | int = "auto"
     scenario_obj: object = field(default=None, compare=False, repr=False)
+    plant: Any = None  # plant.settings.PlantSettings once the plant (or a tool) read its table
+    gateway: Any = None  # gateway.settings.GatewaySettings, likewise
+
+    @property
+    def base(self) -> Path:
+        """The directory the config's relative references (``zenoh``, ``password_file``, ...) start from."""
+        return self.source.resolve().parent
 
 
 def _merge(base: dict, over: dict) -> dict:
@@ -121,19 +105,6 @@ def _merge(base: dict, over: dict) -> dict:
     for k, v in over.items():  # a delay profile of another kind shares no keys: replaced whole
         out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) and k != "delay" else v
     return out
-
-
-def _path(sec: Section, name: str, base: Path, layered: bool = False) -> Path | None:
-    """A path key; relative to ``base``, through the config layers when ``layered`` (a file's references)."""
-    v = sec.raw(name, None)
-    if v is None:
-        return None
-    if not isinstance(v, str):
-        raise sec.error(name, f"expected a path string, got {v!r}")
-    p = Path(v)
-    if layered:
-        return config_paths.resolve_relative(base, p)
-    return p if p.is_absolute() else base / p
 
 
 def resolve_sitl_config(name_or_path: str | Path | None) -> Path:
@@ -145,38 +116,6 @@ def resolve_sitl_config(name_or_path: str | Path | None) -> Path:
     """
     return config_paths.resolve("sitl", DEFAULT_CONFIG if name_or_path is None else name_or_path,
                                 what="SITL config")
-
-
-def _endpoints(sec: Section, name: str) -> tuple[str, ...] | None:
-    v = sec.raw(name, None)
-    if v is None:
-        return None
-    if not isinstance(v, list) or not all(isinstance(e, str) for e in v):
-        raise sec.error(name, f"expected a list of endpoint strings, got {v!r}")
-    return tuple(v)
-
-
-def _auth(sec: Section, base: Path) -> ClientAuth | None:
-    """``username`` + ``password_file`` and ``tls_*`` of a process table (issue 13), or None."""
-    user = sec.string("username", None) if sec.has("username") else None
-    pw = _path(sec, "password_file", base)
-    if (user is None) != (pw is None):
-        raise sec.error("password_file" if user is not None else "username",
-                        "username and password_file go together (the password itself never goes in a config)")
-    if sec.has("password"):
-        raise sec.error("password", "put the password in a file and name it with password_file")
-    ca, cert, key = (_path(sec, k, base) for k in ("tls_ca", "tls_certificate", "tls_private_key"))
-    if (cert is None) != (key is None):
-        raise sec.error("tls_certificate", "tls_certificate and tls_private_key go together")
-    if cert is not None and ca is None:
-        raise sec.error("tls_ca", "mutual TLS needs the CA that signed the router's certificate")
-    if user is not None:
-        try:
-            parse_username(user)
-        except ValueError as e:
-            raise sec.error("username", str(e)) from None
-    tls = TlsFiles(ca, cert, key) if ca is not None else None
-    return ClientAuth(user, pw, tls) if (user is not None or tls is not None) else None
 
 
 def _top_level(sec: Section, delay_on: str) -> tuple[str, str, str, str | int]:
@@ -201,61 +140,14 @@ def _top_level(sec: Section, delay_on: str) -> tuple[str, str, str, str | int]:
     return vehicle_id, run_mode, split, lockstep_cpu
 
 
-def _plant_settings(p: Section, base: Path, src: Path) -> PlantSettings:
-    """The ``[plant]`` table, every key checked (``ConfigError`` naming ``plant.<key>``)."""
-    from qdelay_sitl.delay import profile_from_config
-
-    plant = PlantSettings(
-        zenoh=_path(p, "zenoh", base, layered=True),
-        listen=_endpoints(p, "listen"),
-        connect=_endpoints(p, "connect"),
-        watchdog_s=p.number("watchdog_s", 0.25, min=0.0, min_exclusive=True),
-        failsafe=p.string("failsafe", "cut", choices=("cut", "hover")),
-        resend_s=p.number("resend_s", 0.05, min=0.001),
-        link_rate_hz=p.number("link_rate_hz", 10.0, min=0.0, min_exclusive=True, max=1000.0),
-        delay_path=p.string("delay_path", "command", choices=("command", "state", "both")),
-        state_delay=p.raw("state_delay", None),
-        log=_path(p, "log", Path.cwd()),
-        exit_when_done=p.boolean("exit_when_done", True),
-        auth=_auth(p, base),
-    )
-    if plant.state_delay is not None:
-        if not isinstance(plant.state_delay, dict):
-            raise p.error("state_delay", "expected a delay profile table")
-        profile_from_config(plant.state_delay, base, source=src, key="plant.state_delay")
-    elif plant.delay_path in ("state", "both"):
-        raise p.error("state_delay", f"required when delay_path = {plant.delay_path!r}")
-    p.done()
-    return plant
-
-
-def _gateway_settings(g: Section, base: Path, run_mode: str, plant_log: Path | None) -> GatewaySettings:
-    """The ``[gateway]`` table, every key checked; ``mavlink`` needs ``run_mode`` = realtime and the tlog
-    defaults beside the plant's log."""
+def _mavlink(g: Section, run_mode: str) -> str:
+    """``[gateway] mavlink``, the ground-station identity: needs ``run_mode`` = realtime."""
     mav = g.string("mavlink", "off", choices=MAVLINK_IDENTITIES)
     if mav != "off" and run_mode != "realtime":
         raise g.error("mavlink", f"mavlink = {mav!r} needs mode = \"realtime\" (a ground station flies on "
                                  f"the wall clock; lockstep flies the scenario's trajectory), got mode = "
                                  f"{run_mode!r}; set mavlink = \"off\" or mode = \"realtime\"")
-    mav_links = _endpoints(g, "mavlink_links")
-    if mav_links is not None and not mav_links:
-        raise g.error("mavlink_links", "expected at least one link URL (omit the key for the defaults)")
-    tlog = _path(g, "mavlink_tlog", Path.cwd())
-    if tlog is None and plant_log is not None:
-        tlog = plant_log.parent / "mavlink.tlog"
-    gateway = GatewaySettings(
-        zenoh=_path(g, "zenoh", base, layered=True),
-        listen=_endpoints(g, "listen"),
-        connect=_endpoints(g, "connect"),
-        log=_path(g, "log", Path.cwd()),
-        mavlink=mav,
-        mavlink_config=_path(g, "mavlink_config", base, layered=True),
-        mavlink_links=mav_links,
-        mavlink_tlog=tlog,
-        auth=_auth(g, base),
-    )
-    g.done()
-    return gateway
+    return mav
 
 
 def load_sitl_config(
@@ -305,40 +197,18 @@ def load_sitl_config(
     sec.raw("vehicle", None)  # a fleet's [[vehicle]] tables and spacing: checked by qdelay_sitl.config.fleet
     sec.raw("fleet_spacing_m", None)
     vehicle_id, run_mode, split, lockstep_cpu = _top_level(sec, scen.delay_on)
-    plant = _plant_settings(sec.table("plant"), base, src)
-    gateway = _gateway_settings(sec.table("gateway"), base, run_mode, plant.log)
+    tables = {role: sec.table(role).data for role in ("plant", "gateway")}  # read by each process (module doc)
+    mav = _mavlink(Section(tables["gateway"], src, "gateway"), run_mode)
     sec.done()
-    if math.isinf(scen.duration_s) and gateway.mavlink == "off":  # mavlink on implies realtime
+    if math.isinf(scen.duration_s) and mav == "off":  # mavlink on implies realtime
         raise ConfigError(scen.source, "duration_s", 'inf (no end) is for ground-station sessions (mode = '
                           '"realtime", [gateway] mavlink = "px4" | "ardupilot"); a scripted flight needs a duration')
     cfg = SitlConfig(
         source=src, scenario=scen_name, controller=ctrl_kind, vehicle_id=vehicle_id, mode=run_mode,
-        split=split, overrides=overrides, plant=plant, gateway=gateway, lockstep_cpu=lockstep_cpu,
+        split=split, overrides=overrides, tables=tables, mavlink=mav, lockstep_cpu=lockstep_cpu,
         scenario_obj=scen,
     )
     return cfg, scen
-
-
-def check_no_conflict(cfg: SitlConfig) -> None:
-    """Sanity checks across sections (raise ``ConfigError``)."""
-    if cfg.plant.zenoh is not None and not cfg.plant.zenoh.is_file():
-        raise ConfigError(cfg.source, "plant.zenoh", f"file not found: {cfg.plant.zenoh}")
-    if cfg.gateway.zenoh is not None and not cfg.gateway.zenoh.is_file():
-        raise ConfigError(cfg.source, "gateway.zenoh", f"file not found: {cfg.gateway.zenoh}")
-    for role in ("plant", "gateway"):
-        auth = getattr(cfg, role).auth
-        if auth is None:
-            continue
-        files = [("password_file", auth.password_file)]
-        if auth.tls is not None:
-            files += [("tls_ca", auth.tls.ca), ("tls_certificate", auth.tls.certificate),
-                      ("tls_private_key", auth.tls.private_key)]
-        for key, f in files:
-            if f is not None and not f.is_file():
-                raise ConfigError(cfg.source, f"{role}.{key}", f"file not found: {f}")
-    mc = cfg.gateway.mavlink_config
-    if cfg.gateway.mavlink != "off" and mc is not None and not mc.is_file():
-        raise ConfigError(cfg.source, "gateway.mavlink_config", f"file not found: {mc}")
 
 
 def cli_overrides(args, role: str) -> dict | None:

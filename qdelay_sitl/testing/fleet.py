@@ -196,7 +196,7 @@ class FleetSitl:
         """Write the configs (``write_configs``); with MAVLink, bind the vehicles' API clients first."""
         files = write_configs(self.options, self.directory, {"mavlink": "off"} if self.options.identity == "off"
                               else {})
-        self.identity = self.options.identity or getattr(files.cfg.gateway, "mavlink", "off")
+        self.identity = self.options.identity or files.cfg.mavlink
         n = self.options.vehicles
         if self.identity == "off":
             self.api_port_base = bind_port_block(n, _udp_probe)[0]
@@ -208,7 +208,7 @@ class FleetSitl:
     def start(self) -> FleetSitl:
         """Write the configs, start ``up``, wait for the router, every vehicle's plant and gateway ready
         lines and (with MAVLink) each vehicle's HEARTBEAT on its API port."""
-        from qdelay_sitl.config.fleet import load_fleet
+        from qdelay_sitl.tools.sitl_config import load_fleet
 
         try:
             self.files = f = self._write()

@@ -98,7 +98,7 @@ class Sitl(VehicleApi):
         the link to this handle's own client socket."""
         files = write_configs(self.options, self.directory, {"mavlink": "off"} if self.options.identity == "off"
                               else {})
-        ident = self.options.identity or getattr(files.cfg.gateway, "mavlink", "off")
+        ident = self.options.identity or files.cfg.mavlink
         self.identity = ident
         if ident == "off":
             return files
