@@ -26,6 +26,7 @@ import json
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -39,7 +40,7 @@ from qdelay_sitl import keys, wire
 from qdelay_sitl.affinity import colocate_lockstep
 from qdelay_sitl.config.fleet import load_fleet
 from qdelay_sitl.config.scenarios import controller_airframe
-from qdelay_sitl.config.sitl import cli_overrides
+from qdelay_sitl.config.sitl import SitlConfig, cli_overrides
 from qdelay_sitl.config.strict import ConfigError
 from qdelay_sitl.control.api import Controller
 from qdelay_sitl.procutil import (
@@ -338,12 +339,17 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None,
+         read_settings: Callable[[SitlConfig], SitlConfig] = with_gateway_settings) -> int:
+    """The gateway process. ``read_settings`` reads the process tables of each vehicle's SITL config: by
+    default this process's own (``[gateway]``); the console script ``qdelay-gateway``
+    (``qdelay_sitl.console_scripts``) passes the reader of both tables, so a broken table of either process
+    stops it at start (exit 2)."""
     args = build_parser().parse_args(argv)
     log = setup_logging("gateway", args.log_level)
     stop = stop_event_on_signals()
     try:
-        fleet = [(with_gateway_settings(cfg), scen) for cfg, scen in load_fleet(
+        fleet = [(read_settings(cfg), scen) for cfg, scen in load_fleet(
             args.config, args.vehicles, scenario=args.scenario, controller=args.controller,
             extra=cli_overrides(args, "gateway"), mode=args.mode, gcs_port=args.gcs_port,
             api_port_base=args.api_port_base)]

@@ -1,7 +1,8 @@
 """The dependency rules of docs/architecture.md, checked on the source (every import, also inside
 functions): plant/ and gateway/ never import each other; qdelay_sitl's shared core imports neither process
 package; its tools (CLI, commands, tools/) import only the processes' settings (plant/settings.py,
-gateway/settings.py: a config loaded before both start), its testing kit (qdelay_sitl/testing) anything, the
+gateway/settings.py: a config loaded before both start), its console scripts (console_scripts.py) those and
+each process's ``main``, its testing kit (qdelay_sitl/testing) anything, the
 one place where the two sides meet; the vehicle model (qdelay_sitl/model) depends on nothing but itself and jit."""
 
 from __future__ import annotations
@@ -45,8 +46,11 @@ def test_given_the_two_process_packages_then_neither_imports_the_other(package, 
     assert _violations(package, (other,)) == []
 
 
-TOOLS = ("qdelay_sitl/testing/", "qdelay_sitl/commands/", "qdelay_sitl/tools/", "qdelay_sitl/cli.py")
+TOOLS = ("qdelay_sitl/testing/", "qdelay_sitl/commands/", "qdelay_sitl/tools/", "qdelay_sitl/cli.py",
+         "qdelay_sitl/console_scripts.py")
 SETTINGS = ("plant.settings", "gateway.settings")
+# the console scripts qdelay-plant / qdelay-gateway start a process's main with both tables' reader
+ENTRY_POINTS = {"qdelay_sitl/console_scripts.py": ("plant.process.main", "gateway.process.main")}
 
 
 def test_given_the_shared_core_then_it_imports_no_process_package():
@@ -57,8 +61,10 @@ def test_given_the_tools_then_only_the_testing_kit_imports_more_of_a_process_pac
     bad = []
     for tools in TOOLS[1:]:
         for line in _violations(tools.rstrip("/"), ("plant", "gateway")):
-            name = line.rsplit(" imports ", 1)[1]
-            if not any(name == s or name.startswith(s + ".") for s in SETTINGS):
+            where, name = line.split(" imports ", 1)
+            entry = ENTRY_POINTS.get(where, ())
+            if not any(name == s or name.startswith(s + ".") for s in SETTINGS) and name not in entry and not any(
+                    e.startswith(name + ".") for e in entry):
                 bad.append(line)
     assert bad == []
 

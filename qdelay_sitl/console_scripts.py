@@ -1,0 +1,30 @@
+"""The console scripts ``qdelay-plant`` and ``qdelay-gateway`` (pyproject ``[project.scripts]``): each process
+started with the whole SITL config checked.
+
+A process package reads only its own table (``plant/settings.py``, ``gateway/settings.py``) and may not import
+the other's. A SITL config holds both, and whoever starts one process from it (a compose service, a unit file,
+a user at a shell) should learn of a broken ``[gateway]`` table when the plant starts too, not when the other
+service does. So these entry points, the one place that sees both packages, hand each process the reader of
+both tables (``qdelay_sitl.tools.sitl_config.with_settings``): an unknown key, a wrong type or a value out of
+range in either table is one ``ConfigError`` naming ``plant.<key>`` / ``gateway.<key>`` and exit 2, before a
+Zenoh session opens. ``python -m plant.process`` / ``python -m gateway.process`` (what ``up``, ``fly`` and the
+testing kit start, after checking both tables themselves) read their own table only.
+"""
+
+from __future__ import annotations
+
+
+def plant_main(argv: list[str] | None = None) -> int:
+    """``qdelay-plant``: ``plant.process.main`` with both process tables of the config checked."""
+    from plant.process import main
+    from qdelay_sitl.tools.sitl_config import with_settings
+
+    return main(argv, read_settings=with_settings)
+
+
+def gateway_main(argv: list[str] | None = None) -> int:
+    """``qdelay-gateway``: ``gateway.process.main`` with both process tables of the config checked."""
+    from gateway.process import main
+    from qdelay_sitl.tools.sitl_config import with_settings
+
+    return main(argv, read_settings=with_settings)
