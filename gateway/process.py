@@ -38,17 +38,16 @@ from gateway.onboard import OnboardSync
 from gateway.settings import check_gateway_files, with_gateway_settings
 from qdelay_sitl import keys, wire
 from qdelay_sitl.affinity import colocate_lockstep
-from qdelay_sitl.config.fleet import load_fleet
 from qdelay_sitl.config.scenarios import controller_airframe
-from qdelay_sitl.config.sitl import SitlConfig, cli_overrides
+from qdelay_sitl.config.sitl import SitlConfig
 from qdelay_sitl.config.strict import ConfigError
 from qdelay_sitl.control.api import Controller
 from qdelay_sitl.procutil import (
     add_fleet_port_arguments,
     add_process_arguments,
+    load_process_fleet,
+    run_process,
     settle_heap,
-    setup_logging,
-    stop_event_on_signals,
     vehicle_log,
 )
 from qdelay_sitl.rt_sched import request_realtime
@@ -343,30 +342,21 @@ def main(argv: list[str] | None = None,
          read_settings: Callable[[SitlConfig], SitlConfig] = with_gateway_settings) -> int:
     """The gateway process. ``read_settings`` reads the process tables of each vehicle's SITL config: by
     default this process's own (``[gateway]``); the console script ``qdelay-gateway``
-    (``qdelay_sitl.console_scripts``) passes the reader of both tables, so a broken table of either process
+    (``qdelay_sitl.console``) passes the reader of both tables, so a broken table of either process
     stops it at start (exit 2)."""
     args = build_parser().parse_args(argv)
-    log = setup_logging("gateway", args.log_level)
-    stop = stop_event_on_signals()
-    try:
-        fleet = [(read_settings(cfg), scen) for cfg, scen in load_fleet(
-            args.config, args.vehicles, scenario=args.scenario, controller=args.controller,
-            extra=cli_overrides(args, "gateway"), mode=args.mode, gcs_port=args.gcs_port,
-            api_port_base=args.api_port_base)]
+
+    def build(stop: threading.Event, log) -> GatewayProcess:
+        fleet = load_process_fleet(args, "gateway", read_settings, gcs_port=args.gcs_port,
+                                   api_port_base=args.api_port_base)
         for cfg, _ in fleet:
             check_gateway_files(cfg)
             if args.result and (cfg.gateway.log is None or cfg.gateway.mavlink != "off"):
                 raise ConfigError(cfg.source, "gateway", "--result needs --out DIR and a scripted flight "
                                                          "(mavlink = \"off\")")
-        node = GatewayProcess(fleet, stop, log, result=args.result, rt_priority=args.rt_priority)
-    except ConfigError as e:
-        log.error("bad configuration: %s", e)
-        return 2
-    try:
-        return node.run()
-    except Exception:
-        log.exception("gateway failed")
-        return 1
+        return GatewayProcess(fleet, stop, log, result=args.result, rt_priority=args.rt_priority)
+
+    return run_process("gateway", args, build)
 
 
 if __name__ == "__main__":

@@ -37,14 +37,13 @@ from plant.node import PlantNode
 from plant.realtime import run_realtime
 from plant.settings import check_plant_files, with_plant_settings
 from qdelay_sitl.affinity import colocate_lockstep
-from qdelay_sitl.config.fleet import load_fleet
-from qdelay_sitl.config.sitl import SitlConfig, cli_overrides
+from qdelay_sitl.config.sitl import SitlConfig
 from qdelay_sitl.config.strict import ConfigError
 from qdelay_sitl.procutil import (
     add_process_arguments,
+    load_process_fleet,
+    run_process,
     settle_heap,
-    setup_logging,
-    stop_event_on_signals,
     vehicle_log,
 )
 from qdelay_sitl.rt_sched import request_realtime
@@ -113,29 +112,17 @@ def main(argv: list[str] | None = None,
          read_settings: Callable[[SitlConfig], SitlConfig] = with_plant_settings) -> int:
     """The plant process. ``read_settings`` reads the process tables of each vehicle's SITL config: by
     default this process's own (``[plant]``); the console script ``qdelay-plant``
-    (``qdelay_sitl.console_scripts``) passes the reader of both tables, so a broken table of either process
+    (``qdelay_sitl.console``) passes the reader of both tables, so a broken table of either process
     stops it at start (exit 2)."""
     args = build_parser().parse_args(argv)
-    log = setup_logging("plant", args.log_level)
-    stop = stop_event_on_signals()
-    try:
-        fleet = [(read_settings(cfg), scen) for cfg, scen in load_fleet(
-            args.config, args.vehicles, scenario=args.scenario, controller=args.controller,
-            extra=cli_overrides(args, "plant"), mode=args.mode)]
+
+    def build(stop: threading.Event, log) -> PlantProcess:
+        fleet = load_process_fleet(args, "plant", read_settings)
         for cfg, _ in fleet:
             check_plant_files(cfg)
-        node = PlantProcess(fleet, stop, log, rt_priority=args.rt_priority)
-    except ConfigError as e:
-        log.error("bad configuration: %s", e)
-        return 2
-    try:
-        return node.run()
-    except ConfigError as e:
-        log.error("bad configuration: %s", e)
-        return 2
-    except Exception:
-        log.exception("plant failed")
-        return 1
+        return PlantProcess(fleet, stop, log, rt_priority=args.rt_priority)
+
+    return run_process("plant", args, build)
 
 
 if __name__ == "__main__":

@@ -8,7 +8,9 @@ import logging
 import signal
 import sys
 import threading
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from qdelay_sitl.rt_sched import add_rt_priority_argument
 
@@ -90,3 +92,36 @@ def add_process_arguments(p: argparse.ArgumentParser) -> None:
                    "tables, or 1; qdelay_sitl.config.fleet)")
     add_rt_priority_argument(p)
     p.add_argument("--log-level", default="INFO")
+
+
+def load_process_fleet(args: argparse.Namespace, role: str, read_settings: Callable, **kwargs) -> list:
+    """Each vehicle's ``(SitlConfig, Scenario)`` of a process started with ``add_process_arguments`` options:
+    ``qdelay_sitl.config.fleet.load_fleet`` with this role's command-line overrides, then ``read_settings``
+    on each config (the process's own table, or both: ``qdelay_sitl.console``). ``kwargs`` go to
+    ``load_fleet``. Raises ``ConfigError`` naming the file and key."""
+    from qdelay_sitl.config.fleet import load_fleet
+    from qdelay_sitl.config.sitl import cli_overrides
+
+    return [(read_settings(cfg), scen) for cfg, scen in load_fleet(
+        args.config, args.vehicles, scenario=args.scenario, controller=args.controller,
+        extra=cli_overrides(args, role), mode=args.mode, **kwargs)]
+
+
+def run_process(role: str, args: argparse.Namespace, build: Callable[[threading.Event, logging.Logger], Any]) -> int:
+    """What every process's ``main`` does around its own part: logging at ``args.log_level``, a stop event set
+    by SIGINT/SIGTERM, ``build(stop, log)`` (read the config, make the process) and its ``run()``. A
+    ``ConfigError`` from either is one log line and exit 2 (the documented exit code of a bad configuration),
+    before a Zenoh session opens when ``build`` raised it; any other exception is logged with its traceback,
+    exit 1; otherwise ``run()``'s exit code."""
+    from qdelay_sitl.config.strict import ConfigError
+
+    log = setup_logging(role, args.log_level)
+    stop = stop_event_on_signals()
+    try:
+        return build(stop, log).run()
+    except ConfigError as e:
+        log.error("bad configuration: %s", e)
+        return 2
+    except Exception:
+        log.exception("%s failed", role)
+        return 1

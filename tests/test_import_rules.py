@@ -1,8 +1,8 @@
 """The dependency rules of docs/architecture.md, checked on the source (every import, also inside
 functions): plant/ and gateway/ never import each other; qdelay_sitl's shared core imports neither process
 package; its tools (CLI, commands, tools/) import only the processes' settings (plant/settings.py,
-gateway/settings.py: a config loaded before both start), its console scripts (console_scripts.py) those and
-each process's ``main``, its testing kit (qdelay_sitl/testing) anything, the
+gateway/settings.py: a config loaded before both start), its console scripts (qdelay_sitl/console/) those and
+their process's ``main`` and ``build_parser``, its testing kit (qdelay_sitl/testing) anything, the
 one place where the two sides meet; the vehicle model (qdelay_sitl/model) depends on nothing but itself and jit."""
 
 from __future__ import annotations
@@ -47,10 +47,11 @@ def test_given_the_two_process_packages_then_neither_imports_the_other(package, 
 
 
 TOOLS = ("qdelay_sitl/testing/", "qdelay_sitl/commands/", "qdelay_sitl/tools/", "qdelay_sitl/cli.py",
-         "qdelay_sitl/console_scripts.py")
+         "qdelay_sitl/console/")
 SETTINGS = ("plant.settings", "gateway.settings")
-# the console scripts qdelay-plant / qdelay-gateway start a process's main with both tables' reader
-ENTRY_POINTS = {"qdelay_sitl/console_scripts.py": ("plant.process.main", "gateway.process.main")}
+# the console scripts qdelay-plant / qdelay-gateway start their process's main with both tables' reader
+ENTRY_POINTS = {f"qdelay_sitl/console/{role}.py": (f"{role}.process.main", f"{role}.process.build_parser")
+                for role in ("plant", "gateway")}
 
 
 def test_given_the_shared_core_then_it_imports_no_process_package():
