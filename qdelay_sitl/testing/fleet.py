@@ -33,7 +33,7 @@ from qdelay_sitl.testing.options import SitlOptions, Written, free_ports, write_
 from qdelay_sitl.testing.processes import Child, ProcessError, python_module, tail
 from qdelay_sitl.testing.tracking import CommandedPath
 from qdelay_sitl.testing.truth import Observer
-from qdelay_sitl.testing.vehicle import SitlError, VehicleApi
+from qdelay_sitl.testing.vehicle_api import SitlError, VehicleApi
 
 MAX_PORT = 65535 - 10  # load_fleet's bound on api_port_base (room for 10 vehicles)
 
@@ -88,7 +88,7 @@ def processes_naming(text: str) -> list[int]:
 
 
 class FleetVehicle(VehicleApi):
-    """Vehicle ``index`` of a ``FleetSitl``: the per-vehicle API of ``Sitl`` (``qdelay_sitl.testing.vehicle``)."""
+    """Vehicle ``index`` of a ``FleetSitl``: the per-vehicle API of ``Sitl`` (``qdelay_sitl.testing.vehicle_api``)."""
 
     def __init__(self, fleet: FleetSitl, index: int, cfg, scenario, mavlink=None) -> None:
         self.fleet, self.index = fleet, index

@@ -23,7 +23,7 @@ from qdelay_sitl.testing.options import SitlOptions, Written, write_configs
 from qdelay_sitl.testing.processes import Child, ProcessError, python_module, tail
 from qdelay_sitl.testing.tracking import CommandedPath
 from qdelay_sitl.testing.truth import Observer
-from qdelay_sitl.testing.vehicle import SitlError, VehicleApi
+from qdelay_sitl.testing.vehicle_api import SitlError, VehicleApi
 
 __all__ = ["Sitl", "SitlError"]
 
@@ -68,7 +68,7 @@ class Sitl(VehicleApi):
     def children(self) -> list[Child]:
         return [c for c in (self.router, self.gateway, self.plant) if c is not None]
 
-    # ---- the hooks of VehicleApi (qdelay_sitl.testing.vehicle): this handle is its own one vehicle
+    # ---- the hooks of VehicleApi (qdelay_sitl.testing.vehicle_api): this handle is its own one vehicle
     @property
     def vehicles(self) -> list[Sitl]:
         """The per-vehicle handles: ``[self]`` (a fleet's ``FleetSitl.vehicles`` has one per vehicle)."""
