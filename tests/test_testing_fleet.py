@@ -102,8 +102,11 @@ def test_given_no_free_block_when_binding_then_oserror_says_so():
 
 def test_given_a_process_naming_a_path_when_searched_then_it_is_found_and_this_process_is_not(tmp_path):
     marker = str(tmp_path / "fleet-marker")
-    p = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)", marker])
+    # the child says it runs before the search: right after fork, /proc/<pid>/cmdline is still pytest's
+    p = subprocess.Popen([sys.executable, "-c", "import time; print('up', flush=True); time.sleep(30)", marker],
+                         stdout=subprocess.PIPE, text=True)
     try:
+        assert p.stdout.readline().strip() == "up"
         assert p.pid in processes_naming(marker)
     finally:
         p.kill()
