@@ -38,9 +38,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from qdelay_sitl import keys, wire  # noqa: E402
+from qdelay_sitl import wire  # noqa: E402
 from qdelay_sitl.config.paths import config_file  # noqa: E402
 from qdelay_sitl.testing import Sitl, SitlOptions  # noqa: E402
+from qdelay_sitl.wire import keys
 from qdelay_sitl.zenoh_session import close_quietly, open_session  # noqa: E402
 
 HOVER_S = 20.0

@@ -36,7 +36,7 @@ from gateway.loop import GatewayCore, ScenarioReference
 from gateway.mavlink_side import MavlinkSide
 from gateway.onboard import OnboardSync
 from gateway.settings import check_gateway_files, with_gateway_settings
-from qdelay_sitl import keys, wire
+from qdelay_sitl import wire
 from qdelay_sitl.affinity import colocate_lockstep
 from qdelay_sitl.config.scenarios import controller_airframe
 from qdelay_sitl.config.sitl import SitlConfig
@@ -52,6 +52,7 @@ from qdelay_sitl.procutil import (
 )
 from qdelay_sitl.rt_sched import request_realtime
 from qdelay_sitl.spill import save_npz
+from qdelay_sitl.wire import keys
 from qdelay_sitl.zenoh_session import close_quietly, open_session, undeclare_quietly
 
 

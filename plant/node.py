@@ -26,10 +26,11 @@ from plant.flight_report import FlightReport
 from plant.link import AgeStats, CommandTracker, Watchdog
 from plant.publishing import Publishing
 from plant.realtime import RealtimeVehicle
-from qdelay_sitl import keys, wire
+from qdelay_sitl import wire
 from qdelay_sitl.config.strict import ConfigError
 from qdelay_sitl.delay import DelayLine, profile_from_config
 from qdelay_sitl.spill import SpillColumn
+from qdelay_sitl.wire import keys
 from qdelay_sitl.zenoh_session import undeclare_quietly
 
 GATEWAY_WAIT_LOG_S = 5.0

@@ -43,8 +43,8 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from qdelay_sitl import keys
 from qdelay_sitl.config.strict import ConfigError
+from qdelay_sitl.wire import keys
 
 log = logging.getLogger(__name__)
 

@@ -33,8 +33,9 @@ from test_mavlink_sitl import CLI, _sitl_config, _stop_up
 
 from gateway.mavlink.modes import Identity, Mode, custom_mode
 from gateway.mavlink.transport import mavlink as M
-from qdelay_sitl import keys, wire
+from qdelay_sitl import wire
 from qdelay_sitl.control import onboard
+from qdelay_sitl.wire import keys
 from qdelay_sitl.zenoh_session import session
 
 pytestmark = pytest.mark.timeout(180)

@@ -12,7 +12,8 @@ import pytest
 import zenoh
 from _proc_helpers import Procs, loopback_config
 
-from qdelay_sitl import keys, wire
+from qdelay_sitl import wire
+from qdelay_sitl.wire import keys
 from qdelay_sitl.zenoh_session import session
 
 pytestmark = pytest.mark.timeout(120)

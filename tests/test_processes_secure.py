@@ -19,8 +19,9 @@ import numpy as np
 import pytest
 from _proc_helpers import PY, Procs, free_ports, loopback_config
 
-from qdelay_sitl import keys, wire
+from qdelay_sitl import wire
 from qdelay_sitl.testing.secure import secure_network
+from qdelay_sitl.wire import keys
 from qdelay_sitl.zenoh_session import close_quietly, open_session
 
 pytestmark = pytest.mark.timeout(180)

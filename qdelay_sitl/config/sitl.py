@@ -69,7 +69,7 @@ from typing import Any
 from qdelay_sitl.config import paths as config_paths
 from qdelay_sitl.config.strict import ConfigError, Section, load_toml
 from qdelay_sitl.delay.site import DELAY_ON_FOR_SPLIT, SPLIT_FOR_DELAY_ON
-from qdelay_sitl.keys import check_vehicle
+from qdelay_sitl.wire.keys import check_vehicle
 
 DEFAULT_CONFIG = "default"  # sitl/default.toml through the config layers (qdelay_sitl.config.paths)
 

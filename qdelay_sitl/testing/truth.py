@@ -14,7 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from qdelay_sitl import keys, wire
+from qdelay_sitl import wire
+from qdelay_sitl.wire import keys
 from qdelay_sitl.zenoh_session import close_quietly, open_session
 
 

@@ -16,9 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from qdelay_sitl import keys, wire
+from qdelay_sitl import wire
 from qdelay_sitl.testing.tracking import TrackingReport, check_tracks, tracking_report
 from qdelay_sitl.testing.truth import Truth
+from qdelay_sitl.wire import keys
 
 
 class SitlError(AssertionError):

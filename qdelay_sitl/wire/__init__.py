@@ -56,7 +56,7 @@ Decoding is strict: wrong magic, version, kind, vehicle, length, or any non-fini
 ``WireError`` (a ``ValueError``) that says what was wrong. A receiver drops such a sample, counts it,
 and logs the first one (``DecodeCounter``); it never applies it. After the header checks, each kind's
 payload has its decoder (``_PAYLOAD_DECODERS``). The records (``LinkStats``, ``OnboardConfig``,
-``OnboardStatus``) are defined in ``wire_payloads.py`` and importable from here.
+``OnboardStatus``) are defined in ``payloads.py`` and importable from here.
 """
 
 from __future__ import annotations
@@ -71,9 +71,9 @@ from enum import IntEnum
 
 import numpy as np
 
-from qdelay_sitl.wire_payloads import CONFIG_RESET as CONFIG_RESET
-from qdelay_sitl.wire_payloads import FLAG_FAILSAFE as FLAG_FAILSAFE
-from qdelay_sitl.wire_payloads import LinkStats, OnboardConfig, OnboardStatus
+from qdelay_sitl.wire.payloads import CONFIG_RESET as CONFIG_RESET
+from qdelay_sitl.wire.payloads import FLAG_FAILSAFE as FLAG_FAILSAFE
+from qdelay_sitl.wire.payloads import LinkStats, OnboardConfig, OnboardStatus
 
 MAGIC = b"QD"
 VERSION = 2

@@ -1,4 +1,4 @@
-"""The records the wire format carries besides float vectors (``wire.py`` packs them): the plant's link
+"""The records the wire format carries besides float vectors (``qdelay_sitl.wire`` packs them): the plant's link
 statistics, the onboard attitude-loop config and status, and their flag bits."""
 
 from __future__ import annotations
