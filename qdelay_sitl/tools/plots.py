@@ -128,18 +128,37 @@ def _group_title(g: _Group) -> str:
     return f"{'Other runs' if table == 0 else f'Table {table}'}, delay_on = {delay_on}"
 
 
+def _row_label(r: RunResult) -> str:
+    """The row a run belongs to: its paper row, or its scenario for a run outside the paper's tables."""
+    return r.row if r.table else r.scenario
+
+
+def _row_labels(runs: Sequence[RunResult]) -> list[str]:
+    """The row labels of ``runs`` in display order (``_row_key``)."""
+    return [lab for _, lab in sorted({(_row_key(r), _row_label(r)) for r in runs})]
+
+
 def _row_colors(runs: Sequence[RunResult]) -> dict[str, str]:
     """One colour per row label, the same in every panel of a figure."""
-    labels = sorted({(_row_key(r), r.row if r.table else r.scenario) for r in runs})
-    return {lab: _RUN_COLORS[i % len(_RUN_COLORS)] for i, (_, lab) in enumerate(labels)}
+    return {lab: _RUN_COLORS[i % len(_RUN_COLORS)] for i, lab in enumerate(_row_labels(runs))}
 
 
 def _color(colors: dict[str, str], r: RunResult) -> str:
-    return colors[r.row if r.table else r.scenario]
+    return colors[_row_label(r)]
 
 
 def _controllers(runs: Sequence[RunResult]) -> list[str]:
     return sorted({r.controller for r in runs}, key=controller_sort_key)
+
+
+def _per_group(
+    results: Sequence[RunResult], out_dir: str | os.PathLike, prefix: str,
+    draw: Callable[[_Group, list[RunResult]], Figure],
+) -> list[Path]:
+    """One figure per group (paper table x ``delay_on``): ``draw(group, runs)``, saved as
+    ``<prefix>_<group>.png`` before the next is drawn. Returns the paths written."""
+    out_dir = Path(out_dir)
+    return [_save(draw(g, runs), out_dir, f"{prefix}_{_group_name(g)}") for g, runs in _groups(results).items()]
 
 
 def _save(fig: Figure, out_dir: Path, name: str) -> Path:
@@ -186,9 +205,8 @@ def _plot_series(ax, t: np.ndarray, y: np.ndarray, **kw) -> None:
 def plot_trajectories_3d(results: Sequence[RunResult], out_dir: str | os.PathLike) -> list[Path]:
     """3-D paths like Figs 3, 5, 6: per group, one panel per controller, desired path in blue and one
     line per row. Writes ``traj3d_<group>.png``."""
-    out_dir = Path(out_dir)
-    paths = []
-    for g, runs in _groups(results).items():
+
+    def draw(g: _Group, runs: list[RunResult]) -> Figure:
         controllers = _controllers(runs)
         colors = _row_colors(runs)
         fig = _new_figure(4.2 * len(controllers), 4.2, left_in=0.1, right_in=0.45, bottom_in=0.1, top_in=0.55)
@@ -211,8 +229,9 @@ def plot_trajectories_3d(results: Sequence[RunResult], out_dir: str | os.PathLik
             ax.tick_params(labelsize=7)
             ax.legend(fontsize=6, loc="upper left")
         _suptitle(fig, f"3-D trajectory (ENU), {_group_title(g)}")
-        paths.append(_save(fig, out_dir, f"traj3d_{_group_name(g)}"))
-    return paths
+        return fig
+
+    return _per_group(results, out_dir, "traj3d", draw)
 
 
 def plot_delay_profiles(results: Sequence[RunResult], out_dir: str | os.PathLike) -> list[Path]:
@@ -263,8 +282,8 @@ def _grid_over_controllers(
 ) -> list[Path]:
     """Per group: a panel row per entry of ``panels`` (label, series function), a column per controller,
     one line per run."""
-    paths = []
-    for g, runs in _groups([r for r in results if keep(r)]).items():
+
+    def draw(g: _Group, runs: list[RunResult]) -> Figure:
         controllers = _controllers(runs)
         colors = _row_colors(runs)
         fig = _new_figure(3.6 * len(controllers) + 0.3, 1.9 * len(panels) + 0.8)
@@ -282,8 +301,9 @@ def _grid_over_controllers(
             axes[i, 0].set_ylabel(ylabel, fontsize=8)
         _style_2d(axes)
         _suptitle(fig, f"{what}, {_group_title(g)}")
-        paths.append(_save(fig, out_dir, f"{prefix}_{_group_name(g)}"))
-    return paths
+        return fig
+
+    return _per_group([r for r in results if keep(r)], out_dir, prefix, draw)
 
 
 def plot_position_errors(results: Sequence[RunResult], out_dir: str | os.PathLike) -> list[Path]:
@@ -318,16 +338,15 @@ def plot_adaptive_gains(results: Sequence[RunResult], out_dir: str | os.PathLike
 def plot_rotor_speeds(results: Sequence[RunResult], out_dir: str | os.PathLike) -> list[Path]:
     """Rotor speeds applied to the plant [rad/s] over time: per group, a panel per (row, controller) with
     the four rotors. Writes ``rotors_<group>.png``."""
-    out_dir = Path(out_dir)
-    paths = []
-    for g, runs in _groups(results).items():
+
+    def draw(g: _Group, runs: list[RunResult]) -> Figure:
         controllers = _controllers(runs)
-        rows = sorted({(_row_key(r), r.row if r.table else r.scenario) for r in runs})
+        rows = _row_labels(runs)
         fig = _new_figure(3.6 * len(controllers) + 0.3, 1.7 * len(rows) + 0.8)
         axes = fig.subplots(len(rows), len(controllers), sharex=True, sharey=True, squeeze=False)
         used = np.zeros(axes.shape, dtype=bool)
         for r in runs:
-            i = [lab for _, lab in rows].index(r.row if r.table else r.scenario)
+            i = rows.index(_row_label(r))
             j = controllers.index(r.controller)
             used[i, j] = True
             ax = axes[i, j]
@@ -347,8 +366,9 @@ def plot_rotor_speeds(results: Sequence[RunResult], out_dir: str | os.PathLike) 
             ax.set_visible(False)  # no run of this (row, controller)
         axes[used][0].legend(fontsize=6, ncols=2, loc="upper right")
         _suptitle(fig, f"Rotor speeds, {_group_title(g)}")
-        paths.append(_save(fig, out_dir, f"rotors_{_group_name(g)}"))
-    return paths
+        return fig
+
+    return _per_group(results, out_dir, "rotors", draw)
 
 
 def plot_all(results: Sequence[RunResult], out_dir: str | os.PathLike) -> list[Path]:
