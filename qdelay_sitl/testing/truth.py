@@ -66,12 +66,17 @@ class Observer:
         self.session = None
 
     # ---- Zenoh callbacks ---------------------------------------------------------------------------
-    def _on_state(self, sample) -> None:
+    def _decode(self, sample, kind: wire.Kind) -> wire.Message | None:
+        """``sample``'s message of ``kind`` from this vehicle, or None (counted in ``decode_errors``)."""
         try:
-            m = wire.decode(sample.payload, expect_kind=wire.Kind.STATE, expect_vehicle=self._vh)
+            return wire.decode(sample.payload, expect_kind=kind, expect_vehicle=self._vh)
         except wire.WireError:
             with self._lock:
                 self.decode_errors += 1
+            return None
+
+    def _on_state(self, sample) -> None:
+        if (m := self._decode(sample, wire.Kind.STATE)) is None:
             return
         with self._cv:
             self._t.append(m.t_s)
@@ -84,11 +89,7 @@ class Observer:
             self._cv.notify_all()
 
     def _on_link(self, sample) -> None:
-        try:
-            m = wire.decode(sample.payload, expect_kind=wire.Kind.LINK, expect_vehicle=self._vh)
-        except wire.WireError:
-            with self._lock:
-                self.decode_errors += 1
+        if (m := self._decode(sample, wire.Kind.LINK)) is None:
             return
         with self._cv:
             self._link, self._link_t_s = m.link, m.t_s
