@@ -153,8 +153,13 @@ def adaptive_gain_report(gateway_log: Path) -> str:
         return "adaptive gain k_hat_p: empty gateway log"
     minute = (t // 60.0).astype(int)
     per_min = [float(np.mean(k[minute == m])) for m in range(int(minute.max()) + 1) if np.any(minute == m)]
+    # a line fit over the run cannot tell a gain held at a projection bound (k_hat_max) from one still rising
+    late = k[t >= t[0] + (t[-1] - t[0]) * 2.0 / 3.0]
+    held = float(np.mean(late >= k.max() - 1e-9)) if late.size else 0.0
+    bound = (f"\n  k_hat_p held at its largest value {k.max():.3g} for {held:.0%} of the last third: a projection "
+             "bound (k_hat_max) holds it, the law alone would not" if held > 0.5 else "")
     return (f"adaptive gain k_hat_p per minute: {' '.join(f'{v:.3g}' for v in per_min)}\n  "
-            + growth_flag(per_min, "k_hat_p", K_HAT_SLOPE_PER_MIN))
+            + growth_flag(per_min, "k_hat_p", K_HAT_SLOPE_PER_MIN) + bound)
 
 
 def growth_flag(values, label: str, slope_limit: float) -> str:
