@@ -53,7 +53,7 @@ def trajectory_of(s) -> Callable[[np.ndarray], tuple]:
     translated by ``s.reference_offset_enu_m`` when that is not zero (a fleet vehicle flies the pattern
     from its own start slot; the function itself, so bit-identical, otherwise)."""
     fn = TRAJECTORIES[s.trajectory]
-    offset = tuple(getattr(s, "reference_offset_enu_m", (0.0, 0.0, 0.0)))
+    offset = tuple(s.reference_offset_enu_m)
     if not any(offset):
         return fn
     o = np.asarray(offset, dtype=float)
