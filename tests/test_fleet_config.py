@@ -153,20 +153,18 @@ def test_given_cli_extra_when_a_fleet_then_every_vehicle_gets_it_and_tables_win(
     assert [s.payload_kg for _, s in fleet] == [0.2, 0.4]
 
 
-def _up_args(**kw):
-    import argparse
+def _up_args(*argv: str):
+    """``qdelay-sitl up ARGV`` as the real parser reads it (its defaults, never a copy of them)."""
+    from qdelay_sitl.cli import build_parser
 
-    base = dict(config=None, scenario=None, controller=None, controller_config=None, payload_kg=None, mode=None,
-                out=None, identity=None, mavlink_link=None, router=False, router_endpoint="tcp/127.0.0.1:7447",
-                secure=False, vehicles=None, gcs_port=14550, api_port_base=14540)
-    return argparse.Namespace(**{**base, **kw})
+    return build_parser().parse_args(["up", *argv])
 
 
 def test_given_up_with_three_vehicles_when_children_built_then_a_router_and_one_plant_and_one_gateway_serve_them():
     from qdelay_sitl.commands.up import children
 
-    specs = {s.name: s.argv for s in children(_up_args(vehicles=3, gcs_port=15550, api_port_base=15540,
-                                                      payload_kg=0.2, mode="realtime"))}
+    specs = {s.name: s.argv for s in children(_up_args("--vehicles", "3", "--gcs-port", "15550", "--api-port-base",
+                                                      "15540", "--payload-kg", "0.2", "--mode", "realtime"))}
     assert set(specs) == {"router", "plant", "gateway"}
     for role in ("plant", "gateway"):
         argv = specs[role]
@@ -189,4 +187,4 @@ def test_given_a_lockstep_fleet_when_up_checks_configs_then_a_config_error_befor
 
     cfg = _config(tmp_path, base=BASE.replace('mode = "realtime"', 'mode = "lockstep"').replace('"sitl"', '"table1/0"'))
     with pytest.raises(ConfigError, match="realtime only"):
-        check_configs(children(_up_args(config=str(cfg), vehicles=2)))
+        check_configs(children(_up_args("--config", str(cfg), "--vehicles", "2")))

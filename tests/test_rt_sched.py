@@ -94,14 +94,10 @@ def test_given_rt_priority_0_when_a_router_runs_then_every_thread_keeps_the_norm
 
 
 def test_given_up_with_rt_priority_when_children_built_then_router_plant_and_gateway_all_get_it():
-    import argparse
-
+    from qdelay_sitl.cli import build_parser
     from qdelay_sitl.commands.up import children
 
-    args = argparse.Namespace(config=None, scenario=None, controller=None, controller_config=None, payload_kg=None,
-                              mode=None, out=None, identity=None, mavlink_link=None, router=True,
-                              router_endpoint="tcp/127.0.0.1:7447", secure=False, vehicles=None, gcs_port=14550,
-                              api_port_base=14540, rt_priority=0)
+    args = build_parser().parse_args(["up", "--router", "--rt-priority", "0"])
     specs = {s.name: s.argv for s in children(args)}
     assert set(specs) == {"router", "plant", "gateway"}
     for argv in specs.values():
