@@ -185,7 +185,7 @@ class PlantNode(Publishing, RealtimeVehicle, FlightReport):
             self.log.info("%s", text)
         self.core.events.clear()
 
-    def _wait_for_gateway(self) -> bool:
+    def wait_for_gateway(self) -> bool:
         waited = 0.0
         while not self.stop.is_set():
             if self.gateway_alive.wait(0.1):
@@ -212,25 +212,25 @@ class PlantNode(Publishing, RealtimeVehicle, FlightReport):
         if core.done:
             self.cv.notify_all()
             return
-        self._publish_state(self._progress)
+        self.publish_state(self._progress)
         self._maybe_link(self._progress)
         self._maybe_status(self._progress)
 
-    def _run_lockstep(self) -> None:
+    def run_lockstep(self) -> None:
         core = self.core
         resend = self.cfg.plant.resend_s
         now = time.monotonic()
         self.watchdog.arm(now)
         with self.cv:
             self._progress = now
-            self._publish_state(now)
+            self.publish_state(now)
             while not core.done and not self.stop.is_set():
                 k = core.k
                 self.cv.wait(resend)
                 now = time.monotonic()
                 if core.k == k and not core.done and now - self._progress >= resend:
                     self._check_watchdog(now)
-                    self._publish_state(now)  # command lost or gateway not listening yet: ask again
+                    self.publish_state(now)  # command lost or gateway not listening yet: ask again
                     self._maybe_link(now)
 
     # ---- on the process's session ---------------------------------------------------------------------

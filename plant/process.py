@@ -84,13 +84,13 @@ class PlantProcess:
                 colocate_lockstep(cfg.lockstep_cpu, cfg.vehicle_id, cfg.mode, self.log)  # with the gateway
             for v in self.vehicles:
                 v.declare(s)
-            if not all(v._wait_for_gateway() for v in self.vehicles):
+            if not all(v.wait_for_gateway() for v in self.vehicles):
                 return 0
             wall0, cpu0 = time.monotonic(), time.process_time()
             if realtime:
                 run_realtime(self.vehicles, self.stop, cfg.plant.resend_s)
             else:
-                self.vehicles[0]._run_lockstep()
+                self.vehicles[0].run_lockstep()
             wall, cpu = time.monotonic() - wall0, time.process_time() - cpu0
             for v in self.vehicles:
                 v.finish(wall, cpu)

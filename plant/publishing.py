@@ -16,7 +16,7 @@ ONBOARD_STATUS_RATE_HZ = 50.0  # onboard status publication rate (wall clock), s
 class Publishing:
     """Publishers of one ``PlantNode``; uses its core, lock, tracker, ages and publishers."""
 
-    def _publish_state(self, now_wall: float) -> None:
+    def publish_state(self, now_wall: float) -> None:
         core = self.core
         k = core.k
         x = core.state_for_step()

@@ -30,15 +30,15 @@ from plant.link import AgeStats, CommandTracker
 class RealtimeVehicle:
     """Realtime start and control step of one ``PlantNode``."""
 
-    def _handshake_begin(self) -> None:
+    def handshake_begin(self) -> None:
         self.handshake = True
 
-    def _handshake_answered(self, timeout_s: float) -> bool:
+    def handshake_answered(self, timeout_s: float) -> bool:
         """Wait up to ``timeout_s`` for the command answering state 0; True once it came."""
         with self.cv:
             return self.cv.wait_for(lambda: 0 in self.pending, timeout_s)
 
-    def _handshake_end(self) -> None:
+    def handshake_end(self) -> None:
         with self.cv:
             self.handshake = False
             self.pending.clear()
@@ -56,7 +56,7 @@ class RealtimeVehicle:
 
     def _rt_publish(self, wall: float) -> None:
         """The state of control step ``core.k`` goes out at wall time ``wall`` (monotonic [s])."""
-        self._publish_state(wall)
+        self.publish_state(wall)
         self.period_lateness.append(wall - self.t0 - self.core.t_s)
         if math.isfinite(self._rt_last_state_wall):
             self.state_intervals.append(wall - self._rt_last_state_wall)
@@ -97,21 +97,21 @@ def handshake(vehicles: list, stop: threading.Event, resend_s: float) -> bool:
     """Realtime start: re-send every vehicle's state 0 until its command comes back, so the wall clock
     starts only once each command path works end to end (routes between fresh sessions take a moment)."""
     for v in vehicles:
-        v._handshake_begin()
+        v.handshake_begin()
     waiting = list(vehicles)
     while waiting and not stop.is_set():
         now = time.monotonic()
         for v in waiting:
-            v._publish_state(now)
+            v.publish_state(now)
         deadline = now + resend_s
         while waiting and not stop.is_set():
             left = deadline - time.monotonic()
-            if left <= 0 or not waiting[0]._handshake_answered(left):
+            if left <= 0 or not waiting[0].handshake_answered(left):
                 break
             waiting.pop(0)
-        waiting = [v for v in waiting if not v._handshake_answered(0.0)]
+        waiting = [v for v in waiting if not v.handshake_answered(0.0)]
     for v in vehicles:
-        v._handshake_end()
+        v.handshake_end()
     return not stop.is_set()
 
 
