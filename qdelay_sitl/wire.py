@@ -136,6 +136,27 @@ class Message:
 
 NO_ECHO = -1.0  # STATE delay echo before any command took effect
 
+_new_object = object.__new__
+
+
+def _float_message(kind: Kind, vehicle: int, seq: int, t_s: float, stamp_ns: int, values: np.ndarray,
+                   delay_echo_s: float = NO_ECHO) -> Message:
+    """``Message(kind, vehicle, seq, t_s, stamp_ns, values, delay_echo_s=delay_echo_s)`` for the per-step
+    path (one STATE / ROTOR / OUTER sample a step in each process): the same frozen instance (equal, same
+    repr, still immutable), its fields written into its ``__dict__`` directly instead of one
+    ``object.__setattr__`` per field through the frozen dataclass's ``__init__`` (~0.5 vs ~1.8 us)."""
+    m = _new_object(Message)
+    d = m.__dict__
+    d["kind"] = kind
+    d["vehicle"] = vehicle
+    d["seq"] = seq
+    d["t_s"] = t_s
+    d["stamp_ns"] = stamp_ns
+    d["values"] = values
+    d["link"] = d["config"] = d["status"] = None
+    d["delay_echo_s"] = delay_echo_s
+    return m
+
 
 def _header(kind: Kind, vehicle: int, seq: int, t_s: float, stamp_ns: int | None) -> bytes:
     if not math.isfinite(t_s):
@@ -165,7 +186,12 @@ def _encode_vec(kind: Kind, vehicle: int, seq: int, t_s: float, values, stamp_ns
         arr = arr.reshape(-1)
         if arr.shape != (n,):
             raise ValueError(f"{kind.name} payload needs {n} floats, got shape {np.shape(values)}")
-    vals = arr.tolist()
+    return _pack_vec(full, kind, vehicle, seq, t_s, arr.tolist(), stamp_ns)
+
+
+def _pack_vec(full: struct.Struct, kind: Kind, vehicle: int, seq: int, t_s: float, vals: list[float],
+              stamp_ns: int | None) -> bytes:
+    """Header and the float payload ``vals`` (its length already checked) in one pack."""
     if not _all_finite(vals):
         raise ValueError(f"{kind.name} payload has a non-finite value: {vals}")
     if not math.isfinite(t_s):
@@ -186,15 +212,17 @@ def encode_state(
     xs = np.asarray(x, dtype=float).reshape(-1)
     if xs.shape != (13,):
         raise ValueError(f"STATE payload needs 13 floats, got shape {np.shape(x)}")
-    return _encode_vec(Kind.STATE, vehicle, seq, t_s, np.append(xs, e), stamp_ns)
+    vals = xs.tolist()  # the 13 states and the echo as one list: no array built for np.append (~1 us)
+    vals.append(e)
+    return _pack_vec(_FULL[Kind.STATE], Kind.STATE, vehicle, seq, t_s, vals, stamp_ns)
 
 
-def _state_fields(vals) -> dict:
-    """A STATE message's fields from its 14 decoded floats (the echo checked: -1 or >= 0)."""
+def _state_echo(vals) -> float:
+    """A STATE message's delay echo [s] from its 14 decoded floats, checked: -1 or >= 0."""
     e = vals[13]
     if not (e == NO_ECHO or e >= 0.0):
         raise WireError(f"STATE delay echo {e!r} is negative (only {NO_ECHO:g} = none is allowed)")
-    return {"values": np.array(vals[:13]), "delay_echo_s": float(e)}
+    return float(e)
 
 
 def encode_rotor(vehicle: int, seq: int, t_s: float, rotor_rad_s, stamp_ns: int | None = None) -> bytes:
@@ -284,8 +312,10 @@ def _decode_fast(buf: bytes, expect_kind, expect_vehicle) -> Message | None:
     if not ((expect_vehicle is None or fields[3] == expect_vehicle) and math.isfinite(fields[5])
             and _all_finite(vals)):
         return None
-    payload = _state_fields(vals) if kind == Kind.STATE else {"values": np.array(vals)}
-    return Message(kind, fields[3], fields[4], fields[5], fields[6], **payload)
+    if kind == Kind.STATE:
+        e = _state_echo(vals)
+        return _float_message(kind, fields[3], fields[4], fields[5], fields[6], np.array(vals[:13]), e)
+    return _float_message(kind, fields[3], fields[4], fields[5], fields[6], np.array(vals))
 
 
 def _decode_header(buf: bytes, expect_kind, expect_vehicle) -> tuple[Kind, int, int, float, int]:
@@ -329,7 +359,9 @@ def _payload_vec(kind: Kind, buf: bytes, size: int) -> dict:
     values = np.array(_VEC[kind].unpack_from(buf, HEADER_SIZE))
     if not np.all(np.isfinite(values)):
         raise WireError(f"{kind.name} payload has a non-finite value: {values.tolist()}")
-    return _state_fields(values.tolist()) if kind == Kind.STATE else {"values": values}
+    if kind == Kind.STATE:
+        return {"values": values[:13].copy(), "delay_echo_s": _state_echo(values.tolist())}
+    return {"values": values}
 
 
 #: The payload decoder of each kind: (kind, buf, payload size) -> the Message fields it fills.
