@@ -47,6 +47,12 @@ from qdelay_sitl.spill import SpillColumn
 from qdelay_sitl.wire import OnboardConfig, OnboardStatus
 
 
+def _any(flags) -> bool:
+    """``flags.any()`` of a profile's answer; a numpy scalar (``GridProfile``'s answer for one int seq)
+    is read as a bool, which is the same value at a fiftieth of ``np.bool_.any()``'s cost (~0.9 us)."""
+    return bool(flags) if isinstance(flags, np.generic | bool) else bool(flags.any())
+
+
 class PlantLog:
     """Samples every ``log_every`` control steps (the runner's log grid), in bounded memory: each field
     is a ``SpillColumn`` (``qdelay_sitl/spill.py``), appended to as a list was."""
@@ -216,9 +222,7 @@ class PlantCore:
         that is still flying)."""
         return (self.k_steps is not None and self.k >= self.k_steps) or self.stopped_at >= 0
 
-    @property
-    def done(self) -> bool:
-        return self.complete
+    done = complete  # the same property (not a second one calling it: asked twice per lockstep step)
 
     @property
     def length_text(self) -> str:
@@ -235,7 +239,7 @@ class PlantCore:
         v = np.array(values, dtype=float)
         accepted = self.line.push(seq, seq * self.dtc, v, t_arrival_s, loss_drawn=loss_drawn)
         prof = self.line.profile
-        if accepted and prof is not None and prof.duplicated(seq).any():
+        if accepted and prof is not None and _any(prof.duplicated(seq)):
             self.line.push(seq, seq * self.dtc, v, t_arrival_s, loss_drawn=True)
         return accepted
 
@@ -332,9 +336,10 @@ class PlantCore:
             lg = self.log
             lg.step.append(k)
             ok = self.stopped_at < 0
-            lg.p_enu_m.append(self.x[0:3].copy() if ok else np.full(3, np.nan))
-            lg.q_wxyz.append(self.x[6:10].copy() if ok else np.full(4, np.nan))
-            lg.rotor_rad_s.append(self.rotor.copy() if ok else np.full(4, np.nan))
+            x = self.x  # a column copies the row it is given (spill.py), so views go in as they are
+            lg.p_enu_m.append(x[0:3] if ok else math.nan)
+            lg.q_wxyz.append(x[6:10] if ok else math.nan)
+            lg.rotor_rad_s.append(self.rotor if ok else math.nan)
             st = self.line.stats
             lg.applied_seq.append(st.last_seq if ok else -1)
             lg.injected_delay_s.append(st.last_injected_delay_s if ok else math.nan)
