@@ -27,6 +27,19 @@ def _all_finite(v: np.ndarray) -> bool:
     return math.isfinite(sum(v.tolist())) or bool(np.all(np.isfinite(v)))
 
 
+_new_object = object.__new__
+
+
+def _frozen(cls, fields: dict):
+    """``cls(**fields)`` for a frozen dataclass given every field (no ``__post_init__``, no slots): the same
+    instance (equal, same repr, still immutable), its ``__dict__`` filled at once instead of one
+    ``object.__setattr__`` per field through the frozen ``__init__`` (~0.35 vs ~1 us for 4 fields; a
+    ``Command`` and a ``Reference`` are built every control step)."""
+    obj = _new_object(cls)
+    obj.__dict__.update(fields)
+    return obj
+
+
 class ReferenceSource(Protocol):
     """Where the gateway's desired trajectory comes from."""
 
@@ -52,7 +65,7 @@ class ScenarioReference:
         k = int(round(t_s / self._dt))
         if self._grid.on_grid(k) and abs(k * self._dt - t_s) <= 1e-9:
             p, v, a, yaw = self._grid.at(k)
-            return Reference(p, v, a, float(yaw))
+            return _frozen(Reference, {"p_enu": p, "v_enu": v, "a_enu": a, "yaw_rad": float(yaw)})
         p, v, a, yaw = self._fn(np.array([t_s]))
         return Reference(p[0], v[0], a[0], float(yaw[0]))
 
@@ -163,14 +176,14 @@ class GatewayCore:
         if not _all_finite(vals):
             self.rejected_nonfinite += 1
             return None
-        cmd = Command(kind, seq, t_s, vals)
+        cmd = _frozen(Command, {"kind": kind, "seq": seq, "t_s": t_s, "values": vals})
         self._last = cmd
         if self.record:
             k_p, k_q = self.controller.gains
             lg = self.log
             lg.seq.append(seq)
             lg.t_s.append(t_s)
-            lg.p_ref_enu_m.append(np.array(ref.p_enu, dtype=float))
+            lg.p_ref_enu_m.append(ref.p_enu)  # copied into the column as float (spill.py)
             lg.yaw_ref_rad.append(float(ref.yaw_rad))
             lg.k_hat_p.append(k_p)
             lg.k_hat_q.append(k_q if self.split == "full" else math.nan)

@@ -37,14 +37,18 @@ class SpillColumn:
         self.dtype = np.dtype(dtype)
         self.tail = tuple(int(n) for n in tail)
         self._chunk = np.empty((chunk_rows, *self.tail), self.dtype)
+        self._rows = chunk_rows  # the chunk's capacity, kept for append (a len() call per row otherwise)
         self._i = 0  # rows in the chunk
         self._spilled = 0  # rows in the file
         self._file = None
 
     def append(self, row) -> None:
-        self._chunk[self._i] = row
-        self._i += 1
-        if self._i == len(self._chunk):
+        """Store ``row`` (copied into the chunk: the caller may reuse or mutate it afterwards)."""
+        i = self._i
+        self._chunk[i] = row
+        i += 1
+        self._i = i
+        if i == self._rows:
             self._spill()
 
     def _spill(self) -> None:
