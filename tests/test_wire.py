@@ -209,3 +209,21 @@ def test_state_with_a_malformed_delay_echo_is_refused_on_both_ends(bad):
     forged = good[:-8] + struct.pack("<d", bad)
     with pytest.raises(wire.WireError):
         wire.decode(forged, expect_kind=wire.Kind.STATE)
+
+
+@given(st.integers(0, 2**32 - 1), st.floats(0, 1e6), st.sampled_from(["state", "rotor", "outer"]))
+def test_given_a_float_sample_when_decoded_on_the_fast_path_then_it_is_the_frozen_message_the_constructor_builds(
+    seq, t, kind
+):
+    x = np.linspace(-1.0, 1.0, 13)
+    if kind == "state":
+        buf, echo = wire.encode_state(7, seq, t, x, delay_echo_s=0.25), 0.25
+    elif kind == "rotor":
+        buf, echo = wire.encode_rotor(7, seq, t, x[:4]), wire.NO_ECHO
+    else:
+        buf, echo = wire.encode_outer(7, seq, t, x[:3], 0.5), wire.NO_ECHO
+    m = wire.decode(buf, expect_vehicle=7)
+    ref = wire.Message(m.kind, 7, seq, t, m.stamp_ns, values=m.values, delay_echo_s=echo)
+    assert m == ref and repr(m) == repr(ref) and vars(m).keys() == vars(ref).keys()
+    with pytest.raises(AttributeError):  # dataclasses.FrozenInstanceError
+        m.seq = 0
