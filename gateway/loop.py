@@ -17,6 +17,7 @@ import numpy as np
 
 from qdelay_sitl.control.api import Controller, Reference
 from qdelay_sitl.delay.site import DELAY_ON_FOR_SPLIT
+from qdelay_sitl.records import frozen_record
 from qdelay_sitl.spill import SpillColumn
 from qdelay_sitl.wire import Kind
 
@@ -25,19 +26,6 @@ def _all_finite(v: np.ndarray) -> bool:
     """True if every entry of the small float vector ``v`` is finite (a finite sum proves it; only an
     overflowing sum needs the entry-by-entry look). Cheaper than ``np.all(np.isfinite(v))`` per step."""
     return math.isfinite(sum(v.tolist())) or bool(np.all(np.isfinite(v)))
-
-
-_new_object = object.__new__
-
-
-def _frozen(cls, fields: dict):
-    """``cls(**fields)`` for a frozen dataclass given every field (no ``__post_init__``, no slots): the same
-    instance (equal, same repr, still immutable), its ``__dict__`` filled at once instead of one
-    ``object.__setattr__`` per field through the frozen ``__init__`` (~0.35 vs ~1 us for 4 fields; a
-    ``Command`` and a ``Reference`` are built every control step)."""
-    obj = _new_object(cls)
-    obj.__dict__.update(fields)
-    return obj
 
 
 class ReferenceSource(Protocol):
@@ -65,7 +53,7 @@ class ScenarioReference:
         k = int(round(t_s / self._dt))
         if self._grid.on_grid(k) and abs(k * self._dt - t_s) <= 1e-9:
             p, v, a, yaw = self._grid.at(k)
-            return _frozen(Reference, {"p_enu": p, "v_enu": v, "a_enu": a, "yaw_rad": float(yaw)})
+            return frozen_record(Reference, {"p_enu": p, "v_enu": v, "a_enu": a, "yaw_rad": float(yaw)})
         p, v, a, yaw = self._fn(np.array([t_s]))
         return Reference(p[0], v[0], a[0], float(yaw[0]))
 
@@ -176,7 +164,7 @@ class GatewayCore:
         if not _all_finite(vals):
             self.rejected_nonfinite += 1
             return None
-        cmd = _frozen(Command, {"kind": kind, "seq": seq, "t_s": t_s, "values": vals})
+        cmd = frozen_record(Command, {"kind": kind, "seq": seq, "t_s": t_s, "values": vals})
         self._last = cmd
         if self.record:
             k_p, k_q = self.controller.gains

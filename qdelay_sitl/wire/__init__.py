@@ -71,6 +71,7 @@ from enum import IntEnum
 
 import numpy as np
 
+from qdelay_sitl.records import frozen_record
 from qdelay_sitl.wire.payloads import CONFIG_RESET as CONFIG_RESET
 from qdelay_sitl.wire.payloads import FLAG_FAILSAFE as FLAG_FAILSAFE
 from qdelay_sitl.wire.payloads import LinkStats, OnboardConfig, OnboardStatus
@@ -136,26 +137,13 @@ class Message:
 
 NO_ECHO = -1.0  # STATE delay echo before any command took effect
 
-_new_object = object.__new__
-
-
 def _float_message(kind: Kind, vehicle: int, seq: int, t_s: float, stamp_ns: int, values: np.ndarray,
                    delay_echo_s: float = NO_ECHO) -> Message:
     """``Message(kind, vehicle, seq, t_s, stamp_ns, values, delay_echo_s=delay_echo_s)`` for the per-step
-    path (one STATE / ROTOR / OUTER sample a step in each process): the same frozen instance (equal, same
-    repr, still immutable), its fields written into its ``__dict__`` directly instead of one
-    ``object.__setattr__`` per field through the frozen dataclass's ``__init__`` (~0.5 vs ~1.8 us)."""
-    m = _new_object(Message)
-    d = m.__dict__
-    d["kind"] = kind
-    d["vehicle"] = vehicle
-    d["seq"] = seq
-    d["t_s"] = t_s
-    d["stamp_ns"] = stamp_ns
-    d["values"] = values
-    d["link"] = d["config"] = d["status"] = None
-    d["delay_echo_s"] = delay_echo_s
-    return m
+    path (one STATE / ROTOR / OUTER sample a step in each process), built by ``frozen_record``."""
+    return frozen_record(Message, {"kind": kind, "vehicle": vehicle, "seq": seq, "t_s": t_s, "stamp_ns": stamp_ns,
+                                   "values": values, "link": None, "config": None, "status": None,
+                                   "delay_echo_s": delay_echo_s})
 
 
 def _header(kind: Kind, vehicle: int, seq: int, t_s: float, stamp_ns: int | None) -> bytes:
