@@ -146,7 +146,7 @@ def _finite_or_zero(v: np.ndarray) -> bool:
     return True
 
 
-@kernel(inline="always")  # IR-inlined into loop_law (so into both loops): no call cost over the two copies it replaced
+@kernel(inline="always")  # IR-inlined into both loops: no call cost over the two copies it replaced
 def robust_term(
     cp: np.ndarray, cs: np.ndarray, e1: np.ndarray, e1d: np.ndarray, c_btp: int, c_k0: int, c_alpha: int,
     c_omega: int, c_gamma: int, c_rate: int, c_rate_down: int, c_kmax: int, s_khat: int, s_prev: int, s_init: int,
@@ -176,35 +176,6 @@ def robust_term(
         )
         cs[s_prev : s_prev + 3] = s
     return du
-
-
-# Where each loop's law finds its gains in the parameter row and keeps its adaptive state in the state row
-# (``loop_law``): K1, K2, B^T P, k_hat0, alpha, omega, gamma, rate, rate_down, k_max, then k_hat, s_prev, init.
-POSITION_ROWS = (CP_K1P, CP_K2P, CP_BTPP, CP_K0_P, CP_ALPHA_P, CP_OMEGA_P, CP_GAMMA_P, CP_RATE_P, CP_RATE_DOWN_P,
-                 CP_KMAX_P, CS_KP, CS_SP_PREV, CS_P_INIT)
-ATTITUDE_ROWS = (CP_K1Q, CP_K2Q, CP_BTPQ, CP_K0_Q, CP_ALPHA_Q, CP_OMEGA_Q, CP_GAMMA_Q, CP_RATE_Q, CP_RATE_DOWN_Q,
-                 CP_KMAX_Q, CS_KQ, CS_SQ_PREV, CS_Q_INIT)
-
-
-@kernel(inline="always")  # IR-inlined into both loops, as robust_term
-def loop_law(
-    cp: np.ndarray, cs: np.ndarray, kind: int, ff: np.ndarray, e1: np.ndarray, e1d: np.ndarray, rows: tuple
-) -> np.ndarray:
-    """The virtual input ``u`` of one loop, the same law for both (rows: ``POSITION_ROWS`` /
-    ``ATTITUDE_ROWS``): ``u = ff + K1 e_1 + K2 e_1_dot`` (eq 7 / 21, ``ff`` = a_d / q_dd^d), plus the
-    adaptive robust term ``du`` of :func:`robust_term` unless the controller is ``nominal`` (eq 6 / 20),
-    which then marks the loop as initialised (``cs[init] = 1``)."""
-    c_k1, c_k2, c_btp, c_k0, c_alpha, c_omega, c_gamma, c_rate, c_rate_down, c_kmax, s_khat, s_prev, s_init = rows
-    u = np.empty(3)
-    for i in range(3):
-        u[i] = ff[i] + cp[c_k1 + i] * e1[i] + cp[c_k2 + i] * e1d[i]
-    if kind != KIND_NOMINAL:
-        u += robust_term(
-            cp, cs, e1, e1d, c_btp, c_k0, c_alpha, c_omega, c_gamma, c_rate, c_rate_down, c_kmax, s_khat, s_prev,
-            s_init,
-        )
-        cs[s_init] = 1.0
-    return u
 
 
 @kernel
@@ -302,7 +273,15 @@ def position_loop(
             tau_p[i] = kx * e1[i] + kv * e1d[i] + m_hat * a_d[i]
         tau_p[2] += m_hat * g
         return tau_p
-    u = loop_law(cp, cs, kind, a_d, e1, e1d, POSITION_ROWS)  # eq (7), eqs (13)-(15) added as eq (6)
+    u = np.empty(3)
+    for i in range(3):
+        u[i] = a_d[i] + cp[CP_K1P + i] * e1[i] + cp[CP_K2P + i] * e1d[i]  # eq (7)
+    if kind != KIND_NOMINAL:
+        u += robust_term(  # eqs (13)-(15), added as eq (6)
+            cp, cs, e1, e1d, CP_BTPP, CP_K0_P, CP_ALPHA_P, CP_OMEGA_P, CP_GAMMA_P, CP_RATE_P, CP_RATE_DOWN_P,
+            CP_KMAX_P, CS_KP, CS_SP_PREV, CS_P_INIT,
+        )
+        cs[CS_P_INIT] = 1.0
     if pred and d > 0:
         f = gain_scale(cp, d)  # extension: feedback scheduled on the measured delay
         for i in range(3):
@@ -350,7 +329,14 @@ def attitude_loop(cp: np.ndarray, cs: np.ndarray, x: np.ndarray, tau_p: np.ndarr
         e1 = vee(r.T @ rd - rd.T @ r)  # -(eq 16): desired minus actual
         e1d = rtrd @ wd - w  # -(eq 17)
         qdd_d = rtrd @ wd_dot
-        u = loop_law(cp, cs, kind, qdd_d, e1, e1d, ATTITUDE_ROWS)  # eq (21), eqs (25)-(27) added as eq (20)
+        u = np.empty(3)
+        for i in range(3):
+            u[i] = qdd_d[i] + cp[CP_K1Q + i] * e1[i] + cp[CP_K2Q + i] * e1d[i]  # eq (21)
+        if kind != KIND_NOMINAL:
+            u += robust_term(  # eqs (25)-(27), added as eq (20)
+                cp, cs, e1, e1d, CP_BTPQ, CP_K0_Q, CP_ALPHA_Q, CP_OMEGA_Q, CP_GAMMA_Q, CP_RATE_Q, CP_RATE_DOWN_Q,
+                CP_KMAX_Q, CS_KQ, CS_SQ_PREV, CS_Q_INIT,
+            )
         if cp[CP_CHAT_MODE] == 0.0:
             chat = cp[CP_CHAT : CP_CHAT + 9].copy().reshape(3, 3)
             tau_q[:] = jhat * u + chat @ w  # eq (19)
