@@ -107,8 +107,8 @@ def _values(sec: Section, name: str) -> list:
 def _numbers(sec: Section, name: str, lo: float | None = None, hi: float | None = None) -> tuple[float, ...]:
     out = []
     for i, v in enumerate(_values(sec, name)):
-        item = Section({"v": v}, sec.file, f"{sec.key(name)}[{i}]")
-        out.append(item.number("v", min=lo, max=hi))
+        k = f"{name}[{i}]"
+        out.append(Section({k: v}, sec.file, sec.prefix).number(k, min=lo, max=hi))
     return tuple(out)
 
 
