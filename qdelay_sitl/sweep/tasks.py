@@ -100,9 +100,10 @@ def failed_row(exc: BaseException, wall_s: float) -> dict:
 def _fly(specs: list[dict]) -> list[dict]:
     from qdelay_sitl.sim.runner import run_batch
 
+    runs = [scenario_of(s) for s in specs]
     t0 = time.perf_counter()
-    results = run_batch([scenario_of(s) for s in specs])
-    wall = (time.perf_counter() - t0) / len(specs)
+    results = run_batch(runs)
+    wall = (time.perf_counter() - t0) / len(specs)  # the runner's share of each run (the rest is the task's)
     return [outcome_row(r, wall) for r in results]
 
 
