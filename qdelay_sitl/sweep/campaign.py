@@ -131,6 +131,8 @@ def _delay_axis(sec: Section, base_dir: Path) -> tuple[str, ...] | None:
             if not isinstance(t, dict):
                 raise ConfigError(sec.file, f"axes.delay[{i}]", f"expected a delay profile table, got {t!r}")
             profile_from_config(t, base_dir, source=sec.file, key=f"axes.delay[{i}]")
+            if isinstance(t.get("path"), str):  # a trace: relative to this file, wherever the run flies
+                t = {**t, "path": str((base_dir / t["path"]).resolve())}
             tables.append(t)
     return tuple(json.dumps(t, sort_keys=True) for t in tables) if tables else None
 

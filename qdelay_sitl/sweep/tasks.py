@@ -9,6 +9,8 @@ process by ``warm_up``, before the first task times anything.
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import json
 import math
 import threading
@@ -42,26 +44,35 @@ def warm_up() -> float:
         return time.perf_counter() - t0
 
 
-def scenario_of(spec: dict):
-    """The spec's ``RunSpec``: its scenario loaded with the spec's overrides (through the config layers)."""
+@functools.lru_cache(maxsize=256)
+def _base(scenario: str, kind: str | None, config: str, duration_s: float | None, payload_kg: float | None):
+    """The scenario with what changes its vehicle or controller model (files read once per process and key)."""
     from qdelay_sitl.config.scenarios import load_scenario
+
+    over: dict = {"controller": config}
+    if duration_s is not None:
+        over["duration_s"] = duration_s
+    if payload_kg is not None:
+        over["payload_kg"] = payload_kg
+    return load_scenario(scenario, controller_kind=kind, overrides=over)
+
+
+def scenario_of(spec: dict):
+    """The spec's ``RunSpec``: its scenario (through the config layers) with the spec's values; the delay and
+    disturbance replace the loaded scenario's (the runner reads them when it flies, and checks the delay)."""
     from qdelay_sitl.sim.runner import RunSpec
 
-    over: dict = {"controller": spec["controller_config"]}
-    for k in ("duration_s", "payload_kg", "disturbance", "disturbance_phase_rad", "delay_on"):
-        if spec.get(k) is not None:
-            over[k] = spec[k]
-    if spec.get("delay") is not None:
-        over["delay"] = json.loads(spec["delay"])
-    scen = load_scenario(spec["scenario"], controller_kind=spec["controller_kind"], overrides=over)
-    if spec.get("jitter_s") or spec.get("loss"):
-        delay = dict(scen.delay)
-        if spec.get("jitter_s"):
-            delay["jitter"] = {"kind": "uniform", "width_s": spec["jitter_s"], "seed": spec["seed"]}
-        if spec.get("loss"):
-            delay["loss"] = {"probability": spec["loss"], "seed": (spec["seed"] + 1) % 2**32}
-        scen = load_scenario(spec["scenario"], controller_kind=spec["controller_kind"], overrides={**over,
-                                                                                                 "delay": delay})
+    scen = _base(spec["scenario"], spec["controller_kind"], spec["controller_config"], spec.get("duration_s"),
+                 spec.get("payload_kg"))
+    changes = {k: spec[k] for k in ("disturbance", "disturbance_phase_rad", "delay_on") if spec.get(k) is not None}
+    delay = json.loads(spec["delay"]) if spec.get("delay") is not None else dict(scen.delay)
+    if spec.get("jitter_s"):
+        delay["jitter"] = {"kind": "uniform", "width_s": spec["jitter_s"], "seed": spec["seed"]}
+    if spec.get("loss"):
+        delay["loss"] = {"probability": spec["loss"], "seed": (spec["seed"] + 1) % 2**32}
+    if delay != scen.delay:
+        changes["delay"] = delay
+    scen = dataclasses.replace(scen, **changes) if changes else scen
     return RunSpec(scen, scen.controller.kind, spec.get("delay_on"))
 
 
