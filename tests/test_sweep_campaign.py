@@ -112,3 +112,14 @@ def test_given_a_run_that_raises_then_it_is_a_failed_row_with_its_error_and_the_
     alone = run_chunk([specs[2]])[0]
     assert all(alone[k] == rows[2][k] or (isinstance(alone[k], float) and math.isnan(alone[k]))
                for k in alone if k != "wall_s")
+
+
+def test_given_dry_run_then_the_run_count_and_an_estimate_are_printed_and_nothing_is_written(tmp_path):
+    path = _write(tmp_path, BASE + '\n[axes]\ndelay_s = [0.0, 0.1, 0.2]\n[montecarlo]\ndraws = 4\n')
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-m", "qdelay_sitl.cli", "sweep", str(path), "--out", str(out), "--dry-run"],
+                       capture_output=True, text=True, timeout=200)
+    assert r.returncode == 0, r.stderr
+    m = __import__("re").search(r"t: 24 runs; estimated (\d+) s on this machine .* from 16 calibration runs", r.stdout)
+    assert m and int(m.group(1)) >= 1, r.stdout
+    assert not out.exists()
