@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
+from qdelay_sitl.commands.sweep import add_cluster_options
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("margin", help="delay margins, delay x payload map and Monte Carlo of every controller")
@@ -18,6 +20,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--quick", action="store_true", help="8 s runs, coarse grids, 6 Monte-Carlo draws (smoke test)")
     p.add_argument("--mc-runs", type=int, help="Monte-Carlo draws per controller (default 200)")
     p.add_argument("--seed", type=int, help="Monte-Carlo seed (default 8)")
+    add_cluster_options(p)
     p.set_defaults(func=_run)
 
 
@@ -123,7 +126,10 @@ def _run(args: argparse.Namespace) -> int:
         settings = dataclasses.replace(settings, seed=args.seed)
     out_dir: Path = args.out
     out_dir.mkdir(parents=True, exist_ok=True)
-    out = run_study(settings, progress=lambda msg: print(msg, file=sys.stderr))
+    from qdelay_sitl.sweep.engine import batches
+
+    with batches(args.scheduler, args.workers) as batch:
+        out = run_study(settings, progress=lambda msg: print(msg, file=sys.stderr), batch=batch)
     doc = out["margin_json"]
     (out_dir / "margin.json").write_text(json.dumps(doc, indent=2) + "\n")
     png = heat_map_png(out["map"], out_dir / "margin_map.png")

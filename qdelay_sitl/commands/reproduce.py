@@ -6,20 +6,25 @@ import argparse
 import sys
 from pathlib import Path
 
+from qdelay_sitl.commands.sweep import add_cluster_options
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("reproduce", help="run every row of the paper's Tables 1-3 and write a report")
     p.add_argument("--out", type=Path, default=Path("results"), help="output directory (default: results)")
     p.add_argument("--quick", action="store_true", help="5 s runs: a smoke test of the whole pipeline")
+    add_cluster_options(p)
     p.set_defaults(func=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
     from qdelay_sitl.config.strict import ConfigError
+    from qdelay_sitl.sweep.engine import batches
     from qdelay_sitl.tools.experiments import reproduce
 
     try:
-        reproduce(args.out, quick=args.quick)
+        with batches(args.scheduler, args.workers) as batch:
+            reproduce(args.out, quick=args.quick, batch=batch)
     except ConfigError as exc:  # every config is loaded before the batch starts and before anything is written
         print(f"qdelay-sitl reproduce: {exc}", file=sys.stderr)
         return 2

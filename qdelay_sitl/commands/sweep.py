@@ -18,12 +18,25 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, required=True, help="output directory (a rerun resumes into it)")
     p.add_argument("--dry-run", action="store_true", help="check the campaign, print its run count and an "
                    "estimated time from a short calibration; run nothing else")
-    where = p.add_mutually_exclusive_group()
-    where.add_argument("--scheduler", metavar="ADDR", help="a Dask scheduler to run on, e.g. tcp://HOST:8786")
-    where.add_argument("--workers", type=int, metavar="N", help="a local Dask cluster of N worker processes")
+    add_cluster_options(p)
     p.add_argument("--batch-size", type=int, metavar="N", help="runs per task (default: the campaign's, 16)")
     p.add_argument("--retry-failed", action="store_true", help="run the runs recorded as failed again")
     p.set_defaults(func=_run)
+
+
+def _workers(text: str) -> int:
+    n = int(text)
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {n}")
+    return n
+
+
+def add_cluster_options(p: argparse.ArgumentParser) -> None:
+    """``--scheduler ADDR`` | ``--workers N``: where the runs go (default: this process)."""
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--scheduler", metavar="ADDR", help="a Dask scheduler to run on, e.g. tcp://HOST:8786 "
+                       "(workers: pip install 'qdelay-sitl[cluster]')")
+    where.add_argument("--workers", type=_workers, metavar="N", help="a local Dask cluster of N worker processes")
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -33,9 +46,6 @@ def _run(args: argparse.Namespace) -> int:
     from qdelay_sitl.sweep.run import calibrate, run_campaign
 
     err = lambda msg: print(f"qdelay-sitl sweep: {msg}", file=sys.stderr)  # noqa: E731
-    if args.workers is not None and args.workers < 1:
-        err(f"--workers must be >= 1, got {args.workers}")
-        return 2
     if args.batch_size is not None and args.batch_size < 1:
         err(f"--batch-size must be >= 1, got {args.batch_size}")
         return 2

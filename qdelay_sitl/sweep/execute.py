@@ -113,6 +113,19 @@ class DaskExecutor:
                 fut.cancel()
 
 
+    def map_batches(self, specs: list, batch_size: int) -> list:
+        """``run_batch`` over ``specs`` (``RunSpec``s) in tasks of ``batch_size``; the results in order."""
+        from qdelay_sitl.sweep.tasks import run_specs
+
+        futures = [self.client.submit(run_specs, specs[i:i + batch_size], self._threads, pure=False)
+                   for i in range(0, len(specs), batch_size)]
+        try:
+            return [r for f in futures for r in f.result()]
+        finally:
+            for f in futures:
+                f.cancel()
+
+
 def executor(scheduler: str | None = None, workers: int | None = None) -> LocalExecutor | DaskExecutor:
     if scheduler is None and workers is None:
         return LocalExecutor()

@@ -129,14 +129,27 @@ def _one_by_one(specs: list[dict]) -> list[dict]:
     return rows
 
 
-def run_chunk(specs: list[dict], numba_threads: int | None = None) -> list[dict]:
-    """Fly ``specs`` (run specs with ``key``) as one batch; returns ``{**spec, **outcome}`` per run, in order.
-
-    Runs of different grids (run length, steps, trajectory) are flown in one batch per grid."""
+def _threads(numba_threads: int | None) -> None:
     if numba_threads:
         import numba
 
         numba.set_num_threads(min(numba_threads, numba.config.NUMBA_NUM_THREADS))
+
+
+def run_specs(specs: list, numba_threads: int | None = None) -> list:
+    """The runner's ``run_batch`` of ``RunSpec``s on a worker (``engine.batches``: reproduce, margin)."""
+    from qdelay_sitl.sim.runner import run_batch
+
+    _threads(numba_threads)
+    warm_up()
+    return run_batch(specs)
+
+
+def run_chunk(specs: list[dict], numba_threads: int | None = None) -> list[dict]:
+    """Fly ``specs`` (run specs with ``key``) as one batch; returns ``{**spec, **outcome}`` per run, in order.
+
+    Runs of different grids (run length, steps, trajectory) are flown in one batch per grid."""
+    _threads(numba_threads)
     warm_up()
     groups: dict[tuple, list[int]] = {}
     for i, s in enumerate(specs):

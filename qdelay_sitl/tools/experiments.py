@@ -67,8 +67,10 @@ def run_variants(
     controllers: tuple[str, ...] = CONTROLLERS,
     duration_s: float | None = None,
     progress: bool = False,
+    batch=run_batch,
 ) -> dict[str, list[RunResult]]:
-    """Run every (variant, scenario, controller) in one batch; results grouped by variant label."""
+    """Run every (variant, scenario, controller) in one batch (``batch``: the runner's, or the campaign
+    engine's on Dask, ``qdelay_sitl.sweep.engine``); results grouped by variant label."""
     names = scenario_names or paper_scenario_names()
     overrides = {"duration_s": duration_s} if duration_s else None
     base = {n: load_scenario(n, overrides=overrides) for n in names}
@@ -80,7 +82,7 @@ def run_variants(
             for c in controllers:
                 specs.append(RunSpec(scen, c, v.delay_on))
                 labels.append(v.label)
-    results = run_batch(specs, progress=progress)
+    results = batch(specs, progress=progress)
     out: dict[str, list[RunResult]] = {v.label: [] for v in variants}
     for label, r in zip(labels, results, strict=True):
         r.meta["variant"] = label
@@ -188,13 +190,14 @@ def _notes(variants: tuple[Variant, ...], wall_s: float, duration_s: float) -> s
     return "\n".join([*_setup_notes(wall_s, duration_s), *variant_lines, *_EXTENSION_NOTES])
 
 
-def reproduce(out_dir: Path, quick: bool = False, progress: bool = True) -> dict[str, list[RunResult]]:
+def reproduce(out_dir: Path, quick: bool = False, progress: bool = True, batch=run_batch) -> dict[str, list[RunResult]]:
     """Run everything, print the tables, write results.json, report.md and figures into ``out_dir``."""
     from qdelay_sitl.tools import plots, report
 
     duration = 5.0 if quick else None
     t0 = time.perf_counter()
-    by_variant = run_variants(duration_s=duration, progress=progress)  # a bad config stops here, nothing written
+    # a bad config stops here, nothing written
+    by_variant = run_variants(duration_s=duration, progress=progress, batch=batch)
     wall = time.perf_counter() - t0
     out_dir.mkdir(parents=True, exist_ok=True)
     head = VARIANTS[0].label

@@ -141,8 +141,9 @@ def study_scenario(
 class _Runner:
     """Builds specs for (controller, variant, delay_on, scenario) and runs them in one batch."""
 
-    def __init__(self, settings: Settings) -> None:
+    def __init__(self, settings: Settings, batch=run_batch) -> None:
         self.s = settings
+        self.batch = batch  # the runner's, or the campaign engine's on Dask (qdelay_sitl.sweep.engine)
         self.configs = {v: load_controller_config(resolve_controller_config(v)) for _, v in CONTROLLERS}
         self.runs = 0
 
@@ -151,7 +152,7 @@ class _Runner:
 
     def run(self, specs: list[RunSpec]) -> list[RunResult]:
         self.runs += len(specs)
-        return run_batch(specs)
+        return self.batch(specs)
 
     def bounded(self, pairs: list[tuple[Case, float]]) -> list[bool]:
         specs = [
@@ -231,13 +232,14 @@ def _mc_summary(per: dict[tuple[str, str], list[RunResult]]) -> list[dict]:
     return montecarlo
 
 
-def run_study(settings: Settings = Settings(), progress: Callable[[str], None] | None = None) -> dict:
+def run_study(settings: Settings = Settings(), progress: Callable[[str], None] | None = None,
+              batch=run_batch) -> dict:
     """Margins, map and Monte Carlo. Returns a dict with ``margin_json`` (the file's content: margins,
     montecarlo, wall_s), ``map`` (per controller: delays, payloads, rmse_3d grid, outcome grid) and the
     Monte-Carlo runs' details for the report."""
     say = progress or (lambda _msg: None)
     t0 = time.perf_counter()
-    runner = _Runner(settings)
+    runner = _Runner(settings, batch)
     cases = [Case(k, v, d, p) for k, v in CONTROLLERS for d in DELAY_ONS for p in PAYLOADS_KG]
     say(f"margins: {len(cases)} bisections in lockstep")
     margins = bisect_margins(runner.bounded, cases, settings.lo_s, settings.hi_s, settings.resolution_s)
