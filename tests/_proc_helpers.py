@@ -13,6 +13,7 @@ import socket
 import subprocess
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 from qdelay_sitl.config.toml_writer import toml_value  # one TOML writer for configs the tests derive
@@ -32,6 +33,48 @@ def free_ports(n: int) -> list[int]:
     for s in socks:
         s.close()
     return ports
+
+
+def ip(*args: str, check: bool = True) -> subprocess.CompletedProcess:
+    return subprocess.run(["ip", *args], capture_output=True, text=True, timeout=10, check=check)
+
+
+@contextmanager
+def hosts_joined_to_this_one(names: list[str], octet: int):
+    """Network namespaces ``names`` as separate hosts, each joined to this one by its own veth pair
+    (``10.{octet}.{i+1}.1`` here, ``.2`` there; nothing between them). Yields ``[(ns, this host's address,
+    its own address)]``; deletes them (and their veth ends) on exit. Skips, saying why, where ``ip`` or
+    namespaces are not allowed."""
+    import shutil
+
+    import pytest
+
+    if shutil.which("ip") is None:
+        pytest.skip("no `ip` command: cannot create network namespaces")
+    r = ip("netns", "add", names[0], check=False)
+    if r.returncode != 0:
+        print(f"SKIP reason: ip netns add failed: {r.stderr.strip()}")
+        pytest.skip(f"network namespaces not allowed here: {r.stderr.strip()}")
+    created, veths = [names[0]], [f"{n[:9]}v" for n in names]
+    try:
+        for i, (ns, veth) in enumerate(zip(names, veths, strict=True)):
+            if i:
+                ip("netns", "add", ns)
+                created.append(ns)
+            net = f"10.{octet}.{i + 1}"
+            ip("link", "add", f"{veth}a", "type", "veth", "peer", "name", f"{veth}b")
+            ip("link", "set", f"{veth}b", "netns", ns)
+            ip("addr", "add", f"{net}.1/24", "dev", f"{veth}a")
+            ip("link", "set", f"{veth}a", "up")
+            ip("-n", ns, "addr", "add", f"{net}.2/24", "dev", f"{veth}b")
+            ip("-n", ns, "link", "set", f"{veth}b", "up")
+            ip("-n", ns, "link", "set", "lo", "up")
+        yield [(ns, f"10.{octet}.{i + 1}.1", f"10.{octet}.{i + 1}.2") for i, ns in enumerate(names)]
+    finally:
+        for ns in created:
+            ip("netns", "del", ns, check=False)
+        for veth in veths:
+            ip("link", "del", f"{veth}a", check=False)  # normally gone with its namespace
 
 
 def write_sitl_config(path: Path, top: dict, overrides: dict, plant: dict, gateway: dict) -> Path:

@@ -6,48 +6,20 @@ from __future__ import annotations
 import os
 import shutil
 import signal
-import subprocess
 
 import pytest
-from _proc_helpers import PY, ZENOH, Procs, free_ports, loopback_config, toml_value
+from _proc_helpers import PY, ZENOH, Procs, free_ports, hosts_joined_to_this_one, loopback_config, toml_value
+from _proc_helpers import ip as _ip
 
 pytestmark = pytest.mark.timeout(120)
 
 
-def _ip(*args: str, check: bool = True) -> subprocess.CompletedProcess:
-    return subprocess.run(["ip", *args], capture_output=True, text=True, timeout=10, check=check)
-
-
 @pytest.fixture
 def two_hosts():
-    if shutil.which("ip") is None:
-        pytest.skip("no `ip` command: cannot create network namespaces")
     tag = f"{os.getpid() % 100000}"
-    octet = 100 + os.getpid() % 150
-    hosts = {"plant": (f"qdp{tag}", f"qvp{tag}", f"10.{octet}.1"), "gateway": (f"qdg{tag}", f"qvg{tag}",
-                                                                            f"10.{octet}.2")}
-    r = _ip("netns", "add", hosts["plant"][0], check=False)
-    if r.returncode != 0:
-        print(f"SKIP reason: ip netns add failed: {r.stderr.strip()}")
-        pytest.skip(f"network namespaces not allowed here: {r.stderr.strip()}")
-    created = [hosts["plant"][0]]
-    try:
-        _ip("netns", "add", hosts["gateway"][0])
-        created.append(hosts["gateway"][0])
-        for ns, veth, net in hosts.values():
-            _ip("link", "add", f"{veth}a", "type", "veth", "peer", "name", f"{veth}b")
-            _ip("link", "set", f"{veth}b", "netns", ns)
-            _ip("addr", "add", f"{net}.1/24", "dev", f"{veth}a")
-            _ip("link", "set", f"{veth}a", "up")
-            _ip("-n", ns, "addr", "add", f"{net}.2/24", "dev", f"{veth}b")
-            _ip("-n", ns, "link", "set", f"{veth}b", "up")
-            _ip("-n", ns, "link", "set", "lo", "up")
-        yield hosts
-    finally:
-        for ns in created:
-            _ip("netns", "del", ns, check=False)
-        for _, veth, _ in hosts.values():
-            _ip("link", "del", f"{veth}a", check=False)  # normally gone with its namespace
+    with hosts_joined_to_this_one([f"qdp{tag}", f"qdg{tag}"], 100 + os.getpid() % 150) as hosts:
+        yield {role: (ns, None, here.rsplit(".", 1)[0]) for role, (ns, here, _) in zip(("plant", "gateway"), hosts,
+                                                                                      strict=True)}
 
 
 def test_given_plant_and_gateway_on_separate_hosts_when_joined_by_router_then_lockstep_flight_completes(

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import os
 import re
-import shutil
 import signal
 import subprocess
 import time
@@ -17,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
-from _proc_helpers import PY, REPO, Procs, free_ports
+from _proc_helpers import PY, REPO, Procs, free_ports, hosts_joined_to_this_one, ip
 
 pytestmark = pytest.mark.timeout(300)
 
@@ -70,38 +69,12 @@ def test_given_the_example_campaign_when_swept_locally_then_every_run_recorded_w
     assert re.search(r"sweep: 200/200 runs, 0 failed, .* ETA", r.stderr)
 
 
-def _ip(*args: str, check: bool = True) -> subprocess.CompletedProcess:
-    return subprocess.run(["ip", *args], capture_output=True, text=True, timeout=10, check=check)
-
-
 @pytest.fixture
 def two_hosts():
     """Two network namespaces, each joined to this host by a veth pair: ``[(ns, host_ip, own_ip)]``."""
-    if shutil.which("ip") is None:
-        pytest.skip("no `ip` command: cannot create network namespaces")
-    tag, octet = os.getpid() % 100000, 100 + (os.getpid() + 7) % 150
-    hosts = [(f"qsw{i}{tag}", f"qsv{i}{tag}", f"10.{octet}.{i + 1}") for i in range(2)]
-    r = _ip("netns", "add", hosts[0][0], check=False)
-    if r.returncode != 0:
-        pytest.skip(f"network namespaces not allowed here: {r.stderr.strip()}")
-    created = [hosts[0][0]]
-    try:
-        _ip("netns", "add", hosts[1][0])
-        created.append(hosts[1][0])
-        for ns, veth, net in hosts:
-            _ip("link", "add", f"{veth}a", "type", "veth", "peer", "name", f"{veth}b")
-            _ip("link", "set", f"{veth}b", "netns", ns)
-            _ip("addr", "add", f"{net}.1/24", "dev", f"{veth}a")
-            _ip("link", "set", f"{veth}a", "up")
-            _ip("-n", ns, "addr", "add", f"{net}.2/24", "dev", f"{veth}b")
-            _ip("-n", ns, "link", "set", f"{veth}b", "up")
-            _ip("-n", ns, "link", "set", "lo", "up")
-        yield [(ns, f"{net}.1", f"{net}.2") for ns, _, net in hosts]
-    finally:
-        for ns in created:
-            _ip("netns", "del", ns, check=False)
-        for _, veth, _ in hosts:
-            _ip("link", "del", f"{veth}a", check=False)  # normally gone with its namespace
+    tag = os.getpid() % 100000
+    with hosts_joined_to_this_one([f"qsw0{tag}", f"qsw1{tag}"], 100 + (os.getpid() + 7) % 150) as hosts:
+        yield hosts
 
 
 def _wait_runs(proc, at_least: int, timeout: float) -> int:
@@ -131,7 +104,7 @@ def test_given_two_dask_workers_on_separate_hosts_when_one_is_killed_mid_campaig
             w.wait_for("Registered to", 60)
         for ns, _, _ in two_hosts:  # the hosts reach the scheduler's host, not each other directly
             other = next(h for h in two_hosts if h[0] != ns)[2]
-            assert _ip("-n", ns, "route", "get", other, check=False).returncode != 0
+            assert ip("-n", ns, "route", "get", other, check=False).returncode != 0
         sweep = procs.start("sweep", [*SWEEP, "--out", str(out), "--scheduler", f"tcp://127.0.0.1:{port}",
                                       "--batch-size", "10"])
         _wait_runs(sweep, 40, 200)
