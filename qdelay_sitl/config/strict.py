@@ -25,18 +25,40 @@ class ConfigError(ValueError):
         super().__init__(f"{self.file}: {self.key}: {message}")
 
 
-def load_toml(path: str | Path) -> dict:
-    """Read a TOML file; a missing or malformed file raises :class:`ConfigError`."""
+def read_text(path: str | Path, what: str = "file", key: str | None = None) -> str:
+    """The whole of a UTF-8 text file (a leading BOM dropped). The one reader of every config-like file
+    (TOML configs and includes, trace CSVs, credentials and password files): whatever goes wrong --
+    missing, a directory, no permission, not UTF-8 -- is a :class:`ConfigError` naming the file (and
+    ``key``, the key or option that named it, when given)."""
     p = Path(path)
     try:
-        with p.open("rb") as fh:
-            return tomllib.load(fh)
+        data = p.read_bytes()
     except FileNotFoundError:
-        raise ConfigError(p, None, "file not found") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(p, None, f"not valid TOML: {exc}") from None
+        raise ConfigError(p, key, f"{what} not found") from None
+    except IsADirectoryError:
+        raise ConfigError(p, key, f"{what} is a directory, not a file") from None
+    except PermissionError:
+        raise ConfigError(p, key, f"cannot read {what}: permission denied") from None
     except OSError as exc:
-        raise ConfigError(p, None, f"cannot read: {exc}") from None
+        raise ConfigError(p, key, f"cannot read {what}: {exc.strerror or exc}") from None
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = data[: exc.start].count(b"\n") + 1
+        raise ConfigError(p, key, f"{what} is not UTF-8 text (byte {exc.start}, line {line}): is it the "
+                                  "right file?") from None
+
+
+def load_toml(path: str | Path, key: str | None = None) -> dict:
+    """Read a TOML file; a missing, unreadable, non-UTF-8 or malformed file raises :class:`ConfigError`."""
+    p = Path(path)
+    text = read_text(p, "file", key)
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(p, key, f"not valid TOML: {exc}") from None
+    except RecursionError:  # a pathologically nested document
+        raise ConfigError(p, key, "not valid TOML: nested too deeply") from None
 
 
 class Section:
