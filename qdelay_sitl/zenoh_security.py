@@ -43,7 +43,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from qdelay_sitl.config.strict import ConfigError
+from qdelay_sitl.config.strict import ConfigError, read_text
 from qdelay_sitl.wire import keys
 
 log = logging.getLogger(__name__)
@@ -93,7 +93,8 @@ def _warn_if_shared(path: Path) -> None:
     except OSError:
         return
     if mode & (stat.S_IRWXG | stat.S_IRWXO):
-        log.warning("%s is readable by group or others (mode %o): chmod 600 it", path, stat.S_IMODE(mode))
+        log.warning("%s is readable by group or others (mode %o): chmod %s it", path, stat.S_IMODE(mode),
+                    "700" if stat.S_ISDIR(mode) else "600")
 
 
 def read_credentials(path: str | Path) -> dict[str, str]:
@@ -103,10 +104,7 @@ def read_credentials(path: str | Path) -> dict[str, str]:
     what the file says. Raises ``ConfigError`` naming the line (never its password).
     """
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as e:
-        raise ConfigError(p, None, f"cannot read credentials file: {e.strerror or e}") from None
+    text = read_text(p, "credentials file")
     users: dict[str, str] = {}
     for n, raw in enumerate(text.splitlines(), 1):
         line = raw.strip()
@@ -135,10 +133,7 @@ def read_credentials(path: str | Path) -> dict[str, str]:
 def read_password_file(path: str | Path) -> str:
     """A client's password: the file's first line, stripped. ``ConfigError`` if missing or empty."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as e:
-        raise ConfigError(p, None, f"cannot read password file: {e.strerror or e}") from None
+    text = read_text(p, "password file")
     pw = text.strip().splitlines()[0].strip() if text.strip() else ""
     if not pw:
         raise ConfigError(p, None, "password file is empty")
@@ -164,10 +159,18 @@ def generate_credentials(directory: str | Path, vehicles: Sequence[str],
     ``directory``: ``credentials`` (the router's ``--credentials`` file) and ``<user>.password`` (a
     client's ``password_file``)."""
     d = Path(directory)
-    d.mkdir(parents=True, exist_ok=True)
-    os.chmod(d, 0o700)
+    for v in vehicles:
+        if v == FLEET:
+            raise ValueError(f"vehicle id {FLEET!r} is reserved for the user of a fleet process")
     users = [username(v, r) for v in vehicles for r in ("plant", "gateway")]
     users += [username(o, "observer") for o in observers]
+    if len(set(users)) != len(users):
+        raise ValueError(f"a vehicle or observer is named twice: {', '.join(sorted(users))}")
+    if d.is_dir():  # not ours: its mode stays the user's
+        _warn_if_shared(d)
+    else:
+        d.mkdir(parents=True)
+        os.chmod(d, 0o700)
     if fleet:
         users += [f"{FLEET}.plant", f"{FLEET}.gateway"]
     pws = {u: secrets.token_urlsafe(24) for u in users}

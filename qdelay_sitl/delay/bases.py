@@ -21,7 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from qdelay_sitl.config.strict import ConfigError
+from qdelay_sitl.config.limits import MAX_DELAY_S
+from qdelay_sitl.config.strict import ConfigError, read_text
 
 PAPER_MEAN_S = 0.4  # Figure 4: mean 0.4 s
 PAPER_MAX_S = 0.8  # Figure 4: 0 s .. 0.8 s
@@ -129,10 +130,7 @@ class TraceDelay:
 def read_trace_csv(path: Path | str) -> TraceDelay:
     """Parse a ``t,h`` CSV trace (see ``TraceDelay.from_csv``)."""
     name = str(path)
-    try:
-        text = Path(path).read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(name, "file", f"cannot read trace: {exc}") from None
+    text = read_text(path, "trace", "file")
     ts: list[float] = []
     hs: list[float] = []
     header_seen = False
@@ -156,6 +154,8 @@ def read_trace_csv(path: Path | str) -> TraceDelay:
             raise ConfigError(name, f"line {lineno}", f"t and h must be finite, got {raw!r}")
         if h < 0.0:
             raise ConfigError(name, f"line {lineno}", f"delay h must be >= 0 s, got {h}")
+        if h > MAX_DELAY_S:
+            raise ConfigError(name, f"line {lineno}", f"delay h must be <= {MAX_DELAY_S:g} s, got {h}")
         if ts and t <= ts[-1]:
             raise ConfigError(name, f"line {lineno}", f"t must increase strictly, got {t} after {ts[-1]}")
         ts.append(t)
