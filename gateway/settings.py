@@ -50,6 +50,14 @@ def gateway_settings(cfg: SitlConfig) -> GatewaySettings:
     mav_links = endpoints(g, "mavlink_links")
     if mav_links is not None and not mav_links:
         raise g.error("mavlink_links", "expected at least one link URL (omit the key for the defaults)")
+    if mav_links:  # checked here, so `up` refuses a bad URL before either process starts
+        from gateway.mavlink.transport import parse_url
+
+        for i, url in enumerate(mav_links):
+            try:
+                parse_url(url)
+            except ValueError as exc:
+                raise g.error(f"mavlink_links[{i}]", str(exc)) from None
     tlog = path_key(g, "mavlink_tlog", Path.cwd())
     plant_log = output_path(cfg, "plant", "log")
     if tlog is None and plant_log is not None:

@@ -63,23 +63,26 @@ def stop_event_on_signals() -> threading.Event:
 def add_fleet_port_arguments(p: argparse.ArgumentParser) -> None:
     """A fleet's MAVLink UDP ports (PX4's multi-vehicle convention): every vehicle sends to the GCS port, and
     vehicle i (0-based) has the API port base + i (``qdelay_sitl.config.fleet``)."""
+    from qdelay_sitl.cli_args import port
     from qdelay_sitl.config.fleet import DEFAULT_API_PORT_BASE, DEFAULT_GCS_PORT
 
-    p.add_argument("--gcs-port", type=int, default=DEFAULT_GCS_PORT,
+    p.add_argument("--gcs-port", type=port, default=DEFAULT_GCS_PORT,
                    help=f"a fleet's GCS UDP port, every vehicle sends there (default {DEFAULT_GCS_PORT})")
-    p.add_argument("--api-port-base", type=int, default=DEFAULT_API_PORT_BASE,
+    p.add_argument("--api-port-base", type=port, default=DEFAULT_API_PORT_BASE,
                    help=f"a fleet's API UDP port of uav1; uav<i+1> gets this + i (default {DEFAULT_API_PORT_BASE})")
 
 
 def add_process_arguments(p: argparse.ArgumentParser) -> None:
     """The command-line options ``qdelay-plant`` and ``qdelay-gateway`` share (config, overrides, endpoints)."""
+    from qdelay_sitl.cli_args import CONTROLLER_KINDS, number
+
     p.add_argument("--config", type=Path, help="SITL config TOML (default configs/sitl/default.toml)")
     p.add_argument("--scenario", help="override the config's scenario (name or TOML path)")
-    p.add_argument("--controller", help="override the controller kind (adaptive|nominal|lee)")
+    p.add_argument("--controller", choices=CONTROLLER_KINDS, help="override the controller kind")
     p.add_argument("--mode", choices=("lockstep", "realtime"), help="override the config's mode")
     p.add_argument("--controller-config", metavar="NAME|PATH",
                    help="controller parameter file: a name in configs/controllers/ (robust, paper, ...) or a TOML")
-    p.add_argument("--payload-kg", type=float, metavar="KG",
+    p.add_argument("--payload-kg", type=number(min=0.0), metavar="KG",
                    help="payload the vehicle carries, unknown to the controller (overrides the scenario's)")
     p.add_argument("--zenoh", help="override the zenoh config of this process: a name (client, peer-plant, "
                    "peer-gateway, docker-client) or a .json5 path")

@@ -48,6 +48,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from qdelay_sitl.config import paths as config_paths
+from qdelay_sitl.config.limits import DELAY_LINE_SLOTS, MAX_CONTROL_STEPS, MAX_LOG_DT_S
 from qdelay_sitl.config.strict import ConfigError, Section, load_toml
 from qdelay_sitl.control.params import ControllerConfig, load_controller_config
 from qdelay_sitl.delay.site import DELAY_ON_CODES
@@ -233,7 +234,7 @@ def _sim_steps(simsec: Section, path: Path) -> tuple[float, float, float]:
     """``[sim]``: physics, control and log steps [s]; the control step a whole multiple of the physics step."""
     physics_dt = simsec.number("physics_dt_s", 0.001, min=1e-5, max=0.1)
     control_dt = simsec.number("control_dt_s", 0.001, min=1e-5, max=0.5)
-    log_dt = simsec.number("log_dt_s", 0.01, min=1e-5)
+    log_dt = simsec.number("log_dt_s", 0.01, min=1e-5, max=MAX_LOG_DT_S)
     simsec.done()
     if abs(control_dt / physics_dt - round(control_dt / physics_dt)) > 1e-9 or control_dt < physics_dt:
         raise ConfigError(path, "sim.control_dt_s", "must be a whole multiple of sim.physics_dt_s")
@@ -255,6 +256,33 @@ def _metrics(met: Section) -> tuple[float, float]:
     bound = met.number("divergence_bound_m", 10.0, min=0.0, min_exclusive=True)
     met.done()
     return t_start, bound
+
+
+def _check_fits(path: Path, duration: float, control_dt: float, log_dt: float, t_start: float,
+                max_delay: float) -> None:
+    """What the run will do with its steps, log period, metrics window and delay, checked before it starts
+    (``qdelay_sitl.config.limits``): at least one and at most ``MAX_CONTROL_STEPS`` control steps, a logged
+    sample inside the metrics window, a largest delay the delay line holds at this control rate."""
+    if math.isfinite(duration):
+        steps = round(duration / control_dt)
+        if steps < 1:
+            raise ConfigError(path, "duration_s", f"must be at least one control step (sim.control_dt_s = "
+                                                  f"{control_dt:g} s), got {duration:g} s")
+        if steps > MAX_CONTROL_STEPS:
+            raise ConfigError(path, "duration_s", f"must be <= {MAX_CONTROL_STEPS * control_dt:g} s at "
+                              f"sim.control_dt_s = {control_dt:g} s ({MAX_CONTROL_STEPS} control steps, each with "
+                              f"its reference in memory), got {duration:g} s; a longer flight: a realtime session "
+                              "with duration_s = inf")
+        every = max(1, round(log_dt / control_dt))
+        last_log = ((steps - 1) // every) * every * control_dt
+        if t_start > last_log + 1e-9:
+            raise ConfigError(path, "metrics.t_start_s", f"must be <= {last_log:g} s, the run's last logged "
+                              f"sample (duration_s = {duration:g} s, sim.log_dt_s = {log_dt:g} s), got {t_start:g}")
+    hold = DELAY_LINE_SLOTS * control_dt
+    if max_delay > hold:
+        raise ConfigError(path, "delay", f"the largest delay of this profile, {max_delay:g} s, must be <= "
+                          f"{hold:g} s: the delay line holds {DELAY_LINE_SLOTS} commands, at sim.control_dt_s = "
+                          f"{control_dt:g} s")
 
 
 def _controller(path: Path, kind: str | None, model: str, vehicle: VehicleParams) -> ControllerConfig:
@@ -307,7 +335,8 @@ def load_scenario(name_or_path: str, *, controller_kind: str | None = None, over
     ctrl = _controller(controller_path, controller_kind, model, vehicle)
     from qdelay_sitl.delay import profile_from_config
 
-    profile_from_config(delay, base, source=path)  # validate now: a broken delay table fails at load
+    prof = profile_from_config(delay, base, source=path)  # validate now: a broken delay table fails at load
+    _check_fits(path, duration, control_dt, log_dt, t_start, prof.max_delay_s)
     return Scenario(
         name=name, table=table, row=row, paper_rmse_m=paper, trajectory=trajectory, vehicle=vehicle,
         controller=ctrl, payload_kg=payload, disturbance=disturbance, duration_s=duration, delay_on=delay_on,

@@ -239,6 +239,10 @@ def _loop(sec: Section) -> LoopGains:
     return g
 
 
+def _is_number(v) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
 def controller_config_from_dict(data: dict, file: str | Path = "<config>") -> ControllerConfig:
     """Parse a controller table (see module docstring); raises ``ConfigError`` naming file and key."""
     sec = Section(data, file)
@@ -249,10 +253,13 @@ def controller_config_from_dict(data: dict, file: str | Path = "<config>") -> Co
         c_hat = (0.0,) * 9
     elif isinstance(c_raw, int | float) and not isinstance(c_raw, bool):
         c_hat = tuple(float(c_raw) * v for v in np.eye(3).ravel())
-    elif isinstance(c_raw, list) and len(c_raw) == 3 and all(isinstance(r, list) and len(r) == 3 for r in c_raw):
+    elif isinstance(c_raw, list) and len(c_raw) == 3 and all(
+            isinstance(r, list) and len(r) == 3 and all(_is_number(v) for v in r) for r in c_raw):
         c_hat = tuple(float(v) for r in c_raw for v in r)
     else:
         raise sec.error("c_hat", f"expected a number, 3 rows of 3 numbers or \"rigid_body\", got {c_raw!r}")
+    if not all(math.isfinite(v) for v in c_hat):
+        raise sec.error("c_hat", f"must be finite, got {c_raw!r}")
     est_sec = sec.table("estimator")
     est = EstimatorConfig(
         kind=est_sec.string("kind", "off", choices=ESTIMATORS),

@@ -23,6 +23,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+from qdelay_sitl.config.limits import MAX_BURST_SAMPLES, MAX_DELAY_S
 from qdelay_sitl.config.strict import Section
 from qdelay_sitl.delay.bases import (
     PAPER_DEFAULT_PERIOD_S,
@@ -53,7 +54,7 @@ def _kind(sec: Section, allowed: set[str]) -> str:
 
 def _base(sec: Section, kind: str, base_dir: Path) -> BaseDelay:
     if kind == "constant":
-        return ConstantDelay(sec.number("delay_s", min=0.0))
+        return ConstantDelay(sec.number("delay_s", min=0.0, max=MAX_DELAY_S))
     if kind == "paper_variable":
         return PaperVariableDelay(sec.number("period_s", PAPER_DEFAULT_PERIOD_S, min=0.0, min_exclusive=True))
     rel = Path(sec.string("path"))
@@ -65,11 +66,11 @@ def _base(sec: Section, kind: str, base_dir: Path) -> BaseDelay:
 
 def _jitter(sec: Section, kind: str) -> Jitter:
     seed = sec.integer("seed", 0, min=0)
-    offset = sec.number("offset_s", 0.0)
+    offset = sec.number("offset_s", 0.0, min=-MAX_DELAY_S, max=MAX_DELAY_S)
     if kind == "uniform":
-        return UniformJitter(sec.number("width_s", min=0.0), seed=seed, offset_s=offset)
-    return GaussianJitter(sec.number("sigma_s", min=0.0), seed=seed, offset_s=offset,
-                          clip_sigma=sec.number("clip_sigma", 4.0, min=0.0, min_exclusive=True))
+        return UniformJitter(sec.number("width_s", min=0.0, max=2.0 * MAX_DELAY_S), seed=seed, offset_s=offset)
+    return GaussianJitter(sec.number("sigma_s", min=0.0, max=MAX_DELAY_S), seed=seed, offset_s=offset,
+                          clip_sigma=sec.number("clip_sigma", 4.0, min=0.0, min_exclusive=True, max=100.0))
 
 
 def _loss(sec: Section) -> LossModel:
@@ -81,10 +82,10 @@ def _loss(sec: Section) -> LossModel:
         return LossModel(p, seed=seed)
     b = sec.table("burst")
     _only(b, {"probability", "mean_length", "max_length"})
-    mean = b.number("mean_length", 1.0, min=1.0)
+    mean = b.number("mean_length", 1.0, min=1.0, max=MAX_BURST_SAMPLES / 10.0)
     loss = LossModel(p, seed=seed, burst_probability=b.number("probability", min=0.0, max=1.0),
                      burst_mean_length=mean,
-                     burst_max_length=b.integer("max_length", math.ceil(10.0 * mean), min=1))
+                     burst_max_length=b.integer("max_length", math.ceil(10.0 * mean), min=1, max=MAX_BURST_SAMPLES))
     b.done()
     sec.done()
     return loss

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from qdelay_sitl.config.limits import DELAY_LINE_SLOTS
 from qdelay_sitl.delay.profile import DelayProfile
 from qdelay_sitl.delay.schedule import ARRIVAL_TOL_S
 
@@ -73,7 +74,7 @@ class DelayLine:
         self,
         profile: DelayProfile | None = None,
         *,
-        max_pending: int = 4096,
+        max_pending: int = DELAY_LINE_SLOTS,
         seen_history: int | None = None,
         tol_s: float = ARRIVAL_TOL_S,
     ) -> None:
