@@ -25,8 +25,26 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    return int(args.func(args) or 0)
+    """Run one subcommand. What reaches the user is one line, never a traceback: a configuration or
+    option error (``ConfigError``, naming the file or option and the key) exits 2, Ctrl-C / SIGTERM exits
+    130 saying what was kept (``qdelay_sitl.output.Interrupted``)."""
+    from qdelay_sitl.config.strict import ConfigError
+    from qdelay_sitl.output import Interrupted
+
+    name = "qdelay-sitl"
+    try:
+        args = build_parser().parse_args(argv)
+        name = f"qdelay-sitl {args.command}"
+        return int(args.func(args) or 0)
+    except ConfigError as exc:
+        print(f"{name}: {exc}", file=sys.stderr)
+        return 2
+    except Interrupted as exc:
+        print(f"{name}: {exc}", file=sys.stderr)
+        return 130
+    except KeyboardInterrupt:
+        print(f"{name}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -13,7 +13,8 @@ def add_parser(subparsers) -> None:
         "DIR/<user>.password for <vehicle>.plant and <vehicle>.gateway of every --vehicle and <name>.observer "
         "of every --observer; with --tls also a throw-away CA and one certificate per user (+ router).",
     )
-    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="directory to write (created 0700)")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR",
+                   help="directory to write (created 0700; an existing one keeps its mode)")
     p.add_argument("--vehicle", action="append", required=True, metavar="ID", help="a vehicle id (repeatable)")
     p.add_argument("--observer", action="append", metavar="NAME",
                    help="a read-only observer <NAME>.observer (repeatable; default: operator)")
@@ -29,13 +30,17 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
+    from qdelay_sitl.config.strict import ConfigError
+    from qdelay_sitl.output import check_out_dir
     from qdelay_sitl.procutil import setup_logging
     from qdelay_sitl.zenoh_security import generate_credentials
 
     log = setup_logging("credentials")
+    names = ["credentials", "zenohd.json5", "ca.pem", "ca.key"]
     try:
+        check_out_dir(args.out, "--out", files=names)
         creds = generate_credentials(args.out, args.vehicle, args.observer or ["operator"])
-    except ValueError as e:
+    except (ConfigError, ValueError) as e:  # ConfigError is a ValueError: one line, exit 2
         log.error("%s", e)
         return 2
     users = sorted(creds.password_files)

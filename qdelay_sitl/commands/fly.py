@@ -8,17 +8,19 @@ from pathlib import Path
 
 
 def add_parser(subparsers) -> None:
+    from qdelay_sitl.cli_args import CONTROLLER_KINDS, number
+
     p = subparsers.add_parser("fly", help="fly one scenario through plant and gateway processes over Zenoh")
     p.add_argument("name", help="scenario name (e.g. table2/0.2) or TOML path")
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
-    p.add_argument("--controller", help="controller kind (adaptive|nominal|lee); default: the scenario's")
+    p.add_argument("--controller", choices=CONTROLLER_KINDS, help="controller kind (default: the scenario's)")
     p.add_argument("--controller-config", metavar="NAME|PATH",
                    help="controller parameter file: a name in configs/controllers/ or a TOML (default: the scenario's)")
-    p.add_argument("--payload-kg", type=float, metavar="KG", help="override the scenario's payload [kg]")
+    p.add_argument("--payload-kg", type=number(min=0.0), metavar="KG", help="override the scenario's payload [kg]")
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.add_argument("--config", help="SITL config (name or TOML path) whose settings to use (ports are chosen fresh)")
-    p.add_argument("--duration", type=float, help="override the scenario's duration [s]")
-    p.add_argument("--control-dt", type=float, help="override the control period [s]")
+    p.add_argument("--duration", type=number(min=0.0, min_exclusive=True), help="override the scenario's duration [s]")
+    p.add_argument("--control-dt", type=number(min=0.0, min_exclusive=True), help="override the control period [s]")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.set_defaults(func=run)
 
@@ -81,13 +83,14 @@ def run(args) -> int:
     from qdelay_sitl.config.scenarios import resolve_scenario_path
     from qdelay_sitl.config.strict import ConfigError
     from qdelay_sitl.launcher import ChildSpec, Launcher
+    from qdelay_sitl.output import check_out_dir
     from qdelay_sitl.procutil import stop_event_on_signals
     from qdelay_sitl.tools.flight_result import result_from_logs
     from qdelay_sitl.tools.report import write_results_json
     from qdelay_sitl.tools.sitl_config import load_sitl_config
 
-    out: Path = args.out.resolve()
     try:
+        out = check_out_dir(args.out, "--out", files=("results.json", "sitl.toml", "plant.npz", "gateway.npz"))
         resolve_scenario_path(args.name)  # a scenario that cannot be found stops before anything is written
         out.mkdir(parents=True, exist_ok=True)
         cfg_path = derived_config(args, out)

@@ -11,13 +11,20 @@ from pathlib import Path
 
 import numpy as np
 
+# Monte-Carlo draws per controller: each is a run of the batch (its delay and applied command per step,
+# 16 B a step: 2000 draws of 60 s at 1 kHz are 1.9 GB a controller)
+MAX_MC_RUNS = 2000
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
+    from qdelay_sitl.cli_args import integer
+
     p = sub.add_parser("margin", help="delay margins, delay x payload map and Monte Carlo of every controller")
     p.add_argument("--out", type=Path, default=Path("results/margin"), help="output directory")
     p.add_argument("--quick", action="store_true", help="8 s runs, coarse grids, 6 Monte-Carlo draws (smoke test)")
-    p.add_argument("--mc-runs", type=int, help="Monte-Carlo draws per controller (default 200)")
-    p.add_argument("--seed", type=int, help="Monte-Carlo seed (default 8)")
+    p.add_argument("--mc-runs", type=integer(min=1, max=MAX_MC_RUNS),
+                   help=f"Monte-Carlo draws per controller (default 200, at most {MAX_MC_RUNS})")
+    p.add_argument("--seed", type=integer(min=0, max=2**63 - 1), help="Monte-Carlo seed (default 8)")
     p.set_defaults(func=_run)
 
 
@@ -114,6 +121,7 @@ def margin_md(out: dict, png: str) -> str:
 def _run(args: argparse.Namespace) -> int:
     import dataclasses
 
+    from qdelay_sitl.output import check_out_dir, staged
     from qdelay_sitl.tools.margin import Settings, run_study
 
     settings = Settings.quick() if args.quick else Settings()
@@ -121,13 +129,14 @@ def _run(args: argparse.Namespace) -> int:
         settings = dataclasses.replace(settings, mc_runs=args.mc_runs)
     if args.seed is not None:
         settings = dataclasses.replace(settings, seed=args.seed)
-    out_dir: Path = args.out
-    out_dir.mkdir(parents=True, exist_ok=True)
-    out = run_study(settings, progress=lambda msg: print(msg, file=sys.stderr))
-    doc = out["margin_json"]
-    (out_dir / "margin.json").write_text(json.dumps(doc, indent=2) + "\n")
-    png = heat_map_png(out["map"], out_dir / "margin_map.png")
-    (out_dir / "margin.md").write_text(margin_md(out, png.name) + "\n")
+    files = ("margin.json", "margin.md", "margin_map.png")
+    out_dir = check_out_dir(args.out, "--out", files=files)
+    with staged(out_dir, "--out", owned=files) as tmp:
+        out = run_study(settings, progress=lambda msg: print(msg, file=sys.stderr))
+        doc = out["margin_json"]
+        (tmp / "margin.json").write_text(json.dumps(doc, indent=2) + "\n")
+        png = heat_map_png(out["map"], tmp / "margin_map.png")
+        (tmp / "margin.md").write_text(margin_md(out, png.name) + "\n")
     for m in doc["margins"]:
         print(f"margin {m['controller']:8s} {m['variant']:6s} delay_on={m['delay_on']:8s} "
               f"payload={m['payload_kg']:.1f} kg: {m['margin_s']:.2f} s")

@@ -12,6 +12,8 @@ from qdelay_sitl.delay.site import DELAY_ON_CODES
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
+    from qdelay_sitl.cli_args import number
+
     p = sub.add_parser("run", help="fly one scenario in-process (no network)")
     p.add_argument("scenario", help="scenario name (e.g. table3/variable) or a TOML path")
     p.add_argument("--controller", choices=("adaptive", "nominal", "lee"), default=None,
@@ -20,7 +22,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="controller parameter file: a name in configs/controllers/ (robust = the headline, "
                    "paper = the paper's literal gains) or a TOML path (default: the scenario's)")
     p.add_argument("--delay-on", choices=tuple(DELAY_ON_CODES), default=None, help="override the scenario's")
-    p.add_argument("--duration", type=float, default=None, help="override the run length [s]")
+    p.add_argument("--duration", type=number(min=0.0, min_exclusive=True, allow_inf=True), default=None,
+                   help="override the run length [s]")
     p.add_argument("--out", type=Path, default=Path("out"), help="output directory")
     p.set_defaults(func=_run)
 
@@ -28,11 +31,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def _run(args: argparse.Namespace) -> int:
     from qdelay_sitl.config.scenarios import load_scenario, resolve_controller_config
     from qdelay_sitl.config.strict import ConfigError
+    from qdelay_sitl.output import check_out_dir, staged
     from qdelay_sitl.sim.runner import RunSpec, run_batch
     from qdelay_sitl.tools import plots, report
 
+    out = check_out_dir(args.out, "--out", files=("results.json",), dirs=("figures",))
     try:
-        ov: dict = {"duration_s": args.duration} if args.duration else {}
+        ov: dict = {"duration_s": args.duration} if args.duration is not None else {}
         if args.controller_config is not None:
             ov["controller"] = str(resolve_controller_config(args.controller_config))
         s = load_scenario(args.scenario, overrides=ov or None)
@@ -40,15 +45,16 @@ def _run(args: argparse.Namespace) -> int:
             raise ConfigError(s.source, "duration_s", "inf (a ground-station session with no end) cannot be "
                                                       "flown in-process: give --duration SECONDS")
     except ConfigError as exc:
+        if args.duration is not None and exc.key == "duration_s":  # the value came from the option
+            exc = ConfigError(None, "--duration", exc.message)
         print(f"qdelay-sitl run: {exc}", file=sys.stderr)
         return 2
     kind = args.controller or s.controller.kind
-    res = run_batch([RunSpec(s, kind, args.delay_on)], progress=True)
-    args.out.mkdir(parents=True, exist_ok=True)
-    report.write_results_json(res, args.out / "results.json")
-    fig_dir = args.out / "figures"
-    fig_dir.mkdir(exist_ok=True)
-    plots.plot_all(res, fig_dir)
+    with staged(out, "--out", owned=("results.json", "figures")) as tmp:
+        res = run_batch([RunSpec(s, kind, args.delay_on)], progress=True)
+        report.write_results_json(res, tmp / "results.json")
+        (tmp / "figures").mkdir()
+        plots.plot_all(res, tmp / "figures")
     r = res[0]
     paper = "" if r.paper_rmse_m is None else f" (paper {list(r.paper_rmse_m)})"
     print(f"{r.scenario} {r.controller} delay_on={r.delay_on}: rmse_m={[round(v, 4) for v in r.rmse_m]}{paper}"

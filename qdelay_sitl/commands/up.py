@@ -26,6 +26,7 @@ GCS_CONFIG = "gcs"  # sitl/gcs.toml through the config layers (qdelay_sitl.confi
 
 
 def add_parser(subparsers) -> None:
+    from qdelay_sitl.cli_args import CONTROLLER_KINDS, number
     from qdelay_sitl.procutil import add_fleet_port_arguments
     from qdelay_sitl.rt_sched import add_rt_priority_argument
 
@@ -39,10 +40,10 @@ def add_parser(subparsers) -> None:
                    "session)")
     p.add_argument("--scenario", help="scenario name or TOML path (its [sitl] table, if any, applies)")
     p.add_argument("--mode", choices=("lockstep", "realtime"))
-    p.add_argument("--controller", help="controller kind (adaptive|nominal|lee)")
+    p.add_argument("--controller", choices=CONTROLLER_KINDS, help="controller kind (default: the scenario's)")
     p.add_argument("--controller-config", metavar="NAME|PATH",
                    help="controller parameter file: a name in configs/controllers/ or a TOML (default: the scenario's)")
-    p.add_argument("--payload-kg", type=float, metavar="KG",
+    p.add_argument("--payload-kg", type=number(min=0.0), metavar="KG",
                    help="payload the vehicle carries, unknown to the controller (m_hat stays nominal)")
     p.add_argument("--identity", choices=("px4", "ardupilot", "off"),
                    help="MAVLink identity of the gateway (default: the config's; px4 for the sitl scenario)")
@@ -155,13 +156,17 @@ def secure_session(args, config: Path, login: dict, n: int = 1) -> list[str]:
     each with the rights of every vehicle's role and nothing else); fill ``login`` with each process's
     ``--username/--password-file`` and return the router's arguments."""
     from qdelay_sitl.config.fleet import load_fleet
+    from qdelay_sitl.config.strict import ConfigError
     from qdelay_sitl.zenoh_security import FLEET, generate_credentials
 
     vehicles = [cfg.vehicle_id for cfg, _ in load_fleet(config, n, scenario=args.scenario)]
     prefix = FLEET if n > 1 else vehicles[0]
     out = Path(args.out) if getattr(args, "out", None) is not None else Path("out/sitl")
-    creds = generate_credentials(out.resolve() / "secrets", [] if n > 1 else vehicles, observers=["operator"],
-                                 fleet=n > 1)
+    try:
+        creds = generate_credentials(out.resolve() / "secrets", [] if n > 1 else vehicles, observers=["operator"],
+                                     fleet=n > 1)
+    except ValueError as e:  # e.g. the config's vehicle id is the reserved "fleet"
+        raise ConfigError(config, "vehicle_id", str(e)) from None
     for role in login:
         user = f"{prefix}.{role}"
         login[role] = ["--username", user, "--password-file", str(creds.password_file(user))]
@@ -174,9 +179,13 @@ def secure_session(args, config: Path, login: dict, n: int = 1) -> list[str]:
 def run(args) -> int:
     from qdelay_sitl.config.strict import ConfigError
     from qdelay_sitl.launcher import Launcher
+    from qdelay_sitl.output import check_out_dir
     from qdelay_sitl.procutil import stop_event_on_signals
 
     try:
+        if getattr(args, "out", None) is not None or getattr(args, "secure", False):
+            out = args.out if getattr(args, "out", None) is not None else Path("out/sitl")
+            check_out_dir(out, "--out", dirs=("secrets",) if getattr(args, "secure", False) else ())
         specs = children(args)
         check_configs(specs)  # nothing starts with a config that cannot be found or does not load
     except ConfigError as e:
