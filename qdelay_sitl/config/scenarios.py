@@ -285,6 +285,18 @@ def _check_fits(path: Path, duration: float, control_dt: float, log_dt: float, t
                           f"{control_dt:g} s")
 
 
+def _check_predictor_fits(ctrl: ControllerConfig, control_dt: float) -> None:
+    """The predictor keeps ``PRED_RING_LEN - 2`` commands in flight: its ``max_delay_s`` must fit at this
+    control rate (``control.params.controller_row`` would refuse it only when the run is prepared)."""
+    from qdelay_sitl.control.layout import PRED_RING_LEN
+
+    most = (PRED_RING_LEN - 2) * control_dt
+    if ctrl.predictor.kind != "off" and ctrl.predictor.max_delay_s > most * (1 + 1e-12):
+        raise ConfigError(ctrl.source, "predictor.max_delay_s", f"must be <= {most:g} s at sim.control_dt_s = "
+                          f"{control_dt:g} s (the predictor keeps {PRED_RING_LEN - 2} commands), got "
+                          f"{ctrl.predictor.max_delay_s:g}")
+
+
 def _controller(path: Path, kind: str | None, model: str, vehicle: VehicleParams) -> ControllerConfig:
     """The controller file at ``path``, of ``kind`` if given; ``model = "exact"``: the true vehicle's model."""
     ctrl = load_controller_config(path)
@@ -333,6 +345,7 @@ def load_scenario(name_or_path: str, *, controller_kind: str | None = None, over
     sec.done()
     vehicle = load_vehicle(vehicle_path, payload)
     ctrl = _controller(controller_path, controller_kind, model, vehicle)
+    _check_predictor_fits(ctrl, control_dt)
     from qdelay_sitl.delay import profile_from_config
 
     prof = profile_from_config(delay, base, source=path)  # validate now: a broken delay table fails at load
