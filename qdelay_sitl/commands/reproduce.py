@@ -17,11 +17,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def _run(args: argparse.Namespace) -> int:
     from qdelay_sitl.config.strict import ConfigError
     from qdelay_sitl.output import check_out_dir, staged
-    from qdelay_sitl.tools.experiments import reproduce
 
     out = check_out_dir(args.out, "--out", files=("results.json", "report.md"), dirs=("figures",))
     try:
         with staged(out, "--out", owned=("results.json", "report.md", "figures")) as tmp:
+            from qdelay_sitl.tools.experiments import reproduce
+
             reproduce(tmp, quick=args.quick)
     except ConfigError as exc:  # every config is loaded before the batch starts and before anything is written
         print(f"qdelay-sitl reproduce: {exc}", file=sys.stderr)

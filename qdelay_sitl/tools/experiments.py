@@ -228,6 +228,6 @@ def reproduce(out_dir: Path, quick: bool = False, progress: bool = True) -> dict
     print(f"\n=== variant {head} after settling (not the paper's window)")
     print(report.format_tables(headline, settled=True))
     print("\n" + "\n".join(report.assess(headline)))
-    print(f"\nwall time {wall:.1f} s for {sum(len(r) for r in by_variant.values())} runs; wrote {out_dir}",
+    print(f"\nwall time {wall:.1f} s for {sum(len(r) for r in by_variant.values())} runs",
           file=sys.stderr)
     return by_variant

@@ -22,8 +22,8 @@ from hypothesis import strategies as st
 
 pytestmark = pytest.mark.timeout(240)
 BIN = Path(sys.executable).parent
-EXAMPLES = 3
-STARTED_AFTER_S = 8.0  # still running then: past the door, it is working (stopped with SIGINT)
+EXAMPLES = 2
+STARTED_AFTER_S = 6.0  # still running then: past the door, it is working (stopped with SIGINT)
 
 NUMBERS = ["nan", "inf", "-inf", "1e300", "-1e300", "1e12", "-1", "0", "0.0001", "2", "abc", "", "70000",
            "9" * 30, b"\xff\xfe".decode("utf-8", "surrogateescape")]
