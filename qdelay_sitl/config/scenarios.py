@@ -174,7 +174,12 @@ def _load_with_includes(path: Path, seen: tuple[Path, ...] = ()) -> dict:
         inc_path = Path(_ref(path.parent, inc, "scenarios"))
     except ConfigError as e:
         raise ConfigError(path, "include", e.message) from None
-    base = _load_with_includes(inc_path, seen + (path,))
+    try:
+        base = _load_with_includes(inc_path, seen + (path,))
+    except ConfigError as e:
+        if e.file != str(inc_path) or e.key != "<root>":
+            raise
+        raise ConfigError(e.file, None, f"{e.message} (included by {path})") from None
     return _merge(base, data)
 
 
