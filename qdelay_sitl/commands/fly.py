@@ -96,6 +96,8 @@ def run(args) -> int:
         cfg_path = derived_config(args, out)
         cfg, scen = load_sitl_config(cfg_path)
     except ConfigError as e:
+        if args.duration is not None and e.key == "duration_s":  # the value came from the option
+            e = ConfigError("command line", "--duration", e.message)
         print(f"qdelay-sitl fly: {e}", file=sys.stderr)
         return 2
     for stale in ("plant.npz", "gateway.npz"):

@@ -46,7 +46,7 @@ def _run(args: argparse.Namespace) -> int:
                                                       "flown in-process: give --duration SECONDS")
     except ConfigError as exc:
         if args.duration is not None and exc.key == "duration_s":  # the value came from the option
-            exc = ConfigError(None, "--duration", exc.message)
+            exc = ConfigError("command line", "--duration", exc.message)
         print(f"qdelay-sitl run: {exc}", file=sys.stderr)
         return 2
     kind = args.controller or s.controller.kind
