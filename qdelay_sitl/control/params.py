@@ -243,10 +243,9 @@ def _is_number(v) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool)
 
 
-def controller_config_from_dict(data: dict, file: str | Path = "<config>") -> ControllerConfig:
-    """Parse a controller table (see module docstring); raises ``ConfigError`` naming file and key."""
-    sec = Section(data, file)
-    kind = sec.string("kind", "adaptive", choices=KINDS)
+def _c_hat(sec: Section) -> tuple[tuple[float, ...], bool]:
+    """``c_hat``: a number (times I), 3 rows of 3 numbers or ``"rigid_body"``; finite. Returns the 9 values
+    (row major) and whether it is the rigid-body term."""
     c_raw = sec.raw("c_hat", 0.0)
     rigid = c_raw == "rigid_body"
     if rigid:
@@ -260,6 +259,14 @@ def controller_config_from_dict(data: dict, file: str | Path = "<config>") -> Co
         raise sec.error("c_hat", f"expected a number, 3 rows of 3 numbers or \"rigid_body\", got {c_raw!r}")
     if not all(math.isfinite(v) for v in c_hat):
         raise sec.error("c_hat", f"must be finite, got {c_raw!r}")
+    return c_hat, rigid
+
+
+def controller_config_from_dict(data: dict, file: str | Path = "<config>") -> ControllerConfig:
+    """Parse a controller table (see module docstring); raises ``ConfigError`` naming file and key."""
+    sec = Section(data, file)
+    kind = sec.string("kind", "adaptive", choices=KINDS)
+    c_hat, rigid = _c_hat(sec)
     est_sec = sec.table("estimator")
     est = EstimatorConfig(
         kind=est_sec.string("kind", "off", choices=ESTIMATORS),
