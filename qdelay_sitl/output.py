@@ -154,6 +154,14 @@ def _staging_dir(out: Path) -> Path:
     return stage
 
 
+def _remove_empty(dirs: list[Path]) -> None:
+    for d in dirs:
+        try:
+            d.rmdir()
+        except OSError:
+            return
+
+
 def _raise_on_sigterm(_n, _f) -> None:
     raise KeyboardInterrupt
 
@@ -164,7 +172,9 @@ def staged(out: Path, option: str = "--out", owned: Sequence[str] = ()) -> Itera
     (module docstring). ``owned``: names this command writes, removed from ``out`` when the new results
     lack them. Ctrl-C / SIGTERM inside: :class:`Interrupted`, saying what was kept; any other error: the
     staging folder removed, ``out`` untouched, the error raised."""
+    out = Path(out).absolute()
     existed = out.is_dir() and any(out.iterdir())
+    made = [d for d in (out, *out.parents) if not d.exists()]  # the folders staging makes, innermost first
     stage = _staging_dir(out)
     main = threading.current_thread() is threading.main_thread()
     old_term = signal.signal(signal.SIGTERM, _raise_on_sigterm) if main else None
@@ -174,6 +184,7 @@ def staged(out: Path, option: str = "--out", owned: Sequence[str] = ()) -> Itera
         except BaseException as exc:
             with _signals_held():
                 shutil.rmtree(stage, ignore_errors=True)
+                _remove_empty(made)
             if isinstance(exc, KeyboardInterrupt):
                 kept = (f"the previous results in {out} are as they were" if existed
                         else f"nothing was written to {out}")

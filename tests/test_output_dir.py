@@ -87,6 +87,15 @@ def test_given_ctrl_c_inside_when_staged_then_the_old_results_are_as_they_were(t
     assert not _leftovers(out)
 
 
+def test_given_an_error_inside_when_staged_then_no_folder_it_made_is_left(tmp_path):
+    out = tmp_path / "a" / "b" / "out"
+    with pytest.raises(ConfigError):
+        with staged(check_out_dir(out)) as tmp:
+            (tmp / "results.json").write_text("x")
+            raise ConfigError("s.toml", "duration_s", "bad")
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_given_sigint_while_the_results_are_put_in_place_then_they_are_put_whole(tmp_path, monkeypatch):
     out = tmp_path / "out"
     out.mkdir()
