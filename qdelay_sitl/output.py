@@ -155,9 +155,11 @@ def _staging_dir(out: Path) -> Path:
 
 
 def _remove_empty(dirs: list[Path]) -> None:
-    for d in dirs:
+    for d in dirs:  # innermost first; stops at the first that is not empty
         try:
             d.rmdir()
+        except FileNotFoundError:
+            continue
         except OSError:
             return
 
