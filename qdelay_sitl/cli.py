@@ -31,10 +31,10 @@ def main(argv: list[str] | None = None) -> int:
     from qdelay_sitl.config.strict import ConfigError
     from qdelay_sitl.output import Interrupted
 
-    name = "qdelay-sitl"
+    words = [a for a in (sys.argv[1:] if argv is None else argv) if not a.startswith("-")]
+    name = f"qdelay-sitl {words[0]}" if words else "qdelay-sitl"  # before parsing: a Ctrl-C may come first
     try:
         args = build_parser().parse_args(argv)
-        name = f"qdelay-sitl {args.command}"
         return int(args.func(args) or 0)
     except ConfigError as exc:
         print(f"{name}: {exc}", file=sys.stderr)

@@ -68,6 +68,7 @@ from typing import Any
 
 from qdelay_sitl.config import paths as config_paths
 from qdelay_sitl.config.strict import ConfigError, Section, load_toml
+from qdelay_sitl.control.params import KINDS as CONTROLLER_KINDS
 from qdelay_sitl.delay.site import DELAY_ON_FOR_SPLIT, SPLIT_FOR_DELAY_ON
 from qdelay_sitl.wire.keys import check_vehicle
 
@@ -183,7 +184,7 @@ def load_sitl_config(
     scen_name = top.string("scenario")
     if scen_name.endswith(".toml") and not Path(scen_name).is_absolute() and not Path(scen_name).exists():
         scen_name = str(config_paths.resolve_relative(base, scen_name))
-    ctrl_kind = top.string("controller", None) if top.has("controller") else None
+    ctrl_kind = top.string("controller", None, choices=CONTROLLER_KINDS) if top.has("controller") else None
     overrides = top.raw("overrides", {})
     if not isinstance(overrides, dict):
         raise top.error("overrides", "expected a table")

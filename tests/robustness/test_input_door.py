@@ -93,6 +93,8 @@ def _prepare_as_the_runner(s) -> None:
     """What the in-process runner builds before its first step, for a short accepted run."""
     from qdelay_sitl.sim.runner import RunSpec, _prepare
 
+    if math.isinf(s.duration_s):  # a session with no end: `run` refuses it at its door, the runner never sees it
+        return
     steps = round(s.duration_s / s.control_dt_s)
     assert 1 <= steps <= MAX_CONTROL_STEPS
     if steps <= 5000:
