@@ -89,13 +89,19 @@ def run(args) -> int:
     from qdelay_sitl.tools.report import write_results_json
     from qdelay_sitl.tools.sitl_config import load_sitl_config
 
+    out, made, cfg_path = None, False, None
     try:
         out = check_out_dir(args.out, "--out", files=("results.json", "sitl.toml", "plant.npz", "gateway.npz"))
         resolve_scenario_path(args.name)  # a scenario that cannot be found stops before anything is written
+        made = not out.exists()
         out.mkdir(parents=True, exist_ok=True)
         cfg_path = derived_config(args, out)
         cfg, scen = load_sitl_config(cfg_path)
     except ConfigError as e:
+        if cfg_path is not None:  # the derived config of a flight that will not start: nothing is left
+            cfg_path.unlink(missing_ok=True)
+            if made:
+                out.rmdir()
         if args.duration is not None and e.key == "duration_s":  # the value came from the option
             e = ConfigError("command line", "--duration", e.message)
         print(f"qdelay-sitl fly: {e}", file=sys.stderr)
