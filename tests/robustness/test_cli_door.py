@@ -23,7 +23,7 @@ from hypothesis import strategies as st
 pytestmark = pytest.mark.timeout(240)
 BIN = Path(sys.executable).parent
 EXAMPLES = 2
-STARTED_AFTER_S = 6.0  # still running then: past the door, it is working (stopped with SIGINT)
+STARTED_AFTER_S = 10.0  # still running then: past the door, it is working (stopped with SIGINT)
 
 NUMBERS = ["nan", "inf", "-inf", "1e300", "-1e300", "1e12", "-1", "0", "0.0001", "2", "abc", "", "70000",
            "9" * 30, b"\xff\xfe".decode("utf-8", "surrogateescape")]
