@@ -19,13 +19,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def _run(args: argparse.Namespace) -> int:
     from qdelay_sitl.config.strict import ConfigError
-    from qdelay_sitl.sweep.engine import batches
-    from qdelay_sitl.tools.experiments import reproduce
+    from qdelay_sitl.output import check_out_dir, staged
 
+    out = check_out_dir(args.out, "--out", files=("results.json", "report.md"), dirs=("figures",))
     try:
-        with batches(args.scheduler, args.workers) as batch:
-            reproduce(args.out, quick=args.quick, batch=batch)
+        with staged(out, "--out", owned=("results.json", "report.md", "figures")) as tmp:
+            from qdelay_sitl.sweep.engine import batches
+            from qdelay_sitl.tools.experiments import reproduce
+
+            with batches(args.scheduler, args.workers) as batch:
+                reproduce(tmp, quick=args.quick, batch=batch)
     except ConfigError as exc:  # every config is loaded before the batch starts and before anything is written
         print(f"qdelay-sitl reproduce: {exc}", file=sys.stderr)
         return 2
+    print(f"wrote {out}", file=sys.stderr)
     return 0
