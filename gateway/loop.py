@@ -16,6 +16,7 @@ from typing import Protocol
 import numpy as np
 
 from qdelay_sitl.control.api import Controller, Reference
+from qdelay_sitl.delay.measurement import DelayMeasurement
 from qdelay_sitl.delay.site import DELAY_ON_FOR_SPLIT
 from qdelay_sitl.records import frozen_record
 from qdelay_sitl.spill import SpillColumn
@@ -114,6 +115,8 @@ class GatewayCore:
         reference: ReferenceSource | None,
         split: str = "full",
         record: bool = False,
+        measurement: DelayMeasurement | None = None,
+        control_dt_s: float = 0.001,
     ) -> None:
         if split not in DELAY_ON_FOR_SPLIT:
             raise ValueError(f"split must be 'full' or 'outer', got {split!r}")
@@ -121,6 +124,8 @@ class GatewayCore:
         self.reference = reference
         self.split = split
         self.record = record
+        self.measurement = measurement  # faults of the delay the controller is told (None: the echo as is)
+        self._dt = control_dt_s
         self.log = GatewayLog.empty()
         self.rejected_nonfinite = 0
         self.reset()
@@ -148,7 +153,9 @@ class GatewayCore:
             if seq < last.seq:
                 return None
         if self.split == "outer":
-            self.controller.delay_echo(delay_echo_s)
+            m = self.measurement
+            told = delay_echo_s if m is None else m.told_s(delay_echo_s, float(m.additive_s(t_s, self._dt)))
+            self.controller.delay_echo(told)
         if ref is None:
             t_ref = t_s + self.controller.horizon_s if self.split == "outer" else t_s
             ref = self.reference.reference(t_ref)

@@ -72,7 +72,8 @@ class GatewayNode:
 
         if reference is None:  # with MAVLink, each step's reference comes from the vehicle's tick instead
             reference = ScenarioReference(scen)
-        self.core = GatewayCore(make_controller, reference, cfg.split, record=cfg.gateway.log is not None)
+        self.core = GatewayCore(make_controller, reference, cfg.split, record=cfg.gateway.log is not None,
+                                measurement=scen.delay_measurement, control_dt_s=scen.control_dt_s)
         self.mav = MavlinkSide(cfg, self.core, bridge, vn, log, self.onboard) if bridge is not None else None
         # load the numba kernels now (a first call can take seconds), before the token says "ready"
         warm = Controller.from_config(ctrl_cfg, vn, scen.control_dt_s)

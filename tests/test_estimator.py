@@ -92,7 +92,10 @@ def test_given_the_exact_model_and_no_disturbance_then_the_estimate_stays_at_the
     # the command it compares the acceleration with is 0.4 s too new, which biases it while the start-up
     # manoeuvre changes the thrust (documented in laws.mass_estimate): within 5 %, and within 1 % once the
     # vehicle has settled on the trajectory (t >= 10 s).
-    specs = [RunSpec(load_scenario(n, overrides={"duration_s": 20.0}), "adaptive") for n in ("table2/0", "table2/0.4")]
+    # (the measured-delay set robust.toml, whose regressor is the command in force by the echo; the paper rows'
+    # default, unknown_delay.toml, delays its regressor by a fixed h_max / 2 instead)
+    specs = [RunSpec(load_scenario(n, overrides={"duration_s": 20.0, "controller": "robust"}), "adaptive")
+             for n in ("table2/0", "table2/0.4")]
     r0, r4 = run_batch(specs)
     for r in (r0, r4):
         assert not r.diverged

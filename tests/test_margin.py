@@ -48,18 +48,27 @@ def test_given_quick_mode_when_running_margin_then_it_writes_the_issues_json_sha
                          capture_output=True, text=True, timeout=580)
     assert out.returncode == 0, out.stderr[-2000:]
     doc = json.loads((tmp_path / "margin.json").read_text())
-    assert set(doc) == {"margins", "montecarlo", "wall_s"}
+    assert set(doc) == {"margins", "montecarlo", "mismatch", "wall_s"}
     assert len(doc["margins"]) == len(CONTROLLERS) * 2 * 2
+    told = {("adaptive", "unknown_delay"): "bound", ("adaptive", "robust"): "measured",
+            ("adaptive", "paper"): "none", ("nominal", "robust"): "none", ("lee", "robust"): "none"}
     for m in doc["margins"]:
-        assert set(m) == {"controller", "variant", "delay_on", "payload_kg", "margin_s"}
+        assert set(m) == {"controller", "variant", "delay_on", "payload_kg", "margin_s", "delay_info"}
+        assert m["delay_info"] == told[m["controller"], m["variant"]]
         assert m["delay_on"] in ("position", "all") and m["payload_kg"] in (0.0, 0.7)
         assert 0.0 <= m["margin_s"] <= 1.5
     assert {(m["controller"], m["variant"]) for m in doc["montecarlo"]} == set(CONTROLLERS)
     for m in doc["montecarlo"]:
-        assert set(m) == {"controller", "variant", "runs", "bounded", "rmse_3d_p50_m", "rmse_3d_p95_m"}
+        assert set(m) == {"controller", "variant", "runs", "bounded", "rmse_3d_p50_m", "rmse_3d_p95_m",
+                          "delay_info"}
         assert m["runs"] == 6 and 0 <= m["bounded"] <= 6
+    kinds = {"scale": 1.0, "bias_s": 0.0, "noise_s": 0.0, "offset_s": 0.0}
+    assert {m["kind"] for m in doc["mismatch"]} == set(kinds)
+    for m in doc["mismatch"]:
+        assert set(m) == {"controller", "variant", "delay_s", "kind", "low", "high", "delay_info"}
+        assert m["delay_info"] == "measured" and m["low"] <= kinds[m["kind"]] <= m["high"]
     assert doc["wall_s"] > 0.0
     assert (tmp_path / "margin_map.png").stat().st_size > 1000
     md = (tmp_path / "margin.md").read_text()
-    assert "## Margins" in md and "Monte Carlo" in md
+    assert "## Margins" in md and "Monte Carlo" in md and "## Mismatch" in md
     assert "wall time" in out.stdout

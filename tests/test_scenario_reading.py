@@ -35,7 +35,7 @@ def test_given_a_payload_row_then_the_controller_keeps_the_nominal_model(name):
 
 def test_given_every_paper_row_then_the_default_controller_is_the_headline_set():
     for name in EXACT_ROWS + NOMINAL_ROWS:
-        assert load_scenario(name).controller.source == str(resolve_controller_config("robust"))
+        assert load_scenario(name).controller.source == str(resolve_controller_config("unknown_delay"))
 
 
 def test_given_the_rigid_body_coriolis_model_then_the_attitude_torque_carries_w_cross_j_w():

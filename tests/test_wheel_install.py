@@ -242,7 +242,7 @@ def test_reproduce_quick_from_an_empty_folder(venv, project):
     r = venv.run(["qdelay-sitl", "reproduce", "--quick", "--out", "results"], project, 240)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     doc = json.loads((project / "results" / "results.json").read_text())
-    assert len(doc["runs"]) == 33 and doc["headline_variant"] == "robust/position"  # 11 rows x 3 controllers
+    assert len(doc["runs"]) == 33 and doc["headline_variant"] == "unknown_delay/position"  # 11 rows x 3
     assert (project / "results" / "report.md").is_file()
     print(f"reproduce --quick: {time.monotonic() - t0:.1f} s")
 

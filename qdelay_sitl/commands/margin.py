@@ -96,7 +96,16 @@ def margin_md(out: dict, png: str) -> str:
         f = lambda v: "-" if v is None else f"{v:.3f}"  # noqa: E731
         lines.append(f"| {m['controller']} | {m['variant']} | {m['runs']} | {m['bounded']} | "
                      f"{d['left_the_bound']} | {d['diverged']} | {f(m['rmse_3d_p50_m'])} | {f(m['rmse_3d_p95_m'])} |")
-    lines += ["", "## Delay x payload map (delay on the outer loop)", "", f"![heat map]({png})", ""]
+    lines += ["", "## What each controller is told about the delay", "",
+              *(f"- {m['controller']} ({m['variant']}): {m['delay_info']}"
+                for m in doc["montecarlo"]), "",
+              "## Mismatch: the bounded range of the delay a measured-delay controller is told", "",
+              "Constant delay on the outer loop, Table 3's setting (0.7 kg unknown, the paper's disturbance); "
+              "told = scale * echo + bias_s + offset_s + noise (sd noise_s); low/high bisected on each side of exact.",
+              "", "| controller | variant | delay [s] | kind | low | high |", "|---|---|---:|---|---:|---:|",
+              *(f"| {m['controller']} | {m['variant']} | {m['delay_s']:g} | {m['kind']} | {m['low']:g} | "
+                f"{m['high']:g} |" for m in doc.get("mismatch", [])),
+              "", "## Delay x payload map (delay on the outer loop)", "", f"![heat map]({png})", ""]
     for (kind, variant), m in out["map"].items():
         lines += [f"### {kind} ({variant}): 3-D RMSE [m]", "",
                   "| delay [s] \\ payload [kg] | " + " | ".join(f"{p:g}" for p in m["payloads_kg"]) + " |",
@@ -129,10 +138,14 @@ def _run(args: argparse.Namespace) -> int:
     png = heat_map_png(out["map"], out_dir / "margin_map.png")
     (out_dir / "margin.md").write_text(margin_md(out, png.name) + "\n")
     for m in doc["margins"]:
-        print(f"margin {m['controller']:8s} {m['variant']:6s} delay_on={m['delay_on']:8s} "
+        print(f"margin {m['controller']:8s} {m['variant']:13s} [{m['delay_info']}] delay_on={m['delay_on']:8s} "
               f"payload={m['payload_kg']:.1f} kg: {m['margin_s']:.2f} s")
     for m in doc["montecarlo"]:
-        print(f"montecarlo {m['controller']:8s} {m['variant']:6s}: {m['bounded']}/{m['runs']} bounded, "
+        print(f"montecarlo {m['controller']:8s} {m['variant']:13s} [{m['delay_info']}]: "
+              f"{m['bounded']}/{m['runs']} bounded, "
               f"3-D RMSE p50 {m['rmse_3d_p50_m']} m, p95 {m['rmse_3d_p95_m']} m")
+    for m in doc.get("mismatch", []):
+        print(f"mismatch {m['controller']:8s} {m['variant']:6s} delay={m['delay_s']:.1f} s {m['kind']:8s}: "
+              f"bounded {m['low']:g} .. {m['high']:g}")
     print(f"wall time {doc['wall_s']:.1f} s for {out['runs']} runs; wrote {out_dir}")
     return 0

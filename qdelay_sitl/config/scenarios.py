@@ -50,6 +50,7 @@ from pathlib import Path
 from qdelay_sitl.config import paths as config_paths
 from qdelay_sitl.config.strict import ConfigError, Section, load_toml
 from qdelay_sitl.control.params import ControllerConfig, load_controller_config
+from qdelay_sitl.delay.measurement import DelayMeasurement, delay_measurement_from_section
 from qdelay_sitl.delay.site import DELAY_ON_CODES
 from qdelay_sitl.model.airframe import VehicleParams
 
@@ -105,6 +106,8 @@ class Scenario:
     # a fleet vehicle's start offset from the base scenario's start (qdelay_sitl.config.fleet): its
     # trajectory is the scenario's translated by it [m, ENU]; (0, 0, 0) for every single-vehicle scenario
     reference_offset_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    # faults of the delay a measured-delay controller is told ([delay_measurement]; None: the echo as it is)
+    delay_measurement: DelayMeasurement | None = None
 
     @property
     def substeps(self) -> int:
@@ -302,6 +305,7 @@ def load_scenario(name_or_path: str, *, controller_kind: str | None = None, over
     pos0, yaw0, vel0 = _initial(sec.table("initial"))
     t_start, bound = _metrics(sec.table("metrics"))
     sitl = sec.raw("sitl", {})
+    measurement = delay_measurement_from_section(sec.table("delay_measurement"))
     sec.done()
     vehicle = load_vehicle(vehicle_path, payload)
     ctrl = _controller(controller_path, controller_kind, model, vehicle)
@@ -314,7 +318,7 @@ def load_scenario(name_or_path: str, *, controller_kind: str | None = None, over
         delay=delay, physics_dt_s=physics_dt, control_dt_s=control_dt, log_dt_s=log_dt,
         initial_position_enu_m=pos0, initial_yaw_rad=yaw0, initial_velocity_enu_m_s=vel0, metrics_t_start_s=t_start,
         divergence_bound_m=bound, base_dir=base, source=path, sitl=sitl, ground_z_m=ground, model=model,
-        disturbance_phase_rad=dist_phase,
+        disturbance_phase_rad=dist_phase, delay_measurement=measurement,
     )
 
 

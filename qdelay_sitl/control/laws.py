@@ -42,8 +42,11 @@ from qdelay_sitl.control.layout import (
     CP_BTPQ,
     CP_CHAT,
     CP_CHAT_MODE,
+    CP_DOB_GAIN,
+    CP_DOB_MAX,
     CP_DT,
     CP_EST_APPLY_TAU,
+    CP_EST_DELAY,
     CP_EST_MMAX,
     CP_EST_MMIN,
     CP_EST_MODE,
@@ -77,6 +80,7 @@ from qdelay_sitl.control.layout import (
     CP_THRUST_MODE,
     CP_WMAX,
     CP_WMIN,
+    CS_DOB,
     CS_EST_INIT,
     CS_KP,
     CS_KQ,
@@ -97,7 +101,7 @@ from qdelay_sitl.control.layout import (
     KIND_LEE,
     KIND_NOMINAL,
 )
-from qdelay_sitl.control.predictor import command_in_force, gain_scale, horizon_steps, predict, push
+from qdelay_sitl.control.predictor import command_in_force, fixed_steps, gain_scale, horizon_steps, predict, push
 from qdelay_sitl.jit import kernel
 from qdelay_sitl.model.airframe import rotor_speeds_from_wrench
 from qdelay_sitl.model.rotations import hat, quat_to_matrix, vee
@@ -219,6 +223,7 @@ def mass_estimate(cp: np.ndarray, cs: np.ndarray, v: np.ndarray, m_hat: float, g
     a = dt / (tau + dt)
     y_dot_phi = 0.0
     phi2 = 0.0
+    vf_old = cs[CS_VF : CS_VF + 3].copy()
     for i in range(3):
         vf_new = cs[CS_VF + i] + a * (v[i] - cs[CS_VF + i])
         acc = (vf_new - cs[CS_VF + i]) / dt
@@ -236,6 +241,10 @@ def mass_estimate(cp: np.ndarray, cs: np.ndarray, v: np.ndarray, m_hat: float, g
         cs[CS_MEST] = cs[CS_MRAW]
     else:
         cs[CS_MEST] += dt / (t_apply + dt) * (cs[CS_MRAW] - cs[CS_MEST])
+    if phi2 >= (0.2 * m_hat * g) ** 2:  # the disturbance estimate: what the mass estimate leaves unexplained
+        for i in range(3):
+            y = (cs[CS_VF + i] - vf_old[i]) / dt + (g if i == 2 else 0.0)
+            cs[CS_DOB + i] = y - cs[CS_TF + i] / cs[CS_MEST]
     return cs[CS_MEST]
 
 
@@ -253,9 +262,12 @@ def position_loop(
     m_hat = cp[CP_MHAT]
     pred = kind == KIND_ADAPTIVE and cp[CP_PRED_MODE] != 0.0
     d = horizon_steps(cp, cs) if pred else 0
-    if kind == KIND_ADAPTIVE and cp[CP_EST_MODE] != 0.0:
-        if d > 0 and cs[CS_EST_INIT] != 0.0:
-            cs[CS_TPREV : CS_TPREV + 3] = command_in_force(cp, cs, d)  # regressor: the command in force
+    est = kind == KIND_ADAPTIVE and cp[CP_EST_MODE] != 0.0
+    est_fixed = est and cp[CP_EST_DELAY] >= 0.0  # regressor delayed by a fixed time, not the measured one
+    if est:
+        de = fixed_steps(cp, cp[CP_EST_DELAY]) if est_fixed else d
+        if de > 0 and cs[CS_EST_INIT] != 0.0:
+            cs[CS_TPREV : CS_TPREV + 3] = command_in_force(cp, cs, de)  # regressor: the command in force
         m_hat = mass_estimate(cp, cs, x[3:6], m_hat, g)  # extension: m_hat of eq (5) estimated
     else:
         cs[CS_MEST] = m_hat
@@ -286,11 +298,15 @@ def position_loop(
         f = gain_scale(cp, d)  # extension: feedback scheduled on the measured delay
         for i in range(3):
             u[i] = a_d[i] + f * (u[i] - a_d[i])
+    if est and cp[CP_DOB_GAIN] != 0.0:  # extension: cancel the disturbance the estimator sees
+        lim = cp[CP_DOB_MAX]
+        for i in range(3):
+            u[i] += cp[CP_DOB_GAIN] * min(lim, max(-lim, -cs[CS_DOB + i]))
     for i in range(3):
         tau_p[i] = m_hat * u[i]  # eq (5)
     tau_p[2] += m_hat * g
     cs[CS_TPREV : CS_TPREV + 3] = tau_p
-    if pred:
+    if pred or est_fixed:
         push(cp, cs, tau_p)
     return tau_p
 

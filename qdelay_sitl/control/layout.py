@@ -55,13 +55,19 @@ CP_EST_MMIN = 104  # projection bounds of the estimate [kg]
 CP_EST_MMAX = 105
 CP_EST_APPLY_TAU = 106  # time constant [s] of the low-pass between the raw estimate and eq (5) (0: none)
 # Extension (not in the paper): delay-compensating predictor on the outer loop, see control/predictor.py
-CP_PRED_MODE = 107  # 0: off (the law sees the measured state), 1: double-integrator predictor
+CP_PRED_MODE = 107  # 0: off (the law sees the measured state), 1: double-integrator predictor on the measured
+# delay, 2: the same predictor at the fixed horizon CP_PRED_HFIX (no measurement)
 CP_PRED_HMAX = 108  # largest measured delay [s] the predictor trusts (the echo is clipped to it)
 CP_PRED_H0 = 109  # delay scale [s] of the feedback gain schedule 1 / (1 + (h / h0)^2) (0: no schedule)
 CP_PRED_HTAU = 110  # time constant [s] of the low-pass on the measured delay echo (0: the raw echo)
 CP_KMAX_P = 111  # projection bound of k_hat_p (extension: eq 15 keeps k_hat_p <= it; inf = the paper's law)
 CP_KMAX_Q = 112  # projection bound of k_hat_q (eq 27)
-CP_DIM = 113
+# Told no delay (the paper's premise: only the bound h_max): fixed delays derived from the bound, never measured
+CP_EST_DELAY = 113  # the estimator's regressor is the command sent this long ago [s] (< 0: the measured horizon)
+CP_PRED_HFIX = 114  # horizon [s] of the fixed-horizon predictor (predictor mode 2), from the bound, not measured
+CP_DOB_GAIN = 115  # fraction of the estimated disturbance acceleration cancelled in eq (5) (0: none)
+CP_DOB_MAX = 116  # bound of that cancellation per axis [m/s^2]
+CP_DIM = 117
 
 # --- state row
 CS_KP = 0  # k_hat_p
@@ -89,4 +95,6 @@ CS_PRED_H = 48  # measured delay [s]: age of the command in force when it took e
 CS_PRED_K = 49  # number of outer commands pushed so far (index of the next one)
 CS_PRED_RING = 50  # (PRED_RING_LEN, 6): prefix sums C1, C2 of (tau_p - trim) [N, N], by index mod length
 PRED_RING_LEN = 1600  # >= max_delay_s / control period + 2 (1.5 s at 1 kHz)
-CS_DIM = CS_PRED_RING + 6 * PRED_RING_LEN
+# disturbance estimate (laws.mass_estimate): the filtered specific force the mass estimate leaves unexplained
+CS_DOB = CS_PRED_RING + 6 * PRED_RING_LEN  # (3,) [m/s^2]
+CS_DIM = CS_DOB + 3

@@ -3,6 +3,7 @@
 A controller TOML (``configs/controllers/*.toml``) looks like::
 
     kind = "adaptive"            # adaptive | nominal | lee
+    h_max_s = 0.8                # the delay bound (the paper's premise); fixed delays below must not exceed it
     m_hat_kg = 1.0               # nominal mass m_hat (eq 5)
     j_hat_kg_m2 = [0.01, 0.01, 0.01]   # nominal inertia J_hat (eq 19), diagonal
     c_hat = 0.0                  # nominal Coriolis matrix C_hat (eq 19), a number (times I) or 3x3 rows,
@@ -28,8 +29,15 @@ A controller TOML (``configs/controllers/*.toml``) looks like::
     mass_min_kg = 0.5            # projection bounds of the estimate [kg]
     mass_max_kg = 5.0
     apply_filter_s = 0.0         # second low-pass [s] between the estimate and eq (5) (0: none)
+    regressor_delay_s = 0.4      # regressor = the command sent this long ago, a fixed delay (absent: the
+                                 # command in force by the measured delay with the predictor on, else the one sent)
+    disturbance_gain = 0.0       # fraction of the specific force the mass estimate leaves unexplained (a filtered
+                                 # disturbance estimate) cancelled in eq (5); 0: none
+    disturbance_max_m_s2 = 2.0   # bound of that cancellation per axis [m/s^2]
     [predictor]                  # extension (not in the paper): delay-compensating predictor, predictor.py
     kind = "off"                 # "off" | "double_integrator" (outer loop, adaptive only, measured delay)
+                                 # | "fixed_horizon" (the same at horizon_s: no measured delay reaches it)
+    horizon_s = 0.0              # the fixed horizon of "fixed_horizon" [s]
     max_delay_s = 1.5            # the measured delay echo is clipped to this [s]
     gain_delay_s = 0.0           # feedback scaled by 1 / (1 + (h / gain_delay_s)^2) at horizon h (0: none)
     echo_filter_s = 0.2          # low-pass [s] on the measured delay echo (0: the raw echo)
@@ -58,8 +66,11 @@ from qdelay_sitl.control.layout import (
     CP_CHAT,
     CP_CHAT_MODE,
     CP_DIM,
+    CP_DOB_GAIN,
+    CP_DOB_MAX,
     CP_DT,
     CP_EST_APPLY_TAU,
+    CP_EST_DELAY,
     CP_EST_MMAX,
     CP_EST_MMIN,
     CP_EST_MODE,
@@ -86,6 +97,7 @@ from qdelay_sitl.control.layout import (
     CP_OMEGA_P,
     CP_OMEGA_Q,
     CP_PRED_H0,
+    CP_PRED_HFIX,
     CP_PRED_HMAX,
     CP_PRED_HTAU,
     CP_PRED_MODE,
@@ -105,7 +117,7 @@ from qdelay_sitl.model.airframe import VehicleParams, vehicle_mixer
 
 KINDS = tuple(KIND_CODES)
 ESTIMATORS = ("off", "thrust_ratio")
-PREDICTORS = ("off", "double_integrator")
+PREDICTORS = ("off", "double_integrator", "fixed_horizon")
 
 
 @dataclass(frozen=True)
@@ -117,6 +129,9 @@ class EstimatorConfig:
     mass_min_kg: float = 0.5
     mass_max_kg: float = 5.0
     apply_filter_s: float = 0.0
+    regressor_delay_s: float = -1.0  # >= 0: regressor = the command sent this long ago (fixed); < 0: measured
+    disturbance_gain: float = 0.0  # fraction of the unexplained specific force cancelled in eq (5)
+    disturbance_max_m_s2: float = 2.0  # bound of that cancellation per axis
 
 
 @dataclass(frozen=True)
@@ -127,6 +142,7 @@ class PredictorConfig:
     max_delay_s: float = 1.5
     gain_delay_s: float = 0.0
     echo_filter_s: float = 0.2
+    horizon_s: float = 0.0  # the fixed horizon of kind "fixed_horizon" [s] (told no delay, only its bound)
 
 
 def lyapunov_p(k1: np.ndarray, k2: np.ndarray, q_diag: np.ndarray) -> np.ndarray:
@@ -181,6 +197,20 @@ class ControllerConfig:
     c_hat_rigid_body: bool = False
     estimator: EstimatorConfig = EstimatorConfig()
     predictor: PredictorConfig = PredictorConfig()
+    h_max_s: float | None = None  # the delay bound the controller is designed for (the paper's premise)
+
+    @property
+    def delay_info(self) -> str:
+        """What this controller is told about the delay: ``"none"`` (the baselines, the literal paper file),
+        ``"bound"`` (only ``h_max_s`` and fixed delays derived from it) or ``"measured"`` (the plant's echo
+        or an estimate reaches the predictor and the estimator's regressor)."""
+        if self.kind != "adaptive":
+            return "none"
+        if self.predictor.kind == "double_integrator":
+            return "measured"
+        if self.h_max_s is not None or self.predictor.kind == "fixed_horizon" or self.estimator.regressor_delay_s >= 0:
+            return "bound"
+        return "none"
 
     def with_kind(self, kind: str) -> ControllerConfig:
         from dataclasses import replace
@@ -217,6 +247,7 @@ class ControllerConfig:
         for k, v in self.predictor.__dict__.items():
             d[f"predictor.{k}"] = v
         d.update(lee_kx=self.lee_kx, lee_kv=self.lee_kv, lee_kr=self.lee_kr, lee_kw=self.lee_kw)
+        d.update(h_max_s=self.h_max_s, delay_info=self.delay_info)
         return d
 
 
@@ -260,6 +291,10 @@ def controller_config_from_dict(data: dict, file: str | Path = "<config>") -> Co
         mass_min_kg=est_sec.number("mass_min_kg", 0.5, min=0.0, min_exclusive=True),
         mass_max_kg=est_sec.number("mass_max_kg", 5.0, min=0.0, min_exclusive=True),
         apply_filter_s=est_sec.number("apply_filter_s", 0.0, min=0.0),
+        regressor_delay_s=est_sec.number("regressor_delay_s", -1.0, min=0.0) if est_sec.has("regressor_delay_s")
+        else -1.0,
+        disturbance_gain=est_sec.number("disturbance_gain", 0.0, min=0.0, max=1.0),
+        disturbance_max_m_s2=est_sec.number("disturbance_max_m_s2", 2.0, min=0.0),
     )
     est_sec.done()
     if est.mass_min_kg >= est.mass_max_kg:
@@ -270,8 +305,17 @@ def controller_config_from_dict(data: dict, file: str | Path = "<config>") -> Co
         max_delay_s=pred_sec.number("max_delay_s", 1.5, min=0.0, min_exclusive=True),
         gain_delay_s=pred_sec.number("gain_delay_s", 0.0, min=0.0),
         echo_filter_s=pred_sec.number("echo_filter_s", 0.2, min=0.0),
+        horizon_s=pred_sec.number("horizon_s", 0.0, min=0.0),
     )
+    if pred.horizon_s > pred.max_delay_s:
+        raise pred_sec.error("horizon_s", f"must be <= max_delay_s ({pred.max_delay_s:g}), got {pred.horizon_s:g}")
     pred_sec.done()
+    h_max = sec.number("h_max_s", min=0.0, min_exclusive=True) if sec.has("h_max_s") else None
+    if h_max is not None:
+        for tab, key, v in (("predictor", "horizon_s", pred.horizon_s), ("estimator", "regressor_delay_s",
+                                                                         est.regressor_delay_s)):
+            if v > h_max:
+                raise sec.table(tab).error(key, f"must be <= h_max_s ({h_max:g}), got {v:g}")
     lee = sec.table("lee")
     cfg = ControllerConfig(
         kind=kind,
@@ -291,6 +335,7 @@ def controller_config_from_dict(data: dict, file: str | Path = "<config>") -> Co
         c_hat_rigid_body=rigid,
         estimator=est,
         predictor=pred,
+        h_max_s=h_max,
     )
     lee.done()
     sec.done()
@@ -321,10 +366,17 @@ def controller_row(cfg: ControllerConfig, vehicle_nominal: VehicleParams, contro
     cp[CP_EST_MMIN] = cfg.estimator.mass_min_kg
     cp[CP_EST_MMAX] = cfg.estimator.mass_max_kg
     cp[CP_EST_APPLY_TAU] = cfg.estimator.apply_filter_s
-    cp[CP_PRED_MODE] = float(PREDICTORS.index(cfg.predictor.kind))
-    if cfg.predictor.kind != "off" and cfg.predictor.max_delay_s / control_dt_s > PRED_RING_LEN - 2:
+    cp[CP_EST_DELAY] = cfg.estimator.regressor_delay_s
+    cp[CP_DOB_GAIN] = cfg.estimator.disturbance_gain
+    cp[CP_DOB_MAX] = cfg.estimator.disturbance_max_m_s2
+    cp[CP_PRED_HFIX] = cfg.predictor.horizon_s
+    # the baselines (nominal, lee) are told nothing about the delay: no predictor, no reference preview
+    cp[CP_PRED_MODE] = float(PREDICTORS.index(cfg.predictor.kind)) if cfg.kind == "adaptive" else 0.0
+    ring_s = max(cfg.predictor.max_delay_s if cfg.predictor.kind != "off" else 0.0, cfg.estimator.regressor_delay_s)
+    if ring_s / control_dt_s > PRED_RING_LEN - 2:
         raise ValueError(
-            f"predictor.max_delay_s = {cfg.predictor.max_delay_s:g} s needs more than the {PRED_RING_LEN - 2} "
+            f"predictor.max_delay_s / estimator.regressor_delay_s = {ring_s:g} s needs more than the "
+            f"{PRED_RING_LEN - 2} "
             f"commands the predictor ring keeps at a {control_dt_s:g} s control period"
         )
     cp[CP_PRED_HMAX] = cfg.predictor.max_delay_s

@@ -47,6 +47,7 @@ from qdelay_sitl.control.layout import (
     CP_G,
     CP_MHAT,
     CP_PRED_H0,
+    CP_PRED_HFIX,
     CP_PRED_HMAX,
     CP_PRED_HTAU,
     CP_PRED_MODE,
@@ -84,7 +85,10 @@ def delay_echo(cs: np.ndarray, age_s: float, cp: np.ndarray) -> None:
 def horizon_steps(cp: np.ndarray, cs: np.ndarray) -> int:
     """Prediction horizon d [control steps]: ceil(h / dt) of the clipped measured delay; while the link
     echoes but none of the commands sent has taken effect, all of them are in flight (d = commands
-    sent: the delay is at least that long); 0 when the predictor is off or the link gives no echo."""
+    sent: the delay is at least that long); 0 when the predictor is off or the link gives no echo.
+    ``CP_PRED_MODE`` 2 (``fixed_horizon``): ceil(CP_PRED_HFIX / dt) whatever the echo says (none reaches it)."""
+    if cp[CP_PRED_MODE] == 2.0:
+        return fixed_steps(cp, cp[CP_PRED_HFIX])
     if cp[CP_PRED_MODE] == 0.0 or cs[CS_PRED_ECHO] == 0.0:
         return 0
     if cs[CS_PRED_ECHO] == 0.5:
@@ -97,6 +101,15 @@ def horizon_steps(cp: np.ndarray, cs: np.ndarray) -> int:
     if d > PRED_RING_LEN - 2:
         d = PRED_RING_LEN - 2
     return d
+
+
+@kernel
+def fixed_steps(cp: np.ndarray, h_s: float) -> int:
+    """A fixed delay h_s [s] in control steps, ceil(h_s / dt), within the ring (no measurement)."""
+    d = int(math.ceil(h_s / cp[CP_DT] - 1e-6))
+    if d < 0:
+        return 0
+    return PRED_RING_LEN - 2 if d > PRED_RING_LEN - 2 else d
 
 
 @kernel

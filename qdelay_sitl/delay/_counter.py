@@ -26,6 +26,8 @@ STREAM_LOSS = 3
 STREAM_BURST_START = 4
 STREAM_BURST_LENGTH = 5
 STREAM_DUPLICATE = 6
+STREAM_MEASUREMENT_A = 7  # delay measurement noise (measurement.py)
+STREAM_MEASUREMENT_B = 8
 
 
 def as_seq(seq: np.ndarray | int) -> np.ndarray:

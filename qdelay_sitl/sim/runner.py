@@ -51,14 +51,25 @@ OUT_FOR_S = 5.0
 
 
 @kernel
-def _send_command(code, cp_n, cs_n, xn, ring, k, ref_p, ref_v, ref_a, ref_yaw, echo) -> None:
+def _told(echo, meas_n, k) -> float:
+    """The delay echo [s] the controller is told at step ``k``: ``meas_n`` = (absent, scale, additive error
+    per step...) of ``DelayMeasurement`` (``delay/measurement.py``); negative: none."""
+    if meas_n[0] != 0.0 or echo < 0.0:
+        return -1.0
+    add = meas_n[2 + k % (meas_n.shape[0] - 2)]
+    told = meas_n[1] * echo + add
+    return told if told > 0.0 else 0.0
+
+
+@kernel
+def _send_command(code, cp_n, cs_n, xn, ring, k, ref_p, ref_v, ref_a, ref_yaw, echo, meas_n) -> None:
     """Run ``n``'s controller at control step ``k`` and store what it sends in ring slot ``k``: the rotor
     speeds [rad/s] (delay on the motors) or the position loop's (tau_p [N], psi_d [rad])."""
     slot = k % ring.shape[0]
     if code == MOTORS_DELAYED:
         ring[slot] = full_controller(cp_n, cs_n, xn, ref_p[k], ref_v[k], ref_a[k], ref_yaw[k])
     else:
-        delay_echo(cs_n, echo, cp_n)  # the plant's delay echo with the state, as over the wire
+        delay_echo(cs_n, _told(echo, meas_n, k), cp_n)  # the plant's delay echo with the state, as over the wire
         kr = k + horizon_steps(cp_n, cs_n)  # the predictor's reference time t + h (else k)
         tau = position_loop(cp_n, cs_n, xn, ref_p[kr], ref_v[kr], ref_a[kr])
         ring[slot, 0:3] = tau
@@ -101,12 +112,13 @@ def _log_sample(n, li, in_bound, xn, cs_n, rotor_n, cur_idx, log_p, log_q, log_k
 @kernel(parallel=True)
 def _simulate(x, rotor, cp, cs, delay_on, ref_p, ref_v, ref_a, ref_yaw, applied, substeps, dt_phys, log_every,
               bound_m, pp, log_p, log_q, log_k, log_rotor, log_idx, stopped_at, blown_at, settled_out,
-              ring_all, current_all, cur_idx_all, echo_all, k_begin, k_end) -> None:
+              ring_all, current_all, cur_idx_all, echo_all, meas, k_begin, k_end) -> None:
     """Control steps ``k_begin``..``k_end`` of all N runs (parallel over runs), K control steps in all.
 
     In/out: x (N, 13), rotor (N, 4) [rad/s], cs (N, CS_DIM), ring_all (N, ring_len, 4) commands sent by
     step modulo ring_len, current_all (N, 4) the command held, cur_idx_all (N,) its index, echo_all (N,)
-    its delay echo [s] (wire STATE's). In: cp (N, CP_DIM), delay_on (N,) 0 all / 1 position, ref_* (K, 3)
+    its delay echo [s] (wire STATE's). In: meas (N, 2 + M) what the controller is told of that echo
+    (``_told``), cp (N, CP_DIM), delay_on (N,) 0 all / 1 position, ref_* (K, 3)
     / (K,), applied (N, K) index of the command applied at step k (-1: none yet), bound_m (N,) [m].
     Out: log_p/q/k/rotor/idx (N, L, ...) (k: k_hat_p, k_hat_q, mass estimate [kg]); stopped_at (N,) step
     where a run left its bound, blown_at (N,) where it stopped flying (-1: never), settled_out (N,) 1 if it
@@ -118,7 +130,7 @@ def _simulate(x, rotor, cp, cs, delay_on, ref_p, ref_v, ref_a, ref_yaw, applied,
         echo = -1.0 if cur_idx < 0 else echo_all[n]
         for k in range(k_begin, k_end):
             if blown_at[n] < 0:
-                _send_command(delay_on[n], cp[n], cs[n], xn, ring, k, ref_p, ref_v, ref_a, ref_yaw, echo)
+                _send_command(delay_on[n], cp[n], cs[n], xn, ring, k, ref_p, ref_v, ref_a, ref_yaw, echo, meas[n])
                 idx = applied[n, k]
                 if idx > cur_idx:
                     current[:] = ring[idx % ring.shape[0]]
@@ -167,6 +179,7 @@ class _Batch:
     codes: np.ndarray  # (N,) where the delay acts (DELAY_ON_CODES)
     bounds: np.ndarray  # (N,) divergence bound [m]
     pp: PlantParams  # of the N vehicles
+    meas: np.ndarray  # (N, 2 + M) the delay measurement faults: absent, scale, additive error per step [s]
 
 
 def _check_shared(specs: list[RunSpec]) -> None:
@@ -193,7 +206,7 @@ def _prepare(specs: list[RunSpec]) -> _Batch:
     # PRED_RING_LEN steps past the end as well: the predictor reads the reference at t + h.
     t_ctrl, ref_p, ref_v, ref_a, ref_yaw = reference_grid(s0, extra_steps=PRED_RING_LEN)
     log_every = max(1, int(round(s0.log_dt_s / dtc)))
-    vehicles, dists, x0s, rows, hold0, codes, bounds, delays, lost = [], [], [], [], [], [], [], [], []
+    vehicles, dists, x0s, rows, hold0, codes, bounds, delays, lost, meas = [], [], [], [], [], [], [], [], [], []
     max_delay = 0.0
     seq = np.arange(k_steps)
     for sp in specs:
@@ -211,6 +224,7 @@ def _prepare(specs: list[RunSpec]) -> _Batch:
         delays.append(prof.delays_s(t_ctrl, seq))
         lost.append(prof.lost(seq))
         max_delay = max(max_delay, float(prof.max_delay_s))
+        meas.append(s.delay_measurement)
     delay_arr = np.array(delays)
     applied = schedule(t_ctrl, delay_arr, np.array(lost, dtype=bool), t_ctrl).astype(np.int64)
     grounds = [math.nan if sp.scenario.ground_z_m is None else sp.scenario.ground_z_m for sp in specs]
@@ -219,7 +233,22 @@ def _prepare(specs: list[RunSpec]) -> _Batch:
         t_ctrl=t_ctrl, ref=(ref_p, ref_v, ref_a, ref_yaw), delays=delay_arr, applied=applied,
         ring_len=int(math.ceil(max_delay / dtc)) + 3, x0=np.array(x0s), hold0=hold0, rows=np.array(rows),
         codes=np.array(codes, np.int64), bounds=np.array(bounds), pp=plant_params(vehicles, dists, grounds),
+        meas=_measurement_rows(meas, t_ctrl[:k_steps], dtc),
     )
+
+
+def _measurement_rows(meas: list, t_s: np.ndarray, dtc: float) -> np.ndarray:
+    """(N, 2 + M) rows for ``_told``: M = 1 (a constant error) unless some run's error varies in time."""
+    varying = any(m is not None and (m.noise_s > 0.0 or m.drift != 0.0) for m in meas)
+    out = np.zeros((len(meas), 2 + (t_s.size if varying else 1)))
+    for i, m in enumerate(meas):
+        if m is None:
+            out[i, 1] = 1.0
+            continue
+        out[i, 0] = 1.0 if m.absent else 0.0
+        out[i, 1] = m.scale
+        out[i, 2:] = m.additive_s(t_s, dtc) if varying else m.bias_s + m.offset_s
+    return out
 
 
 def _fly(b: _Batch, progress: bool) -> dict[str, np.ndarray]:
@@ -250,7 +279,7 @@ def _fly(b: _Batch, progress: bool) -> dict[str, np.ndarray]:
         _simulate(
             x, rotor, b.rows, cs, b.codes, *b.ref, b.applied, s0.substeps, s0.physics_dt_s, b.log_every,
             b.bounds, b.pp, out["p"], out["q"], out["k"], out["rotor"], out["idx"], out["stopped"],
-            out["blown"], out["settled_out"], ring, current, cur_idx, echo, k0, k1,
+            out["blown"], out["settled_out"], ring, current, cur_idx, echo, b.meas, k0, k1,
         )
         if bar is not None:
             bar.update_to(k1 * dtc * n)

@@ -57,6 +57,9 @@ class SitlOptions:
         control_dt_s: control period [s] (default 0.004, as ``configs/sitl/default.toml``).
         delay_on: ``"all"`` (motor commands delayed, eq (2)) | ``"position"`` (outer loop delayed).
         vehicle_id: the Zenoh key chunk ``qdelay/<vehicle_id>/...``.
+        delay_measurement: a ``[delay_measurement]`` table (``qdelay_sitl.delay.measurement``): faults of the
+            delay a measured-delay controller is told, e.g. ``{"scale": 0.5}``, ``{"noise_s": 0.05}``,
+            ``{"absent": True}``; the injected delay itself is unchanged.
         scenario_overrides: any other scenario keys, merged over the scenario (tables key by key).
         plant / gateway: extra keys of the SITL config's ``[plant]`` / ``[gateway]`` tables.
         security: ``"open"`` (peers on loopback, no login), ``"usrpwd"`` (a ``qdelay-sitl router
@@ -83,6 +86,7 @@ class SitlOptions:
     control_dt_s: float | None = 0.004
     delay_on: str | None = None
     vehicle_id: str = "uav1"
+    delay_measurement: dict | None = None
     scenario_overrides: dict = field(default_factory=dict)
     plant: dict = field(default_factory=dict)
     gateway: dict = field(default_factory=dict)
@@ -201,6 +205,8 @@ def scenario_overlay(opts: SitlOptions) -> dict:
     if opts.controller_config is not None:
         data["controller"] = _ref(opts.controller_config)
     data = _merge(data, opts.scenario_overrides)
+    if opts.delay_measurement is not None:
+        data["delay_measurement"] = dict(opts.delay_measurement)
     if opts.delay is not None:
         data["delay"] = _delay_table(opts.delay)
     if opts.control_dt_s is not None:

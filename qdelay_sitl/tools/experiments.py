@@ -40,11 +40,18 @@ class Variant:
 
 VARIANTS = (
     Variant(
+        "unknown_delay/position", "unknown_delay", "position",
+        "Headline, the paper comparison. Told only the delay's bound h_max = 0.8 s, as the paper: the paper's "
+        "controller with the thrust-to-acceleration mass estimate (regressor delayed by a fixed h_max / 2 = "
+        "0.4 s), a filtered disturbance estimate and the predictor at a fixed 0.3 s horizon, all fixed from the "
+        "bound, never from a measurement (results are bit for bit the same whatever the plant echoes); the "
+        "delay acts on the outer loop's output.",
+    ),
+    Variant(
         "robust/position", "robust", "position",
-        "Headline. One parameter set for every row: the paper's controller with two extensions beyond the "
-        "paper, the thrust-to-acceleration mass estimate (eq 5) and a delay-compensating predictor on the outer "
-        "loop driven by a measured delay echo, and the deviations named in robust.toml; the delay acts on the "
-        "outer loop's output (tau_p, psi_d), attitude loop and mixer onboard.",
+        "Extension, MEASURED delay: the same law with the predictor and the estimator's regressor fed the "
+        "plant's per-sample delay echo (which only our plant gives), and the deviations named in robust.toml; "
+        "the delay acts on the outer loop's output (tau_p, psi_d), attitude loop and mixer onboard.",
     ),
     Variant(
         "paper/all", "paper", "all",
@@ -59,6 +66,17 @@ VARIANTS = (
         "The robust set with eq (2) literally (motor commands delayed).",
     ),
 )
+
+
+def variant_info(variants: tuple[Variant, ...]) -> dict[str, dict]:
+    """What each variant's controllers were told about the delay (results.json ``variant_info``)."""
+    out = {}
+    for v in variants:
+        cfg = load_controller_config(v.controller_file)
+        told = {c: cfg.with_kind(c).delay_info for c in CONTROLLERS}
+        out[v.label] = {"delay_info": told["adaptive"], "delay_info_by_controller": told, "h_max_s": cfg.h_max_s,
+                        "controller_file": f"controllers/{v.controller}.toml", "delay_on": v.delay_on}
+    return out
 
 
 def run_variants(
@@ -101,6 +119,19 @@ _EXTENSION_NOTES = (
     "  low-pass. With the predictor on, its regressor is the command in force (known from the delay echo),",
     "  not the one just sent, so the delay does not bias it and it can be fast. `kind = \"off\"` is the",
     "  paper's eq (5) exactly (tested bit for bit); it never integrates the tracking error.",
+    "",
+    "## The headline told only the bound (`unknown_delay.toml`)",
+    "",
+    "- The paper's premise: h(t) unknown, its bound h_max known. No measured delay reaches this",
+    "  controller (tests/test_unknown_delay.py: bit for bit the same flight whatever the plant echoes,",
+    "  exact, scaled, biased, noisy or absent). Its delay-dependent parts use one fixed delay taken from",
+    "  the bound: the mass estimate's regressor is the command sent h_max / 2 = 0.4 s ago (the worst",
+    "  mismatch over [0, h_max] is then 0.4 s, below its 0.5 s filter), the predictor (Extension B) runs",
+    "  at a fixed 0.3 s horizon with the fixed gain factor 1 / (1 + (0.3 / 0.6)^2) = 0.8. The rule that",
+    "  chose them is in unknown_delay.toml (one parameter at a time, every row bounded, most cells).",
+    "- Extension C (not in the paper): a filtered disturbance estimate, the specific force the mass",
+    "  estimate leaves unexplained (same filters, same fixed-delay regressor), cancelled in eq (5) within",
+    "  1 m/s^2 per axis: the paper's d_p = cos(0.5 t) N is what the fixed-horizon prediction cannot see.",
     "",
     "## Extension B (ours, beyond the paper): delay-compensating predictor on the outer loop",
     "",
@@ -167,6 +198,9 @@ def _setup_notes(wall_s: float, duration_s: float) -> list[str]:
         "- Outcomes: a run whose error leaves 10 m is out of the tables; it keeps flying, and is named",
         "  `left the bound` if it stays within 50 m for 5 s (a steady offset, e.g. a payload the baseline",
         "  does not compensate) and `diverged` if it blows up.",
+        "- What each controller is told about the delay: the headline (`unknown_delay`) only its bound",
+        "  h_max = 0.8 s (the paper's premise; its fixed horizons come from it), `robust` the plant's",
+        "  measured delay echo (an extension), `paper`, `nominal` and `lee` nothing.",
         "- Baselines: `nominal` = the same controller with du = 0 (no switching term, no adaptation, no",
         "  estimator); `lee` = Lee-Leok-McClamroch SE(3) with the same nominal m_hat and J_hat.",
         "- Deviation named: `desired_rates = \"zero\"` drops eq (17)'s q_dot_d and eq (21)'s q_ddot_d (the",
@@ -202,8 +236,12 @@ def reproduce(out_dir: Path, quick: bool = False, progress: bool = True) -> dict
     report.write_results_json(headline, out_dir / "results.json")
     doc = json.loads((out_dir / "results.json").read_text())
     doc["headline_variant"] = head
+    doc["variant_info"] = variant_info(VARIANTS)
+    for entry in doc["runs"]:
+        entry["delay_info"] = doc["variant_info"][head]["delay_info_by_controller"][entry["controller"]]
     doc["variants"] = {
-        label: json.loads(json.dumps({"runs": [r.summary() for r in rs]}, default=str))["runs"]
+        label: [{**r.summary(), "delay_info": doc["variant_info"][label]["delay_info_by_controller"][r.controller]}
+                for r in rs]
         for label, rs in by_variant.items() if label != head
     }
     doc["wall_s"] = round(wall, 2)
@@ -222,8 +260,10 @@ def reproduce(out_dir: Path, quick: bool = False, progress: bool = True) -> dict
         extra += [f"- {line}" for line in report.assess(rs)] + [""]
     with md.open("a") as fh:
         fh.write("\n".join(extra))
+    info = doc["variant_info"]
     for v in VARIANTS:
-        print(f"\n=== variant {v.label}: {v.description}")
+        print(f"\n=== variant {v.label} [adaptive told: {info[v.label]['delay_info']}; nominal, lee told: none]: "
+              f"{v.description}")
         print(report.format_tables(by_variant[v.label]))
     print(f"\n=== variant {head} after settling (not the paper's window)")
     print(report.format_tables(headline, settled=True))

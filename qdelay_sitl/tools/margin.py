@@ -36,13 +36,21 @@ import numpy as np
 
 from qdelay_sitl.config.scenarios import Scenario, load_scenario, resolve_controller_config
 from qdelay_sitl.control.params import load_controller_config
+from qdelay_sitl.delay.measurement import DelayMeasurement
 from qdelay_sitl.sim.results import RunResult
 from qdelay_sitl.sim.runner import RunSpec, run_batch
 
 #: (controller kind, controller config name = "variant"): headline adaptive, literal adaptive, baselines.
 CONTROLLERS: tuple[tuple[str, str], ...] = (
-    ("adaptive", "robust"), ("adaptive", "paper"), ("nominal", "robust"), ("lee", "robust"),
+    ("adaptive", "unknown_delay"), ("adaptive", "robust"), ("adaptive", "paper"), ("nominal", "robust"),
+    ("lee", "robust"),
 )
+#: Mismatch study: the measured-delay controllers, the delays [s] and the faults of what they are told; per
+#: kind the largest fault below / above exact kept bounded ("low", "high") by bisection over [0, span].
+MISMATCH_CONTROLLERS = (("adaptive", "robust"),)
+MISMATCH_DELAYS_S = (0.2, 0.4, 0.8)
+MISMATCH_SPAN = {"scale": (1.0, 1.0, 2.0), "bias_s": (0.0, 0.8, 0.8), "noise_s": (0.0, 0.0, 0.4),
+                 "offset_s": (0.0, 0.8, 0.8)}  # kind: (exact value, span below, span above)
 PAYLOADS_KG = (0.0, 0.7)
 DELAY_ONS = ("position", "all")
 #: Section 4.3's setting (nominal model, paper disturbance); payload and delay are set per run.
@@ -61,6 +69,17 @@ class Case:
     variant: str
     delay_on: str
     payload_kg: float
+
+
+@dataclass(frozen=True)
+class MismatchCase:
+    """A measured-delay controller at a constant delay, told it with a fault of ``kind`` below or above."""
+
+    controller: str
+    variant: str
+    delay_s: float
+    kind: str
+    side: str  # "low" | "high"
 
 
 @dataclass(frozen=True)
@@ -153,6 +172,18 @@ class _Runner:
         self.runs += len(specs)
         return run_batch(specs)
 
+    def told(self, pairs: list[tuple[MismatchCase, float]]) -> list[bool]:
+        """Bounded runs of a measured-delay controller told the delay with a fault (Table 3's setting)."""
+        specs = []
+        for c, m in pairs:
+            exact, _, _ = MISMATCH_SPAN[c.kind]
+            fault = DelayMeasurement(**{c.kind: exact + (m if c.side == "high" else -m)}, seed=1)
+            scen = study_scenario(0.7, {"kind": "constant", "delay_s": c.delay_s}, self.s.duration_s,
+                                  base=MARGIN_BASE[0.7])
+            specs.append(self.spec(c.controller, c.variant, "position",
+                                   dataclasses.replace(scen, delay_measurement=fault)))
+        return [not r.diverged for r in self.run(specs)]
+
     def bounded(self, pairs: list[tuple[Case, float]]) -> list[bool]:
         specs = [
             self.spec(c.controller, c.variant, c.delay_on,
@@ -231,6 +262,28 @@ def _mc_summary(per: dict[tuple[str, str], list[RunResult]]) -> list[dict]:
     return montecarlo
 
 
+def _mismatch(runner: _Runner, settings: Settings) -> list[dict]:
+    """Per measured-delay controller, delay and fault kind the bounded range [low, high] of the told value
+    (Table 3's setting: 0.7 kg unknown, the paper's disturbance), by bisection on each side of exact."""
+    cases = [MismatchCase(k, v, h, kind, side) for k, v in MISMATCH_CONTROLLERS for h in MISMATCH_DELAYS_S
+             for kind in MISMATCH_SPAN for side in ("low", "high") if MISMATCH_SPAN[kind][1 if side == "low" else 2]]
+    found: dict[MismatchCase, float] = {}
+    for side in ("low", "high"):
+        for span in sorted({MISMATCH_SPAN[c.kind][1 if side == "low" else 2] for c in cases if c.side == side}):
+            group = [c for c in cases if c.side == side and MISMATCH_SPAN[c.kind][1 if side == "low" else 2] == span]
+            found.update(bisect_margins(runner.told, group, 0.0, span, span / 32))
+    out = []
+    for k, v in MISMATCH_CONTROLLERS:
+        for h in MISMATCH_DELAYS_S:
+            for kind, (exact, _, _) in MISMATCH_SPAN.items():
+                lo = found.get(MismatchCase(k, v, h, kind, "low"), 0.0)
+                hi = found.get(MismatchCase(k, v, h, kind, "high"), 0.0)
+                out.append({"controller": k, "variant": v, "delay_s": h, "kind": kind,
+                            "low": round(exact - lo, 4), "high": round(exact + hi, 4),
+                            "delay_info": runner.configs[v].with_kind(k).delay_info})
+    return out
+
+
 def run_study(settings: Settings = Settings(), progress: Callable[[str], None] | None = None) -> dict:
     """Margins, map and Monte Carlo. Returns a dict with ``margin_json`` (the file's content: margins,
     montecarlo, wall_s), ``map`` (per controller: delays, payloads, rmse_3d grid, outcome grid) and the
@@ -246,14 +299,20 @@ def run_study(settings: Settings = Settings(), progress: Callable[[str], None] |
     say(f"Monte Carlo: {settings.mc_runs} draws x {len(CONTROLLERS)} controllers")
     draws, per = _monte_carlo(runner, settings)
     montecarlo = _mc_summary(per)
+    say("mismatch: the measured-delay controllers told a wrong delay")
+    mismatch = _mismatch(runner, settings)
     wall = time.perf_counter() - t0
+    told = {v: runner.configs[v] for _, v in CONTROLLERS}
     doc = {
         "margins": [
             {"controller": c.controller, "variant": c.variant, "delay_on": c.delay_on,
-             "payload_kg": c.payload_kg, "margin_s": round(m, 4)}
+             "payload_kg": c.payload_kg, "margin_s": round(m, 4),
+             "delay_info": told[c.variant].with_kind(c.controller).delay_info}
             for c, m in margins.items()
         ],
-        "montecarlo": montecarlo,
+        "montecarlo": [{**m, "delay_info": told[m["variant"]].with_kind(m["controller"]).delay_info}
+                       for m in montecarlo],
+        "mismatch": mismatch,
         "wall_s": round(wall, 2),
     }
     mc_detail = {
