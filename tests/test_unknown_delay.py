@@ -127,3 +127,15 @@ def test_given_a_scenario_delay_measurement_then_the_gateway_core_tells_the_cont
     for k, echo in enumerate((-1.0, 0.4, 0.05)):
         core.on_state(k, k * s.control_dt_s, x, delay_echo_s=echo)
     assert rec.told == [-1.0, pytest.approx(0.5), 0.0]
+
+
+@pytest.mark.timeout(900)
+def test_given_the_echo_halved_or_half_again_then_the_fault_tolerant_measured_predictor_stays_bounded():
+    # the rows where the raw measured-delay set (robust.toml) leaves the bound with x0.5 / x1.5
+    # (benchmarks/delay_faults.py flies all 11 rows under every fault)
+    cfg = load_controller_config(resolve_controller_config("measured"))
+    assert cfg.delay_info == "measured"
+    specs = [RunSpec(dataclasses.replace(load_scenario(row), controller=cfg, delay_measurement=DelayMeasurement(
+        scale=k)), "adaptive") for row in ("table2/0.4", "table3/0.4", "table3/variable") for k in (0.5, 1.5)]
+    for r in run_batch(specs):
+        assert not r.diverged, (r.scenario, r.outcome)

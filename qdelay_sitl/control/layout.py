@@ -67,7 +67,8 @@ CP_EST_DELAY = 113  # the estimator's regressor is the command sent this long ag
 CP_PRED_HFIX = 114  # horizon [s] of the fixed-horizon predictor (predictor mode 2), from the bound, not measured
 CP_DOB_GAIN = 115  # fraction of the estimated disturbance acceleration cancelled in eq (5) (0: none)
 CP_DOB_MAX = 116  # bound of that cancellation per axis [m/s^2]
-CP_DIM = 117
+CP_PRED_BLEND = 117  # weight w of the measured delay in the horizon: h = (1 - w) CP_PRED_HFIX + w h_told (1: told)
+CP_DIM = 118
 
 # --- state row
 CS_KP = 0  # k_hat_p

@@ -38,6 +38,7 @@ A controller TOML (``configs/controllers/*.toml``) looks like::
     kind = "off"                 # "off" | "double_integrator" (outer loop, adaptive only, measured delay)
                                  # | "fixed_horizon" (the same at horizon_s: no measured delay reaches it)
     horizon_s = 0.0              # the fixed horizon of "fixed_horizon" [s]
+    measured_weight = 1.0        # "double_integrator": horizon = (1 - w) horizon_s + w * told delay (1: told)
     max_delay_s = 1.5            # the measured delay echo is clipped to this [s]
     gain_delay_s = 0.0           # feedback scaled by 1 / (1 + (h / gain_delay_s)^2) at horizon h (0: none)
     echo_filter_s = 0.2          # low-pass [s] on the measured delay echo (0: the raw echo)
@@ -58,6 +59,14 @@ import numpy as np
 import scipy.linalg
 
 from qdelay_sitl.config.strict import Section, load_toml
+from qdelay_sitl.control.extensions import (
+    ESTIMATORS,
+    PREDICTORS,
+    EstimatorConfig,
+    PredictorConfig,
+    estimator_config,
+    predictor_config,
+)
 from qdelay_sitl.control.layout import (
     CP_ALPHA_P,
     CP_ALPHA_Q,
@@ -96,6 +105,7 @@ from qdelay_sitl.control.layout import (
     CP_MIXINV,
     CP_OMEGA_P,
     CP_OMEGA_Q,
+    CP_PRED_BLEND,
     CP_PRED_H0,
     CP_PRED_HFIX,
     CP_PRED_HMAX,
@@ -116,35 +126,6 @@ from qdelay_sitl.control.layout import (
 from qdelay_sitl.model.airframe import VehicleParams, vehicle_mixer
 
 KINDS = tuple(KIND_CODES)
-ESTIMATORS = ("off", "thrust_ratio")
-PREDICTORS = ("off", "double_integrator", "fixed_horizon")
-
-
-@dataclass(frozen=True)
-class EstimatorConfig:
-    """The thrust-to-acceleration mass estimate (``laws.mass_estimate``), an extension of eq (5)."""
-
-    kind: str = "off"
-    filter_s: float = 2.0
-    mass_min_kg: float = 0.5
-    mass_max_kg: float = 5.0
-    apply_filter_s: float = 0.0
-    regressor_delay_s: float = -1.0  # >= 0: regressor = the command sent this long ago (fixed); < 0: measured
-    disturbance_gain: float = 0.0  # fraction of the unexplained specific force cancelled in eq (5)
-    disturbance_max_m_s2: float = 2.0  # bound of that cancellation per axis
-
-
-@dataclass(frozen=True)
-class PredictorConfig:
-    """The delay-compensating predictor of the outer loop (``control/predictor.py``), an extension."""
-
-    kind: str = "off"
-    max_delay_s: float = 1.5
-    gain_delay_s: float = 0.0
-    echo_filter_s: float = 0.2
-    horizon_s: float = 0.0  # the fixed horizon of kind "fixed_horizon" [s] (told no delay, only its bound)
-
-
 def lyapunov_p(k1: np.ndarray, k2: np.ndarray, q_diag: np.ndarray) -> np.ndarray:
     """P > 0 solving ``A^T P + P A = -Q`` for ``A = A_1 + B_1 = [[0, I], [-K1, -K2]]`` (eqs 12-13, 24-25)."""
     a = np.zeros((6, 6))
@@ -284,32 +265,8 @@ def controller_config_from_dict(data: dict, file: str | Path = "<config>") -> Co
         c_hat = tuple(float(v) for r in c_raw for v in r)
     else:
         raise sec.error("c_hat", f"expected a number, 3 rows of 3 numbers or \"rigid_body\", got {c_raw!r}")
-    est_sec = sec.table("estimator")
-    est = EstimatorConfig(
-        kind=est_sec.string("kind", "off", choices=ESTIMATORS),
-        filter_s=est_sec.number("filter_s", 2.0, min=0.0, min_exclusive=True),
-        mass_min_kg=est_sec.number("mass_min_kg", 0.5, min=0.0, min_exclusive=True),
-        mass_max_kg=est_sec.number("mass_max_kg", 5.0, min=0.0, min_exclusive=True),
-        apply_filter_s=est_sec.number("apply_filter_s", 0.0, min=0.0),
-        regressor_delay_s=est_sec.number("regressor_delay_s", -1.0, min=0.0) if est_sec.has("regressor_delay_s")
-        else -1.0,
-        disturbance_gain=est_sec.number("disturbance_gain", 0.0, min=0.0, max=1.0),
-        disturbance_max_m_s2=est_sec.number("disturbance_max_m_s2", 2.0, min=0.0),
-    )
-    est_sec.done()
-    if est.mass_min_kg >= est.mass_max_kg:
-        raise est_sec.error("mass_min_kg", "must be below mass_max_kg")
-    pred_sec = sec.table("predictor")
-    pred = PredictorConfig(
-        kind=pred_sec.string("kind", "off", choices=PREDICTORS),
-        max_delay_s=pred_sec.number("max_delay_s", 1.5, min=0.0, min_exclusive=True),
-        gain_delay_s=pred_sec.number("gain_delay_s", 0.0, min=0.0),
-        echo_filter_s=pred_sec.number("echo_filter_s", 0.2, min=0.0),
-        horizon_s=pred_sec.number("horizon_s", 0.0, min=0.0),
-    )
-    if pred.horizon_s > pred.max_delay_s:
-        raise pred_sec.error("horizon_s", f"must be <= max_delay_s ({pred.max_delay_s:g}), got {pred.horizon_s:g}")
-    pred_sec.done()
+    est = estimator_config(sec.table("estimator"))
+    pred = predictor_config(sec.table("predictor"))
     h_max = sec.number("h_max_s", min=0.0, min_exclusive=True) if sec.has("h_max_s") else None
     if h_max is not None:
         for tab, key, v in (("predictor", "horizon_s", pred.horizon_s), ("estimator", "regressor_delay_s",
@@ -370,6 +327,7 @@ def controller_row(cfg: ControllerConfig, vehicle_nominal: VehicleParams, contro
     cp[CP_DOB_GAIN] = cfg.estimator.disturbance_gain
     cp[CP_DOB_MAX] = cfg.estimator.disturbance_max_m_s2
     cp[CP_PRED_HFIX] = cfg.predictor.horizon_s
+    cp[CP_PRED_BLEND] = cfg.predictor.measured_weight
     # the baselines (nominal, lee) are told nothing about the delay: no predictor, no reference preview
     cp[CP_PRED_MODE] = float(PREDICTORS.index(cfg.predictor.kind)) if cfg.kind == "adaptive" else 0.0
     ring_s = max(cfg.predictor.max_delay_s if cfg.predictor.kind != "off" else 0.0, cfg.estimator.regressor_delay_s)

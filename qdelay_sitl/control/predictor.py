@@ -46,6 +46,7 @@ from qdelay_sitl.control.layout import (
     CP_DT,
     CP_G,
     CP_MHAT,
+    CP_PRED_BLEND,
     CP_PRED_H0,
     CP_PRED_HFIX,
     CP_PRED_HMAX,
@@ -95,6 +96,9 @@ def horizon_steps(cp: np.ndarray, cs: np.ndarray) -> int:
         h = min(cs[CS_PRED_K] * cp[CP_DT], cp[CP_PRED_HMAX])
     else:
         h = min(cs[CS_PRED_H], cp[CP_PRED_HMAX])
+    w = cp[CP_PRED_BLEND]
+    if w != 1.0:  # blend with the bound's fixed horizon: a wrong measurement moves the horizon by w of its error
+        h = (1.0 - w) * cp[CP_PRED_HFIX] + w * h
     d = int(math.ceil(h / cp[CP_DT] - 1e-6))
     if d < 0:
         d = 0

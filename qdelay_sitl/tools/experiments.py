@@ -48,8 +48,16 @@ VARIANTS = (
         "delay acts on the outer loop's output.",
     ),
     Variant(
+        "measured/position", "measured", "position",
+        "Extension, MEASURED delay, fault tolerant: the headline's law and estimators with the predictor's "
+        "horizon from the plant's delay echo, clipped to the bound and blended half and half with the fixed "
+        "0.3 s horizon (bounded on every row with the echo x0.5, x1.5, +-0.1 s or noisy: "
+        "benchmarks/delay_faults.py); the delay acts on the outer loop's output.",
+    ),
+    Variant(
         "robust/position", "robust", "position",
-        "Extension, MEASURED delay: the same law with the predictor and the estimator's regressor fed the "
+        "Extension, MEASURED delay (the SITL scenarios' default): the same law with the predictor and the "
+        "estimator's regressor fed the "
         "plant's per-sample delay echo (which only our plant gives), and the deviations named in robust.toml; "
         "the delay acts on the outer loop's output (tau_p, psi_d), attitude loop and mixer onboard.",
     ),
@@ -163,11 +171,11 @@ _EXTENSION_NOTES = (
     "- Delay margins: see `qdelay-sitl margin` (margin.md) and the README table for the measured values",
     "  per controller, payload and delay placement. The baselines `nominal` and `lee` share robust.toml's",
     "  position gains / model but fly without the estimator and the predictor.",
-    "- Remaining misses of the headline (tables above): x/y of table3/0.4 (1.25-1.33x) and of",
-    "  table3/variable (~1.8x). There the gain schedule lowers the feedback (0.5x at 0.6 s, 0.36x at",
-    "  0.8 s) while the paper's disturbance d_p = cos(0.5 t) N, which the predictor cannot see coming,",
-    "  still acts; a smaller schedule scale (h0 0.4-0.5 s) loses more, a larger one loses the 0.8 s",
-    "  margin with payload.",
+    "- Remaining misses of the headline (unknown_delay, tables above): table1/0.3 (x/y ~1.9x, z ~3x) and",
+    "  the z of the 0.7 kg rows (1.4-1.8x). Both are what a fixed horizon costs where the true delay is 0:",
+    "  the prediction counts commands as in flight that already acted, which lowers the loop gain at zero",
+    "  delay; Table 3's z is mostly the start-up sink (after 10 s it is ~0.08 m). The measured-delay",
+    "  variants (measured, robust) do better there because they are told the delay.",
     "- Start-up: before the first command arrives the plant holds m_hat g, so a 1.9 kg vehicle sinks at",
     "  ~4.6 m/s^2 for h seconds; the estimator learns the mass from that response (the trim is the",
     "  command in force), and the settled tables show what is left after 10 s.",
@@ -199,8 +207,8 @@ def _setup_notes(wall_s: float, duration_s: float) -> list[str]:
         "  `left the bound` if it stays within 50 m for 5 s (a steady offset, e.g. a payload the baseline",
         "  does not compensate) and `diverged` if it blows up.",
         "- What each controller is told about the delay: the headline (`unknown_delay`) only its bound",
-        "  h_max = 0.8 s (the paper's premise; its fixed horizons come from it), `robust` the plant's",
-        "  measured delay echo (an extension), `paper`, `nominal` and `lee` nothing.",
+        "  h_max = 0.8 s (the paper's premise; its fixed horizons come from it), `measured` and `robust` the",
+        "  plant's measured delay echo (extensions), `paper`, `nominal` and `lee` nothing.",
         "- Baselines: `nominal` = the same controller with du = 0 (no switching term, no adaptation, no",
         "  estimator); `lee` = Lee-Leok-McClamroch SE(3) with the same nominal m_hat and J_hat.",
         "- Deviation named: `desired_rates = \"zero\"` drops eq (17)'s q_dot_d and eq (21)'s q_ddot_d (the",
