@@ -71,6 +71,27 @@ def add_fleet_port_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"a fleet's API UDP port of uav1; uav<i+1> gets this + i (default {DEFAULT_API_PORT_BASE})")
 
 
+def add_delay_arguments(p: argparse.ArgumentParser) -> None:
+    """``--delay``, ``--jitter``, ``--loss``: the injected delay (``config.sitl.cli_delay_table``)."""
+    p.add_argument("--delay", metavar="S|variable|TRACE.csv",
+                   help="injected delay on the link: constant seconds, 'variable' (the paper's 0-0.8 s) or a "
+                   "CSV trace t,h (replaces the scenario's [delay] table)")
+    p.add_argument("--jitter", type=float, metavar="SD_S", help="gaussian jitter on that delay, sd [s]")
+    p.add_argument("--loss", type=float, metavar="P", help="independent packet loss probability (0..1)")
+
+
+def delay_argv(args: argparse.Namespace) -> list[str]:
+    """The ``--delay/--jitter/--loss`` options of ``args`` as a child's command line (``qdelay-sitl up``)."""
+    out: list[str] = []
+    spec = getattr(args, "delay", None)
+    if spec is not None:  # a trace is read by the children, who may start elsewhere: its absolute path
+        out += ["--delay", str(Path(spec).resolve()) if spec.endswith(".csv") else spec]
+    for flag, v in (("--jitter", getattr(args, "jitter", None)), ("--loss", getattr(args, "loss", None))):
+        if v is not None:
+            out += [flag, repr(float(v))]
+    return out
+
+
 def add_process_arguments(p: argparse.ArgumentParser) -> None:
     """The command-line options ``qdelay-plant`` and ``qdelay-gateway`` share (config, overrides, endpoints)."""
     p.add_argument("--config", type=Path, help="SITL config TOML (default configs/sitl/default.toml)")
@@ -81,6 +102,7 @@ def add_process_arguments(p: argparse.ArgumentParser) -> None:
                    help="controller parameter file: a name in configs/controllers/ (robust, paper, ...) or a TOML")
     p.add_argument("--payload-kg", type=float, metavar="KG",
                    help="payload the vehicle carries, unknown to the controller (overrides the scenario's)")
+    add_delay_arguments(p)
     p.add_argument("--zenoh", help="override the zenoh config of this process: a name (client, peer-plant, "
                    "peer-gateway, docker-client) or a .json5 path")
     p.add_argument("--listen", action="append", metavar="ENDPOINT", help="override listen endpoints")

@@ -55,3 +55,38 @@ def test_given_run_with_the_paper_set_then_it_flies_the_papers_literal_gains(tmp
                           "--controller-config", "nope", "--out", str(tmp_path / "x")],
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "no such controller config" in bad.stderr
+
+
+@pytest.mark.parametrize("argv, table", [
+    (["--delay", "0.4"], {"kind": "constant", "delay_s": 0.4}),
+    (["--delay", "variable", "--jitter", "0.01", "--loss", "0.05"],
+     {"kind": "paper_variable", "jitter": {"kind": "gaussian", "sigma_s": 0.01}, "loss": {"probability": 0.05}}),
+])
+def test_given_delay_options_on_up_then_both_processes_fly_that_delay(argv, table):
+    from qdelay_sitl.cli import build_parser
+    from qdelay_sitl.commands.up import children
+
+    args = build_parser().parse_args(["up", "--payload-kg", "0.7", "--controller-config", "unknown_delay", *argv])
+    specs = children(args)
+    assert [s.argv[s.argv.index("--delay") + 1] for s in specs if "--delay" in s.argv] == [argv[1]] * 2
+    proc = argparse.Namespace(controller_config=None, payload_kg=0.7, delay=argv[1],
+                              jitter=float(argv[3]) if "--jitter" in argv else None,
+                              loss=float(argv[5]) if "--loss" in argv else None)
+    cfg, scen = load_sitl_config(CONFIG_DIR / "sitl" / "gcs.toml", extra=cli_overrides(proc, "plant"))
+    assert scen.delay == table and scen.payload_kg == 0.7
+
+
+def test_given_a_delay_trace_or_a_bad_delay_then_it_is_read_or_refused(tmp_path):
+    trace = tmp_path / "t.csv"
+    trace.write_text("t,h\n0,0.1\n10,0.5\n")
+    proc = argparse.Namespace(delay=str(trace), jitter=None, loss=None)
+    _, scen = load_sitl_config(CONFIG_DIR / "sitl" / "gcs.toml", extra=cli_overrides(proc, "plant"))
+    assert scen.delay == {"kind": "trace", "path": str(trace.resolve())}
+    for bad in (argparse.Namespace(delay="fast", jitter=None, loss=None),
+                argparse.Namespace(delay=None, jitter=0.01, loss=None),
+                argparse.Namespace(delay="-1", jitter=None, loss=None)):
+        with pytest.raises(ConfigError, match="--delay|--jitter"):
+            cli_overrides(bad, "plant")
+    with pytest.raises(ConfigError, match="probability"):
+        load_sitl_config(CONFIG_DIR / "sitl" / "gcs.toml", extra=cli_overrides(
+            argparse.Namespace(delay="0.2", jitter=None, loss=1.5), "plant"))

@@ -26,7 +26,7 @@ GCS_CONFIG = "gcs"  # sitl/gcs.toml through the config layers (qdelay_sitl.confi
 
 
 def add_parser(subparsers) -> None:
-    from qdelay_sitl.procutil import add_fleet_port_arguments
+    from qdelay_sitl.procutil import add_delay_arguments, add_fleet_port_arguments
     from qdelay_sitl.rt_sched import add_rt_priority_argument
 
     p = subparsers.add_parser(
@@ -44,6 +44,7 @@ def add_parser(subparsers) -> None:
                    help="controller parameter file: a name in configs/controllers/ or a TOML (default: the scenario's)")
     p.add_argument("--payload-kg", type=float, metavar="KG",
                    help="payload the vehicle carries, unknown to the controller (m_hat stays nominal)")
+    add_delay_arguments(p)
     p.add_argument("--identity", choices=("px4", "ardupilot", "off"),
                    help="MAVLink identity of the gateway (default: the config's; px4 for the sitl scenario)")
     p.add_argument("--mavlink-link", action="append", metavar="URL",
@@ -69,6 +70,7 @@ def children(args) -> list:
     from qdelay_sitl.config.paths import config_file
     from qdelay_sitl.config.sitl import resolve_sitl_config
     from qdelay_sitl.launcher import ChildSpec
+    from qdelay_sitl.procutil import delay_argv
 
     py = sys.executable
     config = resolve_sitl_config(args.config if args.config is not None else GCS_CONFIG)
@@ -89,6 +91,7 @@ def children(args) -> list:
         common += ["--controller-config", str(Path(cc).resolve()) if cc.endswith(".toml") else cc]
     if getattr(args, "payload_kg", None) is not None:
         common += ["--payload-kg", repr(float(args.payload_kg))]
+    common += delay_argv(args)
     if getattr(args, "mode", None):
         common += ["--mode", args.mode]
     if getattr(args, "out", None) is not None:

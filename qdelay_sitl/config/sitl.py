@@ -267,4 +267,41 @@ def scenario_cli_overrides(args) -> dict:
         if not (math.isfinite(payload) and payload >= 0.0):
             raise ConfigError("--payload-kg", None, f"must be a finite number >= 0, got {payload!r}")
         ov["payload_kg"] = float(payload)
+    delay = cli_delay_table(getattr(args, "delay", None), getattr(args, "jitter", None), getattr(args, "loss", None))
+    if delay is not None:
+        ov["delay"] = delay
     return ov
+
+
+def cli_delay_table(spec: str | None, jitter_s: float | None, loss: float | None) -> dict | None:
+    """``--delay 0.4|variable|trace.csv [--jitter SD_S] [--loss P]`` as a scenario ``[delay]`` table: a
+    constant delay [s], the paper's variable profile (0-0.8 s) or a CSV trace ``t,h`` (path from the current
+    directory), with gaussian jitter of standard deviation SD_S [s] and independent loss of probability P.
+
+    Raises:
+        ConfigError: an unreadable spec, or --jitter / --loss without --delay (the table replaces the
+        scenario's whole profile, so it needs its base).
+    """
+    import math
+
+    if spec is None:
+        if jitter_s is not None or loss is not None:
+            raise ConfigError("--jitter/--loss", None, "need --delay (0.4, variable or a trace .csv) as their base")
+        return None
+    if spec == "variable":
+        table: dict = {"kind": "paper_variable"}
+    elif spec.endswith(".csv"):
+        table = {"kind": "trace", "path": str(Path(spec).resolve())}
+    else:
+        try:
+            h = float(spec)
+        except ValueError:
+            raise ConfigError("--delay", None, f"expected seconds, 'variable' or a .csv trace, got {spec!r}") from None
+        if not (math.isfinite(h) and h >= 0.0):
+            raise ConfigError("--delay", None, f"must be a finite number of seconds >= 0, got {spec!r}")
+        table = {"kind": "constant", "delay_s": h}
+    if jitter_s is not None:
+        table["jitter"] = {"kind": "gaussian", "sigma_s": float(jitter_s)}
+    if loss is not None:
+        table["loss"] = {"probability": float(loss)}
+    return table
