@@ -40,11 +40,26 @@ class Variant:
 
 VARIANTS = (
     Variant(
+        "unknown_delay/position", "unknown_delay", "position",
+        "Headline, the paper comparison. Told only the delay's bound h_max = 0.8 s, as the paper: the paper's "
+        "controller with the thrust-to-acceleration mass estimate (regressor delayed by a fixed h_max / 2 = "
+        "0.4 s), a filtered disturbance estimate and the predictor at a fixed 0.3 s horizon, all fixed from the "
+        "bound, never from a measurement (results are bit for bit the same whatever the plant echoes); the "
+        "delay acts on the outer loop's output.",
+    ),
+    Variant(
+        "measured/position", "measured", "position",
+        "Extension, MEASURED delay, fault tolerant: the headline's law and estimators with the predictor's "
+        "horizon from the plant's delay echo, clipped to the bound and blended half and half with the fixed "
+        "0.3 s horizon (bounded on every row with the echo x0.5, x1.5, +-0.1 s or noisy: "
+        "benchmarks/delay_faults.py); the delay acts on the outer loop's output.",
+    ),
+    Variant(
         "robust/position", "robust", "position",
-        "Headline. One parameter set for every row: the paper's controller with two extensions beyond the "
-        "paper, the thrust-to-acceleration mass estimate (eq 5) and a delay-compensating predictor on the outer "
-        "loop driven by a measured delay echo, and the deviations named in robust.toml; the delay acts on the "
-        "outer loop's output (tau_p, psi_d), attitude loop and mixer onboard.",
+        "Extension, MEASURED delay (the SITL scenarios' default): the same law with the predictor and the "
+        "estimator's regressor fed the "
+        "plant's per-sample delay echo (which only our plant gives), and the deviations named in robust.toml; "
+        "the delay acts on the outer loop's output (tau_p, psi_d), attitude loop and mixer onboard.",
     ),
     Variant(
         "paper/all", "paper", "all",
@@ -59,6 +74,17 @@ VARIANTS = (
         "The robust set with eq (2) literally (motor commands delayed).",
     ),
 )
+
+
+def variant_info(variants: tuple[Variant, ...]) -> dict[str, dict]:
+    """What each variant's controllers were told about the delay (results.json ``variant_info``)."""
+    out = {}
+    for v in variants:
+        cfg = load_controller_config(v.controller_file)
+        told = {c: cfg.with_kind(c).delay_info for c in CONTROLLERS}
+        out[v.label] = {"delay_info": told["adaptive"], "delay_info_by_controller": told, "h_max_s": cfg.h_max_s,
+                        "controller_file": f"controllers/{v.controller}.toml", "delay_on": v.delay_on}
+    return out
 
 
 def run_variants(
@@ -104,6 +130,19 @@ _EXTENSION_NOTES = (
     "  not the one just sent, so the delay does not bias it and it can be fast. `kind = \"off\"` is the",
     "  paper's eq (5) exactly (tested bit for bit); it never integrates the tracking error.",
     "",
+    "## The headline told only the bound (`unknown_delay.toml`)",
+    "",
+    "- The paper's premise: h(t) unknown, its bound h_max known. No measured delay reaches this",
+    "  controller (tests/test_unknown_delay.py: bit for bit the same flight whatever the plant echoes,",
+    "  exact, scaled, biased, noisy or absent). Its delay-dependent parts use one fixed delay taken from",
+    "  the bound: the mass estimate's regressor is the command sent h_max / 2 = 0.4 s ago (the worst",
+    "  mismatch over [0, h_max] is then 0.4 s, below its 0.5 s filter), the predictor (Extension B) runs",
+    "  at a fixed 0.3 s horizon with the fixed gain factor 1 / (1 + (0.3 / 0.6)^2) = 0.8. The rule that",
+    "  chose them is in unknown_delay.toml (one parameter at a time, every row bounded, most cells).",
+    "- Extension C (not in the paper): a filtered disturbance estimate, the specific force the mass",
+    "  estimate leaves unexplained (same filters, same fixed-delay regressor), cancelled in eq (5) within",
+    "  1 m/s^2 per axis: the paper's d_p = cos(0.5 t) N is what the fixed-horizon prediction cannot see.",
+    "",
     "## Extension B (ours, beyond the paper): delay-compensating predictor on the outer loop",
     "",
     "- The paper treats h(t) as unknown. We measure it: the plant echoes in every state sample the age of",
@@ -134,11 +173,11 @@ _EXTENSION_NOTES = (
     "- Delay margins: see `qdelay-sitl margin` (margin.md) and the README table for the measured values",
     "  per controller, payload and delay placement. The baselines `nominal` and `lee` share robust.toml's",
     "  position gains / model but fly without the estimator and the predictor.",
-    "- Remaining misses of the headline (tables above): x/y of table3/0.4 (1.25-1.33x) and of",
-    "  table3/variable (~1.8x). There the gain schedule lowers the feedback (0.5x at 0.6 s, 0.36x at",
-    "  0.8 s) while the paper's disturbance d_p = cos(0.5 t) N, which the predictor cannot see coming,",
-    "  still acts; a smaller schedule scale (h0 0.4-0.5 s) loses more, a larger one loses the 0.8 s",
-    "  margin with payload.",
+    "- Remaining misses of the headline (unknown_delay, tables above): table1/0.3 (x/y ~1.9x, z ~3x) and",
+    "  the z of the 0.7 kg rows (1.4-1.8x). Both are what a fixed horizon costs where the true delay is 0:",
+    "  the prediction counts commands as in flight that already acted, which lowers the loop gain at zero",
+    "  delay; Table 3's z is mostly the start-up sink (after 10 s it is ~0.08 m). The measured-delay",
+    "  variants (measured, robust) do better there because they are told the delay.",
     "- Start-up: before the first command arrives the plant holds m_hat g, so a 1.9 kg vehicle sinks at",
     "  ~4.6 m/s^2 for h seconds; the estimator learns the mass from that response (the trim is the",
     "  command in force), and the settled tables show what is left after 10 s.",
@@ -169,6 +208,9 @@ def _setup_notes(wall_s: float, duration_s: float) -> list[str]:
         "- Outcomes: a run whose error leaves 10 m is out of the tables; it keeps flying, and is named",
         "  `left the bound` if it stays within 50 m for 5 s (a steady offset, e.g. a payload the baseline",
         "  does not compensate) and `diverged` if it blows up.",
+        "- What each controller is told about the delay: the headline (`unknown_delay`) only its bound",
+        "  h_max = 0.8 s (the paper's premise; its fixed horizons come from it), `measured` and `robust` the",
+        "  plant's measured delay echo (extensions), `paper`, `nominal` and `lee` nothing.",
         "- Baselines: `nominal` = the same controller with du = 0 (no switching term, no adaptation, no",
         "  estimator); `lee` = Lee-Leok-McClamroch SE(3) with the same nominal m_hat and J_hat.",
         "- Deviation named: `desired_rates = \"zero\"` drops eq (17)'s q_dot_d and eq (21)'s q_ddot_d (the",
@@ -205,8 +247,12 @@ def reproduce(out_dir: Path, quick: bool = False, progress: bool = True, batch=r
     report.write_results_json(headline, out_dir / "results.json")
     doc = json.loads((out_dir / "results.json").read_text())
     doc["headline_variant"] = head
+    doc["variant_info"] = variant_info(VARIANTS)
+    for entry in doc["runs"]:
+        entry["delay_info"] = doc["variant_info"][head]["delay_info_by_controller"][entry["controller"]]
     doc["variants"] = {
-        label: json.loads(json.dumps({"runs": [r.summary() for r in rs]}, default=str))["runs"]
+        label: [{**r.summary(), "delay_info": doc["variant_info"][label]["delay_info_by_controller"][r.controller]}
+                for r in rs]
         for label, rs in by_variant.items() if label != head
     }
     doc["wall_s"] = round(wall, 2)
@@ -225,8 +271,10 @@ def reproduce(out_dir: Path, quick: bool = False, progress: bool = True, batch=r
         extra += [f"- {line}" for line in report.assess(rs)] + [""]
     with md.open("a") as fh:
         fh.write("\n".join(extra))
+    info = doc["variant_info"]
     for v in VARIANTS:
-        print(f"\n=== variant {v.label}: {v.description}")
+        print(f"\n=== variant {v.label} [adaptive told: {info[v.label]['delay_info']}; nominal, lee told: none]: "
+              f"{v.description}")
         print(report.format_tables(by_variant[v.label]))
     print(f"\n=== variant {head} after settling (not the paper's window)")
     print(report.format_tables(headline, settled=True))
