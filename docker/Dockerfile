@@ -39,6 +39,7 @@ ENV PYTHONUNBUFFERED=1 \
     PYTHONDONTWRITEBYTECODE=1 \
     PATH=/opt/venv/bin:$PATH
 # Non-root user; numba's and matplotlib's caches go to its home (site-packages is not writable by it).
+# The processes run as this user, or as the owner of the mounted out folder (docker/entrypoint.py).
 RUN useradd --create-home --uid 1000 --user-group --shell /usr/sbin/nologin qdelay
 ENV QDELAY_SITL_CONFIG_DIR=/opt/qdelay-sitl/configs \
     NUMBA_CACHE_DIR=/home/qdelay/.cache/numba \
@@ -53,6 +54,13 @@ USER qdelay
 # starts; the cache is keyed on the kernels' sources and on this machine's CPU).
 COPY docker/warm_kernels.py /tmp/warm_kernels.py
 RUN python /tmp/warm_kernels.py docker:table2/0 docker:table2/0.2 docker:table2/0.4 docker:table2/variable \
-        docker-gcs:sitl docker-gcs:sitl_delay_0.2 docker-gcs:sitl_delay_variable
+        docker-gcs:sitl docker-gcs:sitl_delay_0.2 docker-gcs:sitl_delay_variable \
+    && chmod -R a+rwX /home/qdelay/.cache
+# The container starts as root only for the entrypoint: it gives the command's --out folder to the runtime
+# user (the mounted folder's owner, else qdelay; the cache above is usable by any uid), drops to it, checks
+# that it can write there (a clear error and exit 2 at once if not) and execs the command.
+USER root
+COPY docker/entrypoint.py /opt/qdelay-sitl/entrypoint.py
+ENTRYPOINT ["/opt/venv/bin/python", "/opt/qdelay-sitl/entrypoint.py"]
 
 CMD ["qdelay-sitl", "--help"]

@@ -19,7 +19,18 @@
 #   QDELAY_ROUTER_IMAGE the Zenoh router (eclipse/zenoh:1.10.2)
 #   QDELAY_SITL_OUT     host folder for the flights' logs and results (./out beside this file); each
 #                       profile writes its own subfolder: plant.npz, gateway.npz, results.json (delay
-#                       profiles), mavlink.tlog (gcs profiles). Writable by uid 1000 (the image's user).
+#                       profiles), mavlink.tlog (gcs profiles). Anyone may own it: the image's entrypoint
+#                       (docker/entrypoint.py) runs the processes as the folder's owner (as uid 1000, the
+#                       image's user, when root owns it), giving them the profile's subfolder first. A folder
+#                       its owner may not write (chmod a-w) or a read-only mount stops the service at once
+#                       (exit 2, the error names the folder and the fix), before anything flies.
+#   QDELAY_SITL_UID, QDELAY_SITL_GID   run the processes as this uid / gid instead (e.g. your own: id -u)
+#
+# Real-time scheduling: the processes ask for SCHED_FIFO (qdelay_sitl/rt_sched.py) and fall back to the
+# normal scheduler, logged, when refused. ulimits rtprio below lets the unprivileged runtime user have it
+# where the kernel gives containers a real-time budget (cgroup v2, or v1 without RT group scheduling); on
+# cgroup v1 with RT group scheduling (the engine's default cpu.rt_runtime_us = 0 per container) also start
+# dockerd with --cpu-rt-runtime=950000 and add docker/docker-compose.rt.yml (cpu_rt_runtime per service).
 name: qdelay-sitl
 
 # Shared by every plant and gateway service.
@@ -37,8 +48,14 @@ x-sitl: &sitl
   volumes:
     - ../qdelay_sitl/configs:/opt/qdelay-sitl/configs:ro
     - ${QDELAY_SITL_OUT:-./out}:/opt/qdelay-sitl/out     # logs and results of each profile
-  environment:
+  environment: &sitl_env
     QDELAY_HEALTH_ROUTER: tcp/router:7447
+    QDELAY_SITL_UID: ${QDELAY_SITL_UID:-}
+    QDELAY_SITL_GID: ${QDELAY_SITL_GID:-}
+    # named in the processes' errors about the out folder: where it is on the host
+    QDELAY_SITL_OUT_HINT: "the host folder ${QDELAY_SITL_OUT:-docker/out} (QDELAY_SITL_OUT)"
+  ulimits:
+    rtprio: 10                  # SCHED_FIFO up to the processes' priority 10 for the unprivileged user
 
 # Healthcheck of our services: a short-lived Zenoh client asks the router whether the process's
 # liveliness token (qdelay/<vehicle>/alive/<role>, declared once the process is up) is present; with
@@ -205,5 +222,6 @@ services:
     ports: []
     extra_hosts: []
     environment:
+      <<: *sitl_env
       QDELAY_HEALTH_ROUTER: tcp/127.0.0.1:7447
     command: ["qdelay-gateway", "--config", "docker-fleet", "--vehicles", "4", "--gcs-port", "14550", "--api-port-base", "14540", "--out", "/opt/qdelay-sitl/out/fleet"]

@@ -42,6 +42,7 @@ from qdelay_sitl.config.scenarios import controller_airframe
 from qdelay_sitl.config.sitl import SitlConfig
 from qdelay_sitl.config.strict import ConfigError
 from qdelay_sitl.control.api import Controller
+from qdelay_sitl.outdir import check_writable, write_or_rescue
 from qdelay_sitl.procutil import (
     add_fleet_port_arguments,
     add_process_arguments,
@@ -260,7 +261,8 @@ class GatewayNode:
         cfg, scen = self.cfg, self.scen
         controller = cfg.controller or scen.controller.kind
         res = result_from_logs(scen, controller, scen.delay_on, plant_log, cfg.gateway.log, cfg.mode)
-        path = write_results_json([res], plant_log.parent / "results.json")
+        path = write_or_rescue(plant_log.parent / "results.json", lambda p: write_results_json([res], p),
+                               self.log, "results")
         verdict = "diverged" if res.diverged else "bounded"
         print(f"{scen.name} {controller} {cfg.mode} split={cfg.split}: {verdict}; rmse_m = "
               f"[{', '.join(f'{v:.4f}' for v in res.rmse_m)}]; {res.meta['realtime_factor']:.2f}x real time; "
@@ -274,10 +276,13 @@ class GatewayNode:
         path = self.cfg.gateway.log
         if path is None:
             return
-        path.parent.mkdir(parents=True, exist_ok=True)
         meta = {"sent": self.sent, "decode_errors": self.decode.count, "split": self.cfg.split}
-        save_npz(path, **self.core.log.columns(), meta=json.dumps(meta))  # streamed: bounded memory
-        self.log.info("gateway log written to %s", path)
+
+        def write(p: Path) -> None:
+            p.parent.mkdir(parents=True, exist_ok=True)
+            save_npz(p, **self.core.log.columns(), meta=json.dumps(meta))  # streamed: bounded memory
+
+        self.log.info("gateway log written to %s", write_or_rescue(path, write, self.log, "gateway log"))
 
 
 class GatewayProcess:
@@ -324,6 +329,15 @@ class GatewayProcess:
         return max(n.finish(o) for n, o in zip(self.nodes, over, strict=True))
 
 
+def _check_output_folders(cfg: SitlConfig) -> None:
+    """Every folder the gateway writes is writable now (``ConfigError`` naming it and the fix): its log (and
+    results.json beside it) and the MAVLink .tlog, before anything flies."""
+    gw = cfg.gateway
+    check_writable(cfg.source, "gateway.log", gw.log)
+    if gw.mavlink != "off":
+        check_writable(cfg.source, "gateway.mavlink_tlog", gw.mavlink_tlog)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="qdelay-gateway", description="Controller over Zenoh (issue 3).")
     add_process_arguments(p)
@@ -352,6 +366,7 @@ def main(argv: list[str] | None = None,
                                    api_port_base=args.api_port_base)
         for cfg, _ in fleet:
             check_gateway_files(cfg)
+            _check_output_folders(cfg)
             if args.result and (cfg.gateway.log is None or cfg.gateway.mavlink != "off"):
                 raise ConfigError(cfg.source, "gateway", "--result needs --out DIR and a scripted flight "
                                                          "(mavlink = \"off\")")

@@ -10,6 +10,7 @@ import math
 import numpy as np
 
 from plant.link import AGE_BIN_EDGES_S
+from qdelay_sitl.outdir import write_or_rescue
 from qdelay_sitl.spill import save_npz
 
 
@@ -56,9 +57,12 @@ class FlightReport:
         )
         path = self.cfg.plant.log
         if path is not None:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            save_npz(path, **core.log.columns(), ages_s=self.ages.column, age_hist_counts=self.ages.counts,
-                     age_bin_edges_s=AGE_BIN_EDGES_S, delay_errors_s=self.delay_errors,
-                     state_intervals_s=self.state_intervals,
-                     period_lateness_s=self.period_lateness, meta=json.dumps(meta))
-            log.info("flight log written to %s", path)
+            def write(p):
+                p.parent.mkdir(parents=True, exist_ok=True)
+                save_npz(p, **core.log.columns(), ages_s=self.ages.column, age_hist_counts=self.ages.counts,
+                         age_bin_edges_s=AGE_BIN_EDGES_S, delay_errors_s=self.delay_errors,
+                         state_intervals_s=self.state_intervals,
+                         period_lateness_s=self.period_lateness, meta=json.dumps(meta))
+
+            written = write_or_rescue(path, write, log, "flight log")  # a failed write keeps the flight
+            log.info("flight log written to %s", written)

@@ -39,6 +39,7 @@ from plant.settings import check_plant_files, with_plant_settings
 from qdelay_sitl.affinity import colocate_lockstep
 from qdelay_sitl.config.sitl import SitlConfig
 from qdelay_sitl.config.strict import ConfigError
+from qdelay_sitl.outdir import check_writable
 from qdelay_sitl.procutil import (
     add_process_arguments,
     load_process_fleet,
@@ -120,6 +121,7 @@ def main(argv: list[str] | None = None,
         fleet = load_process_fleet(args, "plant", read_settings)
         for cfg, _ in fleet:
             check_plant_files(cfg)
+            check_writable(cfg.source, "plant.log", cfg.plant.log)  # before the flight, not at its end
         return PlantProcess(fleet, stop, log, rt_priority=args.rt_priority)
 
     return run_process("plant", args, build)

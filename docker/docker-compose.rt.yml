@@ -1,0 +1,30 @@
+# Real-time budget for the containers on a cgroup v1 kernel with RT group scheduling (cpu.rt_runtime_us
+# exists under /sys/fs/cgroup/cpu): there every container's group starts with no real-time time at all, so
+# SCHED_FIFO is refused even with rtprio / CAP_SYS_NICE (the processes log it and use the normal scheduler).
+# Needs a dockerd started with a budget to hand out (dockerd --cpu-rt-runtime=950000; each container below
+# takes 300 ms of every second at most: the kernel's RT throttling keeps the machine responsive).
+#
+#   docker compose -f docker/docker-compose.yml -f docker/docker-compose.rt.yml --profile delay-0.2 up --build
+#
+# Without such a dockerd, containers with cpu_rt_runtime fail to start: leave this file out.
+x-rt: &rt
+  cpu_rt_runtime: 300000   # us
+  cpu_rt_period: 1000000    # us
+
+services:
+  plant: *rt
+  gateway: *rt
+  plant-delay-0.2: *rt
+  gateway-delay-0.2: *rt
+  plant-delay-0.4: *rt
+  gateway-delay-0.4: *rt
+  plant-delay-variable: *rt
+  gateway-delay-variable: *rt
+  plant-gcs: *rt
+  gateway-gcs: *rt
+  plant-gcs-delay-0.2: *rt
+  gateway-gcs-delay-0.2: *rt
+  plant-gcs-delay-variable: *rt
+  gateway-gcs-delay-variable: *rt
+  plant-fleet: *rt
+  gateway-fleet: *rt
