@@ -7,7 +7,8 @@ root and, before anything else:
 
 1. picks the runtime user: ``QDELAY_SITL_UID`` / ``QDELAY_SITL_GID`` if set; else the owner of the mounted
    folder when that is not root (what the processes write is then the host user's own); else the image's
-   user ``qdelay`` (uid 1000);
+   user ``qdelay`` (uid 1000), or root itself when the folder is root's and closed to others (mode 0700:
+   uid 1000 could not even reach a subfolder given to it);
 2. prepares the command's ``--out`` folder (inside the mount) for that user: creates it and gives it (and
    what an earlier run left in it) to that user. A folder whose owner has no write permission (``chmod
    a-w``) is left alone: root's power to override a mode is not used against the user's choice;
@@ -56,6 +57,8 @@ def runtime_user() -> tuple[int, int]:
         st = MOUNT.stat()
         if st.st_uid != 0:
             return st.st_uid, st.st_gid
+        if not st.st_mode & stat.S_IXOTH:
+            return 0, 0  # root's and closed to others (mode 0700): only its owner may reach what is inside
     except OSError:
         pass
     try:
@@ -104,6 +107,12 @@ def drop_to(uid: int, gid: int) -> None:
 
 
 def unwritable(out: Path) -> str | None:
+    if os.getuid() == 0:  # root writes anywhere: honour the mode the owner gave the folder instead
+        p = out
+        while not p.exists() and p != p.parent:
+            p = p.parent
+        if p.stat().st_uid == 0 and not p.stat().st_mode & stat.S_IWUSR:
+            return f"{p} is mode {stat.filemode(p.stat().st_mode)}: its owner (root) may not write it"
     try:
         out.mkdir(parents=True, exist_ok=True)
         fd, probe = tempfile.mkstemp(prefix=".qdelay-write-check-", dir=out)

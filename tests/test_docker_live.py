@@ -1,8 +1,11 @@
 """docker/docker-compose.yml on a real Docker engine: build the images, fly the ``gcs`` profile from the host
-with the project's MAVLink pilot (arm, take off to 2.5 m, hold, land, disarm; ground truth over Zenoh and
-read back from the plant's log on the host), run the ``delay-0.2`` profile to its end with its result on
-the host, start every other profile and check it flies with no failsafe at its start, bring everything
-down and leave no container (and no dockerd this test started).
+with the project's MAVLink pilot (arm, take off to 2.5 m, hold, land, disarm) and then with MAVSDK (arm,
+take off to 3 m, land; ground truth over Zenoh and read back from the plant's log on the host), run the
+``delay-0.2`` profile to its end (``up --exit-code-from``) with its result on the host, refuse an out folder
+nobody may write at once (exit 2, the error naming it), start every other profile and check it flies with
+no failsafe at its start, bring everything down and leave no container (and no dockerd this test started).
+The out folder is the invoking user's, as a clone's is (root here, mode 0755): nothing prepares it for the
+image's user but the image's own entrypoint (docker/entrypoint.py).
 
 Engine: one that answers already, or Debian's ``dockerd`` started here when we are root
 (``docker/offline/engine.sh``) and stopped at the end. Images: ``QDELAY_BASE_IMAGE`` /
@@ -148,8 +151,10 @@ class Stack:
 
 @pytest.fixture(scope="module")
 def stack(engine, images, compose_bin, tmp_path_factory):
+    # the out folder as a fresh clone has it: the invoking user's (root here, CI's case), mode 0755; nothing is
+    # prepared for the image's user (the entrypoint does that: docker/entrypoint.py)
     out = tmp_path_factory.mktemp("docker-out")
-    out.chmod(0o777)  # the image's user (uid 1000) writes its logs here
+    out.chmod(0o755)
     st = Stack(compose_bin, images, out)
     st.down()  # a previous, interrupted run's leftovers
     t0 = time.monotonic()
@@ -246,6 +251,7 @@ def test_given_the_gcs_profile_when_flown_from_the_host_then_it_takes_off_holds_
                 assert obs.latest().p_enu_m[2] < 0.05
             finally:
                 conn.close()
+            _fly_with_mavsdk(obs)
         logs = _stop_and_check_exit_codes(stack, ["plant-gcs", "gateway-gcs"])
     finally:
         stack.down()
@@ -257,19 +263,72 @@ def test_given_the_gcs_profile_when_flown_from_the_host_then_it_takes_off_holds_
     z = z[np.isfinite(z)]
     assert abs(z.max() - TAKEOFF_M) < 0.1 + 0.05, f"logged peak height {z.max():.3f} m"
     assert abs(z[-1]) < 0.05, f"logged final height {z[-1]:.3f} m"
+    assert z.max() > MAVSDK_TAKEOFF_M - 0.2, "the MAVSDK flight is not in the ground truth"
     tlogs = list(gcs.glob("mavlink*.tlog"))
     assert len(tlogs) == 1 and tlogs[0].stat().st_size > 0 and (gcs / "gateway.npz").exists()
+    _written_by_the_runtime_user(stack.out, gcs)
+
+
+def _written_by_the_runtime_user(out: Path, folder: Path) -> None:
+    """What the containers wrote belongs to the out folder's owner, or to uid 1000 when root owns it (and
+    others may enter it): the entrypoint's rule (docker/entrypoint.py)."""
+    st = out.stat()
+    want = st.st_uid if st.st_uid != 0 else 1000
+    owners = {p.name: p.stat().st_uid for p in [folder, *folder.iterdir()]}
+    assert set(owners.values()) == {want}, f"owner of the out folder {st.st_uid}: files {owners}"
+
+
+MAVSDK_TAKEOFF_M = 3.0
+
+
+def _fly_with_mavsdk(obs) -> None:
+    """MAVSDK-Python (its bundled mavsdk_server) on the host through the published 14540: connects, arms,
+    takes off to MIS_TAKEOFF_ALT (set to 3 m by PARAM_SET), lands, disarms; heights from the ground truth."""
+    import asyncio
+
+    mavsdk = pytest.importorskip("mavsdk")
+    from _async_helpers import first_matching
+
+    async def fly() -> float:
+        drone = mavsdk.System(port=_free_tcp_port())
+        await drone.connect(system_address="udpout://127.0.0.1:14540")  # the gateway listens in the container
+        await first_matching(drone.core.connection_state(), lambda c: c.is_connected, 30.0)
+        await first_matching(drone.telemetry.health(), lambda h: h.is_armable and h.is_global_position_ok, 30.0)
+        await drone.action.set_takeoff_altitude(MAVSDK_TAKEOFF_M)
+        await drone.action.arm()
+        await drone.action.takeoff()
+        await first_matching(drone.telemetry.position(), lambda q: q.relative_altitude_m > MAVSDK_TAKEOFF_M - 0.2,
+                             40.0)
+        top = obs.latest().p_enu_m[2]
+        await drone.action.land()
+        await first_matching(drone.telemetry.armed(), lambda a: not a, 60.0)
+        drone._stop_mavsdk_server()
+        return top
+
+    top = asyncio.run(asyncio.wait_for(fly(), 180))
+    assert abs(top - MAVSDK_TAKEOFF_M) < 0.3, f"MAVSDK takeoff reached {top:.2f} m"
+    assert obs.latest().p_enu_m[2] < 0.05
+    print(f"[docker] gcs: MAVSDK flew to {top:.2f} m and landed")
+
+
+def _free_tcp_port() -> int:
+    import socket
+
+    with socket.socket() as sk:
+        sk.bind(("127.0.0.1", 0))
+        return sk.getsockname()[1]
 
 
 def test_given_the_delay_0_2_profile_when_run_to_its_end_then_the_gateway_writes_a_bounded_result(stack):
     t_up = time.monotonic()
-    stack("--profile", "delay-0.2", "up", "-d", timeout=300)
+    # the README's command: attached, the stack stops when the gateway exits, whose code compose returns
+    run = stack("--profile", "delay-0.2", "up", "--exit-code-from", "gateway-delay-0.2", timeout=400, check=False)
     try:
-        cid = stack("--profile", "delay-0.2", "ps", "-aq", "gateway-delay-0.2").stdout.split()[0]
-        code = int(_docker("wait", cid, timeout=300).stdout)  # 60 s of sim time, on the wall clock
+        code = run.returncode  # 60 s of sim time, on the wall clock
         print(f"\n[docker] delay-0.2: up -> gateway exited {time.monotonic() - t_up:.1f} s (code {code})")
         logs = _logs(stack)
-        assert code == 0, logs[-4000:]
+        assert code == 0, logs[-4000:] + run.stderr[-2000:]
+        assert stack.exit_code("gateway-delay-0.2") == 0, logs[-4000:]
         assert stack.exit_code("plant-delay-0.2") == 0, logs[-4000:]
         stack("--profile", "*", "stop", "--timeout", "10", timeout=120)
         assert stack.exit_code("router") == 0, "zenohd did not exit cleanly on its stop signal"
@@ -286,6 +345,47 @@ def test_given_the_delay_0_2_profile_when_run_to_its_end_then_the_gateway_writes
     assert all(math.isfinite(v) and 0 < v < 1.0 for v in rmse), rmse
     meta = json.loads(str(np.load(out / "plant.npz")["meta"]))
     assert meta["complete"], meta
+    _written_by_the_runtime_user(stack.out, out)
+
+
+def test_given_an_out_folder_nobody_may_write_when_a_profile_starts_then_it_stops_at_once_saying_why(
+        stack, tmp_path):
+    """chmod a-w on the out folder (its owner's choice, which the root entrypoint honours): the plant and the
+    gateway exit 2 before anything flies (the time each ran is printed), the error names the host folder and
+    the fix."""
+    locked = tmp_path / "locked-out"
+    locked.mkdir()
+    locked.chmod(0o555)
+    st = Stack(stack.exe, {k: stack.env[k] for k in PUBLIC}, locked)
+    t0 = time.monotonic()
+    run = st("--profile", "delay-0.2", "up", "--exit-code-from", "gateway-delay-0.2", timeout=300, check=False)
+    try:
+        logs = _logs(st)
+        assert run.returncode != 0, logs[-3000:]
+        for svc in ("plant-delay-0.2", "gateway-delay-0.2"):
+            assert st.exit_code(svc) == 2, logs[-3000:]
+            cid = st("--profile", "*", "ps", "-aq", svc).stdout.split()[0]
+            started, finished = (_docker("inspect", "-f", f"{{{{.State.{k}}}}}", cid).stdout.strip()
+                                 for k in ("StartedAt", "FinishedAt"))
+            ran_s = _iso_s(finished) - _iso_s(started)
+            print(f"[docker] {svc}: unwritable out folder -> exit 2 after {ran_s:.2f} s in the container")
+        assert "cannot write the output folder /opt/qdelay-sitl/out/delay-0.2" in logs, logs[-3000:]
+        assert str(locked) in logs and "Fix:" in logs and "plant up" not in logs, logs[-3000:]
+        assert list(locked.iterdir()) == []
+    finally:
+        st.down()
+        locked.chmod(0o755)
+    print(f"[docker] unwritable out folder: up -> compose exited {time.monotonic() - t0:.1f} s "
+          f"(code {run.returncode})")
+
+
+def _iso_s(stamp: str) -> float:
+    """Seconds of a Docker RFC 3339 time (nanoseconds cut to microseconds)."""
+    from datetime import datetime
+
+    m = re.match(r"(.*T\d\d:\d\d:\d\d)(?:\.(\d+))?Z", stamp)
+    assert m, stamp
+    return datetime.fromisoformat(m[1]).timestamp() + (float("0." + m[2]) if m[2] else 0.0)
 
 
 FLEET_VEHICLES = 4  # the fleet profile's --vehicles

@@ -126,3 +126,14 @@ def test_given_an_out_folder_its_owner_may_not_write_when_the_entrypoint_runs_th
     assert r.returncode == 2 and "started" not in r.stdout
     assert f"cannot write the output folder {out}" in r.stderr and "/x/docker/out" in r.stderr, r.stderr
     assert "Fix:" in r.stderr and not out.exists()  # root did not override the owner's choice
+
+
+@root_only
+def test_given_a_root_owned_folder_closed_to_others_when_the_entrypoint_runs_then_root_writes_it(mount):
+    mount.chmod(0o700)  # uid 1000 could not reach a subfolder given to it
+    r = _entry(mount, mount / "gcs", *ID)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["0:0", "0:0"], r.stdout
+    mount.chmod(0o500)  # and its owner may not write it: refused, though root could
+    r = _entry(mount, mount / "delay-0", "sh", "-c", "echo started")
+    assert r.returncode == 2 and "started" not in r.stdout and "may not write" in r.stderr, r.stderr
