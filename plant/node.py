@@ -96,6 +96,7 @@ class PlantNode(Publishing, RealtimeVehicle, FlightReport):
         self.handshake = False
         self._progress = 0.0
         self.released = False  # set (under the lock) before the session closes: callbacks publish nothing after
+        self.deadlines = None  # realtime: plant.deadlines.DeadlineWatch, from the flight's start (rt_start)
 
     # ---- Zenoh callbacks (Zenoh threads) -------------------------------------------------------------
     def _on_command(self, sample: zenoh.Sample) -> None:
@@ -118,7 +119,9 @@ class PlantNode(Publishing, RealtimeVehicle, FlightReport):
                 self.in_failsafe = False
                 self.core.failsafe = None
                 self.log.warning("commands resumed (seq %d): leaving failsafe", msg.seq)
-            self.ages.answered(msg.seq, now)
+            age = self.ages.answered(msg.seq, now)
+            if self.deadlines is not None and live:  # realtime, once the flight's clock runs
+                self.deadlines.command(age)
             if not fresh:
                 return
             if self.handshake:

@@ -21,10 +21,20 @@ count computed up front.
 from __future__ import annotations
 
 import math
+import os
+import resource
 import threading
 import time
 
+from plant.deadlines import DeadlineWatch
 from plant.link import AgeStats, CommandTracker
+
+
+def _scheduler() -> str:
+    try:
+        return "SCHED_FIFO" if os.sched_getscheduler(0) == os.SCHED_FIFO else "normal scheduler"
+    except (AttributeError, OSError):
+        return ""
 
 
 class RealtimeVehicle:
@@ -49,6 +59,8 @@ class RealtimeVehicle:
         """The wall clock of the flight starts at ``t0`` (monotonic [s]): state 0 goes out."""
         self.t0 = t0
         self.watchdog.arm(t0)
+        self.deadlines = DeadlineWatch(self.core.dtc, t0)
+        self._sched_name = _scheduler()
         self._rt_last_applied = -1
         self._rt_last_state_wall = math.nan
         if not self.core.done:
@@ -57,7 +69,9 @@ class RealtimeVehicle:
     def _rt_publish(self, wall: float) -> None:
         """The state of control step ``core.k`` goes out at wall time ``wall`` (monotonic [s])."""
         self.publish_state(wall)
-        self.period_lateness.append(wall - self.t0 - self.core.t_s)
+        lateness = wall - self.t0 - self.core.t_s
+        self.period_lateness.append(lateness)
+        self.deadlines.tick(lateness)
         if math.isfinite(self._rt_last_state_wall):
             self.state_intervals.append(wall - self._rt_last_state_wall)
         self._rt_last_state_wall = wall
@@ -91,6 +105,10 @@ class RealtimeVehicle:
             self._rt_publish(wall)
         self._maybe_link(wall)
         self._maybe_status(wall)
+        with self.lock:  # the command counts come from Zenoh threads
+            line = self.deadlines.report(wall, resource.getrusage(resource.RUSAGE_SELF).ru_nivcsw, self._sched_name)
+        if line is not None:
+            self.log.warning("%s", line)
 
 
 def handshake(vehicles: list, stop: threading.Event, resend_s: float) -> bool:
