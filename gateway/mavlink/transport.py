@@ -108,6 +108,22 @@ def parse_url(url: str) -> tuple[str, str, int]:
     return parts[0], parts[1], port
 
 
+UDP_RCVBUF_BYTES = 4 << 20
+
+
+def _enlarge_receive_buffer(sock: socket.socket) -> None:
+    """Ask for a ``UDP_RCVBUF_BYTES`` receive buffer (the kernel caps it at ``net.core.rmem_max``). The
+    default (~208 kB of kernel memory: a few hundred small datagrams) overflows when a ground station's
+    burst meets a vehicle thread kept off the CPU for ~0.1 s by a loaded machine: the kernel drops the
+    datagrams (``RcvbufErrors`` in /proc/net/snmp), a command among them would never get its ACK. A bigger
+    buffer absorbs such a stall (issue 26; the same happened on the receiving side of the robustness
+    suite's ground station, which lost an ACK the gateway had sent: tests/robustness/_mav.py)."""
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RCVBUF_BYTES)
+    except OSError:
+        pass  # the default buffer still works
+
+
 class Link:
     """One MAVLink endpoint. ``receive()`` returns decoded messages (non-blocking), ``send(msg)`` packs
     and sends to the link's peers. The vehicle's identity (sysid, compid 1) is in the packer."""
@@ -148,6 +164,7 @@ class Link:
             else:
                 self.sock.bind(("127.0.0.1" if host in ("127.0.0.1", "localhost") else "0.0.0.0", 0))
                 self._fixed = (host, port)
+            _enlarge_receive_buffer(self.sock)
         self.sock.setblocking(False)
 
     def _new_mav(self, sink) -> mavlink.MAVLink:

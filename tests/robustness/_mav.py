@@ -37,6 +37,10 @@ class LiveGcs:
 
     def __init__(self, sysid: int = 255, compid: int = 190, key: bytes | None = None, link_id: int = 3) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        # a big receive buffer: this process runs under the normal scheduler beside a SCHED_FIFO gateway, and
+        # on a loaded machine the default (~208 kB) overflowed while it was off the CPU, so an ACK the gateway
+        # had sent (its .tlog has it) was dropped by the kernel here (issue 26: "379 acks for 380 commands")
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.settimeout(0.05)
         self.port = self.sock.getsockname()[1]
