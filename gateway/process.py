@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import threading
 import time
@@ -55,6 +56,8 @@ from qdelay_sitl.rt_sched import request_realtime
 from qdelay_sitl.spill import save_npz
 from qdelay_sitl.wire import keys
 from qdelay_sitl.zenoh_session import close_quietly, open_session, undeclare_quietly
+
+NO_LOG_GRACE_S = 15.0  # --result: a plant gone this long without its flight log in --out ends the wait
 
 
 class GatewayNode:
@@ -92,6 +95,7 @@ class GatewayNode:
         self.lock = threading.Lock()
         self.plant_alive = False
         self.plant_seen = False
+        self._plant_lost_mono = math.inf  # when its liveliness last went (monotonic [s])
         self.ignored_while_gone = 0
         self.sent = 0
         self.decode = wire.DecodeCounter(log)
@@ -187,6 +191,7 @@ class GatewayNode:
                 self.plant_seen = True
             else:
                 self.plant_alive = False
+                self._plant_lost_mono = mono
                 if self.mav is not None:
                     self.mav.set_plant_alive(False)
                 self.log.warning("plant liveliness lost (mono %.6f): stopped commanding", mono)
@@ -242,12 +247,21 @@ class GatewayNode:
         return None if self.cfg.gateway.log is None else self.cfg.gateway.log.parent / "plant.npz"
 
     def _flight_over(self) -> bool:
-        """The plant's liveliness went after it had written a log newer than this gateway's start."""
+        """The plant's liveliness went after it had written a log newer than this gateway's start (the plant
+        writes it before its token goes), or went ``NO_LOG_GRACE_S`` ago and no such log came: its final
+        write failed (the plant's log says where it kept the flight) or it died; no result then."""
         with self.lock:
             if self.plant_alive or not self.plant_seen:
                 return False
+            gone_s = time.monotonic() - self._plant_lost_mono
         path = self._plant_log()
-        return path is not None and path.exists() and path.stat().st_mtime >= self._started_wall
+        if path is not None and path.exists() and path.stat().st_mtime >= self._started_wall:
+            return True
+        if gone_s > NO_LOG_GRACE_S:
+            self.log.error("the plant left %.0f s ago and no flight log came to %s: flight over, no result "
+                           "(the plant's own log says where its flight went)", gone_s, path)
+            return True
+        return False
 
     def _write_result(self) -> int:
         """results.json beside the logs (as ``qdelay-sitl fly``); 1 if the flight diverged or left no log."""

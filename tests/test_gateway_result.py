@@ -69,3 +69,35 @@ def test_given_a_scripted_flight_when_the_gateway_is_stopped_before_it_ends_then
     assert gw_code == 0, gw.text
     assert "stopped before the plant's flight ended: no result written" in gw.text
     assert not (tmp_path / "results.json").exists()
+
+
+def test_given_a_flight_whose_final_write_fails_when_it_ends_then_the_plant_keeps_it_and_the_gateway_says_no_result(
+        tmp_path, monkeypatch):
+    """Issue 26: the out folder was writable at start (both processes check) and is gone at the end (a file
+    in its place): the plant keeps its flight in the rescue folder and says where; the gateway, its plant
+    gone without a log in --out, ends after its grace with exit 1 and "no result" instead of waiting on."""
+    import numpy as np
+
+    rescue = tmp_path / "rescue"
+    monkeypatch.setenv("QDELAY_SITL_RESCUE_DIR", str(rescue))
+    out = tmp_path / "out"
+    cfg = loopback_config(tmp_path, "res2", {"duration_s": 4.0, "sim": {"control_dt_s": 0.004}},
+                          plant={"log": out / "plant.npz"}, gateway={"log": out / "gateway.npz"},
+                          scenario="table2/0.2", mode="realtime")
+    with Procs(tmp_path) as procs:
+        gw = procs.gateway(cfg, "gateway", "--result")
+        gw.wait_for("gateway up", 120)
+        plant = procs.plant(cfg)
+        plant.wait_for("gateway alive", 120)
+        assert out.is_dir()  # made by the start-up checks
+        out.rmdir()
+        out.write_text("not a folder any more")
+        plant_code = plant.wait_exit(180)
+        gw_code = gw.wait_exit(60)
+        ptext, gtext = plant.text, gw.text
+    assert plant_code == 0 and gw_code == 1, ptext[-2000:] + gtext[-2000:]
+    kept = list(rescue.glob("plant-*.npz"))
+    assert len(kept) == 1 and f"KEPT at {kept[0]}" in ptext, ptext[-2000:]
+    assert json.loads(str(np.load(kept[0])["meta"]))["complete"]
+    assert "no flight log came to" in gtext and "no result" in gtext, gtext[-2000:]
+    assert list(rescue.glob("gateway-*.npz"))  # the gateway's own log kept too
