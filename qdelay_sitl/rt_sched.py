@@ -30,6 +30,11 @@ import threading
 
 DEFAULT_PRIORITY = 10  # low among real-time priorities (1..99): below the kernel's own RT threads
 MAX_PRIORITY = 99
+# GIL hand-off: a thread that wants the GIL waits until the holder blocks or has run this long. Python's 5 ms
+# default is longer than the 4 ms control period: a Zenoh callback carrying a command waited behind the
+# plant's loop stepping a fleet (numba kernels hold the GIL) or a gateway thread building telemetry.
+# QDELAY_SITL_GIL_SWITCH_S overrides it (0: keep Python's default), e.g. to measure side by side.
+GIL_SWITCH_S = 0.0005
 
 
 def check_priority(priority: int) -> int:
@@ -56,20 +61,35 @@ def request_realtime(priority: int, log: logging.Logger) -> bool:
     """Put the process's threads (the calling one, those that exist, e.g. numpy's BLAS pool, and every
     thread created from now on) under SCHED_FIFO at ``priority`` (0: leave the scheduler as it is).
     Returns True if the policy is in force; logs one line either way."""
+    gil = f"; GIL switch interval {1e3 * set_gil_switch_interval():.1f} ms"  # with either scheduler
     if check_priority(priority) == 0:
         return False
     if not hasattr(os, "sched_setscheduler"):
-        log.info("real-time scheduling unavailable on this OS: normal scheduler")
+        log.info("real-time scheduling unavailable on this OS: normal scheduler%s", gil)
         return False
     try:
         for tid in _threads():
             os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
     except OSError as e:  # EPERM: no CAP_SYS_NICE / rtprio limit; EINVAL: no RT budget (a cgroup)
         log.info("real-time scheduling not permitted (%s): normal scheduler; a fleet on a busy machine may "
-                 "miss control deadlines (README: real-time scheduling)", e.strerror or e)
+                 "miss control deadlines (README: real-time scheduling)%s", e.strerror or e, gil)
         return False
-    log.info("real-time scheduling: SCHED_FIFO priority %d (this process's threads)", priority)
+    log.info("real-time scheduling: SCHED_FIFO priority %d (this process's threads)%s", priority, gil)
     return True
+
+
+def set_gil_switch_interval() -> float:
+    """``sys.setswitchinterval`` for a realtime process: ``GIL_SWITCH_S`` unless ``QDELAY_SITL_GIL_SWITCH_S``
+    says otherwise (0 or a bad value: Python's own). Returns the interval in force [s]."""
+    import sys
+
+    try:
+        want = float(os.environ.get("QDELAY_SITL_GIL_SWITCH_S", GIL_SWITCH_S))
+    except ValueError:
+        want = 0.0
+    if want > 0.0:
+        sys.setswitchinterval(want)
+    return sys.getswitchinterval()
 
 
 def _priority_arg(text: str) -> int:
