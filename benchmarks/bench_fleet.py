@@ -101,6 +101,7 @@ def fly(n: int, seconds: float, rt_priority: int | None = None) -> dict:
         "cpu": {k: v / wall for k, v in cpu.items()}, "load": (load0, os.getloadavg()[0]),
         "complete": all(m["complete"] for m in metas), "diverged": "diverg" in text,
         "sched": "fifo" if fifo else "normal",
+        "said": [ln.split(" WARNING ", 1)[-1] for ln in text.splitlines() if "deadlines missed" in ln],
     }
 
 
@@ -120,6 +121,8 @@ def main() -> int:
                   f"{r['tick_pct']:.2f} %), age p50 {r['age_p50_ms']:.2f} p99 {r['age_p99_ms']:.2f} ms, "
                   f"cpu/vehicle {r['cpu_per_vehicle']:.3f} ({', '.join(f'{k} {v:.2f}' for k, v in r['cpu'].items())}),"
                   f" load {r['load'][0]:.1f}->{r['load'][1]:.1f}, sched {r['sched']}", file=sys.stderr)
+            for line in r["said"][:3]:  # what the plant said in its own log while it missed them
+                print(f"    plant: {line}", file=sys.stderr)
         keys = ("miss_pct", "cmd_pct", "tick_pct", "age_p50_ms", "age_p99_ms", "cpu_per_vehicle")
         rows.append({k: statistics.median(r[k] for r in runs) for k in keys}
                     | {"n": n, "cpu": runs[-1]["cpu"], "load": runs[-1]["load"],
