@@ -86,10 +86,8 @@ def prepare(out: Path, uid: int, gid: int) -> None:
         if not _owner_may_write(p):
             return
         for d in reversed(missing):
-            d.mkdir()
+            d.mkdir(exist_ok=True)  # the profile's other container may have made it a moment ago
             os.chown(d, uid, gid)
-        if missing:
-            return
         for root, dirs, files in os.walk(out):
             for name in [root, *(os.path.join(root, n) for n in dirs + files)]:
                 st = os.lstat(name)
