@@ -31,6 +31,7 @@ from gateway.mavlink.frames import wrap_pi
 
 MAX_SUBSTEP_S = 0.005
 BRAKE_MARGIN = 0.6  # fraction of the acceleration limit planned for braking
+PASSTHROUGH_MAX_JUMP_M = 5.0  # a full setpoint farther than this from the reference is shaped, not jumped to
 
 
 @dataclass(frozen=True)
@@ -123,7 +124,16 @@ class SetpointShaper:
         self.set_yaw(yaw_rad, yaw_rate_rad_s)
 
     def pass_through(self, t_s: float, p_enu, v_enu, a_enu, yaw_rad=None, yaw_rate_rad_s=None) -> None:
-        """Use a full (p, v, a) setpoint as is (a = 0 when only p and v are given)."""
+        """Use a full (p, v, a) setpoint as is (a = 0 when only p and v are given); one farther than
+        ``PASSTHROUGH_MAX_JUMP_M`` from the reference is no continuation of it and is flown to shaped."""
+        p = np.array(p_enu, dtype=float)
+        if float(np.linalg.norm(p - self.p)) > PASSTHROUGH_MAX_JUMP_M:
+            # a finite but absurd position (z = 1e38 from the robustness suite's fuzz, issue 26) used as is
+            # was a reference 1e38 m away for a control step: the adaptive law wound k_hat_p up to -3e33,
+            # the rotors stopped and the vehicle fell, in Offboard and armed, before the next setpoint came
+            self.go_to(p)
+            self.set_yaw(yaw_rad, yaw_rate_rad_s)
+            return
         self.kind = self.PASSTHROUGH
         self._pt_t0 = t_s
         lim = self.limits
@@ -135,7 +145,7 @@ class SetpointShaper:
         v[2] = min(lim.v_up_max_m_s, max(-lim.v_down_max_m_s, v[2]))
         _sat_xy(a, lim.a_xy_max_m_s2)
         a[2] = min(lim.a_z_max_m_s2, max(-lim.a_z_max_m_s2, a[2]))
-        self._pt = (np.array(p_enu, dtype=float), v, a)
+        self._pt = (p, v, a)
         self.set_yaw(yaw_rad, yaw_rate_rad_s)
 
     def set_yaw(self, yaw_rad: float | None, yaw_rate_rad_s: float | None) -> None:
