@@ -18,7 +18,7 @@ root and, before anything else:
 4. execs the command (signals then go straight to the process).
 
 Started as another user already (``user:`` in a compose override, ``docker run --user``), it only checks
-and execs. Standard library only: it runs before anything of the project is imported.
+and execs. It imports nothing of the project but ``qdelay_sitl.outdir`` (the same write check).
 """
 
 from __future__ import annotations
@@ -27,8 +27,9 @@ import os
 import pwd
 import stat
 import sys
-import tempfile
 from pathlib import Path
+
+from qdelay_sitl.outdir import unwritable_reason  # imported as root, before the drop
 
 MOUNT = Path(os.environ.get("QDELAY_SITL_OUT_MOUNT", "/opt/qdelay-sitl/out"))
 IMAGE_USER, IMAGE_UID = "qdelay", 1000  # docker/Dockerfile
@@ -105,20 +106,14 @@ def drop_to(uid: int, gid: int) -> None:
 
 
 def unwritable(out: Path) -> str | None:
+    """Why the current user cannot write ``out`` (the processes' own check: ``qdelay_sitl.outdir``), or None."""
     if os.getuid() == 0:  # root writes anywhere: honour the mode the owner gave the folder instead
         p = out
         while not p.exists() and p != p.parent:
             p = p.parent
         if p.stat().st_uid == 0 and not p.stat().st_mode & stat.S_IWUSR:
             return f"{p} is mode {stat.filemode(p.stat().st_mode)}: its owner (root) may not write it"
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(prefix=".qdelay-write-check-", dir=out)
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as exc:
-        return exc.strerror or str(exc)
-    return None
+    return unwritable_reason(out)
 
 
 def main(argv: list[str]) -> int:
