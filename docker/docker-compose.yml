@@ -27,10 +27,10 @@
 #   QDELAY_SITL_UID, QDELAY_SITL_GID   run the processes as this uid / gid instead (e.g. your own: id -u)
 #
 # Real-time scheduling: the processes ask for SCHED_FIFO (qdelay_sitl/rt_sched.py) and fall back to the
-# normal scheduler, logged, when refused. ulimits rtprio below lets the unprivileged runtime user have it
-# where the kernel gives containers a real-time budget (cgroup v2, or v1 without RT group scheduling); on
-# cgroup v1 with RT group scheduling (the engine's default cpu.rt_runtime_us = 0 per container) also start
-# dockerd with --cpu-rt-runtime=950000 and add docker/docker-compose.rt.yml (cpu_rt_runtime per service).
+# normal scheduler, logged, when refused (the default here). docker/docker-compose.rt.yml asks for it: an
+# rtprio limit for the unprivileged runtime user (needs an engine allowed to raise it: on a host where
+# dockerd's own hard limit is 0 runc refuses to start the container, "error setting rlimit type 14") and,
+# for cgroup v1 with RT group scheduling, a real-time budget per service (dockerd --cpu-rt-runtime=950000).
 name: qdelay-sitl
 
 # Shared by every plant and gateway service.
@@ -54,8 +54,6 @@ x-sitl: &sitl
     QDELAY_SITL_GID: ${QDELAY_SITL_GID:-}
     # named in the processes' errors about the out folder: where it is on the host
     QDELAY_SITL_OUT_HINT: "the host folder ${QDELAY_SITL_OUT:-docker/out} (QDELAY_SITL_OUT)"
-  ulimits:
-    rtprio: 10                  # SCHED_FIFO up to the processes' priority 10 for the unprivileged user
 
 # Healthcheck of our services: a short-lived Zenoh client asks the router whether the process's
 # liveliness token (qdelay/<vehicle>/alive/<role>, declared once the process is up) is present; with

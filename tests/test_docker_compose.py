@@ -490,14 +490,14 @@ def test_secure_healthcheck_logs_in_and_is_healthy_only_while_the_token_exists(s
 def test_every_process_service_runs_through_the_entrypoint_may_ask_for_fifo_and_names_the_host_out_folder(
         model, compose_bin):
     """Issue 26: the image starts as root only for docker/entrypoint.py (which gives the --out folder to the
-    runtime user and drops to it); every plant / gateway service may ask for SCHED_FIFO as that unprivileged
-    user (rtprio limit), passes the uid / gid override and tells the processes where the out folder is on the
-    host (named in their errors); the real-time budget override validates on top of the compose file."""
+    runtime user and drops to it); every plant / gateway service passes the uid / gid override and tells the
+    processes where the out folder is on the host (named in their errors); asking for SCHED_FIFO (rtprio
+    limit, real-time budget) is the override file's, validated on top of the compose file."""
     dockerfile = (REPO / "docker" / "Dockerfile").read_text()
     assert 'ENTRYPOINT ["/opt/venv/bin/python", "/opt/qdelay-sitl/entrypoint.py"]' in dockerfile
     assert dockerfile.rstrip().splitlines()[-1].startswith("CMD") and "\nUSER root\n" in dockerfile
     for name, svc in _ours(model).items():
-        assert svc["ulimits"]["rtprio"] in (10, {"soft": 10, "hard": 10}), name
+        assert "ulimits" not in svc, f"{name}: an rtprio limit stops containers on engines that cannot raise it"
         env = svc["environment"]
         assert {"QDELAY_SITL_UID", "QDELAY_SITL_GID"} <= set(env), name
         assert str(REPO / "docker" / "out") in env["QDELAY_SITL_OUT_HINT"] or "docker/out" in \
@@ -507,5 +507,5 @@ def test_every_process_service_runs_through_the_entrypoint_may_ask_for_fifo_and_
                           "--format", "json"], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     merged = json.loads(out.stdout)["services"]
-    assert {n for n, s in merged.items() if s.get("cpu_rt_runtime")} == set(_ours(model)), \
+    assert {n for n, s in merged.items() if s.get("cpu_rt_runtime") and s["ulimits"]["rtprio"]} == set(_ours(model)), \
         "docker-compose.rt.yml must cover every plant and gateway service"

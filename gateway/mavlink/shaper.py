@@ -18,7 +18,8 @@ Horizontal limits act on the norm of the horizontal vector, vertical ones separa
 Full (p, v, a) setpoints are passed through, v and a saturated at the limits (extrapolated at constant
 acceleration until the next one, at most ``hold_extrapolation_s``); the shaper state follows them so that a later switch
 to shaping is continuous. One whose position is more than ``PASSTHROUGH_MAX_JUMP_M`` from the reference is
-no continuation of it: it is flown to shaped, as a position target. Yaw slews to its target at no more than ``yaw_rate_max_rad_s``.
+no continuation of it: it is flown to shaped, as a position target. Yaw slews to its target at no more
+than ``yaw_rate_max_rad_s``.
 """
 
 from __future__ import annotations
