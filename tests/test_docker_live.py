@@ -261,7 +261,9 @@ def test_given_the_gcs_profile_when_flown_from_the_host_then_it_takes_off_holds_
     log = np.load(gcs / "plant.npz")
     z = log["p_enu_m"][:, 2]
     z = z[np.isfinite(z)]
-    assert abs(z.max() - TAKEOFF_M) < 0.1 + 0.05, f"logged peak height {z.max():.3f} m"
+    row_s = float(np.median(np.diff(log["step"]))) * 0.004  # docker-gcs: 4 ms control steps
+    held = np.abs(z - TAKEOFF_M) < 0.1 + 0.05  # the pilot's hold at 2.5 m, then MAVSDK's climb towards 3 m
+    assert held.sum() * row_s > 4.0, f"logged {held.sum() * row_s:.1f} s near {TAKEOFF_M} m"
     assert abs(z[-1]) < 0.05, f"logged final height {z[-1]:.3f} m"
     assert z.max() > MAVSDK_TAKEOFF_M - 0.2, "the MAVSDK flight is not in the ground truth"
     tlogs = list(gcs.glob("mavlink*.tlog"))
