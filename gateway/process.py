@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import threading
 import time
@@ -42,6 +43,7 @@ from qdelay_sitl.config.scenarios import controller_airframe
 from qdelay_sitl.config.sitl import SitlConfig
 from qdelay_sitl.config.strict import ConfigError
 from qdelay_sitl.control.api import Controller
+from qdelay_sitl.outdir import check_writable, write_or_rescue
 from qdelay_sitl.procutil import (
     add_fleet_port_arguments,
     add_process_arguments,
@@ -54,6 +56,8 @@ from qdelay_sitl.rt_sched import request_realtime
 from qdelay_sitl.spill import save_npz
 from qdelay_sitl.wire import keys
 from qdelay_sitl.zenoh_session import close_quietly, open_session, undeclare_quietly
+
+NO_LOG_GRACE_S = 15.0  # --result: a plant gone this long without its flight log in --out ends the wait
 
 
 class GatewayNode:
@@ -92,6 +96,7 @@ class GatewayNode:
         self.lock = threading.Lock()
         self.plant_alive = False
         self.plant_seen = False
+        self._plant_lost_mono = math.inf  # when its liveliness last went (monotonic [s])
         self.ignored_while_gone = 0
         self.sent = 0
         self.decode = wire.DecodeCounter(log)
@@ -187,6 +192,7 @@ class GatewayNode:
                 self.plant_seen = True
             else:
                 self.plant_alive = False
+                self._plant_lost_mono = mono
                 if self.mav is not None:
                     self.mav.set_plant_alive(False)
                 self.log.warning("plant liveliness lost (mono %.6f): stopped commanding", mono)
@@ -242,12 +248,21 @@ class GatewayNode:
         return None if self.cfg.gateway.log is None else self.cfg.gateway.log.parent / "plant.npz"
 
     def _flight_over(self) -> bool:
-        """The plant's liveliness went after it had written a log newer than this gateway's start."""
+        """The plant's liveliness went after it had written a log newer than this gateway's start (the plant
+        writes it before its token goes), or went ``NO_LOG_GRACE_S`` ago and no such log came: its final
+        write failed (the plant's log says where it kept the flight) or it died; no result then."""
         with self.lock:
             if self.plant_alive or not self.plant_seen:
                 return False
+            gone_s = time.monotonic() - self._plant_lost_mono
         path = self._plant_log()
-        return path is not None and path.exists() and path.stat().st_mtime >= self._started_wall
+        if path is not None and path.exists() and path.stat().st_mtime >= self._started_wall:
+            return True
+        if gone_s > NO_LOG_GRACE_S:
+            self.log.error("the plant left %.0f s ago and no flight log came to %s: flight over, no result "
+                           "(the plant's own log says where its flight went)", gone_s, path)
+            return True
+        return False
 
     def _write_result(self) -> int:
         """results.json beside the logs (as ``qdelay-sitl fly``); 1 if the flight diverged or left no log."""
@@ -261,7 +276,8 @@ class GatewayNode:
         cfg, scen = self.cfg, self.scen
         controller = cfg.controller or scen.controller.kind
         res = result_from_logs(scen, controller, scen.delay_on, plant_log, cfg.gateway.log, cfg.mode)
-        path = write_results_json([res], plant_log.parent / "results.json")
+        path = write_or_rescue(plant_log.parent / "results.json", lambda p: write_results_json([res], p),
+                               self.log, "results")
         verdict = "diverged" if res.diverged else "bounded"
         print(f"{scen.name} {controller} {cfg.mode} split={cfg.split}: {verdict}; rmse_m = "
               f"[{', '.join(f'{v:.4f}' for v in res.rmse_m)}]; {res.meta['realtime_factor']:.2f}x real time; "
@@ -275,10 +291,13 @@ class GatewayNode:
         path = self.cfg.gateway.log
         if path is None:
             return
-        path.parent.mkdir(parents=True, exist_ok=True)
         meta = {"sent": self.sent, "decode_errors": self.decode.count, "split": self.cfg.split}
-        save_npz(path, **self.core.log.columns(), meta=json.dumps(meta))  # streamed: bounded memory
-        self.log.info("gateway log written to %s", path)
+
+        def write(p: Path) -> None:
+            p.parent.mkdir(parents=True, exist_ok=True)
+            save_npz(p, **self.core.log.columns(), meta=json.dumps(meta))  # streamed: bounded memory
+
+        self.log.info("gateway log written to %s", write_or_rescue(path, write, self.log, "gateway log"))
 
 
 class GatewayProcess:
@@ -325,6 +344,15 @@ class GatewayProcess:
         return max(n.finish(o) for n, o in zip(self.nodes, over, strict=True))
 
 
+def _check_output_folders(cfg: SitlConfig) -> None:
+    """Every folder the gateway writes is writable now (``ConfigError`` naming it and the fix): its log (and
+    results.json beside it) and the MAVLink .tlog, before anything flies."""
+    gw = cfg.gateway
+    check_writable(cfg.source, "gateway.log", gw.log)
+    if gw.mavlink != "off":
+        check_writable(cfg.source, "gateway.mavlink_tlog", gw.mavlink_tlog)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="qdelay-gateway", description="Controller over Zenoh (issue 3).")
     add_process_arguments(p)
@@ -353,6 +381,7 @@ def main(argv: list[str] | None = None,
                                    api_port_base=args.api_port_base)
         for cfg, _ in fleet:
             check_gateway_files(cfg)
+            _check_output_folders(cfg)
             if args.result and (cfg.gateway.log is None or cfg.gateway.mavlink != "off"):
                 raise ConfigError(cfg.source, "gateway", "--result needs --out DIR and a scripted flight "
                                                          "(mavlink = \"off\")")
