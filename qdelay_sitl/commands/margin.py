@@ -66,6 +66,36 @@ def heat_map_png(maps: dict, path: Path) -> Path:
     return path
 
 
+def _told_md(doc: dict) -> list[str]:
+    """What each controller is told about the delay, and the measured-delay mismatch ranges."""
+    return ["", "## What each controller is told about the delay", "",
+            *(f"- {m['controller']} ({m['variant']}): {m['delay_info']}"
+              for m in doc["montecarlo"]), "",
+            "## Mismatch: the bounded range of the delay a measured-delay controller is told", "",
+            "Constant delay on the outer loop, Table 3's setting (0.7 kg unknown, the paper's disturbance); "
+            "told = scale * echo + bias_s + offset_s + noise (sd noise_s); low/high bisected on each side of exact.",
+            "", "| controller | variant | delay [s] | kind | low | high |", "|---|---|---:|---|---:|---:|",
+            *(f"| {m['controller']} | {m['variant']} | {m['delay_s']:g} | {m['kind']} | {m['low']:g} | "
+              f"{m['high']:g} |" for m in doc.get("mismatch", []))]
+
+
+def _map_md(out: dict, png: str) -> list[str]:
+    """The delay x payload map: the figure and one 3-D RMSE table per controller."""
+    lines = ["", "## Delay x payload map (delay on the outer loop)", "", f"![heat map]({png})", ""]
+    for (kind, variant), m in out["map"].items():
+        lines += [f"### {kind} ({variant}): 3-D RMSE [m]", "",
+                  "| delay [s] \\ payload [kg] | " + " | ".join(f"{p:g}" for p in m["payloads_kg"]) + " |",
+                  "|---|" + "---:|" * len(m["payloads_kg"])]
+        for i, h in enumerate(m["delays_s"]):
+            cells = []
+            for j in range(len(m["payloads_kg"])):
+                o, v = m["outcome"][i][j], m["rmse_3d_m"][i, j]
+                cells.append(f"{v:.3f}" if o == "bounded" else ("left" if o == "left the bound" else "div"))
+            lines.append(f"| {h:g} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return lines
+
+
 def margin_md(out: dict, png: str) -> str:
     doc = out["margin_json"]
     s = out["settings"]
@@ -106,27 +136,8 @@ def margin_md(out: dict, png: str) -> str:
         f = lambda v: "-" if v is None else f"{v:.3f}"  # noqa: E731
         lines.append(f"| {m['controller']} | {m['variant']} | {m['runs']} | {m['bounded']} | "
                      f"{d['left_the_bound']} | {d['diverged']} | {f(m['rmse_3d_p50_m'])} | {f(m['rmse_3d_p95_m'])} |")
-    lines += ["", "## What each controller is told about the delay", "",
-              *(f"- {m['controller']} ({m['variant']}): {m['delay_info']}"
-                for m in doc["montecarlo"]), "",
-              "## Mismatch: the bounded range of the delay a measured-delay controller is told", "",
-              "Constant delay on the outer loop, Table 3's setting (0.7 kg unknown, the paper's disturbance); "
-              "told = scale * echo + bias_s + offset_s + noise (sd noise_s); low/high bisected on each side of exact.",
-              "", "| controller | variant | delay [s] | kind | low | high |", "|---|---|---:|---|---:|---:|",
-              *(f"| {m['controller']} | {m['variant']} | {m['delay_s']:g} | {m['kind']} | {m['low']:g} | "
-                f"{m['high']:g} |" for m in doc.get("mismatch", [])),
-              "", "## Delay x payload map (delay on the outer loop)", "", f"![heat map]({png})", ""]
-    for (kind, variant), m in out["map"].items():
-        lines += [f"### {kind} ({variant}): 3-D RMSE [m]", "",
-                  "| delay [s] \\ payload [kg] | " + " | ".join(f"{p:g}" for p in m["payloads_kg"]) + " |",
-                  "|---|" + "---:|" * len(m["payloads_kg"])]
-        for i, h in enumerate(m["delays_s"]):
-            cells = []
-            for j in range(len(m["payloads_kg"])):
-                o, v = m["outcome"][i][j], m["rmse_3d_m"][i, j]
-                cells.append(f"{v:.3f}" if o == "bounded" else ("left" if o == "left the bound" else "div"))
-            lines.append(f"| {h:g} | " + " | ".join(cells) + " |")
-        lines.append("")
+    lines += _told_md(doc)
+    lines += _map_md(out, png)
     return "\n".join(lines)
 
 
