@@ -13,6 +13,11 @@ one line saying how many, how late, and the cause it can tell:
   (router, gateway, controller) took too long;
 * both, when both happened.
 
+A late wake-up with no involuntary context switch means the process was runnable but no CPU ran it: on a
+virtual machine the usual reason is the hypervisor (steal time: this machine's vCPUs given to other
+guests), which no priority inside the guest can win back; the caller passes the machine's steal time so
+the line can say so (measured here: 6.9 % of all CPU time since boot on a shared 2-vCPU VM).
+
 The end-of-flight report (``plant/flight_report.py``) has the whole flight's figures; this is the live
 account, so a user sees in the log when and why, not only that the p99 was bad.
 """
@@ -29,6 +34,7 @@ class DeadlineWatch:
         self.period_s, self.window_s, self.threshold = period_s, window_s, threshold
         self._start_s = start_s
         self._switches0: int | None = None
+        self._steal0_s: float | None = None
         self._reset()
 
     def _reset(self) -> None:
@@ -51,15 +57,22 @@ class DeadlineWatch:
             self.late_ticks += 1
             self.worst_tick_s = max(self.worst_tick_s, lateness_s)
 
-    def report(self, now_s: float, switches: int | None = None, scheduler: str = "") -> str | None:
+    def due(self, now_s: float) -> bool:
+        """The window has ended at ``now_s`` [s]: time to call ``report`` (and to read its counters)."""
+        return now_s - self._start_s >= self.window_s
+
+    def report(self, now_s: float, switches: int | None = None, scheduler: str = "",
+               steal_s: float | None = None) -> str | None:
         """At the end of a window (``now_s`` [s] on the caller's clock): the line to log if it missed more
         than ``threshold`` of its deadlines, else None; a new window starts. ``switches``: the process's
-        involuntary context switches so far (``resource.getrusage().ru_nivcsw``), ``scheduler`` its policy."""
-        if now_s - self._start_s < self.window_s:
+        involuntary context switches so far (``resource.getrusage().ru_nivcsw``), ``scheduler`` its policy,
+        ``steal_s``: the machine's CPU time taken by the hypervisor so far [s] (``/proc/stat`` steal)."""
+        if not self.due(now_s):
             return None
         span = now_s - self._start_s
         preempted = None if switches is None or self._switches0 is None else switches - self._switches0
-        self._switches0, self._start_s = switches, now_s
+        stolen_s = None if steal_s is None or self._steal0_s is None else steal_s - self._steal0_s
+        self._switches0, self._steal0_s, self._start_s = switches, steal_s, now_s
         c, lc, t, lt = self.commands, self.late_commands, self.ticks, self.late_ticks
         worst_age, worst_tick = self.worst_age_s, self.worst_tick_s
         self._reset()
@@ -69,6 +82,9 @@ class DeadlineWatch:
         causes = []
         if lt:
             sw = "" if preempted is None else f", the process preempted {preempted} times"
+            if stolen_s is not None and stolen_s > 0.0:
+                sw += (f"; the hypervisor took {1e3 * stolen_s:.0f} ms of this machine's CPU time in the window "
+                       "(steal)")
             causes.append(f"not scheduled: the plant's loop woke late at {lt} of {t} control steps (up to "
                           f"{1e3 * worst_tick:.1f} ms{sw})")
         if not lt or lc > lt:

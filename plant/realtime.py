@@ -37,6 +37,17 @@ def _scheduler() -> str:
         return ""
 
 
+def host_steal_s() -> float | None:
+    """CPU time the hypervisor has taken from this machine since boot [s] (``/proc/stat``'s steal column,
+    all CPUs), or None where there is no such file (not Linux)."""
+    try:
+        with open("/proc/stat", "rb") as f:
+            fields = f.readline().split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
+
+
 class RealtimeVehicle:
     """Realtime start and control step of one ``PlantNode``."""
 
@@ -105,8 +116,12 @@ class RealtimeVehicle:
             self._rt_publish(wall)
         self._maybe_link(wall)
         self._maybe_status(wall)
+        if not self.deadlines.due(wall):  # the counters are read once per window, not every step
+            return
+        switches = resource.getrusage(resource.RUSAGE_SELF).ru_nivcsw
+        steal = host_steal_s()
         with self.lock:  # the command counts come from Zenoh threads
-            line = self.deadlines.report(wall, resource.getrusage(resource.RUSAGE_SELF).ru_nivcsw, self._sched_name)
+            line = self.deadlines.report(wall, switches, self._sched_name, steal)
         if line is not None:
             self.log.warning("%s", line)
 

@@ -46,3 +46,23 @@ def test_given_a_loop_that_woke_late_when_reported_then_the_cause_is_not_schedul
 def test_given_unknown_states_when_counted_then_they_are_not_commands():
     w = DeadlineWatch(P, 0.0)
     assert _window(w, [math.nan] * 10, [], 5.0) is None and w.commands == 0
+
+
+def test_given_late_wakeups_while_the_hypervisor_took_the_cpu_then_the_line_says_steal():
+    w = DeadlineWatch(P, 0.0)
+    assert _window(w, [0.001] * 10, [0.0] * 10, 5.0, switches=0, steal_s=100.0) is None  # baselines
+    line = _window(w, [0.012] * 50, [0.011] * 50, 10.0, switches=0, steal_s=100.25)
+    assert "not scheduled" in line and "preempted 0 times" in line and "hypervisor took 250 ms" in line
+    w2 = DeadlineWatch(P, 0.0)
+    _window(w2, [0.001] * 10, [0.0] * 10, 5.0, steal_s=7.0)
+    assert "hypervisor" not in _window(w2, [0.012] * 50, [0.011] * 50, 10.0, steal_s=7.0)  # none taken
+
+
+def test_host_steal_time_is_read_from_proc_stat_when_there_is_one():
+    import os
+
+    from plant.realtime import host_steal_s
+
+    s = host_steal_s()
+    assert (s is None) == (not os.path.exists("/proc/stat"))
+    assert s is None or (math.isfinite(s) and s >= 0.0)
