@@ -232,3 +232,20 @@ class Routed:
     def gateway(self, config: Path, name: str, *extra: str) -> Proc:
         """Start (restart) one gateway as a client of the router; no wait."""
         return self.procs.gateway(config, name, *self.net, *extra)
+
+
+def lockstep_at_the_flown_delay(scenario, controller: str, flown):
+    """The lockstep (in-process) flight a realtime flight should match: the scenario's constant injected
+    delay plus what the realtime loop added on top of it, measured in that flight (the state-to-command
+    age p50 over the link plus the p50 lateness of the injected delay). Lee at 0.2 s on table2/0.2 gains
+    ~11 % x RMSE per 5 ms of extra delay, so a reference at the bare 0.2 s fails on transport alone
+    (CI 2026-12-21: realtime x 0.0762 m at age p50 5.3 ms; lockstep 0.0680 at 0.200 s, 0.0757 at 0.205 s)."""
+    from dataclasses import replace
+
+    from qdelay_sitl.sim.runner import RunSpec, run_batch
+
+    assert scenario.delay["kind"] == "constant", scenario.delay
+    added_s = flown.meta["state_to_command_age_p50_s"] + max(0.0, flown.meta["injected_delay_error_p50_s"])
+    total_s = float(scenario.delay["delay_s"]) + added_s
+    ref = run_batch([RunSpec(replace(scenario, delay={"kind": "constant", "delay_s": total_s}), controller)])[0]
+    return ref, total_s

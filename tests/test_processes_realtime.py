@@ -6,16 +6,16 @@ import json
 
 import numpy as np
 import pytest
-from _proc_helpers import Procs, loopback_config
+from _proc_helpers import Procs, lockstep_at_the_flown_delay, loopback_config
 
 from qdelay_sitl.config.scenarios import load_scenario
-from qdelay_sitl.sim.runner import RunSpec, run_batch
 from qdelay_sitl.tools.flight_result import result_from_logs
 
 pytestmark = pytest.mark.timeout(120)
 
 
-def test_given_0_2s_injected_delay_when_flown_realtime_then_rmse_within_10_percent_of_lockstep(tmp_path):
+def test_given_0_2s_injected_delay_when_flown_realtime_then_rmse_within_10_percent_of_lockstep_at_the_flown_delay(
+        tmp_path):
     overrides = {"duration_s": 12.0, "delay_on": "position", "sim": {"control_dt_s": 0.004}}
     # The Lee baseline: with the paper's gains the adaptive controller leaves its bound at 0.2 s
     # (issue 2's finding), and a diverged run has no RMSE to compare.
@@ -31,9 +31,10 @@ def test_given_0_2s_injected_delay_when_flown_realtime_then_rmse_within_10_perce
     scen = load_scenario("table2/0.2", overrides=overrides)
     rt = result_from_logs(scen, "lee", "position", tmp_path / "plant.npz", tmp_path / "gateway.npz",
                           "realtime")
-    ls = run_batch([RunSpec(scen, "lee")])[0]  # lockstep == in-process (test_processes_lockstep)
+    # lockstep == in-process (test_processes_lockstep), at 0.2 s + what this flight's loop added
+    ls, total_s = lockstep_at_the_flown_delay(scen, "lee", rt)
     assert not rt.diverged and not ls.diverged
-    print("realtime rmse", rt.rmse_m, "lockstep rmse", ls.rmse_m, "age p50/p99",
+    print("realtime rmse", rt.rmse_m, "lockstep rmse", ls.rmse_m, "at", total_s, "s; age p50/p99",
           rt.meta["state_to_command_age_p50_s"], rt.meta["state_to_command_age_p99_s"])
     rel = np.abs(np.array(rt.rmse_m) - np.array(ls.rmse_m)) / np.array(ls.rmse_m)
     assert np.all(rel <= 0.10), (rt.rmse_m, ls.rmse_m)

@@ -266,32 +266,30 @@ def test_given_mutual_tls_router_when_a_client_has_no_or_a_foreign_certificate_t
 
 def test_given_secure_tls_link_when_flying_realtime_then_tracking_matches_the_open_link(sitl_factory):
     """The realtime flight of test_processes_realtime (Lee, 0.2 s injected delay on the outer loop), over
-    the open peer link and over mutual TLS + usrpwd through the router: the same RMSE within the run-to-run
-    noise of realtime flights on this machine, and both near the lockstep reference."""
-    from qdelay_sitl.sim.runner import RunSpec, run_batch
+    the open peer link and over mutual TLS + usrpwd through the router: each within 10 % of the lockstep
+    flight at its own flown delay (0.2 s + the latency that flight's loop measured). The TLS flight goes
+    through a router hop, so its latency and its RMSE are its own; what must not differ is how well each
+    link delivers what its latency explains. A link that drops or stalls commands is off by far more
+    (0.25 s without commands: 5x the y RMSE)."""
+    from _proc_helpers import lockstep_at_the_flown_delay
 
     # watchdog 1 s: on this loaded machine an open peer flight once went 0.25 s without a command (CPU
     # starvation, not the link), and a rotor cut then is a different flight, not link noise
     opts = dict(scenario="table2/0.2", mode="realtime", controller="lee", delay_on="position", duration_s=12.0,
                 plant={"watchdog_s": 1.0})
-    rmse = {}
+    flown = {}
     for security in ("open", "tls"):
         sitl = sitl_factory(security=security, **opts)
         r = sitl.run_to_end(timeout_s=90)
         assert not r.diverged and "FAILSAFE" not in sitl.plant.text, sitl.logs()
-        rmse[security] = np.asarray(r.rmse_m)
+        ref, total_s = lockstep_at_the_flown_delay(sitl.scenario, "lee", r)
+        flown[security] = (np.asarray(r.rmse_m), np.asarray(ref.rmse_m), total_s)
     assert "mutual TLS" in sitl.router.text and "mode=client" in sitl.plant.text
-    ref = np.asarray(run_batch([RunSpec(sitl.scenario, "lee")])[0].rmse_m)  # lockstep == in-process
-    print(f"realtime table2/0.2 (lee, outer delayed) 12 s: RMSE open {rmse['open']} m, mutual TLS + usrpwd "
-          f"{rmse['tls']} m, lockstep {ref} m")
-    # secure vs open: the claim (6 loop runs on the loaded machine differed by <= 8 % on an axis; TLS sat ~3 %
-    # above open on average: the router hop); both near lockstep: neither flight degraded (open <= 7 %,
-    # TLS <= 13 % there). A link that drops or stalls commands is off by far more (0.25 s without
-    # commands: 5x the y RMSE).
-    rel = np.abs(rmse["tls"] - rmse["open"]) / rmse["open"]
-    assert np.all(rel <= 0.15), (rmse, ref)
-    for security, got in rmse.items():
-        assert np.all(np.abs(got - ref) / ref <= 0.20), (security, got, ref)
+    for security, (got, ref, total_s) in flown.items():
+        print(f"realtime table2/0.2 (lee, outer delayed) 12 s over {security}: RMSE {got} m; lockstep at the "
+              f"flown {total_s:.4f} s: {ref} m")
+    for security, (got, ref, total_s) in flown.items():
+        assert np.all(np.abs(got - ref) / ref <= 0.10), (security, got, ref, total_s)
 
 
 def test_given_usrpwd_router_when_flying_lockstep_then_the_flight_is_identical_to_the_open_one(sitl_factory):
