@@ -76,6 +76,9 @@ class GatewayNode:
 
         if reference is None:  # with MAVLink, each step's reference comes from the vehicle's tick instead
             reference = ScenarioReference(scen)
+        if scen.delay_measurement is not None and scen.delay_measurement.source == "round_trip":
+            raise ConfigError(scen.source, "delay_measurement.source", "'round_trip' is computed in-process "
+                              "only (run, reproduce, margin, sweep): the gateway does not ping over the link yet")
         self.core = GatewayCore(make_controller, reference, cfg.split, record=cfg.gateway.log is not None,
                                 measurement=scen.delay_measurement, control_dt_s=scen.control_dt_s)
         self.mav = MavlinkSide(cfg, self.core, bridge, vn, log, self.onboard) if bridge is not None else None

@@ -13,6 +13,15 @@ a scenario can fault what the controller is told, never the delay itself::
     noise_hold_s = 0.0   # 0: a new draw every control step
     seed = 0             # of the noise (a pure function of seed and step: reruns are identical)
     absent = false       # true: the controller is told nothing (no echo ever arrives)
+    source = "echo"      # "round_trip": told the gateway's own round-trip estimate instead of the echo
+    ping_period_s = 0.1  # round_trip: one ping every this many seconds (``delay/round_trip.py``)
+    window = 3           # round_trip: the median of the last this many returned round trips
+
+With ``source = "round_trip"`` the controller reads no echo: it is told the round-trip estimate of
+``delay/round_trip.py`` (pings over the same delayed link, on the gateway's clock), and the error keys
+(scale, bias, noise...) apply to that estimate as they would to the echo. In-process runs (``run``,
+``reproduce``, ``margin``, ``sweep``) only: the gateway process refuses it with a config error until it
+pings over Zenoh.
 
 The told value is clipped at 0 (a measured age is never negative). Controllers told no delay (the
 unknown-delay headline, the baselines) read none of it: their results do not change with this table.
@@ -28,6 +37,7 @@ from qdelay_sitl.config.strict import Section
 from qdelay_sitl.delay import _counter as C
 
 KINDS = ("scale", "bias_s", "noise_s", "offset_s", "drift")
+SOURCES = ("echo", "round_trip")
 
 
 @dataclass(frozen=True)
@@ -42,6 +52,9 @@ class DelayMeasurement:
     noise_hold_s: float = 0.0
     seed: int = 0
     absent: bool = False
+    source: str = "echo"
+    ping_period_s: float = 0.1
+    window: int = 3
 
     @property
     def exact(self) -> bool:
@@ -82,6 +95,9 @@ def delay_measurement_from_section(sec: Section) -> DelayMeasurement | None:
         noise_hold_s=sec.number("noise_hold_s", 0.0, min=0.0),
         seed=sec.integer("seed", 0, min=0),
         absent=sec.boolean("absent", False),
+        source=sec.string("source", "echo", choices=SOURCES),
+        ping_period_s=sec.number("ping_period_s", 0.1, min=1e-4, max=60.0),
+        window=sec.integer("window", 3, min=1, max=1000),
     )
     sec.done()
     return m

@@ -27,6 +27,7 @@ from qdelay_sitl.control.laws import full_controller, position_loop
 from qdelay_sitl.control.layout import CP_DT, CS_DIM, CS_KP, CS_KQ, CS_MEST, PRED_RING_LEN
 from qdelay_sitl.control.params import controller_row
 from qdelay_sitl.control.predictor import delay_echo, horizon_steps
+from qdelay_sitl.delay.round_trip import RoundTripPings, told_round_trip_s
 from qdelay_sitl.delay.site import DELAY_ON_CODES, MOTORS_DELAYED
 from qdelay_sitl.jit import kernel
 from qdelay_sitl.model.dynamics import PlantParams, plant_params
@@ -58,6 +59,8 @@ def _told(echo, meas_n, k) -> float:
         return -1.0
     add = meas_n[2 + k % (meas_n.shape[0] - 2)]
     told = meas_n[1] * echo + add
+    if told != told:  # NaN: a round-trip estimate before its first ping returned (told nothing yet)
+        return -1.0
     return told if told > 0.0 else 0.0
 
 
@@ -233,13 +236,16 @@ def _prepare(specs: list[RunSpec]) -> _Batch:
         t_ctrl=t_ctrl, ref=(ref_p, ref_v, ref_a, ref_yaw), delays=delay_arr, applied=applied,
         ring_len=int(math.ceil(max_delay / dtc)) + 3, x0=np.array(x0s), hold0=hold0, rows=np.array(rows),
         codes=np.array(codes, np.int64), bounds=np.array(bounds), pp=plant_params(vehicles, dists, grounds),
-        meas=_measurement_rows(meas, t_ctrl[:k_steps], dtc),
+        meas=_measurement_rows(meas, t_ctrl[:k_steps], dtc, delay_arr, lost),
     )
 
 
-def _measurement_rows(meas: list, t_s: np.ndarray, dtc: float) -> np.ndarray:
-    """(N, 2 + M) rows for ``_told``: M = 1 (a constant error) unless some run's error varies in time."""
-    varying = any(m is not None and (m.noise_s > 0.0 or m.drift != 0.0) for m in meas)
+def _measurement_rows(meas: list, t_s: np.ndarray, dtc: float, delays: np.ndarray, lost: list) -> np.ndarray:
+    """(N, 2 + M) rows for ``_told``: M = 1 (a constant error) unless some run's error varies in time.
+    A run told the round-trip estimate (``source = "round_trip"``) reads no echo: its row is scale 0 and,
+    per step, the faulted estimate itself (NaN before the first ping returned)."""
+    varying = any(m is not None and (m.noise_s > 0.0 or m.drift != 0.0 or m.source == "round_trip")
+                  for m in meas)
     out = np.zeros((len(meas), 2 + (t_s.size if varying else 1)))
     for i, m in enumerate(meas):
         if m is None:
@@ -248,6 +254,11 @@ def _measurement_rows(meas: list, t_s: np.ndarray, dtc: float) -> np.ndarray:
         out[i, 0] = 1.0 if m.absent else 0.0
         out[i, 1] = m.scale
         out[i, 2:] = m.additive_s(t_s, dtc) if varying else m.bias_s + m.offset_s
+        if m.source == "round_trip":
+            pings = RoundTripPings(m.ping_period_s, m.window)
+            est = told_round_trip_s(t_s, delays[i][:t_s.size], np.asarray(lost[i], bool)[:t_s.size], pings)
+            out[i, 1] = 0.0
+            out[i, 2:] = m.scale * est + out[i, 2:]
     return out
 
 
