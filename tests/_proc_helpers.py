@@ -234,18 +234,31 @@ class Routed:
         return self.procs.gateway(config, name, *self.net, *extra)
 
 
-def lockstep_at_the_flown_delay(scenario, controller: str, flown):
+def lockstep_at_the_flown_delay(scenario, controller: str, plant_log: Path, work_dir: Path):
     """The lockstep (in-process) flight a realtime flight should match: the scenario's constant injected
-    delay plus what the realtime loop added on top of it, measured in that flight (the state-to-command
-    age p50 over the link plus the p50 lateness of the injected delay). Lee at 0.2 s on table2/0.2 gains
-    ~11 % x RMSE per 5 ms of extra delay, so a reference at the bare 0.2 s fails on transport alone
-    (CI 2026-12-21: realtime x 0.0762 m at age p50 5.3 ms; lockstep 0.0680 at 0.200 s, 0.0757 at 0.205 s)."""
+    delay plus, command by command, what the realtime loop added on top of it in that flight (each
+    command's state-to-command age over the link plus the lateness of its injected delay, from the plant's
+    log), replayed as a delay trace. Lee at 0.2 s on table2/0.2 gains ~11 % x RMSE per 5 ms of extra delay
+    and is convex in it, so neither the bare 0.2 s nor 0.2 s + the age p50 is the flight that was flown
+    (CI 2026-12-21: realtime x 0.0762 m at age p50 5.3 ms, lockstep 0.0680 at 0.200 s; under load a TLS
+    flight had age p50 2.0 ms, mean 10.2 ms, p99 86 ms). Returns (RunResult, mean total delay [s])."""
     from dataclasses import replace
+
+    import numpy as np
 
     from qdelay_sitl.sim.runner import RunSpec, run_batch
 
     assert scenario.delay["kind"] == "constant", scenario.delay
-    added_s = flown.meta["state_to_command_age_p50_s"] + max(0.0, flown.meta["injected_delay_error_p50_s"])
-    total_s = float(scenario.delay["delay_s"]) + added_s
-    ref = run_batch([RunSpec(replace(scenario, delay={"kind": "constant", "delay_s": total_s}), controller)])[0]
-    return ref, total_s
+    log = np.load(plant_log)
+    ages, late = np.asarray(log["ages_s"], float), np.asarray(log["delay_errors_s"], float)
+    n = min(ages.size, late.size)
+    added = ages[:n] + np.maximum(0.0, late[:n])
+    added = np.where(np.isfinite(added), added, np.nanmean(added))
+    k_steps = int(round(scenario.duration_s / scenario.control_dt_s))
+    added = np.concatenate([added, np.full(max(0, k_steps - n), float(np.mean(added)))])[:k_steps]
+    h = float(scenario.delay["delay_s"]) + added
+    trace = Path(work_dir) / "flown_delay.csv"
+    t = np.arange(h.size) * scenario.control_dt_s
+    trace.write_text("t,h\n" + "".join(f"{a:.9f},{b:.9f}\n" for a, b in zip(t, h, strict=True)), encoding="utf-8")
+    ref = run_batch([RunSpec(replace(scenario, delay={"kind": "trace", "path": str(trace)}), controller)])[0]
+    return ref, float(np.mean(h))

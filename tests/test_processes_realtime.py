@@ -31,10 +31,10 @@ def test_given_0_2s_injected_delay_when_flown_realtime_then_rmse_within_10_perce
     scen = load_scenario("table2/0.2", overrides=overrides)
     rt = result_from_logs(scen, "lee", "position", tmp_path / "plant.npz", tmp_path / "gateway.npz",
                           "realtime")
-    # lockstep == in-process (test_processes_lockstep), at 0.2 s + what this flight's loop added
-    ls, total_s = lockstep_at_the_flown_delay(scen, "lee", rt)
+    # lockstep == in-process (test_processes_lockstep), at 0.2 s + what this flight's loop added, command by command
+    ls, total_s = lockstep_at_the_flown_delay(scen, "lee", tmp_path / "plant.npz", tmp_path)
     assert not rt.diverged and not ls.diverged
-    print("realtime rmse", rt.rmse_m, "lockstep rmse", ls.rmse_m, "at", total_s, "s; age p50/p99",
+    print("realtime rmse", rt.rmse_m, "lockstep rmse", ls.rmse_m, "at the flown delay, mean", total_s, "s; age p50/p99",
           rt.meta["state_to_command_age_p50_s"], rt.meta["state_to_command_age_p99_s"])
     rel = np.abs(np.array(rt.rmse_m) - np.array(ls.rmse_m)) / np.array(ls.rmse_m)
     assert np.all(rel <= 0.10), (rt.rmse_m, ls.rmse_m)

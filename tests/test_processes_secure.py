@@ -267,10 +267,10 @@ def test_given_mutual_tls_router_when_a_client_has_no_or_a_foreign_certificate_t
 def test_given_secure_tls_link_when_flying_realtime_then_tracking_matches_the_open_link(sitl_factory):
     """The realtime flight of test_processes_realtime (Lee, 0.2 s injected delay on the outer loop), over
     the open peer link and over mutual TLS + usrpwd through the router: each within 10 % of the lockstep
-    flight at its own flown delay (0.2 s + the latency that flight's loop measured). The TLS flight goes
-    through a router hop, so its latency and its RMSE are its own; what must not differ is how well each
-    link delivers what its latency explains. A link that drops or stalls commands is off by far more
-    (0.25 s without commands: 5x the y RMSE)."""
+    flight at its own flown delay (0.2 s + the latency that flight's loop measured, command by command).
+    The TLS flight goes through a router hop, so its latency and its RMSE are its own; what must not differ
+    is how well each link delivers what its latency explains. A link that drops or stalls commands is off
+    by far more (0.25 s without commands: 5x the y RMSE)."""
     from _proc_helpers import lockstep_at_the_flown_delay
 
     # watchdog 1 s: on this loaded machine an open peer flight once went 0.25 s without a command (CPU
@@ -282,12 +282,13 @@ def test_given_secure_tls_link_when_flying_realtime_then_tracking_matches_the_op
         sitl = sitl_factory(security=security, **opts)
         r = sitl.run_to_end(timeout_s=90)
         assert not r.diverged and "FAILSAFE" not in sitl.plant.text, sitl.logs()
-        ref, total_s = lockstep_at_the_flown_delay(sitl.scenario, "lee", r)
+        ref, total_s = lockstep_at_the_flown_delay(sitl.scenario, "lee", sitl.files.plant_log,
+                                                   sitl.files.plant_log.parent)
         flown[security] = (np.asarray(r.rmse_m), np.asarray(ref.rmse_m), total_s)
     assert "mutual TLS" in sitl.router.text and "mode=client" in sitl.plant.text
     for security, (got, ref, total_s) in flown.items():
         print(f"realtime table2/0.2 (lee, outer delayed) 12 s over {security}: RMSE {got} m; lockstep at the "
-              f"flown {total_s:.4f} s: {ref} m")
+              f"flown delay (mean {total_s:.4f} s): {ref} m")
     for security, (got, ref, total_s) in flown.items():
         assert np.all(np.abs(got - ref) / ref <= 0.10), (security, got, ref, total_s)
 
