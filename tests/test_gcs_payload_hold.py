@@ -25,7 +25,11 @@ HOLD_TO_S = 25.0
 TOL_M = 0.15
 
 
-def test_given_up_with_an_unknown_payload_when_a_gcs_takes_off_then_the_vehicle_holds_the_altitude(tmp_path):
+@pytest.mark.parametrize("extra", [(), ("--controller-config", "unknown_delay", "--delay", "0.4")],
+                         ids=["default-no-delay", "unknown-delay-headline-0.4s"])
+def test_given_up_with_an_unknown_payload_when_a_gcs_takes_off_then_the_vehicle_holds_the_altitude(tmp_path, extra):
+    """Also with 0.4 s injected on the command path and the unknown-delay headline (told only its 0.8 s
+    bound): issue 20's ground-station check of the paper's premise."""
     gcs = udp.Gcs()
     out = tmp_path / "out"
     with Procs(tmp_path) as procs:
@@ -34,7 +38,7 @@ def test_given_up_with_an_unknown_payload_when_a_gcs_takes_off_then_the_vehicle_
                                   scenario=str(SITL_SCENARIO), mode="realtime")
             up = procs.start("up", [PY, "-m", "qdelay_sitl.cli", "up", "--config", str(cfg), "--identity", "px4",
                                     "--payload-kg", "0.7", "--mavlink-link", f"udpout:127.0.0.1:{gcs.port}",
-                                    "--out", str(out)])
+                                    "--out", str(out), *extra])
             gcs.wait("HEARTBEAT", timeout=30.0)
             up.wait_for(r"\[gateway\] .*plant alive", 90)  # the plant may still be compiling its kernels
             info = udp.qgc_connect(gcs, Identity.PX4)
@@ -64,7 +68,8 @@ def test_given_up_with_an_unknown_payload_when_a_gcs_takes_off_then_the_vehicle_
     t_arm = float(t_true[np.argmax(z_true > 0.05)])  # lift-off in the plant's clock
     sel = (t_true >= t_arm + HOLD_FROM_S - 1.0) & (t_true <= t_arm + HOLD_TO_S - 3.0)
     err_true = float(np.max(np.abs(z_true[sel] - TAKEOFF_M)))
-    print(f"payload 0.7 kg, m_hat 1.0 kg: altitude error from {HOLD_FROM_S:g} s after takeoff: reported max "
+    print(f"{' '.join(extra) or 'default'}: payload 0.7 kg, m_hat 1.0 kg: altitude error from {HOLD_FROM_S:g} s "
+          f"after takeoff: reported max "
           f"{err_rep:.3f} m, ground truth max {err_true:.3f} m (from lift-off + {HOLD_FROM_S - 1:g} s)")
     assert err_rep <= TOL_M, err_rep
     assert err_true <= TOL_M, err_true
