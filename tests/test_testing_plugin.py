@@ -253,7 +253,9 @@ def test_given_inner_test_times_out_then_teardown_still_stops_everything(tmp_pat
     res = run_inner(tmp_path, f"""
         import json, time, pytest
 
-        @pytest.mark.timeout(8)
+        # the test body's timeout, not the fixture's start (under load a start took longer than 8 s and the
+        # timeout then fired before the test had its pids: a different test)
+        @pytest.mark.timeout(8, func_only=True)
         @pytest.mark.sitl(scenario="table2/0", duration_s=3600.0)
         def test_hangs(sitl):
             json.dump(sitl.pids(), open({str(pidfile)!r}, "w"))
