@@ -232,9 +232,12 @@ def _notes(variants: tuple[Variant, ...], wall_s: float, duration_s: float) -> s
     return "\n".join([*_setup_notes(wall_s, duration_s), *variant_lines, *_EXTENSION_NOTES])
 
 
-def reproduce(out_dir: Path, quick: bool = False, progress: bool = True, batch=run_batch) -> dict[str, list[RunResult]]:
-    """Run everything, print the tables, write results.json, report.md and figures into ``out_dir``."""
+def reproduce(out_dir: Path, quick: bool = False, progress: bool = True, batch=run_batch,
+              literal: bool = False) -> dict[str, list[RunResult]]:
+    """Run everything, print the tables, write results.json, report.md and figures into ``out_dir``
+    (``literal``: also the map of where the paper's own law holds, ``tools/literal_map.py``)."""
     from qdelay_sitl.tools import plots, report
+    from qdelay_sitl.tools.literal_map import literal_map, literal_report
 
     duration = 5.0 if quick else None
     t0 = time.perf_counter()
@@ -255,6 +258,8 @@ def reproduce(out_dir: Path, quick: bool = False, progress: bool = True, batch=r
                 for r in rs]
         for label, rs in by_variant.items() if label != head
     }
+    if literal:
+        doc["literal_map"] = literal_map(duration_s=5.0 if quick else 10.0, batch=batch)
     doc["wall_s"] = round(wall, 2)
     (out_dir / "results.json").write_text(json.dumps(report.json_safe(doc), indent=2, sort_keys=True) + "\n")
     fig_dir = out_dir / "figures"
@@ -269,6 +274,8 @@ def reproduce(out_dir: Path, quick: bool = False, progress: bool = True, batch=r
         rs = by_variant[v.label]
         extra += [f"## Variant `{v.label}`", "", v.description, "", report.format_tables(rs, markdown=True), ""]
         extra += [f"- {line}" for line in report.assess(rs)] + [""]
+    if literal:
+        extra += literal_report(doc["literal_map"], fig_dir)
     with md.open("a") as fh:
         fh.write("\n".join(extra))
     info = doc["variant_info"]
