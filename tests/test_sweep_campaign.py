@@ -71,6 +71,9 @@ def test_given_an_edited_scenario_file_then_the_runs_get_new_keys(tmp_path):
     ('\n[axes]\npayload_kg = [0.1]\n[montecarlo]\npayload_kg = [0.0, 0.5]\n', "axes.payload_kg", "not both"),
     ('\n[montecarlo]\ndraws = 0\n', "montecarlo.draws", ">= 1"),
     ('\nbatch_size = "x"\n', "batch_size", "expected an integer"),
+    ('\n[axes]\ndelay_measurement = [{}, {scale = -1}]\n', "axes.delay_measurement[1].scale", ">= 0.0"),
+    ('\n[axes]\ndelay_measurement = [{source = "gps"}]\n', "axes.delay_measurement[0].source", "must be one of"),
+    ('\n[axes]\ndelay_measurement = [0.5]\n', "axes.delay_measurement[0]", "expected a table"),
 ])
 def test_given_a_bad_campaign_key_then_the_error_names_the_file_and_the_key(tmp_path, extra, key, words):
     path = _write(tmp_path, BASE + extra)
@@ -123,3 +126,27 @@ def test_given_dry_run_then_the_run_count_and_an_estimate_are_printed_and_nothin
     m = __import__("re").search(r"t: 24 runs; estimated (\d+) s on this machine .* from 16 calibration runs", r.stdout)
     assert m and int(m.group(1)) >= 1, r.stdout
     assert not out.exists()
+
+
+def test_given_a_delay_measurement_axis_then_the_measured_controller_is_told_each_and_the_headline_none(tmp_path):
+    """Issue 23's missing axis: what a measured-delay controller is told, faulted per run. The measured
+    controller's flights differ along it; the unknown-delay headline (told only the bound) flies the same
+    flight whatever the table says."""
+    from qdelay_sitl.sweep.tasks import run_chunk
+
+    body = """
+name = "told"
+scenarios = ["table2/variable"]
+controllers = ["measured", "unknown_delay"]
+duration_s = 6.0
+[axes]
+delay_measurement = [{}, {scale = 1.5}, {source = "round_trip"}]
+"""
+    specs = keyed(load_campaign(_write(tmp_path, body)))
+    assert len(specs) == 6 and len({s["delay_measurement"] for s in specs}) == 3
+    rows = run_chunk(specs)
+    assert all(r["status"] == "ok" for r in rows), [r["error"] for r in rows]
+    by = {(r["controller"], r["delay_measurement"]): r["rmse_3d_m"] for r in rows}
+    told = [by[("measured", m)] for m in sorted({s["delay_measurement"] for s in specs})]
+    headline = [by[("unknown_delay", m)] for m in sorted({s["delay_measurement"] for s in specs})]
+    assert len(set(told)) == 3 and len(set(headline)) == 1, (told, headline)

@@ -18,6 +18,9 @@ Schema (every key checked; an unknown key or a bad value is a ``ConfigError`` na
     disturbance = ["none", "paper"]
     disturbance_phase_rad = [0.0]
     delay_on = ["position", "all"]      # or split = ["outer", "full"] (the same axis, by its SITL name)
+    delay_measurement = [{}, {scale = 0.5}, {bias_s = 0.1}, {source = "round_trip"}]
+                                        # what a measured-delay controller is told ([delay_measurement]
+                                        # tables, qdelay_sitl/delay/measurement.py; {}: the exact echo)
     [montecarlo]
     draws = 20                          # draws per grid point, paired across controllers and axes
     payload_kg = [0.0, 0.7]             # uniform ranges drawn per draw (instead of the axis of that name)
@@ -47,12 +50,13 @@ from qdelay_sitl.config.strict import ConfigError, Section, load_toml
 from qdelay_sitl.delay.site import DELAY_ON_CODES, DELAY_ON_FOR_SPLIT
 
 #: The axes in the order they nest (the last varies fastest, then the draw, then the controller).
-AXES = ("delay", "jitter_s", "loss", "payload_kg", "disturbance", "disturbance_phase_rad", "delay_on")
+AXES = ("delay", "jitter_s", "loss", "payload_kg", "disturbance", "disturbance_phase_rad", "delay_on",
+        "delay_measurement")
 MC_PARAMS = ("payload_kg", "delay_s", "disturbance_phase_rad")
 #: Spec columns, in table order.
 SPEC_COLUMNS = ("scenario", "controller", "controller_kind", "controller_config", "duration_s", "delay_kind",
                 "delay_s", "delay", "jitter_s", "loss", "payload_kg", "disturbance", "disturbance_phase_rad",
-                "delay_on", "split", "draw", "seed")
+                "delay_on", "split", "delay_measurement", "draw", "seed")
 _MAX_RUNS = 10_000_000
 
 
@@ -137,6 +141,19 @@ def _delay_axis(sec: Section, base_dir: Path) -> tuple[str, ...] | None:
     return tuple(json.dumps(t, sort_keys=True) for t in tables) if tables else None
 
 
+def _measurement_axis(sec: Section) -> tuple[str, ...]:
+    """``delay_measurement`` tables, each checked as a scenario's ``[delay_measurement]``, as JSON."""
+    from qdelay_sitl.delay.measurement import delay_measurement_from_section
+
+    out = []
+    for i, t in enumerate(_values(sec, "delay_measurement")):
+        if not isinstance(t, dict):
+            raise ConfigError(sec.file, f"axes.delay_measurement[{i}]", f"expected a table, got {t!r}")
+        delay_measurement_from_section(Section(dict(t), sec.file, f"axes.delay_measurement[{i}]"))
+        out.append(json.dumps(t, sort_keys=True))
+    return tuple(out)
+
+
 def _axes(sec: Section, base_dir: Path, mc: dict) -> dict:
     axes: dict = {}
     delay = _delay_axis(sec, base_dir)
@@ -154,6 +171,8 @@ def _axes(sec: Section, base_dir: Path, mc: dict) -> dict:
         axes["delay_on"] = _strings(sec, "delay_on", tuple(DELAY_ON_CODES))
     elif sec.has("split"):
         axes["delay_on"] = tuple(DELAY_ON_FOR_SPLIT[s] for s in _strings(sec, "split", tuple(DELAY_ON_FOR_SPLIT)))
+    if sec.has("delay_measurement"):
+        axes["delay_measurement"] = _measurement_axis(sec)
     for name in mc:
         if name in axes or (name == "delay_s" and "delay" in axes):
             raise sec.error(name, f"drawn in [montecarlo] too: give {name} as an axis or a draw, not both")

@@ -19,7 +19,7 @@ from qdelay_sitl.sweep.campaign import SPEC_COLUMNS
 from qdelay_sitl.sweep.tasks import OUTCOME_COLUMNS
 
 _STR = {"scenario", "controller", "controller_kind", "controller_config", "delay_kind", "delay", "disturbance",
-        "delay_on", "split", "key", "status", "error", "outcome"}
+        "delay_on", "split", "delay_measurement", "key", "status", "error", "outcome"}
 _INT = {"run", "draw", "seed"}
 _BOOL = {"diverged"}
 COLUMNS = ("run", "key", *SPEC_COLUMNS, *OUTCOME_COLUMNS)

@@ -72,6 +72,13 @@ def scenario_of(spec: dict):
         delay["loss"] = {"probability": spec["loss"], "seed": (spec["seed"] + 1) % 2**32}
     if delay != scen.delay:
         changes["delay"] = delay
+    if spec.get("delay_measurement") is not None:
+        from qdelay_sitl.config.strict import Section
+        from qdelay_sitl.delay.measurement import delay_measurement_from_section
+
+        table = json.loads(spec["delay_measurement"])
+        changes["delay_measurement"] = delay_measurement_from_section(Section(table, "<campaign>",
+                                                                              "axes.delay_measurement"))
     scen = dataclasses.replace(scen, **changes) if changes else scen
     return RunSpec(scen, scen.controller.kind, spec.get("delay_on"))
 
