@@ -52,10 +52,10 @@ from gateway.mavlink.vehicle import MavlinkVehicle
 from gateway.onboard import OnboardSync
 from qdelay_sitl import wire
 from qdelay_sitl.config.paths import config_file
-from qdelay_sitl.config.strict import ConfigError, load_toml
 from qdelay_sitl.control.api import Controller, Reference
 from qdelay_sitl.model.airframe import VehicleParams
 from qdelay_sitl.model.rotations import yaw_enu_of_state
+from qdelay_sitl.strict import ConfigError, load_toml
 
 POLL_RATE_HZ = 50.0  # the vehicle's own thread: heartbeats and GCS traffic while no state arrives
 

@@ -41,7 +41,6 @@ from qdelay_sitl import wire
 from qdelay_sitl.affinity import colocate_lockstep
 from qdelay_sitl.config.scenarios import controller_airframe
 from qdelay_sitl.config.sitl import SitlConfig
-from qdelay_sitl.config.strict import ConfigError
 from qdelay_sitl.control.api import Controller
 from qdelay_sitl.outdir import check_writable, write_or_rescue
 from qdelay_sitl.procutil import (
@@ -54,6 +53,7 @@ from qdelay_sitl.procutil import (
 )
 from qdelay_sitl.rt_sched import request_realtime
 from qdelay_sitl.spill import save_npz
+from qdelay_sitl.strict import ConfigError
 from qdelay_sitl.wire import keys
 from qdelay_sitl.zenoh_session import close_quietly, open_session, undeclare_quietly
 

@@ -21,7 +21,7 @@ from qdelay_sitl.config.process_table import (
     section,
 )
 from qdelay_sitl.config.sitl import SitlConfig
-from qdelay_sitl.config.strict import ConfigError
+from qdelay_sitl.strict import ConfigError
 from qdelay_sitl.zenoh_security import ClientAuth
 
 

@@ -27,9 +27,9 @@ from plant.link import AgeStats, CommandTracker, Watchdog
 from plant.publishing import Publishing
 from plant.realtime import RealtimeVehicle
 from qdelay_sitl import wire
-from qdelay_sitl.config.strict import ConfigError
 from qdelay_sitl.delay import DelayLine, profile_from_config
 from qdelay_sitl.spill import SpillColumn
+from qdelay_sitl.strict import ConfigError
 from qdelay_sitl.wire import keys
 from qdelay_sitl.zenoh_session import undeclare_quietly
 

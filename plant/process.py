@@ -38,7 +38,6 @@ from plant.realtime import run_realtime
 from plant.settings import check_plant_files, with_plant_settings
 from qdelay_sitl.affinity import colocate_lockstep
 from qdelay_sitl.config.sitl import SitlConfig
-from qdelay_sitl.config.strict import ConfigError
 from qdelay_sitl.outdir import check_writable
 from qdelay_sitl.procutil import (
     add_process_arguments,
@@ -48,6 +47,7 @@ from qdelay_sitl.procutil import (
     vehicle_log,
 )
 from qdelay_sitl.rt_sched import request_realtime
+from qdelay_sitl.strict import ConfigError
 from qdelay_sitl.zenoh_session import close_quietly, open_session
 
 __all__ = ["PlantNode", "PlantProcess", "main"]

@@ -28,8 +28,8 @@ def main(argv: list[str] | None = None) -> int:
     """Run one subcommand. What reaches the user is one line, never a traceback: a configuration or
     option error (``ConfigError``, naming the file or option and the key) exits 2, Ctrl-C / SIGTERM exits
     130 saying what was kept (``qdelay_sitl.output.Interrupted``)."""
-    from qdelay_sitl.config.strict import ConfigError
     from qdelay_sitl.output import Interrupted
+    from qdelay_sitl.strict import ConfigError
 
     words = [a for a in (sys.argv[1:] if argv is None else argv) if not a.startswith("-")]
     name = f"qdelay-sitl {words[0]}" if words else "qdelay-sitl"  # before parsing: a Ctrl-C may come first

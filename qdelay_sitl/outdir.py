@@ -21,7 +21,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from qdelay_sitl.config.strict import ConfigError
+from qdelay_sitl.strict import ConfigError
 
 RESCUE_ENV = "QDELAY_SITL_RESCUE_DIR"
 HINT_ENV = "QDELAY_SITL_OUT_HINT"

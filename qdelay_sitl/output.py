@@ -1,6 +1,6 @@
 """Where a command writes its results: checked before any work starts, and written whole.
 
-``check_out_dir`` refuses, as a :class:`~qdelay_sitl.config.strict.ConfigError` naming the option (exit 2),
+``check_out_dir`` refuses, as a :class:`~qdelay_sitl.strict.ConfigError` naming the option (exit 2),
 an output folder that cannot be made or written: a file where the folder goes, a folder under a file, no
 permission, or a file the command writes that already exists as a folder (and the other way round).
 
@@ -36,7 +36,7 @@ import threading
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
-from qdelay_sitl.config.strict import ConfigError
+from qdelay_sitl.strict import ConfigError
 
 PARTIAL = ".partial-"  # staging folders: .<name>.partial-<pid>
 _AT_FDCWD = -100

@@ -138,7 +138,7 @@ def run_process(role: str, args: argparse.Namespace, build: Callable[[threading.
     ``ConfigError`` from either is one log line and exit 2 (the documented exit code of a bad configuration),
     before a Zenoh session opens when ``build`` raised it; any other exception is logged with its traceback,
     exit 1; otherwise ``run()``'s exit code."""
-    from qdelay_sitl.config.strict import ConfigError
+    from qdelay_sitl.strict import ConfigError
 
     log = setup_logging(role, args.log_level)
     stop = stop_event_on_signals()

@@ -43,7 +43,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from qdelay_sitl.config.strict import ConfigError, read_text
+from qdelay_sitl.strict import ConfigError, read_text
 from qdelay_sitl.wire import keys
 
 log = logging.getLogger(__name__)

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import zenoh
 
-from qdelay_sitl.config.strict import ConfigError
+from qdelay_sitl.strict import ConfigError
 
 log = logging.getLogger(__name__)
 

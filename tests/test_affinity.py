@@ -6,7 +6,7 @@ import pytest
 from _proc_helpers import loopback_config
 
 from qdelay_sitl.affinity import choose_cpu
-from qdelay_sitl.config.strict import ConfigError
+from qdelay_sitl.strict import ConfigError
 from qdelay_sitl.tools.sitl_config import load_sitl_config
 
 

@@ -9,7 +9,7 @@ import pytest
 
 from qdelay_sitl.config.scenarios import CONFIG_DIR, resolve_controller_config
 from qdelay_sitl.config.sitl import cli_overrides
-from qdelay_sitl.config.strict import ConfigError
+from qdelay_sitl.strict import ConfigError
 from qdelay_sitl.tools.sitl_config import load_sitl_config
 
 

@@ -9,7 +9,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from qdelay_sitl.config.strict import ConfigError
 from qdelay_sitl.delay import (
     ARRIVAL_TOL_S,
     DelayLine,
@@ -23,6 +22,7 @@ from qdelay_sitl.delay import (
     profile_from_config,
     schedule,
 )
+from qdelay_sitl.strict import ConfigError
 
 REPO = Path(__file__).resolve().parents[1]
 FAST = settings(max_examples=40, deadline=None)

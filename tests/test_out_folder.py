@@ -16,8 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from qdelay_sitl.config.strict import ConfigError
 from qdelay_sitl.outdir import check_writable, write_or_rescue
+from qdelay_sitl.strict import ConfigError
 
 REPO = Path(__file__).resolve().parent.parent
 ENTRYPOINT = REPO / "docker" / "entrypoint.py"

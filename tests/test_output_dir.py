@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 
 from qdelay_sitl import output
-from qdelay_sitl.config.strict import ConfigError
 from qdelay_sitl.output import Interrupted, check_out_dir, staged
+from qdelay_sitl.strict import ConfigError
 
 
 def _write(d: Path, text: str) -> None:

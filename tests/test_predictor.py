@@ -12,12 +12,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from qdelay_sitl.config.scenarios import CONFIG_DIR, load_scenario, load_vehicle
-from qdelay_sitl.config.strict import ConfigError
 from qdelay_sitl.control.laws import position_loop
 from qdelay_sitl.control.layout import CS_DIM, PRED_RING_LEN
 from qdelay_sitl.control.params import controller_config_from_dict, controller_row
 from qdelay_sitl.control.predictor import delay_echo, horizon_s, horizon_steps, predict, push
 from qdelay_sitl.sim.runner import RunSpec, run_batch
+from qdelay_sitl.strict import ConfigError
 
 PAPER = load_vehicle(CONFIG_DIR / "vehicles" / "paper.toml", 0.0)
 G = PAPER.gravity_m_s2

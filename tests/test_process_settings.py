@@ -10,7 +10,7 @@ import pytest
 from gateway.settings import gateway_settings
 from plant.settings import plant_settings
 from qdelay_sitl.config import sitl as core
-from qdelay_sitl.config.strict import ConfigError
+from qdelay_sitl.strict import ConfigError
 from qdelay_sitl.tools import sitl_config as tools
 
 BASE = """

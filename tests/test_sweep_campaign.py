@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from qdelay_sitl.config.strict import ConfigError
+from qdelay_sitl.strict import ConfigError
 from qdelay_sitl.sweep.campaign import expand, keyed, load_campaign
 
 BASE = """

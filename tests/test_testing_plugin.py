@@ -22,7 +22,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from qdelay_sitl.config.strict import ConfigError
+from qdelay_sitl.strict import ConfigError
 from qdelay_sitl.testing.options import SitlOptions, scenario_overlay, write_configs
 from qdelay_sitl.testing.tracking import CommandedPath, check_tracks, constant, tracking_report
 

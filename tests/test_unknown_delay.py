@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from qdelay_sitl.config.scenarios import load_scenario, resolve_controller_config
-from qdelay_sitl.config.strict import ConfigError
 from qdelay_sitl.control.params import load_controller_config
 from qdelay_sitl.delay.measurement import DelayMeasurement
 from qdelay_sitl.sim.runner import RunSpec, run_batch
+from qdelay_sitl.strict import ConfigError
 
 FAULTS = (
     None,

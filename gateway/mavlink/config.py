@@ -31,7 +31,7 @@ from pathlib import Path
 from gateway.mavlink.modes import Identity
 from gateway.mavlink.telemetry import STREAMS
 from gateway.mavlink.transport import parse_url
-from qdelay_sitl.config.strict import ConfigError, Section, load_toml
+from qdelay_sitl.strict import ConfigError, Section, load_toml
 
 DEFAULT_RATES_HZ = {
     "HEARTBEAT": 1.0,

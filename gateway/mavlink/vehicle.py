@@ -52,7 +52,7 @@ from gateway.mavlink.streams import StreamSchedule
 from gateway.mavlink.telemetry import STREAMS, Telemetry
 from gateway.mavlink.transport import Link, TlogWriter
 from gateway.mavlink.transport import mavlink as M
-from qdelay_sitl.config.strict import ConfigError
+from qdelay_sitl.strict import ConfigError
 
 log = logging.getLogger(__name__)
 

@@ -30,9 +30,9 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
-    from qdelay_sitl.config.strict import ConfigError
     from qdelay_sitl.output import check_out_dir
     from qdelay_sitl.procutil import setup_logging
+    from qdelay_sitl.strict import ConfigError
     from qdelay_sitl.zenoh_security import generate_credentials
 
     log = setup_logging("credentials")

@@ -43,8 +43,8 @@ def derived_config(args, out: Path) -> Path:
     """The SITL config this flight runs with: the user's (or none) + scenario, mode, fresh ports, logs."""
     from qdelay_sitl.config.paths import config_file
     from qdelay_sitl.config.sitl import resolve_sitl_config, scenario_cli_overrides
-    from qdelay_sitl.config.strict import load_toml
     from qdelay_sitl.config.toml_writer import dump_sitl_config
+    from qdelay_sitl.strict import load_toml
 
     data: dict = {}
     if args.config is not None:
@@ -81,10 +81,10 @@ def derived_config(args, out: Path) -> Path:
 
 def run(args) -> int:
     from qdelay_sitl.config.scenarios import resolve_scenario_path
-    from qdelay_sitl.config.strict import ConfigError
     from qdelay_sitl.launcher import ChildSpec, Launcher
     from qdelay_sitl.output import check_out_dir
     from qdelay_sitl.procutil import stop_event_on_signals
+    from qdelay_sitl.strict import ConfigError
     from qdelay_sitl.tools.flight_result import result_from_logs
     from qdelay_sitl.tools.report import write_results_json
     from qdelay_sitl.tools.sitl_config import load_sitl_config

@@ -32,9 +32,9 @@ def add_parser(subparsers) -> None:
 
 
 def load_profile(args):
-    from qdelay_sitl.config.strict import ConfigError, load_toml
     from qdelay_sitl.delay.from_config import profile_from_config
     from qdelay_sitl.delay.profile import DelayProfile
+    from qdelay_sitl.strict import ConfigError, load_toml
 
     if args.delay_s is not None:
         if not (args.delay_s >= 0.0):
@@ -50,7 +50,7 @@ def load_profile(args):
 
 
 def _auth(args, side: str):
-    from qdelay_sitl.config.strict import ConfigError
+    from qdelay_sitl.strict import ConfigError
     from qdelay_sitl.zenoh_security import ClientAuth
 
     user, pw = getattr(args, f"{side}_username"), getattr(args, f"{side}_password_file")
@@ -60,9 +60,9 @@ def _auth(args, side: str):
 
 
 def run(args) -> int:
-    from qdelay_sitl.config.strict import ConfigError
     from qdelay_sitl.procutil import setup_logging, stop_event_on_signals
     from qdelay_sitl.relay import DelayRelay
+    from qdelay_sitl.strict import ConfigError
     from qdelay_sitl.zenoh_session import close_quietly, open_session
 
     log = setup_logging("relay")

@@ -18,8 +18,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from qdelay_sitl.config.strict import ConfigError
     from qdelay_sitl.output import check_out_dir, staged
+    from qdelay_sitl.strict import ConfigError
 
     out = check_out_dir(args.out, "--out", files=("results.json", "report.md"), dirs=("figures",))
     try:

@@ -56,9 +56,9 @@ def run(args) -> int:
     import zenoh
 
     from qdelay_sitl.config.paths import config_file
-    from qdelay_sitl.config.strict import ConfigError
     from qdelay_sitl.procutil import setup_logging, stop_event_on_signals
     from qdelay_sitl.rt_sched import request_realtime
+    from qdelay_sitl.strict import ConfigError
     from qdelay_sitl.zenoh_security import TlsFiles, secure_router
     from qdelay_sitl.zenoh_session import close_quietly, load_config
 

@@ -30,9 +30,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def _run(args: argparse.Namespace) -> int:
     from qdelay_sitl.config.scenarios import load_scenario, resolve_controller_config
-    from qdelay_sitl.config.strict import ConfigError
     from qdelay_sitl.output import check_out_dir, staged
     from qdelay_sitl.sim.runner import RunSpec, run_batch
+    from qdelay_sitl.strict import ConfigError
     from qdelay_sitl.tools import plots, report
 
     out = check_out_dir(args.out, "--out", files=("results.json",), dirs=("figures",))

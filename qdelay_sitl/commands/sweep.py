@@ -40,7 +40,7 @@ def add_cluster_options(p: argparse.ArgumentParser) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from qdelay_sitl.config.strict import ConfigError
+    from qdelay_sitl.strict import ConfigError
     from qdelay_sitl.sweep.campaign import load_campaign
     from qdelay_sitl.sweep.execute import executor
     from qdelay_sitl.sweep.run import calibrate, run_campaign

@@ -131,8 +131,8 @@ def check_configs(specs) -> None:
     import argparse
 
     from qdelay_sitl.config.sitl import cli_overrides
-    from qdelay_sitl.config.strict import ConfigError
     from qdelay_sitl.procutil import add_fleet_port_arguments, add_process_arguments
+    from qdelay_sitl.strict import ConfigError
     from qdelay_sitl.tools.sitl_config import check_no_conflict, load_fleet
 
     parser = argparse.ArgumentParser(add_help=False)
@@ -159,7 +159,7 @@ def secure_session(args, config: Path, login: dict, n: int = 1) -> list[str]:
     each with the rights of every vehicle's role and nothing else); fill ``login`` with each process's
     ``--username/--password-file`` and return the router's arguments."""
     from qdelay_sitl.config.fleet import load_fleet
-    from qdelay_sitl.config.strict import ConfigError
+    from qdelay_sitl.strict import ConfigError
     from qdelay_sitl.zenoh_security import FLEET, generate_credentials
 
     vehicles = [cfg.vehicle_id for cfg, _ in load_fleet(config, n, scenario=args.scenario)]
@@ -180,10 +180,10 @@ def secure_session(args, config: Path, login: dict, n: int = 1) -> list[str]:
 
 
 def run(args) -> int:
-    from qdelay_sitl.config.strict import ConfigError
     from qdelay_sitl.launcher import Launcher
     from qdelay_sitl.output import check_out_dir
     from qdelay_sitl.procutil import stop_event_on_signals
+    from qdelay_sitl.strict import ConfigError
 
     try:
         if getattr(args, "out", None) is not None or getattr(args, "secure", False):

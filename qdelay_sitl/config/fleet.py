@@ -33,7 +33,7 @@ from pathlib import Path
 
 from qdelay_sitl.config.process_table import output_path
 from qdelay_sitl.config.sitl import SitlConfig, load_sitl_config, resolve_sitl_config
-from qdelay_sitl.config.strict import ConfigError, Section, load_toml
+from qdelay_sitl.strict import ConfigError, Section, load_toml
 
 MAX_VEHICLES = 10  # API ports 14540..14549 (PX4's convention)
 DEFAULT_SPACING_M = 3.0

@@ -26,7 +26,7 @@ import os
 from importlib import resources
 from pathlib import Path
 
-from qdelay_sitl.config.strict import ConfigError
+from qdelay_sitl.strict import ConfigError
 
 ENV_VAR = "QDELAY_SITL_CONFIG_DIR"
 LOCAL_DIR = "configs"  # ./configs in the working directory

@@ -8,7 +8,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from qdelay_sitl.config import paths as config_paths
-from qdelay_sitl.config.strict import ConfigError, Section
+from qdelay_sitl.strict import ConfigError, Section
 from qdelay_sitl.zenoh_security import ClientAuth, TlsFiles, parse_username
 
 

@@ -49,11 +49,11 @@ from pathlib import Path
 
 from qdelay_sitl.config import paths as config_paths
 from qdelay_sitl.config.limits import DELAY_LINE_SLOTS, MAX_CONTROL_STEPS, MAX_LOG_DT_S
-from qdelay_sitl.config.strict import ConfigError, Section, load_toml
 from qdelay_sitl.control.params import ControllerConfig, load_controller_config
 from qdelay_sitl.delay.measurement import DelayMeasurement, delay_measurement_from_section
 from qdelay_sitl.delay.site import DELAY_ON_CODES
 from qdelay_sitl.model.airframe import VehicleParams
+from qdelay_sitl.strict import ConfigError, Section, load_toml
 
 # The shipped configs (package data), for joining paths of shipped files; lookups of names go through
 # ``config_paths`` (the layers over these).

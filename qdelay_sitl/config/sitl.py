@@ -67,9 +67,9 @@ from pathlib import Path
 from typing import Any
 
 from qdelay_sitl.config import paths as config_paths
-from qdelay_sitl.config.strict import ConfigError, Section, load_toml
 from qdelay_sitl.control.params import KINDS as CONTROLLER_KINDS
 from qdelay_sitl.delay.site import DELAY_ON_FOR_SPLIT, SPLIT_FOR_DELAY_ON
+from qdelay_sitl.strict import ConfigError, Section, load_toml
 from qdelay_sitl.wire.keys import check_vehicle
 
 DEFAULT_CONFIG = "default"  # sitl/default.toml through the config layers (qdelay_sitl.config.paths)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from qdelay_sitl.config.strict import Section
+from qdelay_sitl.strict import Section
 
 ESTIMATORS = ("off", "thrust_ratio")
 PREDICTORS = ("off", "double_integrator", "fixed_horizon")

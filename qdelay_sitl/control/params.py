@@ -58,7 +58,6 @@ from pathlib import Path
 import numpy as np
 import scipy.linalg
 
-from qdelay_sitl.config.strict import Section, load_toml
 from qdelay_sitl.control.extensions import (
     ESTIMATORS,
     PREDICTORS,
@@ -124,6 +123,7 @@ from qdelay_sitl.control.layout import (
     PRED_RING_LEN,
 )
 from qdelay_sitl.model.airframe import VehicleParams, vehicle_mixer
+from qdelay_sitl.strict import Section, load_toml
 
 KINDS = tuple(KIND_CODES)
 def lyapunov_p(k1: np.ndarray, k2: np.ndarray, q_diag: np.ndarray) -> np.ndarray:

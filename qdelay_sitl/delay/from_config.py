@@ -1,4 +1,4 @@
-"""Build a ``DelayProfile`` from a TOML-table-like dict, strictly (``qdelay_sitl.config.strict.Section``): unknown
+"""Build a ``DelayProfile`` from a TOML-table-like dict, strictly (``qdelay_sitl.strict.Section``): unknown
 key, wrong type or out-of-range value raises ``ConfigError`` naming the file and the dotted key.
 
 Schema (all delays and times in seconds; seeds are integers >= 0, default 0):
@@ -24,7 +24,6 @@ from pathlib import Path
 from typing import Any
 
 from qdelay_sitl.config.limits import MAX_BURST_SAMPLES, MAX_DELAY_S
-from qdelay_sitl.config.strict import Section
 from qdelay_sitl.delay.bases import (
     PAPER_DEFAULT_PERIOD_S,
     BaseDelay,
@@ -34,6 +33,7 @@ from qdelay_sitl.delay.bases import (
 )
 from qdelay_sitl.delay.noise import DuplicationModel, GaussianJitter, Jitter, LossModel, UniformJitter
 from qdelay_sitl.delay.profile import DelayProfile
+from qdelay_sitl.strict import Section
 
 _BASE_KEYS = {"constant": {"delay_s"}, "paper_variable": {"period_s"}, "trace": {"path"}}
 _JITTER_KEYS = {"uniform": {"width_s", "seed", "offset_s"},

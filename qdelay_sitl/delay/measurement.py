@@ -24,8 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from qdelay_sitl.config.strict import Section
 from qdelay_sitl.delay import _counter as C
+from qdelay_sitl.strict import Section
 
 KINDS = ("scale", "bias_s", "noise_s", "offset_s", "drift")
 

@@ -43,8 +43,8 @@ from pathlib import Path
 
 import numpy as np
 
-from qdelay_sitl.config.strict import ConfigError, Section, load_toml
 from qdelay_sitl.delay.site import DELAY_ON_CODES, DELAY_ON_FOR_SPLIT
+from qdelay_sitl.strict import ConfigError, Section, load_toml
 
 #: The axes in the order they nest (the last varies fastest, then the draw, then the controller).
 AXES = ("delay", "jitter_s", "loss", "payload_kg", "disturbance", "disturbance_phase_rad", "delay_on")
