@@ -2,7 +2,7 @@
 ``qdelay-gateway``): argparse ``type=`` functions that refuse a value outside its range with one line
 naming the option and the range (argparse's usage error, exit 2), before anything starts.
 
-The ranges are the configs' own (``qdelay_sitl.config.limits``), so an option and the key it overrides
+The ranges are the configs' own (``qdelay_sitl.limits``), so an option and the key it overrides
 accept the same values.
 """
 
@@ -12,7 +12,7 @@ import argparse
 import math
 from collections.abc import Callable
 
-from qdelay_sitl.config.limits import MAX_PORT
+from qdelay_sitl.limits import MAX_PORT
 
 
 def number(*, min: float | None = None, max: float | None = None, min_exclusive: bool = False,

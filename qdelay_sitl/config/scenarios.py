@@ -48,10 +48,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from qdelay_sitl.config import paths as config_paths
-from qdelay_sitl.config.limits import DELAY_LINE_SLOTS, MAX_CONTROL_STEPS, MAX_LOG_DT_S
 from qdelay_sitl.control.params import ControllerConfig, load_controller_config
 from qdelay_sitl.delay.measurement import DelayMeasurement, delay_measurement_from_section
 from qdelay_sitl.delay.site import DELAY_ON_CODES
+from qdelay_sitl.limits import DELAY_LINE_SLOTS, MAX_CONTROL_STEPS, MAX_LOG_DT_S
 from qdelay_sitl.model.airframe import VehicleParams
 from qdelay_sitl.strict import ConfigError, Section, load_toml
 
@@ -269,7 +269,7 @@ def _metrics(met: Section) -> tuple[float, float]:
 def _check_fits(path: Path, duration: float, control_dt: float, log_dt: float, t_start: float,
                 max_delay: float) -> None:
     """What the run will do with its steps, log period, metrics window and delay, checked before it starts
-    (``qdelay_sitl.config.limits``): at least one and at most ``MAX_CONTROL_STEPS`` control steps, a logged
+    (``qdelay_sitl.limits``): at least one and at most ``MAX_CONTROL_STEPS`` control steps, a logged
     sample inside the metrics window, a largest delay the delay line holds at this control rate."""
     if math.isfinite(duration):
         steps = round(duration / control_dt)

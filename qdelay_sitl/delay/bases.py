@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from qdelay_sitl.config.limits import MAX_DELAY_S
+from qdelay_sitl.limits import MAX_DELAY_S
 from qdelay_sitl.strict import ConfigError, read_text
 
 PAPER_MEAN_S = 0.4  # Figure 4: mean 0.4 s

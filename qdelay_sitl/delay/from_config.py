@@ -23,7 +23,6 @@ import math
 from pathlib import Path
 from typing import Any
 
-from qdelay_sitl.config.limits import MAX_BURST_SAMPLES, MAX_DELAY_S
 from qdelay_sitl.delay.bases import (
     PAPER_DEFAULT_PERIOD_S,
     BaseDelay,
@@ -33,6 +32,7 @@ from qdelay_sitl.delay.bases import (
 )
 from qdelay_sitl.delay.noise import DuplicationModel, GaussianJitter, Jitter, LossModel, UniformJitter
 from qdelay_sitl.delay.profile import DelayProfile
+from qdelay_sitl.limits import MAX_BURST_SAMPLES, MAX_DELAY_S
 from qdelay_sitl.strict import Section
 
 _BASE_KEYS = {"constant": {"delay_s"}, "paper_variable": {"period_s"}, "trace": {"path"}}

@@ -15,9 +15,9 @@ from typing import Any
 
 import numpy as np
 
-from qdelay_sitl.config.limits import DELAY_LINE_SLOTS
 from qdelay_sitl.delay.profile import DelayProfile
 from qdelay_sitl.delay.schedule import ARRIVAL_TOL_S
+from qdelay_sitl.limits import DELAY_LINE_SLOTS
 
 
 @dataclass

@@ -17,10 +17,10 @@ from _proc_helpers import REPO, loopback_config
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-from qdelay_sitl.config.limits import DELAY_LINE_SLOTS, MAX_CONTROL_STEPS
 from qdelay_sitl.config.scenarios import load_scenario
 from qdelay_sitl.config.toml_writer import toml_value
 from qdelay_sitl.control.params import KINDS, controller_config_from_dict
+from qdelay_sitl.limits import DELAY_LINE_SLOTS, MAX_CONTROL_STEPS
 from qdelay_sitl.strict import ConfigError, read_text
 
 pytestmark = pytest.mark.timeout(300)
