@@ -44,7 +44,7 @@ class ScenarioReference:
     it one chunk at a time (``ReferenceChunks``). Off-grid times are evaluated directly."""
 
     def __init__(self, scenario) -> None:
-        from qdelay_sitl.sim.trajectories import ReferenceChunks, trajectory_of
+        from qdelay_sitl.trajectories import ReferenceChunks, trajectory_of
 
         self._fn = trajectory_of(scenario)
         self._dt = scenario.control_dt_s

@@ -42,8 +42,8 @@ from qdelay_sitl.delay.site import DELAY_ON_FOR_SPLIT
 from qdelay_sitl.model.dynamics import plant_params, plant_step
 from qdelay_sitl.sim.step import initial_hold, physics_substeps, scenario_disturbance
 from qdelay_sitl.sim.step import initial_state as runner_initial_state
-from qdelay_sitl.sim.trajectories import REFERENCE_CHUNK_STEPS, ReferenceChunks, control_steps
 from qdelay_sitl.spill import SpillColumn
+from qdelay_sitl.trajectories import REFERENCE_CHUNK_STEPS, ReferenceChunks, control_steps
 from qdelay_sitl.wire import OnboardConfig, OnboardStatus
 
 

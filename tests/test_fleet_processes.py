@@ -12,7 +12,7 @@ import pytest
 from _proc_helpers import PY, ZENOH, Procs, free_ports, write_sitl_config
 
 from qdelay_sitl import wire
-from qdelay_sitl.sim.trajectories import paper_trajectory
+from qdelay_sitl.trajectories import paper_trajectory
 from qdelay_sitl.wire import keys
 from qdelay_sitl.zenoh_session import close_quietly, open_session
 

@@ -10,8 +10,8 @@ from qdelay_sitl.config.scenarios import SCENARIO_DIR, controller_airframe, load
 from qdelay_sitl.control.api import Controller, OuterCommand, Reference
 from qdelay_sitl.model.dynamics import Plant, hover_state
 from qdelay_sitl.sim.runner import RunSpec, run_batch
-from qdelay_sitl.sim.trajectories import TRAJECTORIES
 from qdelay_sitl.strict import ConfigError
+from qdelay_sitl.trajectories import TRAJECTORIES
 
 BASE_TOML = (SCENARIO_DIR / "paper_base.toml").resolve()
 SHORT = {"duration_s": 2.0}

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from qdelay_sitl.sim.trajectories import TRAJECTORIES, hover_trajectory, paper_trajectory
+from qdelay_sitl.trajectories import TRAJECTORIES, hover_trajectory, paper_trajectory
 
 
 def test_paper_trajectory_is_section_4():

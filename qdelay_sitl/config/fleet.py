@@ -104,7 +104,7 @@ def _base_start_m(scen) -> tuple[float, float, float]:
         return tuple(scen.initial_position_enu_m)
     import numpy as np
 
-    from qdelay_sitl.sim.trajectories import TRAJECTORIES
+    from qdelay_sitl.trajectories import TRAJECTORIES
 
     p, _, _, _ = TRAJECTORIES[scen.trajectory](np.zeros(1))
     return tuple(float(v) for v in p[0])

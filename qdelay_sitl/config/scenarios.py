@@ -12,7 +12,7 @@ scenario of one's own can build on a shipped one. Keys (all checked, unknown key
     table = 2                    # the paper's table (0: not a paper row)
     row = "0.2"
     paper_rmse_m = [0.0570, 0.0829, 0.0844]
-    trajectory = "paper"         # qdelay_sitl.sim.trajectories.TRAJECTORIES
+    trajectory = "paper"         # qdelay_sitl.trajectories.TRAJECTORIES
     vehicle = "../../vehicles/paper.toml"       # or a name: vehicle = "paper"
     controller = "../../controllers/robust.toml" # or a name: controller = "robust"
     model = "nominal"            # "nominal": the controller file's m_hat, J_hat, C_hat | "exact": the
@@ -317,7 +317,7 @@ def _controller(path: Path, kind: str | None, model: str, vehicle: VehicleParams
 
 def load_scenario(name_or_path: str, *, controller_kind: str | None = None, overrides: dict | None = None) -> Scenario:
     """Load and check a scenario. ``overrides`` is merged over the file (e.g. ``{"delay_on": "all"}``)."""
-    from qdelay_sitl.sim.trajectories import TRAJECTORIES
+    from qdelay_sitl.trajectories import TRAJECTORIES
 
     path = resolve_scenario_path(name_or_path)
     data = _load_with_includes(path)

@@ -40,7 +40,7 @@ from qdelay_sitl.sim.step import (
     physics_substeps,
     scenario_disturbance,
 )
-from qdelay_sitl.sim.trajectories import reference_grid
+from qdelay_sitl.trajectories import reference_grid
 
 #: A run that left its bound keeps flying (its metrics count it out) until its error exceeds this many
 #: bounds or goes non-finite, so that leaving the bound through a steady offset ("left the bound") is told

@@ -24,7 +24,7 @@ from qdelay_sitl.delay.site import DELAY_ON_CODES, MOTORS_DELAYED
 from qdelay_sitl.jit import kernel
 from qdelay_sitl.model.airframe import vehicle_mixer
 from qdelay_sitl.model.dynamics import Disturbance, PlantParams, hover_state, plant_step
-from qdelay_sitl.sim.trajectories import reference_grid
+from qdelay_sitl.trajectories import reference_grid
 
 
 @kernel

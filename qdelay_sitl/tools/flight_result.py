@@ -14,7 +14,7 @@ from qdelay_sitl.model.rotations import quat_to_euler_zyx
 from qdelay_sitl.sim.metrics import diverged as diverged_metric
 from qdelay_sitl.sim.metrics import rmse_per_axis
 from qdelay_sitl.sim.results import RunResult
-from qdelay_sitl.sim.trajectories import reference_grid
+from qdelay_sitl.trajectories import reference_grid
 
 
 def _pad(a: np.ndarray, n: int) -> np.ndarray:

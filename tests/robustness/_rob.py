@@ -18,7 +18,7 @@ from _proc_helpers import REPO, ZENOH, loopback_config, toml_value
 
 from qdelay_sitl import wire
 from qdelay_sitl.config.scenarios import load_scenario
-from qdelay_sitl.sim.trajectories import reference_grid
+from qdelay_sitl.trajectories import reference_grid
 from qdelay_sitl.wire import keys
 from qdelay_sitl.zenoh_session import open_session
 
