@@ -19,7 +19,7 @@ import time
 
 from gateway.process import GatewayNode
 from plant.process import PlantNode
-from qdelay_sitl.tools.sitl_config import load_sitl_config
+from qdelay_sitl.console.settings import load_sitl_config
 
 
 def main(pairs: list[str]) -> int:

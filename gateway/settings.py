@@ -3,7 +3,7 @@ in its docstring), every key checked (``ConfigError`` naming ``gateway.<key>``).
 
 The shared loader keeps the table raw (``cfg.tables["gateway"]``) and reads only ``mavlink`` (``cfg.mavlink``:
 the whole flight depends on it); the gateway process, and the tools that start it
-(``qdelay_sitl.tools.sitl_config``), read the rest here into ``cfg.gateway``. ``mavlink_tlog`` defaults beside
+(``qdelay_sitl.console.settings``), read the rest here into ``cfg.gateway``. ``mavlink_tlog`` defaults beside
 the ``[plant]`` table's ``log`` (the ground truth); a fleet's vehicle takes its system id from
 ``cfg.mavlink_sysid``."""
 

@@ -2,7 +2,7 @@
 its docstring), every key checked (``ConfigError`` naming ``plant.<key>``).
 
 The shared loader keeps the table raw (``cfg.tables["plant"]``); the plant process, and the tools that start
-it (``qdelay_sitl.tools.sitl_config``), read it here into ``cfg.plant``."""
+it (``qdelay_sitl.console.settings``), read it here into ``cfg.plant``."""
 
 from __future__ import annotations
 

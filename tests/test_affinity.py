@@ -6,8 +6,8 @@ import pytest
 from _proc_helpers import loopback_config
 
 from qdelay_sitl.affinity import choose_cpu
+from qdelay_sitl.console.settings import load_sitl_config
 from qdelay_sitl.strict import ConfigError
-from qdelay_sitl.tools.sitl_config import load_sitl_config
 
 
 def test_auto_gives_both_processes_of_a_vehicle_the_same_cpu_and_spreads_vehicles():

@@ -9,8 +9,8 @@ import pytest
 
 from qdelay_sitl.config.scenarios import CONFIG_DIR, resolve_controller_config
 from qdelay_sitl.config.sitl import cli_overrides
+from qdelay_sitl.console.settings import load_sitl_config
 from qdelay_sitl.strict import ConfigError
-from qdelay_sitl.tools.sitl_config import load_sitl_config
 
 
 def test_given_a_name_then_it_resolves_in_configs_controllers_and_a_path_resolves_as_is(tmp_path):

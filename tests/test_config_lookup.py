@@ -14,9 +14,9 @@ import pytest
 
 from qdelay_sitl.config import paths as config_paths
 from qdelay_sitl.config.scenarios import load_scenario, paper_scenario_names
+from qdelay_sitl.console.settings import load_sitl_config
 from qdelay_sitl.control.params import load_controller_config
 from qdelay_sitl.strict import ConfigError
-from qdelay_sitl.tools.sitl_config import load_sitl_config
 
 pytestmark = pytest.mark.timeout(120)
 SHIPPED = Path(__file__).resolve().parent.parent / "qdelay_sitl" / "configs"

@@ -221,7 +221,7 @@ def test_router_image_matches_the_eclipse_zenoh_pin_and_serves_rest(model):
 
 
 def test_each_service_runs_one_of_our_console_scripts_with_configs_that_resolve_in_the_image(model, image_configs):
-    from qdelay_sitl.tools.sitl_config import check_no_conflict, load_sitl_config
+    from qdelay_sitl.console.settings import check_no_conflict, load_sitl_config
 
     ours = _ours(model)
     assert {s["command"][0] for s in ours.values()} == set(OUR_ROLES)
@@ -255,7 +255,7 @@ def test_each_service_runs_one_of_our_console_scripts_with_configs_that_resolve_
 def test_our_services_are_zenoh_clients_of_the_router_without_multicast(model, image_configs):
     import zenoh
 
-    from qdelay_sitl.tools.sitl_config import load_sitl_config
+    from qdelay_sitl.console.settings import load_sitl_config
 
     for name, svc in _ours(model).items():
         cfg, _ = load_sitl_config(_option(svc["command"], "--config"), scenario=_option(svc["command"], "--scenario"))
@@ -306,7 +306,7 @@ def test_fleet_profile_runs_4_vehicles_in_one_plant_and_one_gateway_with_px4_mul
     network to QGroundControl on 127.0.0.1:14550 and to its API port 127.0.0.1:14540+i, with its logs in its
     own folder of the profile's out mount; the plant stays on the compose network."""
     from qdelay_sitl.config.sitl import cli_overrides
-    from qdelay_sitl.tools.sitl_config import load_fleet
+    from qdelay_sitl.console.settings import load_fleet
 
     members = {n: s for n, s in _ours(model).items() if FLEET in s.get("profiles", [])}
     by_role = {OUR_ROLES[s["command"][0]]: (n, s) for n, s in members.items()}
@@ -419,7 +419,7 @@ def _container_config_view(svc: dict, dest: Path) -> Path:
 
 
 def test_secure_mode_every_service_logs_in_as_its_role_of_uav1(secure_model, model, tmp_path, monkeypatch):
-    from qdelay_sitl.tools.sitl_config import load_sitl_config
+    from qdelay_sitl.console.settings import load_sitl_config
 
     # every service but the fleet's: its logins would be per vehicle, which the secure mode cannot give yet
     ours = {n: s for n, s in _ours(secure_model).items() if FLEET not in s.get("profiles", [])}

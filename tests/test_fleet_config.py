@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from qdelay_sitl.config.fleet import grid_offset_m
+from qdelay_sitl.console.settings import load_fleet, load_sitl_config
 from qdelay_sitl.strict import ConfigError
-from qdelay_sitl.tools.sitl_config import load_fleet, load_sitl_config
 
 BASE = """
 scenario = "sitl"

@@ -11,7 +11,7 @@ from _proc_helpers import loopback_config
 
 from plant.node import PlantNode
 from qdelay_sitl import wire
-from qdelay_sitl.tools.sitl_config import load_fleet
+from qdelay_sitl.console.settings import load_fleet
 
 
 class _Pub:

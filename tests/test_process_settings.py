@@ -10,8 +10,8 @@ import pytest
 from gateway.settings import gateway_settings
 from plant.settings import plant_settings
 from qdelay_sitl.config import sitl as core
+from qdelay_sitl.console import settings as tools
 from qdelay_sitl.strict import ConfigError
-from qdelay_sitl.tools import sitl_config as tools
 
 BASE = """
 scenario = "table1/0"

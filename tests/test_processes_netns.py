@@ -98,8 +98,8 @@ def test_given_a_two_vehicle_plant_and_its_gateway_on_hosts_joined_only_by_a_rou
     0.2 s command delay ([[vehicle]] table), and stay bounded."""
     import numpy as np
 
+    from qdelay_sitl.console.settings import load_fleet
     from qdelay_sitl.tools.flight_result import result_from_logs
-    from qdelay_sitl.tools.sitl_config import load_fleet
 
     (port,) = free_ports(1)
     r_ns, _ = three_hosts["router"]

@@ -15,10 +15,10 @@ import sys
 import numpy as np
 import pytest
 
+from qdelay_sitl.console.settings import load_fleet
 from qdelay_sitl.testing import SitlOptions
 from qdelay_sitl.testing.fleet import FleetSitl, bind_port_block, processes_naming
 from qdelay_sitl.testing.options import write_configs
-from qdelay_sitl.tools.sitl_config import load_fleet
 
 pytestmark = pytest.mark.timeout(240)
 

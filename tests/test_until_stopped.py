@@ -12,10 +12,10 @@ from hypothesis import strategies as st
 
 from plant.core import GridProfile, PlantCore
 from qdelay_sitl.config.scenarios import load_scenario
+from qdelay_sitl.console.settings import load_sitl_config
 from qdelay_sitl.delay import profile_from_config
 from qdelay_sitl.sim.runner import RunSpec, run_batch
 from qdelay_sitl.strict import ConfigError
-from qdelay_sitl.tools.sitl_config import load_sitl_config
 from qdelay_sitl.trajectories import TRAJECTORIES, ReferenceChunks, reference_grid
 
 JITTER_LOSS = {"kind": "paper_variable", "jitter": {"kind": "uniform", "width_s": 0.01, "seed": 3},

@@ -12,8 +12,8 @@ from _proc_helpers import loopback_config
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from qdelay_sitl.console.settings import check_no_conflict, load_sitl_config
 from qdelay_sitl.strict import ConfigError
-from qdelay_sitl.tools.sitl_config import check_no_conflict, load_sitl_config
 from qdelay_sitl.wire import keys
 from qdelay_sitl.zenoh_security import (
     acl,

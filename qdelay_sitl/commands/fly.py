@@ -81,13 +81,13 @@ def derived_config(args, out: Path) -> Path:
 
 def run(args) -> int:
     from qdelay_sitl.config.scenarios import resolve_scenario_path
+    from qdelay_sitl.console.settings import load_sitl_config
     from qdelay_sitl.launcher import ChildSpec, Launcher
     from qdelay_sitl.output import check_out_dir
     from qdelay_sitl.procutil import stop_event_on_signals
     from qdelay_sitl.strict import ConfigError
     from qdelay_sitl.tools.flight_result import result_from_logs
     from qdelay_sitl.tools.report import write_results_json
-    from qdelay_sitl.tools.sitl_config import load_sitl_config
 
     out, made, cfg_path = None, False, None
     try:

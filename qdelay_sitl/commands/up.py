@@ -131,9 +131,9 @@ def check_configs(specs) -> None:
     import argparse
 
     from qdelay_sitl.config.sitl import cli_overrides
+    from qdelay_sitl.console.settings import check_no_conflict, load_fleet
     from qdelay_sitl.procutil import add_fleet_port_arguments, add_process_arguments
     from qdelay_sitl.strict import ConfigError
-    from qdelay_sitl.tools.sitl_config import check_no_conflict, load_fleet
 
     parser = argparse.ArgumentParser(add_help=False)
     add_process_arguments(parser)

@@ -51,7 +51,7 @@ can carry its process settings. Every key is checked; an unknown key is a ``Conf
 Who reads what: this loader checks the top level and ``[gateway] mavlink`` (``cfg.mavlink``: the duration
 check, the plant's divergence stop and the gateway depend on it) and keeps the ``[plant]`` / ``[gateway]``
 tables raw (``cfg.tables``); each process reads its own into ``cfg.plant`` / ``cfg.gateway``
-(``plant/settings.py``, ``gateway/settings.py``, every key checked there), and ``qdelay_sitl.tools.sitl_config``
+(``plant/settings.py``, ``gateway/settings.py``, every key checked there), and ``qdelay_sitl.console.settings``
 reads both for the tools that start them (``up``, ``fly``, the testing kit).
 
 A SITL config is addressed by name (``gcs`` is ``sitl/gcs.toml``) or by a ``.toml`` path; names and the

@@ -21,7 +21,7 @@ def main(argv: list[str] | None = None) -> int:
     """The plant process, started with ``[plant]`` and ``[gateway]`` both read and checked."""
     try:
         from plant.process import main as process_main
-        from qdelay_sitl.tools.sitl_config import with_settings
+        from qdelay_sitl.console.settings import with_settings
 
         return process_main(argv, read_settings=with_settings)
     except KeyboardInterrupt:  # before the process's own SIGINT handler is in place

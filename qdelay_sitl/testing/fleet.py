@@ -208,7 +208,7 @@ class FleetSitl:
     def start(self) -> FleetSitl:
         """Write the configs, start ``up``, wait for the router, every vehicle's plant and gateway ready
         lines and (with MAVLink) each vehicle's HEARTBEAT on its API port."""
-        from qdelay_sitl.tools.sitl_config import load_fleet
+        from qdelay_sitl.console.settings import load_fleet
 
         try:
             self.files = f = self._write()

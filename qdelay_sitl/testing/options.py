@@ -25,7 +25,7 @@ from pathlib import Path
 from qdelay_sitl.config.paths import config_file
 from qdelay_sitl.config.scenarios import resolve_scenario_path
 from qdelay_sitl.config.toml_writer import dump_sitl_config
-from qdelay_sitl.tools.sitl_config import load_sitl_config
+from qdelay_sitl.console.settings import load_sitl_config
 
 MODES = ("lockstep", "realtime")
 IDENTITIES = ("px4", "ardupilot", "off")

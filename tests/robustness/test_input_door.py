@@ -183,7 +183,7 @@ SITL_KEYS = {
 @given(edits=st.lists(st.tuples(st.sampled_from(sorted(SITL_KEYS)), st.data()), min_size=1, max_size=3),
        mangle=NON_UTF8)
 def test_given_any_sitl_config_when_both_tables_are_read_then_ok_or_a_config_error(tmp_path_factory, edits, mangle):
-    from qdelay_sitl.tools.sitl_config import load_sitl_config
+    from qdelay_sitl.console.settings import load_sitl_config
 
     tmp = tmp_path_factory.mktemp("sitl")
     tables: dict[str, dict] = {"plant": {}, "gateway": {}, "overrides": {}}
