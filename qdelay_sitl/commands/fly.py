@@ -25,25 +25,12 @@ def add_parser(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def _free_ports(n: int) -> list[int]:
-    import socket
-
-    socks = []
-    for _ in range(n):
-        s = socket.socket()
-        s.bind(("127.0.0.1", 0))
-        socks.append(s)
-    ports = [s.getsockname()[1] for s in socks]
-    for s in socks:
-        s.close()
-    return ports
-
-
 def derived_config(args, out: Path) -> Path:
     """The SITL config this flight runs with: the user's (or none) + scenario, mode, fresh ports, logs."""
     from qdelay_sitl.config.paths import config_file
     from qdelay_sitl.config.sitl import resolve_sitl_config, scenario_cli_overrides
     from qdelay_sitl.config.toml_writer import dump_sitl_config
+    from qdelay_sitl.launcher import free_ports
     from qdelay_sitl.strict import load_toml
 
     data: dict = {}
@@ -66,7 +53,7 @@ def derived_config(args, out: Path) -> Path:
     ov.update(scenario_cli_overrides(args))
     if ov:
         data["overrides"] = ov
-    pp, gp = _free_ports(2)
+    pp, gp = free_ports(2)
     data["plant"] = {**data.get("plant", {}), "zenoh": str(config_file("zenoh/peer-plant.json5")),
                      "listen": [f"tcp/127.0.0.1:{pp}"], "connect": [f"tcp/127.0.0.1:{gp}"],
                      "log": str(out / "plant.npz"), "exit_when_done": True}

@@ -29,7 +29,8 @@ import signal
 from pathlib import Path
 
 from qdelay_sitl.config.paths import config_file
-from qdelay_sitl.testing.options import SitlOptions, Written, free_ports, write_configs
+from qdelay_sitl.launcher import free_ports
+from qdelay_sitl.testing.options import SitlOptions, Written, write_configs
 from qdelay_sitl.testing.processes import Child, ProcessError, python_module, tail
 from qdelay_sitl.testing.tracking import CommandedPath
 from qdelay_sitl.testing.truth import Observer

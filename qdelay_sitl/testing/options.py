@@ -18,7 +18,6 @@ the key named, before any process starts.
 
 from __future__ import annotations
 
-import socket
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -26,6 +25,7 @@ from qdelay_sitl.config.paths import config_file
 from qdelay_sitl.config.scenarios import resolve_scenario_path
 from qdelay_sitl.config.toml_writer import dump_sitl_config
 from qdelay_sitl.console.settings import load_sitl_config
+from qdelay_sitl.launcher import free_ports
 
 MODES = ("lockstep", "realtime")
 IDENTITIES = ("px4", "ardupilot", "off")
@@ -141,20 +141,6 @@ class SitlOptions:
 
     def with_(self, **kw) -> SitlOptions:
         return replace(self, **kw)
-
-
-def free_ports(n: int) -> list[int]:
-    """``n`` distinct TCP ports free on 127.0.0.1 right now (bound together, then released)."""
-    socks = []
-    try:
-        for _ in range(n):
-            s = socket.socket()
-            s.bind(("127.0.0.1", 0))
-            socks.append(s)
-        return [s.getsockname()[1] for s in socks]
-    finally:
-        for s in socks:
-            s.close()
 
 
 def _abs(p: str | Path) -> str:

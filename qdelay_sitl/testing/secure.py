@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from qdelay_sitl.config.paths import config_file
+from qdelay_sitl.launcher import free_ports
 from qdelay_sitl.zenoh_security import ClientAuth, Credentials, generate_credentials
 
 SECURITY = ("open", "usrpwd", "tls")
@@ -62,8 +63,6 @@ class SecureNetwork:
 def secure_network(directory: str | Path, vehicles: Sequence[str], security: str,
                    observers: Sequence[str] = ("kit",)) -> SecureNetwork:
     """Files for ``security`` in ``directory`` and a free router port (see the module docstring)."""
-    from qdelay_sitl.testing.options import free_ports
-
     if security not in SECURITY:
         raise ValueError(f"security must be one of {SECURITY}, got {security!r}")
     d = Path(directory)
