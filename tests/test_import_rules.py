@@ -113,8 +113,9 @@ def _folder(module: str) -> str | None:
     parts = module.split(".")
     if parts[0] not in PROJECT:
         return None
-    if parts[0] == "qdelay_sitl":
-        return ".".join(parts[:2])
+    if parts[0] == "qdelay_sitl":  # ``from qdelay_sitl import __version__``: the package itself, no folder
+        sub = REPO / "qdelay_sitl" / parts[1] if len(parts) > 1 else None
+        return f"qdelay_sitl.{parts[1]}" if sub and (sub.is_dir() or sub.with_suffix(".py").is_file()) else None
     return ".".join(parts[:2]) if len(parts) > 1 and (REPO / parts[0] / parts[1]).is_dir() else parts[0]
 
 
@@ -125,10 +126,10 @@ def _folder_edges() -> dict[str, dict[str, list[str]]]:
         for path in sorted((REPO / top).rglob("*.py")):
             rel = path.relative_to(REPO)
             parts = list(rel.with_suffix("").parts)
-            src = _folder(".".join(parts[:-1] if parts[-1] == "__init__" else parts))
+            src = _folder(".".join(parts[:-1] if parts[-1] == "__init__" else parts)) or top
             for name, line in sorted(_imports_at(path).items()):
                 dst = _folder(name)
-                if dst is not None and dst != src and name != "qdelay_sitl":  # the bare package: no code
+                if dst is not None and dst != src:
                     edges.setdefault(src, {}).setdefault(dst, set()).add(f"{rel.as_posix()}:{line}")
     return {a: {b: sorted(where) for b, where in out.items()} for a, out in edges.items()}
 
