@@ -22,13 +22,12 @@ import zenoh
 
 from plant.core import PlantCore
 from plant.crash import divergence_ends_session, session_ground_z_m
+from plant.deadlines import DeadlineWatch
 from plant.flight_report import FlightReport
 from plant.link import AgeStats, CommandTracker, Watchdog
-from plant.publishing import Publishing
-from plant.realtime import RealtimeVehicle
+from plant.publishing import StatePublisher, Telemetry
 from qdelay_sitl import wire
 from qdelay_sitl.delay import DelayLine, profile_from_config
-from qdelay_sitl.spill import SpillColumn
 from qdelay_sitl.strict import ConfigError
 from qdelay_sitl.wire import keys
 from qdelay_sitl.zenoh_session import undeclare_quietly
@@ -36,9 +35,10 @@ from qdelay_sitl.zenoh_session import undeclare_quietly
 GATEWAY_WAIT_LOG_S = 5.0
 
 
-class PlantNode(Publishing, RealtimeVehicle, FlightReport):
-    """One vehicle of the plant process: its Zenoh callbacks, core and lockstep loop (publishing, its realtime
-    tick and the flight report are its mixins: ``plant/publishing.py``, ``realtime.py``, ``flight_report.py``)."""
+class PlantNode:
+    """One vehicle of the plant process: its Zenoh callbacks, core and lockstep loop. It owns its state
+    publisher (with the state delay line) and telemetry (``plant/publishing.py``) and its flight report
+    (``flight_report.py``); realtime stepping (``realtime.py``) drives it through ``RealtimeNode``."""
 
     def __init__(self, cfg, scen, stop: threading.Event, log, warm: bool = True) -> None:
         self.cfg, self.scen, self.stop, self.log = cfg, scen, stop, log
@@ -62,12 +62,15 @@ class PlantNode(Publishing, RealtimeVehicle, FlightReport):
             w.push_command(0, w.hold0)
             w.step_lockstep()
             w.physics(0, w.begin_step())
-        self.state_line = None
+        state_line = None
         if ps.delay_path in ("state", "both"):
-            self.state_line = DelayLine(
+            state_line = DelayLine(
                 profile_from_config(ps.state_delay, cfg.source.resolve().parent, source=cfg.source,
                                     key="plant.state_delay"))
         self.vh = wire.vehicle_hash(cfg.vehicle_id)
+        self.states = StatePublisher(self.vh, state_line)
+        self.telemetry = Telemetry(self.vh, ps.link_rate_hz)
+        self.report = FlightReport(cfg, scen, log)
         self.cmd_kind = wire.Kind.ROTOR if cfg.split == "full" else wire.Kind.OUTER
         v = scen.vehicle
         self.failsafe_rotor = (np.full(4, v.rotor_speed_min_rad_s) if ps.failsafe == "cut"
@@ -81,22 +84,15 @@ class PlantNode(Publishing, RealtimeVehicle, FlightReport):
         self.decode = wire.DecodeCounter(log)
         self.config_refused = wire.DecodeCounter(log)  # onboard configs that decoded but were refused
         self.config_rejected = 0  # onboard config samples dropped (malformed or refused)
-        self._last_status = 0.0
-        self.status_pub = None
         self.in_failsafe = False
         self.failsafe_events = 0
         self.gateway_alive = threading.Event()
         self.t0 = time.monotonic()
-        self.delay_errors = SpillColumn(float)  # bounded memory in a session of any length (spill.py)
-        self.period_lateness = SpillColumn(float)
-        self.state_intervals = SpillColumn(float)
-        self._last_link = 0.0
-        self._link_seq = 0
         self.session = None
         self.handshake = False
         self._progress = 0.0
         self.released = False  # set (under the lock) before the session closes: callbacks publish nothing after
-        self.deadlines = None  # realtime: plant.deadlines.DeadlineWatch, from the flight's start (rt_start)
+        self.deadlines: DeadlineWatch | None = None  # realtime: from the flight's start (start_clock)
 
     # ---- Zenoh callbacks (Zenoh threads) -------------------------------------------------------------
     def _on_command(self, sample: zenoh.Sample) -> None:
@@ -170,8 +166,72 @@ class PlantNode(Publishing, RealtimeVehicle, FlightReport):
                 self.config_refused.failed(key, ValueError(f"onboard config #{msg.seq} refused, not applied: {e}"))
                 self.config_rejected += 1
 
+    # ---- what goes out ---------------------------------------------------------------------------------
+    def publish_state(self, now_wall: float) -> None:
+        """The state of control step ``core.k`` with its delay echo (the age of the command in force when it
+        took effect), through the state line on its clock (flight wall time in realtime, sim time in
+        lockstep); its send time counted for the command ages."""
+        core = self.core
+        k = core.k
+        t_line = now_wall - self.t0 if self.realtime else core.t_s
+        self.states.publish(k, core.t_s, core.state_for_step(), core.line.stats.last_delay_s, t_line)
+        with self.lock:
+            self.ages.sent(k, now_wall)
+
+    def link_stats(self) -> wire.LinkStats:
+        st = self.core.line.stats
+        return wire.LinkStats(
+            received=self.tracker.received, applied=st.applied, late=st.superseded,
+            lost=self.tracker.lost + st.lost, duplicated=self.tracker.duplicated + st.duplicated,
+            out_of_order=self.tracker.out_of_order + st.out_of_order, decode_errors=self.decode.count,
+            flags=wire.FLAG_FAILSAFE if self.in_failsafe else 0, applied_delay_s=st.last_injected_delay_s,
+            age_last_s=self.ages.last_s, age_p50_s=self.ages.percentile(50),
+            age_p99_s=self.ages.percentile(99),
+        )
+
+    def _maybe_link(self, now_wall: float, force: bool = False) -> None:
+        if self.telemetry.link_due(now_wall, force):
+            with self.lock:
+                stats = self.link_stats()
+            self.telemetry.put_link(self.core.t_s, stats)
+
+    def _maybe_status(self, now_wall: float) -> None:
+        """Split "outer": the onboard loop's status for the gateway, when due."""
+        if not self.telemetry.status_due(now_wall):
+            return
+        with self.lock:
+            status = self.core.onboard_status(self.config_rejected)
+            k, t = self.core.k, self.core.t_s
+        self.telemetry.put_status(k, t, status)
+
+    def publish_telemetry(self, now_wall: float) -> None:
+        self._maybe_link(now_wall)
+        self._maybe_status(now_wall)
+
+    # ---- realtime start (plant/realtime.py) -----------------------------------------------------------
+    def handshake_begin(self) -> None:
+        self.handshake = True
+
+    def handshake_answered(self, timeout_s: float) -> bool:
+        """Wait up to ``timeout_s`` for the command answering state 0; True once it came."""
+        with self.cv:
+            return self.cv.wait_for(lambda: 0 in self.pending, timeout_s)
+
+    def handshake_end(self) -> None:
+        with self.cv:
+            self.handshake = False
+            self.pending.clear()
+            self.tracker = CommandTracker()
+            self.ages = AgeStats()
+
+    def start_clock(self, t0: float) -> None:
+        """The wall clock of the flight starts at ``t0`` (monotonic [s]): the watchdog armed, deadlines kept."""
+        self.t0 = t0
+        self.watchdog.arm(t0)
+        self.deadlines = DeadlineWatch(self.core.dtc, t0)
+
     # ---- helpers ----------------------------------------------------------------------------------------
-    def _check_watchdog(self, now_wall: float) -> None:
+    def check_watchdog(self, now_wall: float) -> None:
         if not self.in_failsafe and self.watchdog.expired(now_wall):
             self.in_failsafe = True
             self.failsafe_events += 1
@@ -183,7 +243,7 @@ class PlantNode(Publishing, RealtimeVehicle, FlightReport):
                 "(sim time held)" if not self.realtime else f"{self.failsafe_rotor[0]:.1f} rad/s",
             )
 
-    def _log_events(self) -> None:
+    def log_events(self) -> None:
         for text in self.core.events:
             self.log.info("%s", text)
         self.core.events.clear()
@@ -210,7 +270,7 @@ class PlantNode(Publishing, RealtimeVehicle, FlightReport):
         core.push_command(seq, values)
         core.step_lockstep()
         if core.events:
-            self._log_events()
+            self.log_events()
         self._progress = time.monotonic()
         if core.done:
             self.cv.notify_all()
@@ -232,7 +292,7 @@ class PlantNode(Publishing, RealtimeVehicle, FlightReport):
                 self.cv.wait(resend)
                 now = time.monotonic()
                 if core.k == k and not core.done and now - self._progress >= resend:
-                    self._check_watchdog(now)
+                    self.check_watchdog(now)
                     self.publish_state(now)  # command lost or gateway not listening yet: ask again
                     self._maybe_link(now)
 
@@ -243,14 +303,11 @@ class PlantNode(Publishing, RealtimeVehicle, FlightReport):
         cfg, log = self.cfg, self.log
         vid = cfg.vehicle_id
         self.session = s
-        self._x_initial = self.core.state_for_step()
-        cc = zenoh.CongestionControl.BLOCK
-        self.state_pub = s.declare_publisher(keys.state(vid), congestion_control=cc, express=True)
-        self.link_pub = s.declare_publisher(keys.link(vid), congestion_control=cc)
+        self.states.declare(s, vid, self.core.state_for_step())
+        self.telemetry.declare(s, vid, onboard_status=cfg.split == "outer")
         s.declare_subscriber(keys.command(vid, cfg.split), zenoh.handlers.Callback(self._on_command, indirect=False))
         s.declare_subscriber(keys.delay_set(vid), zenoh.handlers.Callback(self._on_delay_set))
         if cfg.split == "outer":
-            self.status_pub = s.declare_publisher(keys.onboard_status(vid), congestion_control=cc)
             s.declare_subscriber(keys.onboard_config(vid), zenoh.handlers.Callback(self._on_onboard_config))
         s.liveliness().declare_subscriber(keys.alive(vid, "gateway"),
                                           zenoh.handlers.Callback(self._on_gateway_alive), history=True)
@@ -271,7 +328,9 @@ class PlantNode(Publishing, RealtimeVehicle, FlightReport):
         with self.lock:
             self.released = True
         self._maybe_link(time.monotonic(), force=True)
-        self._report(wall, cpu)
+        with self.lock:
+            stats = self.link_stats()
+        self.report.write(self.core, self.ages, stats, self.failsafe_events, self.config_rejected, wall, cpu)
         self.release()
 
     def release(self) -> None:

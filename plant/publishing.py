@@ -1,65 +1,89 @@
-"""What the plant process publishes (mixin of ``plant.node.PlantNode``): the state sample once per
-control step (through the optional state delay line), the link statistics at ``plant.link_rate_hz`` and,
-split "outer", the onboard loop's status at ``ONBOARD_STATUS_RATE_HZ`` (wall clock)."""
+"""What one plant vehicle publishes, as two objects its node (``plant.node.PlantNode``) owns: the state
+sample once per control step through the optional state delay line (``StatePublisher``), and the link
+statistics at ``plant.link_rate_hz`` with, split "outer", the onboard loop's status at
+``ONBOARD_STATUS_RATE_HZ`` (``Telemetry``, wall clock). Each is handed its values; neither reads the node."""
 
 from __future__ import annotations
 
 import math
 
 import numpy as np
+import zenoh
 
 from qdelay_sitl import wire
+from qdelay_sitl.delay import DelayLine
+from qdelay_sitl.wire import keys
 
 ONBOARD_STATUS_RATE_HZ = 50.0  # onboard status publication rate (wall clock), split "outer"
+BLOCK = zenoh.CongestionControl.BLOCK
 
 
-class Publishing:
-    """Publishers of one ``PlantNode``; uses its core, lock, tracker, ages and publishers."""
+class StatePublisher:
+    """The state samples of one vehicle: ``line`` (``plant.delay_path`` "state" / "both": a ``DelayLine`` of
+    the state and its delay echo; None: published as computed) and the Zenoh publisher they leave on."""
 
-    def publish_state(self, now_wall: float) -> None:
-        core = self.core
-        k = core.k
-        x = core.state_for_step()
-        echo = core.line.stats.last_delay_s  # the delay echo: age of the command in force when it took effect
-        echo = echo if math.isfinite(echo) and echo >= 0.0 else wire.NO_ECHO
-        if self.state_line is not None:
-            t_line = now_wall - self.t0 if self.realtime else core.t_s
-            self.state_line.push(k, core.t_s, np.append(x, echo), t_line)
-            delayed = self.state_line.pop_applied(t_line)
-            x, echo = (self._x_initial, wire.NO_ECHO) if delayed is None else (delayed[:13], float(delayed[13]))
-        self.state_pub.put(wire.encode_state(self.vh, k, core.t_s, x, delay_echo_s=echo))
-        with self.lock:
-            self.ages.sent(k, now_wall)
+    def __init__(self, vehicle_hash: int, line: DelayLine | None) -> None:
+        self.vh = vehicle_hash
+        self.line = line
+        self.pub = None
+        self.x_initial: np.ndarray | None = None  # what goes out while the state line holds every sample
+
+    def declare(self, session, vehicle_id: str, x_initial: np.ndarray) -> None:
+        self.x_initial = x_initial
+        self.pub = session.declare_publisher(keys.state(vehicle_id), congestion_control=BLOCK, express=True)
+
+    def publish(self, k: int, t_s: float, x: np.ndarray, echo_s: float, t_line_s: float) -> None:
+        """State ``x`` of control step ``k`` at sim time ``t_s`` with the delay echo ``echo_s`` [s] (the age of
+        the command in force when it took effect; not finite or negative: none), entering the state line
+        at ``t_line_s`` (its clock: wall time of the flight in realtime, sim time in lockstep)."""
+        echo = echo_s if math.isfinite(echo_s) and echo_s >= 0.0 else wire.NO_ECHO
+        if self.line is not None:
+            self.line.push(k, t_s, np.append(x, echo), t_line_s)
+            delayed = self.line.pop_applied(t_line_s)
+            x, echo = (self.x_initial, wire.NO_ECHO) if delayed is None else (delayed[:13], float(delayed[13]))
+        self.pub.put(wire.encode_state(self.vh, k, t_s, x, delay_echo_s=echo))
 
 
-    def _link_stats(self) -> wire.LinkStats:
-        st = self.core.line.stats
-        return wire.LinkStats(
-            received=self.tracker.received, applied=st.applied, late=st.superseded,
-            lost=self.tracker.lost + st.lost, duplicated=self.tracker.duplicated + st.duplicated,
-            out_of_order=self.tracker.out_of_order + st.out_of_order, decode_errors=self.decode.count,
-            flags=wire.FLAG_FAILSAFE if self.in_failsafe else 0, applied_delay_s=st.last_injected_delay_s,
-            age_last_s=self.ages.last_s, age_p50_s=self.ages.percentile(50),
-            age_p99_s=self.ages.percentile(99),
-        )
+class Telemetry:
+    """The link statistics (``link_rate_hz``) and, split "outer", the onboard status
+    (``ONBOARD_STATUS_RATE_HZ``) of one vehicle: when each is due (wall clock) and its publisher."""
 
-    def _maybe_link(self, now_wall: float, force: bool = False) -> None:
-        if force or now_wall - self._last_link >= 1.0 / self.cfg.plant.link_rate_hz:
+    def __init__(self, vehicle_hash: int, link_rate_hz: float) -> None:
+        self.vh = vehicle_hash
+        self.link_rate_hz = link_rate_hz
+        self.link_pub = None
+        self.status_pub = None
+        self._last_link = 0.0
+        self._link_seq = 0
+        self._last_status = 0.0
+
+    def declare(self, session, vehicle_id: str, onboard_status: bool) -> None:
+        cc = BLOCK
+        self.link_pub = session.declare_publisher(keys.link(vehicle_id), congestion_control=cc)
+        if onboard_status:
+            self.status_pub = session.declare_publisher(keys.onboard_status(vehicle_id), congestion_control=cc)
+
+    def link_due(self, now_wall: float, force: bool = False) -> bool:
+        """True (and the period restarts) when the next link statistics are due at ``now_wall``."""
+        if force or now_wall - self._last_link >= 1.0 / self.link_rate_hz:
             self._last_link = now_wall
-            with self.lock:
-                stats = self._link_stats()
-            self.link_pub.put(wire.encode_link(self.vh, self._link_seq, self.core.t_s, stats))
-            self._link_seq += 1
+            return True
+        return False
 
-    def _maybe_status(self, now_wall: float) -> None:
-        """Split "outer": the onboard loop's status for the gateway, at ``ONBOARD_STATUS_RATE_HZ``."""
+    def put_link(self, t_s: float, stats: wire.LinkStats) -> None:
+        self.link_pub.put(wire.encode_link(self.vh, self._link_seq, t_s, stats))
+        self._link_seq += 1
+
+    def status_due(self, now_wall: float) -> bool:
+        """True (and the period restarts) when split "outer"'s onboard status is due at ``now_wall``."""
         if self.status_pub is None or now_wall - self._last_status < 1.0 / ONBOARD_STATUS_RATE_HZ:
-            return
+            return False
         self._last_status = now_wall
-        with self.lock:
-            status = self.core.onboard_status(self.config_rejected)
-            k, t = self.core.k, self.core.t_s
+        return True
+
+    def put_status(self, k: int, t_s: float, status) -> None:
         try:
-            self.status_pub.put(wire.encode_onboard_status(self.vh, k, t, status))
+            self.status_pub.put(wire.encode_onboard_status(self.vh, k, t_s, status))
         except ValueError:  # a diverged run: nothing finite to report (the divergence test stops it)
             pass
+

@@ -1,6 +1,6 @@
 """The plant's realtime mode: the start handshake and ONE loop paced by the wall clock for every vehicle of
 the process (issue 10): it wakes once per control period and runs each vehicle's control step that just
-ended (``RealtimeVehicle.rt_step``: its physics ticks at their own flight times, the delay line read at
+ended (``RealtimeStepper.step``: its physics ticks at their own flight times, the delay line read at
 each, split "full" every physics step, split "outer" when a new command applies), then sends that
 vehicle's next state. A fleet of N costs one wake-up per period, not one per physics tick and vehicle,
 and its N states leave together, so their Zenoh sends (and the gateway's answers) come in one burst.
@@ -12,7 +12,8 @@ its time. The state stream (the plant's only output) is the same; what the vehic
 states is computed at the end of the period instead of during it. (Measured side by side,
 ``benchmarks/bench_fleet.py`` at N = 8: plant 0.53 vs 0.76 CPU, gateway 0.33 vs 0.49, same misses.)
 
-``RealtimeVehicle`` is a vehicle's part (mixin of ``plant.node.PlantNode``), ``run_realtime`` the loop
+``RealtimeStepper`` steps one vehicle through the narrow interface ``RealtimeNode`` (what of a
+``plant.node.PlantNode`` realtime stepping uses, and nothing more), ``run_realtime`` the loop
 (``plant/process.py`` calls it with one vehicle or several). The loop ends when every vehicle's flight
 is done (``core.done``: its duration, or its divergence stop) or on the stop event, never on a step
 count computed up front.
@@ -25,9 +26,11 @@ import os
 import resource
 import threading
 import time
+from typing import Protocol
 
+from plant.core import PlantCore
 from plant.deadlines import DeadlineWatch
-from plant.link import AgeStats, CommandTracker
+from plant.flight_report import FlightReport
 
 
 def _scheduler() -> str:
@@ -48,46 +51,66 @@ def host_steal_s() -> float | None:
         return None
 
 
-class RealtimeVehicle:
-    """Realtime start and control step of one ``PlantNode``."""
+class RealtimeNode(Protocol):
+    """What realtime stepping and the start handshake use of a vehicle's node: its core, lock and logger, the
+    report's columns, its deadline watch (made by ``start_clock``) and these calls."""
 
-    def handshake_begin(self) -> None:
-        self.handshake = True
+    core: PlantCore
+    lock: threading.RLock
+    log: object
+    report: FlightReport
+    deadlines: DeadlineWatch | None
+    t0: float
 
-    def handshake_answered(self, timeout_s: float) -> bool:
-        """Wait up to ``timeout_s`` for the command answering state 0; True once it came."""
-        with self.cv:
-            return self.cv.wait_for(lambda: 0 in self.pending, timeout_s)
+    def start_clock(self, t0: float) -> None:
+        """The flight's wall clock starts at ``t0``: the watchdog armed, ``deadlines`` made."""
 
-    def handshake_end(self) -> None:
-        with self.cv:
-            self.handshake = False
-            self.pending.clear()
-            self.tracker = CommandTracker()
-            self.ages = AgeStats()
+    def check_watchdog(self, now_wall: float) -> None: ...
 
-    def rt_start(self, t0: float) -> None:
+    def log_events(self) -> None: ...
+
+    def publish_state(self, now_wall: float) -> None: ...
+
+    def publish_telemetry(self, now_wall: float) -> None:
+        """The link statistics and onboard status, each if due."""
+
+    def handshake_begin(self) -> None: ...
+
+    def handshake_answered(self, timeout_s: float) -> bool: ...
+
+    def handshake_end(self) -> None: ...
+
+
+class RealtimeStepper:
+    """Realtime start and control step of one vehicle (``node``: a ``RealtimeNode``)."""
+
+    def __init__(self, node: RealtimeNode) -> None:
+        self.node = node
+        self._sched_name = ""
+        self._last_applied = -1
+        self._last_state_wall = math.nan
+
+    def start(self, t0: float) -> None:
         """The wall clock of the flight starts at ``t0`` (monotonic [s]): state 0 goes out."""
-        self.t0 = t0
-        self.watchdog.arm(t0)
-        self.deadlines = DeadlineWatch(self.core.dtc, t0)
+        self.node.start_clock(t0)
         self._sched_name = _scheduler()
-        self._rt_last_applied = -1
-        self._rt_last_state_wall = math.nan
-        if not self.core.done:
-            self._rt_publish(time.monotonic())
+        self._last_applied = -1
+        self._last_state_wall = math.nan
+        if not self.node.core.done:
+            self._publish(time.monotonic())
 
-    def _rt_publish(self, wall: float) -> None:
+    def _publish(self, wall: float) -> None:
         """The state of control step ``core.k`` goes out at wall time ``wall`` (monotonic [s])."""
-        self.publish_state(wall)
-        lateness = wall - self.t0 - self.core.t_s
-        self.period_lateness.append(lateness)
-        self.deadlines.tick(lateness)
-        if math.isfinite(self._rt_last_state_wall):
-            self.state_intervals.append(wall - self._rt_last_state_wall)
-        self._rt_last_state_wall = wall
+        node = self.node
+        node.publish_state(wall)
+        lateness = wall - node.t0 - node.core.t_s
+        node.report.period_lateness.append(lateness)
+        node.deadlines.tick(lateness)
+        if math.isfinite(self._last_state_wall):
+            node.report.state_intervals.append(wall - self._last_state_wall)
+        self._last_state_wall = wall
 
-    def rt_step(self) -> None:
+    def step(self) -> None:
         """Control step k = ``core.k``, run once its period is over (wall time >= t0 + t_{k+1}): its
         ``substeps`` physics ticks at flight times t_k + j dtp, each reading the delay line at its own
         time. A command is stamped with its arrival time when it arrives (``_on_command``), so tick j
@@ -95,35 +118,35 @@ class RealtimeVehicle:
         time is not applied early); the state x(t_{k+1}) then goes out, so no state leaves before its
         time and the only observable, the state stream, is the one a loop woken every physics step
         gives. The command watchdog is looked at once per control step, at t_k."""
-        core = self.core
+        node = self.node
+        core = node.core
         dtp = core.dtp
-        with self.lock:
+        with node.lock:
             t_k = core.t_s
-            self._check_watchdog(self.t0 + t_k)
+            node.check_watchdog(node.t0 + t_k)
             cmd = core.begin_step(t_k)
             if core.events:
-                self._log_events()
+                node.log_events()
             line_stats = core.line.stats
             for j in range(core.substeps):
                 t_j = t_k + j * dtp
                 cmd = core.physics(j, cmd, t_j)
-                if line_stats.last_seq != self._rt_last_applied and line_stats.last_seq >= 0:
-                    self._rt_last_applied = line_stats.last_seq
-                    self.delay_errors.append(t_j - (line_stats.last_seq * core.dtc + line_stats.last_delay_s))
+                if line_stats.last_seq != self._last_applied and line_stats.last_seq >= 0:
+                    self._last_applied = line_stats.last_seq
+                    node.report.delay_errors.append(t_j - (line_stats.last_seq * core.dtc + line_stats.last_delay_s))
             core.end_step()
         wall = time.monotonic()
         if not core.done:
-            self._rt_publish(wall)
-        self._maybe_link(wall)
-        self._maybe_status(wall)
-        if not self.deadlines.due(wall):  # the counters are read once per window, not every step
+            self._publish(wall)
+        node.publish_telemetry(wall)
+        if not node.deadlines.due(wall):  # the counters are read once per window, not every step
             return
         switches = resource.getrusage(resource.RUSAGE_SELF).ru_nivcsw
         steal = host_steal_s()
-        with self.lock:  # the command counts come from Zenoh threads
-            line = self.deadlines.report(wall, switches, self._sched_name, steal)
+        with node.lock:  # the command counts come from Zenoh threads
+            line = node.deadlines.report(wall, switches, self._sched_name, steal)
         if line is not None:
-            self.log.warning("%s", line)
+            node.log.warning("%s", line)
 
 
 def handshake(vehicles: list, stop: threading.Event, resend_s: float) -> bool:
@@ -156,16 +179,17 @@ def run_realtime(vehicles: list, stop: threading.Event, resend_s: float) -> None
     dtc = vehicles[0].core.dtc
     if any(v.core.dtc != dtc or v.core.dtp != vehicles[0].core.dtp for v in vehicles):
         raise ValueError("the vehicles of one plant process must share physics_dt_s and control_dt_s")
+    steppers = [RealtimeStepper(v) for v in vehicles]
     t0 = time.monotonic()
-    for v in vehicles:
-        v.rt_start(t0)
-    live = [v for v in vehicles if not v.core.done]
+    for s in steppers:
+        s.start(t0)
+    live = [s for s in steppers if not s.node.core.done]
     k = 1
     while live and not stop.is_set():
         d = t0 + k * dtc - time.monotonic()
         if d > 0:
             time.sleep(d)
-        for v in live:
-            v.rt_step()
-        live = [v for v in live if not v.core.done]
+        for s in live:
+            s.step()
+        live = [s for s in live if not s.node.core.done]
         k += 1

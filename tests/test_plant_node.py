@@ -10,6 +10,7 @@ import threading
 from _proc_helpers import loopback_config
 
 from plant.node import PlantNode
+from plant.realtime import RealtimeStepper
 from qdelay_sitl import wire
 from qdelay_sitl.console.settings import load_fleet
 
@@ -32,8 +33,8 @@ def _node(tmp_path) -> PlantNode:
                                mode="realtime", split="outer")
     [(cfg, scen)] = load_fleet(cfg_file)
     node = PlantNode(cfg, scen, threading.Event(), logging.getLogger("test"))
-    node.state_pub, node.link_pub = _Pub(), _Pub()
-    node.rt_start(0.0)
+    node.states.pub, node.telemetry.link_pub = _Pub(), _Pub()
+    RealtimeStepper(node).start(0.0)
     return node
 
 
