@@ -196,14 +196,13 @@ class CommandProtocol:
         if p[0] >= 0.5:
             if x is None:
                 return Outcome(DENIED, "Set home denied: no vehicle state")
-            self.manager.home_enu = np.array(x[0:3], dtype=float)
+            self.manager.set_home(x[0:3])
         else:
             lat, lon, alt = p[4], p[5], p[6]
             # finite is not enough: a place on Earth (alt as the config's [home] range), else home jumps
             if not (abs(lat) <= 90.0 and abs(lon) <= 180.0 and -500.0 <= alt <= 9000.0):
                 return Outcome(DENIED, "Set home denied: bad position")
-            self.manager.home_enu = self.geo.enu_from_global(p[4], p[5], p[6])
-        self.manager.home_set = True
+            self.manager.set_home(self.geo.enu_from_global(p[4], p[5], p[6]))
         return Outcome(ACCEPTED)
 
     def _request_message(self, mid: int, now: float, after: list) -> Outcome:

@@ -20,8 +20,9 @@ Rules follow the autopilots the vehicle imitates (see ``docs`` in ``mavlink-clie
 - Geofence: a cylinder about home (radius, max height). Setpoints or targets outside it are rejected;
   a breach by the vehicle triggers the configured action once (warn, hold, RTL or land).
 
-Home is the position at arming (as PX4 sets it); ground height is the height at arming. The state and
-the control tick are ``FlightLoop`` (``flight_loop.py``); fence, landing / RTL and the mission plan are
+Home is the position at arming (as PX4 sets it); ground height is the height at arming. The manager owns
+one ``FlightState`` (``flight_state.py``: a dataclass, the small objects it owns and the mode actions); the
+control tick is ``flight_loop.reference`` over that state; fence, landing / RTL and the mission plan are
 ``fence.py``, ``landing.py``, ``mission_plan.py``; results and settings ``flight_types.py``.
 """
 
@@ -32,7 +33,17 @@ from collections.abc import Callable
 
 import numpy as np
 
-from gateway.mavlink.flight_loop import IN_AIR_HEIGHT_M, LAND_LEAD_M, FlightLoop
+from gateway.mavlink import flight_loop
+from gateway.mavlink.flight_loop import IN_AIR_HEIGHT_M, LAND_LEAD_M
+from gateway.mavlink.flight_state import (
+    FlightState,
+    apply_setpoint,
+    disarm,
+    land,
+    start_land,
+    start_mission,
+    start_takeoff,
+)
 from gateway.mavlink.flight_types import (
     ACCEPTED,
     DENIED,
@@ -60,7 +71,8 @@ from gateway.mavlink.flight_types import (
     finite,
 )
 from gateway.mavlink.modes import Identity, Mode, modes_of
-from gateway.mavlink.shaper import SetpointShaper
+from gateway.mavlink.shaper import SetpointShaper, ShaperLimits
+from qdelay_sitl.control.api import Reference
 from qdelay_sitl.model.rotations import yaw_enu_of_state
 
 __all__ = [  # the flight logic's vocabulary, importable from here as before the split
@@ -71,15 +83,68 @@ __all__ = [  # the flight logic's vocabulary, importable from here as before the
 ]
 
 
-class FlightManager(FlightLoop):
+class FlightManager:
     """Pure flight logic for one vehicle: the commands (arm, modes, takeoff, land, RTL, reposition,
-    setpoints, missions) on top of the state and tick of ``FlightLoop``. What a mode does when entered
-    is the table ``_ON_ENTER``. All positions ENU [m], times [s] (sim/gateway clock)."""
+    setpoints, missions) on the ``FlightState`` it owns (``state``), and the control tick
+    (``reference``, ``flight_loop.py``). What a mode does when entered is the table ``_ON_ENTER``. All
+    positions ENU [m], times [s] (sim/gateway clock)."""
 
     ARMABLE = {
         Identity.PX4: {Mode.HOLD, Mode.POSITION, Mode.TAKEOFF, Mode.OFFBOARD, Mode.MISSION},
         Identity.ARDUPILOT: {Mode.GUIDED, Mode.LOITER, Mode.MISSION},
     }
+
+    def __init__(self, identity: Identity | str = Identity.PX4, settings: FlightSettings | None = None) -> None:
+        self.state = FlightState.initial(identity, settings)
+
+    # ------------------------------------------------------------------ what the vehicle reads
+    identity = property(lambda self: self.state.identity)
+    settings = property(lambda self: self.state.settings)
+    mode = property(lambda self: self.state.mode)
+    armed = property(lambda self: self.state.armed)
+    landed_state = property(lambda self: self.state.landed_state)
+    home_enu = property(lambda self: self.state.home_enu)
+    home_set = property(lambda self: self.state.home_set)
+    ground_z_m = property(lambda self: self.state.ground_z_m)
+    events = property(lambda self: self.state.events)
+    rejected_setpoints = property(lambda self: self.state.rejected_setpoints)
+    in_air = property(lambda self: self.state.in_air)
+    mode_text = property(lambda self: self.state.mode_text)
+
+    @property
+    def last_x(self) -> np.ndarray | None:
+        """The last finite state (13,) the manager saw (None before any): what it flies on when the
+        state stops coming."""
+        return self.state.last_x
+
+    @property
+    def mission(self) -> list[MissionItem]:
+        """The mission's items (ENU)."""
+        return self.state.plan.items
+
+    @property
+    def mission_seq(self) -> int:
+        """The mission item being flown (0-based)."""
+        return self.state.plan.seq
+
+    @property
+    def mission_reached(self) -> list[int]:
+        """The mission items reached, in order."""
+        return self.state.plan.reached
+
+    def drain_events(self) -> list[tuple[int, str]]:
+        """Events (MAV_SEVERITY, text <= 50 chars) since the last call, oldest first."""
+        out, self.state.events = self.state.events, []
+        return out
+
+    def inside_fence(self, p_enu) -> bool:
+        """True when ``p_enu`` is inside the geofence cylinder about home (or the fence is off)."""
+        return self.state.inside_fence(p_enu)
+
+    # ------------------------------------------------------------------ the control tick
+    def reference(self, t_s: float, x: np.ndarray, health: Health | None = None) -> Reference | None:
+        """The controller's reference at ``t_s`` for state ``x`` (13,), or None when disarmed."""
+        return flight_loop.reference(self.state, t_s, x, health)
 
     # ------------------------------------------------------------------ commands
     def _arm_denied(self, x: np.ndarray, health: Health, force: bool) -> Outcome | None:
@@ -90,112 +155,113 @@ class FlightManager(FlightLoop):
             return Outcome(DENIED, "Arming denied: vehicle state stale")
         if force:
             return None
-        if self.mode not in self.ARMABLE[self.identity]:
-            return Outcome(DENIED, f"Arming denied: mode {self.mode_text} not armable")
+        if self.state.mode not in self.ARMABLE[self.state.identity]:
+            return Outcome(DENIED, f"Arming denied: mode {self.state.mode_text} not armable")
         if float(np.linalg.norm(x[3:6])) > 0.5:
             return Outcome(DENIED, "Arming denied: vehicle moving")
-        if self.mode == Mode.MISSION and not self.mission:
+        if self.state.mode == Mode.MISSION and not self.mission:
             return Outcome(DENIED, "Arming denied: no mission")
         return None
 
     def arm(self, t_s: float, x: np.ndarray, health: Health, force: bool = False) -> Outcome:
         """Arm after pre-arm checks (``force`` skips the mode, landed and fence checks, never health)."""
-        self._observe(x)
-        if self.armed:
+        s = self.state
+        s.observe(x)
+        if s.armed:
             return Outcome(ACCEPTED)
         denied = self._arm_denied(x, health, force)
         if denied is not None:
             return denied
-        self.armed = True
-        self._armed_t = t_s
-        self._took_off = False
-        self.home_enu = np.array(x[0:3], dtype=float)
-        self.home_yaw_rad = yaw_enu_of_state(x)
-        self.home_set = True
-        self.ground_z_m = float(x[2])
-        self.landed_state = LandedState.ON_GROUND
-        self._touchdown.reset(contact=False)
-        self._landed_t = None
-        self._fence.breached = False
-        self._health_lost = False
-        self._shaper = SetpointShaper(self.settings.limits, x[0:3], self.home_yaw_rad)
-        self._last_t = t_s
-        self._event(SEV_INFO, "Armed")
-        if self.mode == Mode.TAKEOFF:
-            self._start_takeoff(self._pending_takeoff_alt)
-        elif self.mode == Mode.MISSION:
-            self._start_mission(t_s)
-        elif self.mode == Mode.OFFBOARD and self._last_sp is not None:
-            self._apply_setpoint(t_s, self._last_sp)
+        s.armed = True
+        s.armed_t = t_s
+        s.took_off = False
+        s.home_enu = np.array(x[0:3], dtype=float)
+        s.home_yaw_rad = yaw_enu_of_state(x)
+        s.home_set = True
+        s.ground_z_m = float(x[2])
+        s.landed_state = LandedState.ON_GROUND
+        s.touchdown.reset(contact=False)
+        s.landed_t = None
+        s.fence.breached = False
+        s.health_lost = False
+        s.shaper = SetpointShaper(s.settings.limits, x[0:3], s.home_yaw_rad)
+        s.last_t = t_s
+        s.event(SEV_INFO, "Armed")
+        if s.mode == Mode.TAKEOFF:
+            start_takeoff(self.state, s.pending_takeoff_alt)
+        elif s.mode == Mode.MISSION:
+            start_mission(self.state, t_s)
+        elif s.mode == Mode.OFFBOARD and s.last_sp is not None:
+            apply_setpoint(self.state, t_s, s.last_sp)
         return Outcome(ACCEPTED)
 
     def set_mode(self, t_s: float, x: np.ndarray | None, mode: Mode | None) -> Outcome:
         """Switch flight mode (DO_SET_MODE, SET_MODE)."""
-        self._observe(x)
-        if mode is None or mode not in modes_of(self.identity):
+        self.state.observe(x)
+        if mode is None or mode not in modes_of(self.state.identity):
             return Outcome(DENIED, "Mode change denied: unknown mode")
-        if mode == self.mode:
+        if mode == self.state.mode:
             return Outcome(ACCEPTED)
-        if mode == Mode.OFFBOARD and t_s - self._last_sp_t > self.settings.offboard_loss_timeout_s:
+        if mode == Mode.OFFBOARD and t_s - self.state.last_sp_t > self.state.settings.offboard_loss_timeout_s:
             return Outcome(DENIED, "Offboard denied: no setpoint stream")
         if mode == Mode.MISSION and not self.mission:
             return Outcome(DENIED, "Mission denied: no mission")
-        if mode == Mode.RTL and self.armed and not self.in_air:
+        if mode == Mode.RTL and self.state.armed and not self.state.in_air:
             return Outcome(DENIED, "RTL denied: landed")
-        self._switch(mode)
-        if self.armed:
-            _ON_ENTER[mode](self, t_s)
+        self.state.switch(mode)
+        if self.state.armed:
+            _ON_ENTER[mode](self.state, t_s)
         return Outcome(ACCEPTED)
 
     def takeoff(self, t_s: float, x: np.ndarray, health: Health, height_m: float | None) -> Outcome:
         """Take off to ``height_m`` above home (None: ``takeoff_alt_m``)."""
-        self._observe(x)
+        self.state.observe(x)
         if height_m is not None and (not math.isfinite(height_m) or height_m <= 0.0):
             return Outcome(DENIED, "Takeoff denied: bad altitude")
-        h = self.settings.takeoff_alt_m if height_m is None else float(height_m)
-        if 0.0 < self.settings.fence_alt_max_m < h:
+        h = self.state.settings.takeoff_alt_m if height_m is None else float(height_m)
+        if 0.0 < self.state.settings.fence_alt_max_m < h:
             return Outcome(DENIED, "Takeoff denied: above geofence")
         if not health.ok:
             return Outcome(DENIED, "Takeoff denied: vehicle not healthy")
-        if self.identity == Identity.ARDUPILOT:
-            if not self.armed:
+        if self.state.identity == Identity.ARDUPILOT:
+            if not self.state.armed:
                 return Outcome(FAILED, "Takeoff failed: not armed")
-            if self.mode not in (Mode.GUIDED, Mode.LOITER):
-                return Outcome(FAILED, f"Takeoff failed: mode {self.mode_text}")
-            if self.in_air:
+            if self.state.mode not in (Mode.GUIDED, Mode.LOITER):
+                return Outcome(FAILED, f"Takeoff failed: mode {self.state.mode_text}")
+            if self.state.in_air:
                 return Outcome(FAILED, "Takeoff failed: already flying")
-            self._start_takeoff(h)
+            start_takeoff(self.state, h)
             return Outcome(ACCEPTED)
         # PX4: select Takeoff; the climb starts now if armed, else on arming
-        if self.mode != Mode.TAKEOFF:
-            self._switch(Mode.TAKEOFF)
-        self._pending_takeoff_alt = h
-        if self.armed:
-            self._start_takeoff(h)
+        if self.state.mode != Mode.TAKEOFF:
+            self.state.switch(Mode.TAKEOFF)
+        self.state.pending_takeoff_alt = h
+        if self.state.armed:
+            start_takeoff(self.state, h)
         return Outcome(ACCEPTED)
 
     def rtl(self, t_s: float, x: np.ndarray | None) -> Outcome:
         """NAV_RETURN_TO_LAUNCH."""
-        return self.set_mode(t_s, x, Mode.RTL) if self.mode != Mode.RTL else Outcome(ACCEPTED)
+        return self.set_mode(t_s, x, Mode.RTL) if self.state.mode != Mode.RTL else Outcome(ACCEPTED)
 
     def reposition(self, t_s: float, x: np.ndarray, p_enu, yaw_rad: float | None, change_mode: bool) -> Outcome:
         """DO_REPOSITION (QGC "go to"): fly to ``p_enu`` and hold there."""
-        self._observe(x)
+        self.state.observe(x)
         if p_enu is None or not finite(p_enu, yaw_rad):
             return Outcome(DENIED, "Reposition denied: bad target")
-        if not self.armed or not self.in_air:
+        if not self.state.armed or not self.state.in_air:
             return Outcome(DENIED, "Reposition denied: not flying")
-        if not self.inside_fence(p_enu):
-            self.rejected_setpoints += 1
+        if not self.state.inside_fence(p_enu):
+            self.state.rejected_setpoints += 1
             return Outcome(DENIED, "Reposition denied: outside geofence")
-        if self.identity == Identity.ARDUPILOT:
-            if self.mode != Mode.GUIDED:
+        if self.state.identity == Identity.ARDUPILOT:
+            if self.state.mode != Mode.GUIDED:
                 if not change_mode:
                     return Outcome(DENIED, "Reposition denied: not in GUIDED")
-                self._switch(Mode.GUIDED)
-        elif self.mode != Mode.HOLD:
-            self._switch(Mode.HOLD)
-        self._shaper.go_to(p_enu, yaw_rad)
+                self.state.switch(Mode.GUIDED)
+        elif self.state.mode != Mode.HOLD:
+            self.state.switch(Mode.HOLD)
+        self.state.shaper.go_to(p_enu, yaw_rad)
         return Outcome(ACCEPTED)
 
     def _setpoint_rejected(self, sp: Setpoint) -> Outcome | None:
@@ -204,58 +270,83 @@ class FlightManager(FlightLoop):
             out = Outcome(DENIED, "Setpoint rejected: not finite")
         elif sp.p_enu is None and sp.v_enu is None and sp.a_enu is not None:
             out = Outcome(UNSUPPORTED, "Setpoint rejected: acceleration only")
-        elif sp.p_enu is not None and not self.inside_fence(sp.p_enu):
+        elif sp.p_enu is not None and not self.state.inside_fence(sp.p_enu):
             out = Outcome(DENIED, "Setpoint rejected: outside geofence")
         else:
             return None
-        self.rejected_setpoints += 1
+        self.state.rejected_setpoints += 1
         return out
 
     def setpoint(self, t_s: float, x: np.ndarray | None, sp: Setpoint) -> Outcome:
         """An offboard / guided setpoint (absolute ENU). NaN or out-of-fence ones are rejected."""
-        self._observe(x)
+        self.state.observe(x)
         rejected = self._setpoint_rejected(sp)
         if rejected is not None:
             return rejected
-        if self.identity == Identity.ARDUPILOT and self.mode != Mode.GUIDED:
+        if self.state.identity == Identity.ARDUPILOT and self.state.mode != Mode.GUIDED:
             return Outcome(DENIED, "")  # ArduPilot ignores setpoints outside GUIDED, silently
-        self._last_sp_t = t_s
-        self._last_sp = sp
-        if self.armed and self.mode in (Mode.OFFBOARD, Mode.GUIDED):
-            self._apply_setpoint(t_s, sp)
+        self.state.last_sp_t = t_s
+        self.state.last_sp = sp
+        if self.state.armed and self.state.mode in (Mode.OFFBOARD, Mode.GUIDED):
+            apply_setpoint(self.state, t_s, sp)
         return Outcome(ACCEPTED)
 
     def set_mission(self, items: list[MissionItem]) -> Outcome:
         """Replace the mission (refused while flying it)."""
-        if self.armed and self.mode == Mode.MISSION:
+        if self.state.armed and self.state.mode == Mode.MISSION:
             return Outcome(DENIED, "Mission upload denied: mission running")
         for it in items:
             if it.kind not in MISSION_KINDS:
                 return Outcome(UNSUPPORTED, f"Mission item {it.kind} unsupported")
-            if it.p_enu is not None and (not finite(it.p_enu) or not self.inside_fence(it.p_enu)):
+            if it.p_enu is not None and (not finite(it.p_enu) or not self.state.inside_fence(it.p_enu)):
                 return Outcome(DENIED, "Mission denied: item outside geofence")
-        self._plan.replace(items)
+        self.state.plan.replace(items)
         return Outcome(ACCEPTED)
 
+    def disarm(self, t_s: float, force: bool = False, reason: str = "Disarmed") -> Outcome:
+        """Disarm; refused in the air unless ``force`` (motors stop, the vehicle falls)."""
+        return disarm(self.state, t_s, force, reason)
 
-def _enter_hold(fm: FlightManager, t_s: float) -> None:
-    fm._shaper.hold_here()
+    def land(self, t_s: float, x: np.ndarray | None) -> Outcome:
+        """NAV_LAND: land where we are."""
+        return land(self.state, t_s, x)
+
+    def set_home(self, p_enu) -> None:
+        """DO_SET_HOME at ``p_enu`` (ENU [m]; the caller checked it)."""
+        self.state.set_home(p_enu)
+
+    def setpoint_refused(self) -> None:
+        """A setpoint the decoder refused before it reached the manager: counted in ``rejected_setpoints``."""
+        self.state.rejected_setpoints += 1
+
+    def set_limits(self, limits: ShaperLimits) -> None:
+        """New shaping limits, effective from the next tick."""
+        self.state.settings.limits = limits
+        self.state.shaper.limits = limits
+
+    def set_mission_current(self, seq: int) -> None:
+        """MISSION_SET_CURRENT: the item to fly next (0 <= ``seq`` < items; the caller checks)."""
+        self.state.plan.seq = seq
 
 
-def _enter_offboard(fm: FlightManager, t_s: float) -> None:
-    if fm._last_sp is not None:
-        fm._apply_setpoint(t_s, fm._last_sp)
+def _enter_hold(s: FlightState, t_s: float) -> None:
+    s.shaper.hold_here()
 
 
-# what an armed vehicle does on entering a mode (set_mode) and each tick in it (reference)
-_ON_ENTER: dict[Mode, Callable[[FlightManager, float], None]] = {
+def _enter_offboard(s: FlightState, t_s: float) -> None:
+    if s.last_sp is not None:
+        apply_setpoint(s, t_s, s.last_sp)
+
+
+# what an armed vehicle does on entering a mode (set_mode); what it does each tick: flight_loop._ON_TICK
+_ON_ENTER: dict[Mode, Callable[[FlightState, float], None]] = {
     Mode.HOLD: _enter_hold,
     Mode.POSITION: _enter_hold,
     Mode.LOITER: _enter_hold,
     Mode.GUIDED: _enter_hold,
-    Mode.TAKEOFF: lambda fm, t_s: fm._start_takeoff(None),
-    Mode.LAND: lambda fm, t_s: fm._start_land(),
-    Mode.RTL: lambda fm, t_s: fm._rtl.start(),
+    Mode.TAKEOFF: lambda s, t_s: start_takeoff(s, None),
+    Mode.LAND: lambda s, t_s: start_land(s),
+    Mode.RTL: lambda s, t_s: s.rtl.start(),
     Mode.OFFBOARD: _enter_offboard,
-    Mode.MISSION: FlightManager._start_mission,
+    Mode.MISSION: start_mission,
 }

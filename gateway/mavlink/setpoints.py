@@ -134,7 +134,7 @@ class SetpointProtocol:
     def _submit(self, now: float, x, sp: Setpoint | None, err: str) -> None:
         if sp is None:
             self.stats.setpoints_rejected += 1
-            self.manager.rejected_setpoints += 1
+            self.manager.setpoint_refused()
             self._reject_text(now, err)
             return
         out = self.manager.setpoint(now, x, sp)
