@@ -25,26 +25,13 @@ def add_parser(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def _free_ports(n: int) -> list[int]:
-    import socket
-
-    socks = []
-    for _ in range(n):
-        s = socket.socket()
-        s.bind(("127.0.0.1", 0))
-        socks.append(s)
-    ports = [s.getsockname()[1] for s in socks]
-    for s in socks:
-        s.close()
-    return ports
-
-
 def derived_config(args, out: Path) -> Path:
     """The SITL config this flight runs with: the user's (or none) + scenario, mode, fresh ports, logs."""
     from qdelay_sitl.config.paths import config_file
     from qdelay_sitl.config.sitl import resolve_sitl_config, scenario_cli_overrides
-    from qdelay_sitl.config.strict import load_toml
     from qdelay_sitl.config.toml_writer import dump_sitl_config
+    from qdelay_sitl.launcher import free_ports
+    from qdelay_sitl.strict import load_toml
 
     data: dict = {}
     if args.config is not None:
@@ -66,7 +53,7 @@ def derived_config(args, out: Path) -> Path:
     ov.update(scenario_cli_overrides(args))
     if ov:
         data["overrides"] = ov
-    pp, gp = _free_ports(2)
+    pp, gp = free_ports(2)
     data["plant"] = {**data.get("plant", {}), "zenoh": str(config_file("zenoh/peer-plant.json5")),
                      "listen": [f"tcp/127.0.0.1:{pp}"], "connect": [f"tcp/127.0.0.1:{gp}"],
                      "log": str(out / "plant.npz"), "exit_when_done": True}
@@ -81,13 +68,13 @@ def derived_config(args, out: Path) -> Path:
 
 def run(args) -> int:
     from qdelay_sitl.config.scenarios import resolve_scenario_path
-    from qdelay_sitl.config.strict import ConfigError
+    from qdelay_sitl.console.settings import load_sitl_config
     from qdelay_sitl.launcher import ChildSpec, Launcher
     from qdelay_sitl.output import check_out_dir
     from qdelay_sitl.procutil import stop_event_on_signals
+    from qdelay_sitl.strict import ConfigError
     from qdelay_sitl.tools.flight_result import result_from_logs
     from qdelay_sitl.tools.report import write_results_json
-    from qdelay_sitl.tools.sitl_config import load_sitl_config
 
     out, made, cfg_path = None, False, None
     try:

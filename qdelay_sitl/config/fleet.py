@@ -33,7 +33,7 @@ from pathlib import Path
 
 from qdelay_sitl.config.process_table import output_path
 from qdelay_sitl.config.sitl import SitlConfig, load_sitl_config, resolve_sitl_config
-from qdelay_sitl.config.strict import ConfigError, Section, load_toml
+from qdelay_sitl.strict import ConfigError, Section, load_toml
 
 MAX_VEHICLES = 10  # API ports 14540..14549 (PX4's convention)
 DEFAULT_SPACING_M = 3.0
@@ -104,7 +104,7 @@ def _base_start_m(scen) -> tuple[float, float, float]:
         return tuple(scen.initial_position_enu_m)
     import numpy as np
 
-    from qdelay_sitl.sim.trajectories import TRAJECTORIES
+    from qdelay_sitl.trajectories import TRAJECTORIES
 
     p, _, _, _ = TRAJECTORIES[scen.trajectory](np.zeros(1))
     return tuple(float(v) for v in p[0])

@@ -12,7 +12,7 @@ scenario of one's own can build on a shipped one. Keys (all checked, unknown key
     table = 2                    # the paper's table (0: not a paper row)
     row = "0.2"
     paper_rmse_m = [0.0570, 0.0829, 0.0844]
-    trajectory = "paper"         # qdelay_sitl.sim.trajectories.TRAJECTORIES
+    trajectory = "paper"         # qdelay_sitl.trajectories.TRAJECTORIES
     vehicle = "../../vehicles/paper.toml"       # or a name: vehicle = "paper"
     controller = "../../controllers/robust.toml" # or a name: controller = "robust"
     model = "nominal"            # "nominal": the controller file's m_hat, J_hat, C_hat | "exact": the
@@ -48,12 +48,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from qdelay_sitl.config import paths as config_paths
-from qdelay_sitl.config.limits import DELAY_LINE_SLOTS, MAX_CONTROL_STEPS, MAX_LOG_DT_S
-from qdelay_sitl.config.strict import ConfigError, Section, load_toml
 from qdelay_sitl.control.params import ControllerConfig, load_controller_config
 from qdelay_sitl.delay.measurement import DelayMeasurement, delay_measurement_from_section
 from qdelay_sitl.delay.site import DELAY_ON_CODES
+from qdelay_sitl.limits import DELAY_LINE_SLOTS, MAX_CONTROL_STEPS, MAX_LOG_DT_S
 from qdelay_sitl.model.airframe import VehicleParams
+from qdelay_sitl.strict import ConfigError, Section, load_toml
 
 # The shipped configs (package data), for joining paths of shipped files; lookups of names go through
 # ``config_paths`` (the layers over these).
@@ -269,7 +269,7 @@ def _metrics(met: Section) -> tuple[float, float]:
 def _check_fits(path: Path, duration: float, control_dt: float, log_dt: float, t_start: float,
                 max_delay: float) -> None:
     """What the run will do with its steps, log period, metrics window and delay, checked before it starts
-    (``qdelay_sitl.config.limits``): at least one and at most ``MAX_CONTROL_STEPS`` control steps, a logged
+    (``qdelay_sitl.limits``): at least one and at most ``MAX_CONTROL_STEPS`` control steps, a logged
     sample inside the metrics window, a largest delay the delay line holds at this control rate."""
     if math.isfinite(duration):
         steps = round(duration / control_dt)
@@ -317,7 +317,7 @@ def _controller(path: Path, kind: str | None, model: str, vehicle: VehicleParams
 
 def load_scenario(name_or_path: str, *, controller_kind: str | None = None, overrides: dict | None = None) -> Scenario:
     """Load and check a scenario. ``overrides`` is merged over the file (e.g. ``{"delay_on": "all"}``)."""
-    from qdelay_sitl.sim.trajectories import TRAJECTORIES
+    from qdelay_sitl.trajectories import TRAJECTORIES
 
     path = resolve_scenario_path(name_or_path)
     data = _load_with_includes(path)

@@ -29,7 +29,8 @@ import signal
 from pathlib import Path
 
 from qdelay_sitl.config.paths import config_file
-from qdelay_sitl.testing.options import SitlOptions, Written, free_ports, write_configs
+from qdelay_sitl.launcher import free_ports
+from qdelay_sitl.testing.options import SitlOptions, Written, write_configs
 from qdelay_sitl.testing.processes import Child, ProcessError, python_module, tail
 from qdelay_sitl.testing.tracking import CommandedPath
 from qdelay_sitl.testing.truth import Observer
@@ -208,7 +209,7 @@ class FleetSitl:
     def start(self) -> FleetSitl:
         """Write the configs, start ``up``, wait for the router, every vehicle's plant and gateway ready
         lines and (with MAVLink) each vehicle's HEARTBEAT on its API port."""
-        from qdelay_sitl.tools.sitl_config import load_fleet
+        from qdelay_sitl.console.settings import load_fleet
 
         try:
             self.files = f = self._write()

@@ -17,11 +17,11 @@ from _proc_helpers import REPO, loopback_config
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-from qdelay_sitl.config.limits import DELAY_LINE_SLOTS, MAX_CONTROL_STEPS
 from qdelay_sitl.config.scenarios import load_scenario
-from qdelay_sitl.config.strict import ConfigError, read_text
 from qdelay_sitl.config.toml_writer import toml_value
 from qdelay_sitl.control.params import KINDS, controller_config_from_dict
+from qdelay_sitl.limits import DELAY_LINE_SLOTS, MAX_CONTROL_STEPS
+from qdelay_sitl.strict import ConfigError, read_text
 
 pytestmark = pytest.mark.timeout(300)
 PAPER_BASE = REPO / "qdelay_sitl" / "configs" / "scenarios" / "paper_base.toml"
@@ -183,7 +183,7 @@ SITL_KEYS = {
 @given(edits=st.lists(st.tuples(st.sampled_from(sorted(SITL_KEYS)), st.data()), min_size=1, max_size=3),
        mangle=NON_UTF8)
 def test_given_any_sitl_config_when_both_tables_are_read_then_ok_or_a_config_error(tmp_path_factory, edits, mangle):
-    from qdelay_sitl.tools.sitl_config import load_sitl_config
+    from qdelay_sitl.console.settings import load_sitl_config
 
     tmp = tmp_path_factory.mktemp("sitl")
     tables: dict[str, dict] = {"plant": {}, "gateway": {}, "overrides": {}}
