@@ -73,8 +73,8 @@ def scenario_of(spec: dict):
     if delay != scen.delay:
         changes["delay"] = delay
     if spec.get("delay_measurement") is not None:
-        from qdelay_sitl.config.strict import Section
         from qdelay_sitl.delay.measurement import delay_measurement_from_section
+        from qdelay_sitl.strict import Section
 
         table = json.loads(spec["delay_measurement"])
         changes["delay_measurement"] = delay_measurement_from_section(Section(table, "<campaign>",
