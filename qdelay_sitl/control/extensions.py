@@ -1,14 +1,32 @@
-"""The extensions' config tables (``[estimator]``, ``[predictor]`` of a controller TOML; ``params.py``
-documents every key): dataclasses and their strict parsing."""
+"""The extensions' config tables (``[estimator]``, ``[predictor]``, ``[motor_predictor]`` of a controller TOML;
+``params.py`` documents every key): dataclasses and their strict parsing."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from qdelay_sitl.config.strict import Section
+from qdelay_sitl.control.layout import (
+    CP_JEST_APPLY,
+    CP_JEST_FAST,
+    CP_JEST_MAX,
+    CP_JEST_MEMORY,
+    CP_JEST_MODE,
+    CP_JEST_SLOW,
+    CP_MPRED_BLEND,
+    CP_MPRED_HFIX,
+    CP_MPRED_HMAX,
+    CP_MPRED_HTAU,
+    CP_MPRED_MODE,
+    PRED_RING_LEN,
+)
 
 ESTIMATORS = ("off", "thrust_ratio")
 PREDICTORS = ("off", "double_integrator", "fixed_horizon")
+MOTOR_PREDICTORS = ("off", "measured", "fixed_horizon")
+INERTIA_ESTIMATES = ("off", "band_pass")
 
 
 @dataclass(frozen=True)
@@ -70,3 +88,57 @@ def predictor_config(pred_sec: Section) -> PredictorConfig:
         raise pred_sec.error("horizon_s", f"must be <= max_delay_s ({pred.max_delay_s:g}), got {pred.horizon_s:g}")
     pred_sec.done()
     return pred
+
+
+@dataclass(frozen=True)
+class MotorPredictorConfig:
+    """The full-split predictor (``control/motor_predictor.py``): the rigid-body state at the time the motor
+    command takes effect, from the motor commands in flight (delay on the motor commands), an extension."""
+
+    kind: str = "off"
+    horizon_s: float = 0.0  # "fixed_horizon": the horizon; "measured": the bound's horizon it is blended with
+    measured_weight: float = 1.0  # "measured": horizon = (1 - w) horizon_s + w * the told age
+    max_delay_s: float = 1.5  # the told age is clipped to this [s]
+    echo_filter_s: float = 0.2  # low-pass [s] on the told age (0: raw)
+    inertia_estimate: str = "off"  # "off" (J_hat) | "band_pass": motor_predictor.inertia_estimate
+    inertia_fast_s: float = 0.05
+    inertia_slow_s: float = 1.0
+    inertia_memory_s: float = 10.0
+    inertia_max_ratio: float = 5.0
+    inertia_apply_s: float = 0.5
+
+
+def motor_predictor_config(sec: Section) -> MotorPredictorConfig:
+    """The ``[motor_predictor]`` table (every key checked)."""
+    mp = MotorPredictorConfig(
+        kind=sec.string("kind", "off", choices=MOTOR_PREDICTORS),
+        horizon_s=sec.number("horizon_s", 0.0, min=0.0),
+        measured_weight=sec.number("measured_weight", 1.0, min=0.0, max=1.0),
+        max_delay_s=sec.number("max_delay_s", 1.5, min=0.0, min_exclusive=True),
+        echo_filter_s=sec.number("echo_filter_s", 0.2, min=0.0),
+        inertia_estimate=sec.string("inertia_estimate", "off", choices=INERTIA_ESTIMATES),
+        inertia_fast_s=sec.number("inertia_fast_s", 0.05, min=0.0, min_exclusive=True),
+        inertia_slow_s=sec.number("inertia_slow_s", 1.0, min=0.0, min_exclusive=True),
+        inertia_memory_s=sec.number("inertia_memory_s", 10.0, min=0.0, min_exclusive=True),
+        inertia_max_ratio=sec.number("inertia_max_ratio", 5.0, min=1.0),
+        inertia_apply_s=sec.number("inertia_apply_s", 0.5, min=0.0),
+    )
+    if mp.inertia_slow_s <= mp.inertia_fast_s:
+        raise sec.error("inertia_slow_s", "must be above inertia_fast_s")
+    if mp.horizon_s > mp.max_delay_s:
+        raise sec.error("horizon_s", f"must be <= max_delay_s ({mp.max_delay_s:g}), got {mp.horizon_s:g}")
+    sec.done()
+    return mp
+
+
+def motor_predictor_row(cp: np.ndarray, mp: MotorPredictorConfig, adaptive: bool, control_dt_s: float) -> None:
+    """Write ``mp`` into the parameter row ``cp`` (off for the baselines: they are told nothing)."""
+    cp[CP_MPRED_MODE] = float(MOTOR_PREDICTORS.index(mp.kind)) if adaptive else 0.0
+    cp[CP_MPRED_HFIX], cp[CP_MPRED_HMAX], cp[CP_MPRED_HTAU] = mp.horizon_s, mp.max_delay_s, mp.echo_filter_s
+    cp[CP_MPRED_BLEND] = mp.measured_weight
+    cp[CP_JEST_MODE] = float(INERTIA_ESTIMATES.index(mp.inertia_estimate)) if adaptive and mp.kind != "off" else 0.0
+    cp[CP_JEST_FAST], cp[CP_JEST_SLOW], cp[CP_JEST_MEMORY] = mp.inertia_fast_s, mp.inertia_slow_s, mp.inertia_memory_s
+    cp[CP_JEST_MAX], cp[CP_JEST_APPLY] = mp.inertia_max_ratio, mp.inertia_apply_s
+    if mp.kind != "off" and mp.max_delay_s / control_dt_s > PRED_RING_LEN - 2:
+        raise ValueError(f"motor_predictor.max_delay_s = {mp.max_delay_s:g} s needs more than the "
+                         f"{PRED_RING_LEN - 2} commands the ring keeps at a {control_dt_s:g} s control period")

@@ -257,6 +257,17 @@ def position_loop(
     ``cs`` (state row) is updated in place (k_hat_p, previous s_p). With the predictor on (adaptive
     only, ``CP_PRED_MODE``), p_d, v_d, a_d must be the reference at t + ``predictor.horizon_s``.
     """
+    return position_law(cp, cs, x, x, p_d, v_d, a_d)
+
+
+@kernel
+def position_law(
+    cp: np.ndarray, cs: np.ndarray, x: np.ndarray, xe: np.ndarray, p_d: np.ndarray, v_d: np.ndarray,
+    a_d: np.ndarray,
+) -> np.ndarray:
+    """``position_loop`` with the tracking error taken on ``xe`` (the full-split predictor's state at the
+    time the command takes effect, ``motor_predictor.py``) while the mass estimate reads the measured
+    ``x``; ``xe = x`` is ``position_loop``."""
     kind = int(cp[CP_KIND])
     g = cp[CP_G]
     m_hat = cp[CP_MHAT]
@@ -276,8 +287,8 @@ def position_loop(
         e1 = p_d - xp[0:3]
         e1d = v_d - xp[3:6]
     else:
-        e1 = p_d - x[0:3]  # e_1p = p_d - p
-        e1d = v_d - x[3:6]
+        e1 = p_d - xe[0:3]  # e_1p = p_d - p
+        e1d = v_d - xe[3:6]
     tau_p = np.empty(3)
     if kind == KIND_LEE:
         kx, kv = cp[CP_LEE_KX], cp[CP_LEE_KV]

@@ -68,7 +68,22 @@ CP_PRED_HFIX = 114  # horizon [s] of the fixed-horizon predictor (predictor mode
 CP_DOB_GAIN = 115  # fraction of the estimated disturbance acceleration cancelled in eq (5) (0: none)
 CP_DOB_MAX = 116  # bound of that cancellation per axis [m/s^2]
 CP_PRED_BLEND = 117  # weight w of the measured delay in the horizon: h = (1 - w) CP_PRED_HFIX + w h_told (1: told)
-CP_DIM = 118
+# Extension (not in the paper): predictor of the full split (delay on the motor commands), control/motor_predictor.py
+CP_MPRED_MODE = 118  # 0: off (the law sees the measured state), 1: horizon from the measured motor-command age,
+# 2: fixed horizon CP_MPRED_HFIX (no measurement)
+CP_MPRED_HFIX = 119  # fixed horizon [s] (mode 2), and the bound's horizon the measured one is blended with (mode 1)
+CP_MPRED_HMAX = 120  # the measured age is clipped to this [s]
+CP_MPRED_HTAU = 121  # low-pass [s] on the measured age (0: raw)
+CP_MPRED_BLEND = 122  # weight w of the measured age: h = (1 - w) CP_MPRED_HFIX + w h_told
+CP_MIX = 123  # (16,) the nominal mixer (4), row major: the wrench of the rotor speeds sent
+# Extension (not in the paper): inertia estimate of the full split (motor_predictor.inertia_estimate)
+CP_JEST_MODE = 139  # 0: off (J_hat of eq 19), 1: band-passed torque-to-angular-acceleration least squares
+CP_JEST_FAST = 140  # band-pass: fast low-pass [s]
+CP_JEST_SLOW = 141  # band-pass: slow low-pass [s] (its output is removed: the disturbance d_q, offsets)
+CP_JEST_MEMORY = 142  # forgetting time of the least-squares sums [s]
+CP_JEST_MAX = 143  # the estimate stays within [J_hat / 2, this x J_hat]
+CP_JEST_APPLY = 144  # low-pass [s] between the estimate and the law / predictor
+CP_DIM = 145
 
 # --- state row
 CS_KP = 0  # k_hat_p
@@ -98,4 +113,11 @@ CS_PRED_RING = 50  # (PRED_RING_LEN, 6): prefix sums C1, C2 of (tau_p - trim) [N
 PRED_RING_LEN = 1600  # >= max_delay_s / control period + 2 (1.5 s at 1 kHz)
 # disturbance estimate (laws.mass_estimate): the filtered specific force the mass estimate leaves unexplained
 CS_DOB = CS_PRED_RING + 6 * PRED_RING_LEN  # (3,) [m/s^2]
-CS_DIM = CS_DOB + 3
+# full-split predictor (control/motor_predictor.py): measured motor-command age and a ring of the wrenches sent
+CS_MPRED_ECHO = CS_DOB + 3  # 1 once an age echo arrived, 0.5 while the link echoes and none has landed
+CS_MPRED_H = CS_MPRED_ECHO + 1  # measured (filtered) age of the motor command in force [s]
+CS_MPRED_K = CS_MPRED_ECHO + 2  # motor commands pushed so far (index of the next one)
+CS_MPRED_RING = CS_MPRED_ECHO + 3  # (PRED_RING_LEN, 4): wrench (u1 [N], tau_q [N m]) of each command, by index
+CS_JEST = CS_MPRED_RING + 4 * PRED_RING_LEN  # (24,) inertia estimate: filters, sums, estimate (motor_predictor.py)
+CS_MPRED_RATE = CS_JEST + 24  # low-passed rate of change of the measured age [s/s]
+CS_DIM = CS_MPRED_RATE + 1

@@ -42,6 +42,13 @@ A controller TOML (``configs/controllers/*.toml``) looks like::
     max_delay_s = 1.5            # the measured delay echo is clipped to this [s]
     gain_delay_s = 0.0           # feedback scaled by 1 / (1 + (h / gain_delay_s)^2) at horizon h (0: none)
     echo_filter_s = 0.2          # low-pass [s] on the measured delay echo (0: the raw echo)
+    [motor_predictor]            # extension (not in the paper): full split (delay on the motor commands),
+    kind = "off"                 # "off" | "measured" (horizon from the plant's echo of the motor command's age)
+                                 # | "fixed_horizon" (at horizon_s: no measured delay reaches it); motor_predictor.py
+    horizon_s = 0.0              # the fixed horizon [s]; "measured": blended with it by measured_weight
+    measured_weight = 1.0        # "measured": horizon = (1 - w) horizon_s + w * told age
+    max_delay_s = 1.5            # the told age is clipped to this [s]
+    echo_filter_s = 0.2          # low-pass [s] on the told age
     [lee]                        # baseline gains (force per metre, etc.)
     kx = 4.0
     kv = 2.8
@@ -63,8 +70,11 @@ from qdelay_sitl.control.extensions import (
     ESTIMATORS,
     PREDICTORS,
     EstimatorConfig,
+    MotorPredictorConfig,
     PredictorConfig,
     estimator_config,
+    motor_predictor_config,
+    motor_predictor_row,
     predictor_config,
 )
 from qdelay_sitl.control.layout import (
@@ -102,6 +112,7 @@ from qdelay_sitl.control.layout import (
     CP_LEE_KW,
     CP_LEE_KX,
     CP_MHAT,
+    CP_MIX,
     CP_MIXINV,
     CP_OMEGA_P,
     CP_OMEGA_Q,
@@ -179,6 +190,7 @@ class ControllerConfig:
     estimator: EstimatorConfig = EstimatorConfig()
     predictor: PredictorConfig = PredictorConfig()
     h_max_s: float | None = None  # the delay bound the controller is designed for (the paper's premise)
+    motor_predictor: MotorPredictorConfig = MotorPredictorConfig()
 
     @property
     def delay_info(self) -> str:
@@ -187,9 +199,10 @@ class ControllerConfig:
         or an estimate reaches the predictor and the estimator's regressor)."""
         if self.kind != "adaptive":
             return "none"
-        if self.predictor.kind == "double_integrator":
+        if self.predictor.kind == "double_integrator" or self.motor_predictor.kind == "measured":
             return "measured"
-        if self.h_max_s is not None or self.predictor.kind == "fixed_horizon" or self.estimator.regressor_delay_s >= 0:
+        if self.h_max_s is not None or "fixed_horizon" in (self.predictor.kind, self.motor_predictor.kind) or \
+                self.estimator.regressor_delay_s >= 0:
             return "bound"
         return "none"
 
@@ -227,6 +240,9 @@ class ControllerConfig:
             d[f"estimator.{k}"] = v
         for k, v in self.predictor.__dict__.items():
             d[f"predictor.{k}"] = v
+        if self.motor_predictor.kind != "off":  # absent when off: the files without it list what they did before
+            for k, v in self.motor_predictor.__dict__.items():
+                d[f"motor_predictor.{k}"] = v
         d.update(lee_kx=self.lee_kx, lee_kv=self.lee_kv, lee_kr=self.lee_kr, lee_kw=self.lee_kw)
         d.update(h_max_s=self.h_max_s, delay_info=self.delay_info)
         return d
@@ -281,10 +297,12 @@ def controller_config_from_dict(data: dict, file: str | Path = "<config>") -> Co
     c_hat, rigid = _c_hat(sec)
     est = estimator_config(sec.table("estimator"))
     pred = predictor_config(sec.table("predictor"))
+    mpred = motor_predictor_config(sec.table("motor_predictor"))
     h_max = sec.number("h_max_s", min=0.0, min_exclusive=True) if sec.has("h_max_s") else None
     if h_max is not None:
         for tab, key, v in (("predictor", "horizon_s", pred.horizon_s), ("estimator", "regressor_delay_s",
-                                                                         est.regressor_delay_s)):
+                                                                         est.regressor_delay_s),
+                            ("motor_predictor", "horizon_s", mpred.horizon_s)):
             if v > h_max:
                 raise sec.table(tab).error(key, f"must be <= h_max_s ({h_max:g}), got {v:g}")
     lee = sec.table("lee")
@@ -307,6 +325,7 @@ def controller_config_from_dict(data: dict, file: str | Path = "<config>") -> Co
         estimator=est,
         predictor=pred,
         h_max_s=h_max,
+        motor_predictor=mpred,
     )
     lee.done()
     sec.done()
@@ -352,6 +371,7 @@ def controller_row(cfg: ControllerConfig, vehicle_nominal: VehicleParams, contro
             f"commands the predictor ring keeps at a {control_dt_s:g} s control period"
         )
     cp[CP_PRED_HMAX] = cfg.predictor.max_delay_s
+    motor_predictor_row(cp, cfg.motor_predictor, cfg.kind == "adaptive", control_dt_s)
     cp[CP_PRED_H0] = cfg.predictor.gain_delay_s
     cp[CP_PRED_HTAU] = cfg.predictor.echo_filter_s
     for base, g in (
@@ -372,6 +392,7 @@ def controller_row(cfg: ControllerConfig, vehicle_nominal: VehicleParams, contro
     cp[CP_RATES_TAU] = cfg.desired_rates_filter_s
     cp[CP_LEE_KX], cp[CP_LEE_KV], cp[CP_LEE_KR], cp[CP_LEE_KW] = cfg.lee_kx, cfg.lee_kv, cfg.lee_kr, cfg.lee_kw
     cp[CP_MIXINV : CP_MIXINV + 16] = np.linalg.inv(vehicle_mixer(vehicle_nominal)).ravel()
+    cp[CP_MIX : CP_MIX + 16] = vehicle_mixer(vehicle_nominal).ravel()
     cp[CP_WMIN] = vehicle_nominal.rotor_speed_min_rad_s
     cp[CP_WMAX] = vehicle_nominal.rotor_speed_max_rad_s
     return cp

@@ -24,7 +24,8 @@ from numba import prange
 
 from qdelay_sitl.config.scenarios import Scenario, controller_airframe, scenario_controller
 from qdelay_sitl.control.laws import full_controller, position_loop
-from qdelay_sitl.control.layout import CP_DT, CS_DIM, CS_KP, CS_KQ, CS_MEST, PRED_RING_LEN
+from qdelay_sitl.control.layout import CP_DT, CP_MPRED_MODE, CS_DIM, CS_KP, CS_KQ, CS_MEST, PRED_RING_LEN
+from qdelay_sitl.control.motor_predictor import motor_echo, motor_horizon, predicted_controller
 from qdelay_sitl.control.params import controller_row
 from qdelay_sitl.control.predictor import delay_echo, horizon_steps
 from qdelay_sitl.delay.site import DELAY_ON_CODES, MOTORS_DELAYED
@@ -66,7 +67,12 @@ def _send_command(code, cp_n, cs_n, xn, ring, k, ref_p, ref_v, ref_a, ref_yaw, e
     """Run ``n``'s controller at control step ``k`` and store what it sends in ring slot ``k``: the rotor
     speeds [rad/s] (delay on the motors) or the position loop's (tau_p [N], psi_d [rad])."""
     slot = k % ring.shape[0]
-    if code == MOTORS_DELAYED:
+    if code == MOTORS_DELAYED and cp_n[CP_MPRED_MODE] != 0.0:  # the full-split predictor (motor_predictor.py)
+        motor_echo(cs_n, _told(echo, meas_n, k), cp_n)  # the echo of the motor command's age, as over the wire
+        d = motor_horizon(cp_n, cs_n)
+        kr = k + d
+        ring[slot] = predicted_controller(cp_n, cs_n, xn, ref_p[kr], ref_v[kr], ref_a[kr], ref_yaw[kr], d)
+    elif code == MOTORS_DELAYED:
         ring[slot] = full_controller(cp_n, cs_n, xn, ref_p[k], ref_v[k], ref_a[k], ref_yaw[k])
     else:
         delay_echo(cs_n, _told(echo, meas_n, k), cp_n)  # the plant's delay echo with the state, as over the wire
