@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from qdelay_sitl.tools.margin import CONTROLLERS, Case, bisect_margins, monte_carlo_draws
+from qdelay_sitl.tools.margin import CONTROLLERS, FULL_SPLIT_CONTROLLERS, Case, bisect_margins, monte_carlo_draws
 
 
 def _cases():
@@ -49,9 +49,12 @@ def test_given_quick_mode_when_running_margin_then_it_writes_the_issues_json_sha
     assert out.returncode == 0, out.stderr[-2000:]
     doc = json.loads((tmp_path / "margin.json").read_text())
     assert set(doc) == {"margins", "montecarlo", "mismatch", "wall_s"}
-    assert len(doc["margins"]) == len(CONTROLLERS) * 2 * 2
+    assert len(doc["margins"]) == len(CONTROLLERS) * 2 * 2 + len(FULL_SPLIT_CONTROLLERS) * 2
     told = {("adaptive", "unknown_delay"): "bound", ("adaptive", "robust"): "measured",
-            ("adaptive", "paper"): "none", ("nominal", "robust"): "none", ("lee", "robust"): "none"}
+            ("adaptive", "paper"): "none", ("nominal", "robust"): "none", ("lee", "robust"): "none",
+            ("adaptive", "measured_full"): "measured", ("adaptive", "unknown_delay_full"): "bound"}
+    full = [m for m in doc["margins"] if (m["controller"], m["variant"]) in FULL_SPLIT_CONTROLLERS]
+    assert {m["delay_on"] for m in full} == {"all"} and len(full) == len(FULL_SPLIT_CONTROLLERS) * 2
     for m in doc["margins"]:
         assert set(m) == {"controller", "variant", "delay_on", "payload_kg", "margin_s", "delay_info"}
         assert m["delay_info"] == told[m["controller"], m["variant"]]

@@ -106,3 +106,14 @@ def test_given_the_motor_predictor_table_then_bad_keys_and_horizons_beyond_the_b
     assert told["measured_full"].delay_info == "measured"
     assert told["unknown_delay_full"].delay_info == "bound"
     assert told["measured_full"].with_kind("lee").delay_info == "none"
+
+
+def test_given_reproduce_then_the_full_split_variants_fly_the_delay_on_all_loops_and_say_what_they_were_told():
+    from qdelay_sitl.tools.experiments import VARIANTS, variant_info
+
+    info = variant_info(VARIANTS)
+    assert info["measured_full/all"]["delay_on"] == "all" and info["unknown_delay_full/all"]["delay_on"] == "all"
+    assert info["measured_full/all"]["delay_info"] == "measured"
+    assert info["unknown_delay_full/all"]["delay_info"] == "bound"
+    assert info["unknown_delay_full/all"]["delay_info_by_controller"]["nominal"] == "none"
+    assert VARIANTS[0].label == "unknown_delay/position"  # the paper comparison stays the outer split's headline

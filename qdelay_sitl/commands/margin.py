@@ -69,8 +69,8 @@ def heat_map_png(maps: dict, path: Path) -> Path:
 def _told_md(doc: dict) -> list[str]:
     """What each controller is told about the delay, and the measured-delay mismatch ranges."""
     return ["", "## What each controller is told about the delay", "",
-            *(f"- {m['controller']} ({m['variant']}): {m['delay_info']}"
-              for m in doc["montecarlo"]), "",
+            *dict.fromkeys(f"- {m['controller']} ({m['variant']}): {m['delay_info']}"
+                           for m in doc["margins"]), "",
             "## Mismatch: the bounded range of the delay a measured-delay controller is told", "",
             "Constant delay on the outer loop, Table 3's setting (0.7 kg unknown, the paper's disturbance); "
             "told = scale * echo + bias_s + offset_s + noise (sd noise_s); low/high bisected on each side of exact.",

@@ -73,6 +73,19 @@ VARIANTS = (
         "robust/all", "robust", "all",
         "The robust set with eq (2) literally (motor commands delayed).",
     ),
+    Variant(
+        "measured_full/all", "measured_full", "all",
+        "Extension, MEASURED delay, full split: eq (2) as written (the motor commands delayed). Told the plant's "
+        "echo of the age of the motor command in force (clipped to h_max = 0.8 s): both loops close on the "
+        "rigid-body state predicted at the time the new command takes effect, integrated over the motor "
+        "commands in flight on the nominal model (mixer (4), eq (2b) with an estimated J, eq (2a) with the "
+        "mass estimate); the reference at t + h.",
+    ),
+    Variant(
+        "unknown_delay_full/all", "unknown_delay_full", "all",
+        "Full split told only the bound h_max = 0.8 s: the same predictor at a FIXED horizon from the bound, "
+        "no measurement reaches it; eq (2) as written (the motor commands delayed).",
+    ),
 )
 
 
@@ -162,8 +175,24 @@ _EXTENSION_NOTES = (
     "- Assumptions and limits: outer loop only, adaptive controller only (nominal and Lee fly without",
     "  it); delay constant over the horizon (time-varying delay is re-measured every step); with the",
     "  headline gains the echo must be right within about 10 % at 0.8 s (25 % at 0.4 s; measured on a",
-    "  point mass, tests/test_predictor.py). With the delay on all loops (motor commands) there is no",
-    "  echo in our kernels and the predictor stays idle: the attitude loop breaks there first.",
+    "  point mass, tests/test_predictor.py). With the delay on all loops (motor commands) this predictor",
+    "  stays idle (it predicts tau_p only): the attitude loop breaks there first, see Extension D.",
+    "",
+    "## Extension D (ours): the full split, predictor feedback on the motor commands in flight",
+    "",
+    "- `control/motor_predictor.py`: with the motor commands delayed (eq 2 as written), both loops close",
+    "  on the rigid-body state predicted at the time the new command takes effect, integrated from the",
+    "  measured state over the motor commands in flight (the nominal mixer (4) of the rotor speeds sent,",
+    "  eq (2b) with J_hat and C_hat, eq (2a) with the mass estimate), with the reference at t + h. Under a",
+    "  changing delay the commands in flight are stretched over the horizon age (1 + rate).",
+    "- Two additions the full split needs: the mass estimate's regressor is the thrust in force along the",
+    "  measured body z (tau_p's direction is not realised while the attitude lags), and a band-passed",
+    "  torque-to-angular-acceleration estimate of J (Table 3's J is 2.35x J_hat: the prediction then",
+    "  over-shoots and the loop s^2 + C [1 - (1 - J_hat/J) e^{-sh} (1 + sh)] needs k_2q h (1 - J_hat/J) < ~1).",
+    "- `measured_full` is told the plant's echo of the motor command's age (K_1q = 36, K_2q = 8.5; 100 / 10",
+    "  diverged on the variable rows); `unknown_delay_full` only the bound: a fixed 0.4 s horizon, so up to",
+    "  +-0.4 s of the delay is left in both loops and its gains are low (K_1q = 2.25, K_1p = 0.3, no switching",
+    "  terms); it does not hold Table 3 (payload, J 2.35x J_hat, d_q) in the full split.",
     "",
     "## Where each controller breaks",
     "",
@@ -210,7 +239,9 @@ def _setup_notes(wall_s: float, duration_s: float) -> list[str]:
         "  does not compensate) and `diverged` if it blows up.",
         "- What each controller is told about the delay: the headline (`unknown_delay`) only its bound",
         "  h_max = 0.8 s (the paper's premise; its fixed horizons come from it), `measured` and `robust` the",
-        "  plant's measured delay echo (extensions), `paper`, `nominal` and `lee` nothing.",
+        "  plant's measured delay echo (extensions), `paper`, `nominal` and `lee` nothing. In the full split",
+        "  (`delay_on = \"all\"`): `measured_full` the plant's echo of the motor command's age (extension),",
+        "  `unknown_delay_full` only the bound h_max = 0.8 s (a fixed horizon from it).",
         "- Baselines: `nominal` = the same controller with du = 0 (no switching term, no adaptation, no",
         "  estimator); `lee` = Lee-Leok-McClamroch SE(3) with the same nominal m_hat and J_hat.",
         "- Deviation named: `desired_rates = \"zero\"` drops eq (17)'s q_dot_d and eq (21)'s q_ddot_d (the",

@@ -3,7 +3,8 @@
 Everything runs in the batched in-process runner (``runner.run_batch``), many runs per kernel call:
 
 * **Margins.** For each controller (headline adaptive, the paper's literal adaptive, nominal, Lee), payload
-  (0 and 0.7 kg) and delay placement (outer loop, all loops): the largest constant delay in
+  (0 and 0.7 kg) and delay placement (outer loop, all loops), and for the full split's controllers
+  (``FULL_SPLIT_CONTROLLERS``, delay on all loops): the largest constant delay in
   ``[lo, hi]`` that keeps the run bounded over the run length, found by bisection to ``resolution``.
   Every case bisects in lockstep, so each bisection step is one batch.
 * **Map.** 3-D RMSE over a grid of constant delay x payload (outer loop), per controller.
@@ -44,6 +45,11 @@ from qdelay_sitl.sim.runner import RunSpec, run_batch
 CONTROLLERS: tuple[tuple[str, str], ...] = (
     ("adaptive", "unknown_delay"), ("adaptive", "robust"), ("adaptive", "paper"), ("nominal", "robust"),
     ("lee", "robust"),
+)
+#: The full split's controllers (control/motor_predictor.py: predictor feedback on the motor commands in flight):
+#: margins with the delay on all loops only (their predictor replaces the outer split's), no map or Monte Carlo.
+FULL_SPLIT_CONTROLLERS: tuple[tuple[str, str], ...] = (
+    ("adaptive", "measured_full"), ("adaptive", "unknown_delay_full"),
 )
 #: Mismatch study: the measured-delay controllers, the delays [s] and the faults of what they are told; per
 #: kind the largest fault below / above exact kept bounded ("low", "high") by bisection over [0, span].
@@ -163,7 +169,8 @@ class _Runner:
     def __init__(self, settings: Settings, batch=run_batch) -> None:
         self.s = settings
         self.batch = batch  # the runner's, or the campaign engine's on Dask (qdelay_sitl.sweep.engine)
-        self.configs = {v: load_controller_config(resolve_controller_config(v)) for _, v in CONTROLLERS}
+        self.configs = {v: load_controller_config(resolve_controller_config(v))
+                        for _, v in CONTROLLERS + FULL_SPLIT_CONTROLLERS}
         self.runs = 0
 
     def spec(self, controller: str, variant: str, delay_on: str, scen: Scenario) -> RunSpec:
@@ -294,6 +301,7 @@ def run_study(settings: Settings = Settings(), progress: Callable[[str], None] |
     t0 = time.perf_counter()
     runner = _Runner(settings, batch)
     cases = [Case(k, v, d, p) for k, v in CONTROLLERS for d in DELAY_ONS for p in PAYLOADS_KG]
+    cases += [Case(k, v, "all", p) for k, v in FULL_SPLIT_CONTROLLERS for p in PAYLOADS_KG]
     say(f"margins: {len(cases)} bisections in lockstep")
     margins = bisect_margins(runner.bounded, cases, settings.lo_s, settings.hi_s, settings.resolution_s)
     say("map: delay x payload")
@@ -304,7 +312,7 @@ def run_study(settings: Settings = Settings(), progress: Callable[[str], None] |
     say("mismatch: the measured-delay controllers told a wrong delay")
     mismatch = _mismatch(runner, settings)
     wall = time.perf_counter() - t0
-    told = {v: runner.configs[v] for _, v in CONTROLLERS}
+    told = runner.configs
     doc = {
         "margins": [
             {"controller": c.controller, "variant": c.variant, "delay_on": c.delay_on,
