@@ -145,19 +145,22 @@ class GatewayCore:
         the ``reference`` source is asked for ``t_s``, or for t + the predictor's horizon in split
         "outer", exactly as the in-process runner does.
         ``delay_echo_s``: the plant's delay echo carried by the state sample (wire ``STATE``; -1: none).
-        Split "outer" feeds it to the outer loop's predictor (``control/predictor.py``)."""
+        It is fed to the outer loop's predictor (``control/predictor.py``) and the full split's
+        (``control/motor_predictor.py``), each idle unless its controller config turns it on."""
         last = self._last
         if last is not None:
             if seq == last.seq:
                 return last
             if seq < last.seq:
                 return None
+        m = self.measurement  # the outer loop's predictor, or the full split's (motor_predictor.py)
+        told = delay_echo_s if m is None else m.told_s(delay_echo_s, float(m.additive_s(t_s, self._dt)))
         if self.split == "outer":
-            m = self.measurement
-            told = delay_echo_s if m is None else m.told_s(delay_echo_s, float(m.additive_s(t_s, self._dt)))
             self.controller.delay_echo(told)
+        else:
+            self.controller.motor_echo(told)
         if ref is None:
-            t_ref = t_s + self.controller.horizon_s if self.split == "outer" else t_s
+            t_ref = t_s + (self.controller.horizon_s if self.split == "outer" else self.controller.motor_horizon_s)
             ref = self.reference.reference(t_ref)
         if self.split == "full":
             vals = np.asarray(self.controller.step(t_s, x, ref), dtype=float)

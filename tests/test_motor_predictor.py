@@ -117,3 +117,29 @@ def test_given_reproduce_then_the_full_split_variants_fly_the_delay_on_all_loops
     assert info["unknown_delay_full/all"]["delay_info"] == "bound"
     assert info["unknown_delay_full/all"]["delay_info_by_controller"]["nominal"] == "none"
     assert VARIANTS[0].label == "unknown_delay/position"  # the paper comparison stays the outer split's headline
+
+
+def test_given_the_gateway_core_and_the_plant_core_in_lockstep_then_the_full_split_predictor_flies_as_in_process():
+    # The process side of the full split: the plant's core echoes the age of the motor command in force with
+    # every state (as plant/publishing.py puts it on the wire), the gateway's core feeds it to the controller
+    # and asks the reference at t + its horizon; the flight equals the in-process runner's bit for bit.
+    from gateway.loop import GatewayCore, ScenarioReference
+    from plant.core import PlantCore
+    from qdelay_sitl.config.scenarios import controller_airframe
+    from qdelay_sitl.control.api import Controller
+
+    s = _fly("measured_full", "table3/variable", 3.0)
+    plant = PlantCore(s, "full")
+    gw = GatewayCore(lambda: Controller.from_config(s.controller, controller_airframe(s), s.control_dt_s),
+                     ScenarioReference(s), "full", control_dt_s=s.control_dt_s)
+    while not plant.complete:
+        k = plant.k
+        echo = plant.line.stats.last_delay_s
+        cmd = gw.on_state(k, k * s.control_dt_s, plant.state_for_step(),
+                          delay_echo_s=echo if np.isfinite(echo) and echo >= 0.0 else -1.0)
+        plant.push_command(k, cmd.values)
+        plant.step_lockstep()
+    ref = run_batch([RunSpec(s, "adaptive", "all")])[0]
+    p = np.asarray(plant.log.as_arrays()["p_enu_m"])
+    assert p.shape == ref.p_enu_m.shape
+    assert np.max(np.abs(p - ref.p_enu_m)) == 0.0

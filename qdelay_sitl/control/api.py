@@ -8,7 +8,8 @@ import numpy as np
 
 from qdelay_sitl.control import onboard
 from qdelay_sitl.control.laws import attitude_loop, full_controller, position_loop
-from qdelay_sitl.control.layout import CS_DIM, CS_KP, CS_KQ, CS_TAU, CS_U1
+from qdelay_sitl.control.layout import CP_MPRED_MODE, CS_DIM, CS_KP, CS_KQ, CS_TAU, CS_U1
+from qdelay_sitl.control.motor_predictor import motor_echo, motor_horizon, predicted_controller
 from qdelay_sitl.control.params import ControllerConfig, controller_row
 from qdelay_sitl.control.predictor import delay_echo, horizon_s
 from qdelay_sitl.model.airframe import VehicleParams
@@ -88,6 +89,17 @@ class Controller:
         loop's predictor (``predictor.delay_echo``; ignored unless the config turns the predictor on)."""
         delay_echo(self.state, float(age_s), self.row)
 
+    def motor_echo(self, age_s: float) -> None:
+        """The plant's echo [s] of the age of the motor command in force (split "full") for the full split's
+        predictor (``motor_predictor.motor_echo``; ignored unless the config turns it on)."""
+        motor_echo(self.state, float(age_s), self.row)
+
+    @property
+    def motor_horizon_s(self) -> float:
+        """The full split's prediction horizon [s]: ``step`` wants the reference at t + this (0 when its
+        predictor is off or has no echo yet)."""
+        return motor_horizon(self.row, self.state) * self.control_dt_s
+
     @property
     def horizon_s(self) -> float:
         """The outer loop's prediction horizon [s]: ``position`` wants the reference at t + this (0 when
@@ -105,9 +117,12 @@ class Controller:
         )
 
     def step(self, t_s: float, x: np.ndarray, ref: Reference) -> np.ndarray:
-        return full_controller(
-            self.row, self.state, np.asarray(x, np.float64), ref.p_enu, ref.v_enu, ref.a_enu, float(ref.yaw_rad)
-        )
+        x = np.asarray(x, np.float64)
+        if self.row[CP_MPRED_MODE] != 0.0:  # the full split's predictor, as the runner calls it
+            d = motor_horizon(self.row, self.state)
+            return predicted_controller(self.row, self.state, x, ref.p_enu, ref.v_enu, ref.a_enu,
+                                        float(ref.yaw_rad), d)
+        return full_controller(self.row, self.state, x, ref.p_enu, ref.v_enu, ref.a_enu, float(ref.yaw_rad))
 
     @property
     def gains(self) -> tuple[float, float]:

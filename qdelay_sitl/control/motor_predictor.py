@@ -75,12 +75,15 @@ from qdelay_sitl.jit import kernel
 @kernel
 def motor_echo(cs: np.ndarray, age_s: float, cp: np.ndarray) -> None:
     """Record the told age [s] of the motor command in force (negative: the link echoes, none landed yet;
-    NaN: ignored). The first is taken as is, later ones through a low-pass of ``CP_MPRED_HTAU``; the rate of
-    change of the filtered age is low-passed the same way (``CS_MPRED_RATE``)."""
+    NaN: ignored), rounded up to the control grid (a command takes effect at a control step: the plant's
+    due-minus-send age and the runner's age in steps then agree). The first is taken as is, later ones
+    through a low-pass of ``CP_MPRED_HTAU``; the rate of change of the filtered age is low-passed the same
+    way (``CS_MPRED_RATE``)."""
     if not math.isfinite(age_s):
         return
     if age_s >= 0.0:
         tau, dt = cp[CP_MPRED_HTAU], cp[CP_DT]
+        age_s = math.ceil(age_s / dt - 1e-6) * dt  # on the control grid, where a command takes effect
         if cs[CS_MPRED_ECHO] != 1.0 or tau <= 0.0:
             rate = (age_s - cs[CS_MPRED_H]) / dt if cs[CS_MPRED_ECHO] == 1.0 else 0.0
             cs[CS_MPRED_H] = age_s
