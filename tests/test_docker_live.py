@@ -120,6 +120,12 @@ def images(engine) -> dict[str, str]:
     return chosen
 
 
+def _state(st, service: str) -> str:
+    """The service's container status (created, running, exited...), '' while it has none."""
+    cid = st("--profile", "*", "ps", "-aq", service).stdout.split()
+    return _docker("inspect", "-f", "{{.State.Status}}", cid[0]).stdout.strip() if cid else ""
+
+
 class Stack:
     """``docker compose -p PROJECT -f docker/docker-compose.yml`` with the chosen images and ``out``."""
 
@@ -360,11 +366,17 @@ def test_given_an_out_folder_nobody_may_write_when_a_profile_starts_then_it_stop
     locked.chmod(0o555)
     st = Stack(stack.exe, {k: stack.env[k] for k in PUBLIC}, locked)
     t0 = time.monotonic()
-    run = st("--profile", "delay-0.2", "up", "--exit-code-from", "gateway-delay-0.2", timeout=300, check=False)
+    # detached, each container left to exit on its own: `up --exit-code-from` aborts the stack as soon as
+    # one service exits, so the plant's exit 2 stopped a gateway still importing (exit 143, full suite
+    # 2026-12-21 under load) before it could refuse the folder itself
+    st("--profile", "delay-0.2", "up", "-d", timeout=300, check=False)
     try:
+        services = ("plant-delay-0.2", "gateway-delay-0.2")
+        deadline = time.monotonic() + 180.0
+        while time.monotonic() < deadline and not all(_state(st, svc) == "exited" for svc in services):
+            time.sleep(0.5)
         logs = _logs(st)
-        assert run.returncode != 0, logs[-3000:]
-        for svc in ("plant-delay-0.2", "gateway-delay-0.2"):
+        for svc in services:
             assert st.exit_code(svc) == 2, logs[-3000:]
             cid = st("--profile", "*", "ps", "-aq", svc).stdout.split()[0]
             started, finished = (_docker("inspect", "-f", f"{{{{.State.{k}}}}}", cid).stdout.strip()
@@ -377,8 +389,7 @@ def test_given_an_out_folder_nobody_may_write_when_a_profile_starts_then_it_stop
     finally:
         st.down()
         locked.chmod(0o755)
-    print(f"[docker] unwritable out folder: up -> compose exited {time.monotonic() - t0:.1f} s "
-          f"(code {run.returncode})")
+    print(f"[docker] unwritable out folder: up -> both services exited within {time.monotonic() - t0:.1f} s")
 
 
 def _iso_s(stamp: str) -> float:
