@@ -228,7 +228,7 @@ def test_version_matches_the_package_metadata(venv, project):
 
 def test_run_table1_0_from_an_empty_folder(venv, project):
     t0 = time.monotonic()
-    r = venv.run(["qdelay-sitl", "run", "table1/0", "--out", "r"], project, 240)
+    r = venv.run(["qdelay-sitl", "run", "table1/0", "--figures", "--out", "r"], project, 240)
     assert r.returncode == 0, r.stdout + r.stderr
     res = json.loads((project / "r" / "results.json").read_text())["runs"]
     assert [x["scenario"] for x in res] == ["table1/0"] and not res[0]["diverged"]

@@ -1,5 +1,8 @@
-"""``qdelay-sitl run NAME [--controller K] [--controller-config NAME|PATH] [--delay-on all|position] --out DIR``:
-one scenario in-process."""
+"""``qdelay-sitl run NAME [--controller K] [--controller-config NAME|PATH] [--delay-on all|position] [--figures]
+--out DIR``: one scenario in-process.
+
+The figures are drawn only when asked for (``--figures``): matplotlib's import and the drawing cost about
+twice the whole 10 s flight's process, and results.json carries every logged series they show."""
 
 from __future__ import annotations
 
@@ -24,6 +27,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--delay-on", choices=tuple(DELAY_ON_CODES), default=None, help="override the scenario's")
     p.add_argument("--duration", type=number(min=0.0, min_exclusive=True, allow_inf=True), default=None,
                    help="override the run length [s]")
+    p.add_argument("--figures", action="store_true",
+                   help="also draw the run's figures into DIR/figures (PNG; off by default: they cost more than "
+                   "the flight)")
     p.add_argument("--out", type=Path, default=Path("out"), help="output directory")
     p.set_defaults(func=_run)
 
@@ -33,7 +39,7 @@ def _run(args: argparse.Namespace) -> int:
     from qdelay_sitl.config.strict import ConfigError
     from qdelay_sitl.output import check_out_dir, staged
     from qdelay_sitl.sim.runner import RunSpec, run_batch
-    from qdelay_sitl.tools import plots, report
+    from qdelay_sitl.tools import report
 
     out = check_out_dir(args.out, "--out", files=("results.json",), dirs=("figures",))
     try:
@@ -53,8 +59,11 @@ def _run(args: argparse.Namespace) -> int:
     with staged(out, "--out", owned=("results.json", "figures")) as tmp:
         res = run_batch([RunSpec(s, kind, args.delay_on)], progress=True)
         report.write_results_json(res, tmp / "results.json")
-        (tmp / "figures").mkdir()
-        plots.plot_all(res, tmp / "figures")
+        if args.figures:
+            from qdelay_sitl.tools import plots
+
+            (tmp / "figures").mkdir()
+            plots.plot_all(res, tmp / "figures")
     r = res[0]
     paper = "" if r.paper_rmse_m is None else f" (paper {list(r.paper_rmse_m)})"
     print(f"{r.scenario} {r.controller} delay_on={r.delay_on}: rmse_m={[round(v, 4) for v in r.rmse_m]}{paper}"

@@ -56,7 +56,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import scipy.linalg
 
 from qdelay_sitl.config.strict import Section, load_toml
 from qdelay_sitl.control.extensions import (
@@ -132,6 +131,8 @@ def lyapunov_p(k1: np.ndarray, k2: np.ndarray, q_diag: np.ndarray) -> np.ndarray
     a[0:3, 3:6] = np.eye(3)
     a[3:6, 0:3] = -np.diag(k1)
     a[3:6, 3:6] = -np.diag(k2)
+    import scipy.linalg  # here: a process that never builds a controller row (a launcher, --help) skips it
+
     # scipy solves A X + X A^H = Q; with A -> A^T this is A^T P + P A = -Q.
     p = scipy.linalg.solve_continuous_lyapunov(a.T, -np.diag(q_diag))
     return 0.5 * (p + p.T)

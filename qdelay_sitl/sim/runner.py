@@ -109,11 +109,41 @@ def _log_sample(n, li, in_bound, xn, cs_n, rotor_n, cur_idx, log_p, log_q, log_k
         log_idx[n, li] = -1
 
 
+@kernel
+def _fly_run(n, x, rotor, cp, cs, delay_on, ref_p, ref_v, ref_a, ref_yaw, applied, substeps, dt_phys, log_every,
+             bound_m, pp, log_p, log_q, log_k, log_rotor, log_idx, stopped_at, blown_at, settled_out,
+             ring_all, current_all, cur_idx_all, echo_all, meas, k_begin, k_end) -> None:
+    """Control steps ``k_begin``..``k_end`` of run ``n`` (int64) of the batch, the arrays as ``_simulate``'s.
+
+    A serial kernel of its own: a batch of one calls it directly (no parallel loop to compile or load, no
+    thread pool to start), a larger batch through ``_simulate``, so both load the one compiled loop."""
+    ring, current, cur_idx, xn = ring_all[n], current_all[n], cur_idx_all[n], x[n]
+    rotor_cmd = np.zeros(4)
+    echo = -1.0 if cur_idx < 0 else echo_all[n]
+    for k in range(k_begin, k_end):
+        if blown_at[n] < 0:
+            _send_command(delay_on[n], cp[n], cs[n], xn, ring, k, ref_p, ref_v, ref_a, ref_yaw, echo, meas[n])
+            idx = applied[n, k]
+            if idx > cur_idx:
+                current[:] = ring[idx % ring.shape[0]]
+                cur_idx = idx
+                echo = (k - idx) * cp[n, CP_DT]  # age of the command in force when it took effect
+            held_rotor_command(delay_on[n], cp[n], cs[n], xn, current, rotor_cmd)
+            err = physics_substeps(xn, rotor[n], rotor_cmd, k, substeps, dt_phys, pp, n, ref_p[k])
+            _check_bound(n, k, err, bound_m[n], substeps, dt_phys, stopped_at, blown_at, settled_out)
+        if k % log_every == 0 and k // log_every < log_p.shape[1]:
+            _log_sample(n, k // log_every, stopped_at[n] < 0, xn, cs[n], rotor[n], cur_idx,
+                        log_p, log_q, log_k, log_rotor, log_idx)
+    cur_idx_all[n] = cur_idx
+    echo_all[n] = echo
+
+
 @kernel(parallel=True)
 def _simulate(x, rotor, cp, cs, delay_on, ref_p, ref_v, ref_a, ref_yaw, applied, substeps, dt_phys, log_every,
               bound_m, pp, log_p, log_q, log_k, log_rotor, log_idx, stopped_at, blown_at, settled_out,
               ring_all, current_all, cur_idx_all, echo_all, meas, k_begin, k_end) -> None:
-    """Control steps ``k_begin``..``k_end`` of all N runs (parallel over runs), K control steps in all.
+    """Control steps ``k_begin``..``k_end`` of all N runs (parallel over runs, ``_fly_run`` each), K control
+    steps in all.
 
     In/out: x (N, 13), rotor (N, 4) [rad/s], cs (N, CS_DIM), ring_all (N, ring_len, 4) commands sent by
     step modulo ring_len, current_all (N, 4) the command held, cur_idx_all (N,) its index, echo_all (N,)
@@ -125,25 +155,11 @@ def _simulate(x, rotor, cp, cs, delay_on, ref_p, ref_v, ref_a, ref_yaw, applied,
     stopped because it stayed out OUT_FOR_S without blowing up.
     """
     for n in prange(x.shape[0]):
-        ring, current, cur_idx, xn = ring_all[n], current_all[n], cur_idx_all[n], x[n]
-        rotor_cmd = np.zeros(4)
-        echo = -1.0 if cur_idx < 0 else echo_all[n]
-        for k in range(k_begin, k_end):
-            if blown_at[n] < 0:
-                _send_command(delay_on[n], cp[n], cs[n], xn, ring, k, ref_p, ref_v, ref_a, ref_yaw, echo, meas[n])
-                idx = applied[n, k]
-                if idx > cur_idx:
-                    current[:] = ring[idx % ring.shape[0]]
-                    cur_idx = idx
-                    echo = (k - idx) * cp[n, CP_DT]  # age of the command in force when it took effect
-                held_rotor_command(delay_on[n], cp[n], cs[n], xn, current, rotor_cmd)
-                err = physics_substeps(xn, rotor[n], rotor_cmd, k, substeps, dt_phys, pp, n, ref_p[k])
-                _check_bound(n, k, err, bound_m[n], substeps, dt_phys, stopped_at, blown_at, settled_out)
-            if k % log_every == 0 and k // log_every < log_p.shape[1]:
-                _log_sample(n, k // log_every, stopped_at[n] < 0, xn, cs[n], rotor[n], cur_idx,
-                            log_p, log_q, log_k, log_rotor, log_idx)
-        cur_idx_all[n] = cur_idx
-        echo_all[n] = echo
+        # int64, as a batch of one passes it: the parallel loop's index is unsigned, and an unsigned n would
+        # compile every callee a second time for that type
+        _fly_run(np.int64(n), x, rotor, cp, cs, delay_on, ref_p, ref_v, ref_a, ref_yaw, applied, substeps,
+                 dt_phys, log_every, bound_m, pp, log_p, log_q, log_k, log_rotor, log_idx, stopped_at, blown_at,
+                 settled_out, ring_all, current_all, cur_idx_all, echo_all, meas, k_begin, k_end)
 
 
 @dataclass(frozen=True)
@@ -276,11 +292,13 @@ def _fly(b: _Batch, progress: bool) -> dict[str, np.ndarray]:
     chunk = max(1, int(round(1.0 / dtc)))
     for k0 in range(0, b.k_steps, chunk):
         k1 = min(b.k_steps, k0 + chunk)
-        _simulate(
-            x, rotor, b.rows, cs, b.codes, *b.ref, b.applied, s0.substeps, s0.physics_dt_s, b.log_every,
-            b.bounds, b.pp, out["p"], out["q"], out["k"], out["rotor"], out["idx"], out["stopped"],
-            out["blown"], out["settled_out"], ring, current, cur_idx, echo, b.meas, k0, k1,
-        )
+        args = (x, rotor, b.rows, cs, b.codes, *b.ref, b.applied, s0.substeps, s0.physics_dt_s, b.log_every,
+                b.bounds, b.pp, out["p"], out["q"], out["k"], out["rotor"], out["idx"], out["stopped"],
+                out["blown"], out["settled_out"], ring, current, cur_idx, echo, b.meas, k0, k1)
+        if n == 1:  # one run: the serial loop itself (what the parallel one calls per run)
+            _fly_run(0, *args)
+        else:
+            _simulate(*args)
         if bar is not None:
             bar.update_to(k1 * dtc * n)
     if bar is not None:
