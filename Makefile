@@ -12,6 +12,7 @@ $(STAMP): pyproject.toml docker/constraints.txt
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -e '.[test]' --constraint docker/constraints.txt
 	$(BIN)/pip install --quiet --no-deps mavproxy==1.8.75
+	$(BIN)/python -m qdelay_sitl.sim.warmup  # compile run's and reproduce's kernels into numba's cache now
 	touch $(STAMP)
 
 venv: $(STAMP)

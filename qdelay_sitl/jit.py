@@ -1,7 +1,7 @@
 """``kernel``: ``numba.njit(cache=True)`` whose on-disk cache is keyed on every source file it compiles in.
 
 Numba's own cache checks only the timestamp of the file that defines the function. A kernel that calls
-kernels of other modules (the batched runner's ``_simulate`` calls ``control/laws.py``, which calls
+kernels of other modules (the batched runner's ``_fly_run`` calls ``control/laws.py``, which calls
 ``rotations.py``, ...) compiles those callees into its own machine code, so after an edit to a callee's
 module numba loaded the old code and a run returned the old numbers until ``__pycache__`` was deleted.
 
@@ -14,10 +14,10 @@ are keyed by numba's own version check.
 
 from __future__ import annotations
 
-import ast
 import functools
 import hashlib
 import importlib
+import re
 import sys
 import types
 from pathlib import Path
@@ -34,26 +34,49 @@ def _own(module_name: str | None) -> bool:
     return bool(module_name) and module_name.split(".")[0] in PROJECT_PACKAGES
 
 
-def _import_map(module: types.ModuleType) -> dict[str, str]:
-    """Name bound at module level by ``from X import name`` / ``import X`` -> the project module X."""
+def _import_map(module: types.ModuleType) -> dict[str, frozenset[str]]:
+    """Name bound by ``from X import name`` / ``import X`` -> the project modules X it may come from."""
     path = getattr(module, "__file__", None)
     return _import_map_of_file(path) if path else {}
 
 
-@functools.cache
-def _import_map_of_file(path: str) -> dict[str, str]:
-    """Parsed once per process and file (a process starts with every kernel loading its cache)."""
-    tree = ast.parse(Path(path).read_text(), path)
-    out: dict[str, str] = {}
-    for node in ast.walk(tree):
-        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0 and _own(node.module):
-            for alias in node.names:
-                out[alias.asname or alias.name] = node.module
-        elif isinstance(node, ast.Import):
-            for alias in node.names:
-                if _own(alias.name):
-                    out[alias.asname or alias.name.split(".")[0]] = alias.name
+_FROM_IMPORT = re.compile(r"^[ \t]*from[ \t]+([A-Za-z_][\w.]*)[ \t]+import[ \t]+(\([^)]*\)|[^\n]*)", re.M)
+_IMPORT = re.compile(r"^[ \t]*import[ \t]+([^\n]*)", re.M)
+
+
+def _aliases(names: str) -> list[tuple[str, str]]:
+    """``a, b as c`` (parenthesised, over lines, with comments) -> [(a, a), (b, c)]."""
+    names = re.sub(r"#[^\n]*", "", names).replace("(", " ").replace(")", " ").replace("\\\n", " ")
+    out = []
+    for part in names.split(","):
+        words = part.split()
+        if len(words) == 3 and words[1] == "as":
+            out.append((words[0], words[2]))
+        elif len(words) == 1:
+            out.append((words[0], words[0]))
     return out
+
+
+@functools.cache
+def _import_map_of_file(path: str) -> dict[str, frozenset[str]]:
+    """Read once per process and file (a process starts with every kernel loading its cache), by a scan of
+    the import statements' lines rather than a parse of the file: parsing the 11 files the runner's kernel
+    depends on took about a tenth of a warm 10 s run's whole process. The scan may also see an import
+    written in a docstring;
+    that only adds a module to the key (a cache miss more after an edit to it, never a stale load), and a
+    name imported from two modules maps to both (tests/test_jit_cache.py checks it covers the parse)."""
+    text = Path(path).read_text()
+    out: dict[str, set[str]] = {}
+    for m in _FROM_IMPORT.finditer(text):
+        if _own(m.group(1)):
+            names = m.group(2) if m.group(2).startswith("(") else m.group(2).split(";")[0]
+            for _name, alias in _aliases(names):
+                out.setdefault(alias, set()).add(m.group(1))
+    for m in _IMPORT.finditer(text):
+        for name, alias in _aliases(m.group(1).split(";")[0]):
+            if _own(name):
+                out.setdefault(alias if alias != name else name.split(".")[0], set()).add(name)
+    return {name: frozenset(mods) for name, mods in out.items()}
 
 
 def _names(code: types.CodeType) -> set[str]:
@@ -81,14 +104,22 @@ def dependency_files(py_func: types.FunctionType) -> list[Path]:
         files.add(Path(module.__file__).resolve())
         imports = _import_map(module)
         for name in _names(fn.__code__):
-            if name in imports:
-                dep = sys.modules.get(imports[name]) or importlib.import_module(imports[name])
+            for dep_name in sorted(imports.get(name, ())):
+                dep = sys.modules.get(dep_name) or _import_quietly(dep_name)
                 if getattr(dep, "__file__", None):
                     files.add(Path(dep.__file__).resolve())
             value = fn.__globals__.get(name)
             if isinstance(value, Dispatcher) and _own(value.py_func.__module__):
                 stack.append(value.py_func)
     return sorted(files)
+
+
+def _import_quietly(name: str) -> types.ModuleType | None:
+    """The module ``name`` (None if the scan saw a name that is not one: an import in a docstring)."""
+    try:
+        return importlib.import_module(name)
+    except ImportError:
+        return None
 
 
 @functools.cache

@@ -84,10 +84,59 @@ def test_given_numbas_plain_cache_when_the_inlined_module_is_edited_then_it_retu
 
 def test_given_the_batched_runner_kernel_then_its_cache_key_covers_every_module_it_compiles_in():
     from qdelay_sitl.jit import dependency_files
-    from qdelay_sitl.sim.runner import _simulate
+    from qdelay_sitl.sim.runner import _fly_run
 
-    files = {p.relative_to(REPO).as_posix() for p in dependency_files(_simulate.py_func)}
+    files = {p.relative_to(REPO).as_posix() for p in dependency_files(_fly_run.py_func)}
     assert {
         "qdelay_sitl/sim/runner.py", "qdelay_sitl/control/laws.py", "qdelay_sitl/control/layout.py",
         "qdelay_sitl/model/rotations.py", "qdelay_sitl/model/airframe.py", "qdelay_sitl/model/dynamics.py",
     } <= files
+
+
+def _parsed_import_map(path: Path) -> dict[str, set[str]]:
+    """The reference: every ``import`` / ``from X import`` statement of the file's syntax tree."""
+    import ast
+
+    from qdelay_sitl.jit import _own
+
+    out: dict[str, set[str]] = {}
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0 and _own(node.module):
+            for alias in node.names:
+                out.setdefault(alias.asname or alias.name, set()).add(node.module)
+        elif isinstance(node, ast.Import):
+            for alias in node.names:
+                if _own(alias.name):
+                    out.setdefault(alias.asname or alias.name.split(".")[0], set()).add(alias.name)
+    return out
+
+
+def test_given_every_project_module_then_the_import_scan_finds_every_import_the_parser_finds():
+    from qdelay_sitl.jit import _import_map_of_file
+
+    files = [f for pkg in ("qdelay_sitl", "plant", "gateway") for f in sorted((REPO / pkg).rglob("*.py"))]
+    assert len(files) > 100
+    for f in files:
+        scanned = _import_map_of_file(str(f))
+        for name, modules in _parsed_import_map(f).items():
+            assert modules <= scanned.get(name, frozenset()), (f, name)
+
+
+def test_given_awkward_import_statements_then_the_scan_maps_each_name_to_its_modules(tmp_path):
+    from qdelay_sitl.jit import _import_map_of_file
+
+    src = tmp_path / "m.py"
+    src.write_text(
+        "from qdelay_sitl.control.layout import (\n    CP_DT,  # a comment, with a comma\n    CS_KP as KP,\n)\n"
+        "import qdelay_sitl.model.rotations as rot; import numpy\n"
+        "def f():\n    from qdelay_sitl.control.laws import position_loop; x = 1\n"
+        "from qdelay_sitl.model import dynamics, airframe as af\n"
+        "from numpy import pi\nimport qdelay_sitl.sim.step\n"
+    )
+    got = _import_map_of_file(str(src))
+    assert got == {
+        "CP_DT": {"qdelay_sitl.control.layout"}, "KP": {"qdelay_sitl.control.layout"},
+        "rot": {"qdelay_sitl.model.rotations"}, "position_loop": {"qdelay_sitl.control.laws"},
+        "dynamics": {"qdelay_sitl.model"}, "af": {"qdelay_sitl.model"}, "qdelay_sitl": {"qdelay_sitl.sim.step"},
+    }
+    assert {k: set(v) for k, v in _parsed_import_map(src).items()} == got

@@ -1,8 +1,8 @@
 """``qdelay-sitl run NAME [--controller K] [--controller-config NAME|PATH] [--delay-on all|position] [--figures]
 --out DIR``: one scenario in-process.
 
-The figures are drawn only when asked for (``--figures``): matplotlib's import and the drawing cost about
-twice the whole 10 s flight's process, and results.json carries every logged series they show."""
+The figures are drawn only when asked for (``--figures``): matplotlib's import and the drawing of the five
+figures cost more than the rest of a 10 s flight's whole process."""
 
 from __future__ import annotations
 

@@ -2,7 +2,9 @@
 
 All runs of a batch share the control/physics steps and the reference; everything else (vehicle,
 disturbance, controller kind and gains, delay profile, where the delay acts) is per run. The loop
-itself is one numba kernel, parallel over runs, so a sweep costs little more than its longest run.
+itself is one serial numba kernel (``_fly_run``, one run), flown on a thread pool over the runs of a
+batch (it releases the GIL), so a batch of N runs costs about N / cores runs, and ``run`` and
+``reproduce`` compile (and load) the one kernel.
 
 Delay semantics (``qdelay_sitl.delay``): the command computed at control step k is sent at t_k and
 arrives at t_k + h_k; at every control step the newest arrived command is applied and held (zero-order
@@ -20,7 +22,6 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from numba import prange
 
 from qdelay_sitl.config.scenarios import Scenario, controller_airframe, scenario_controller
 from qdelay_sitl.control.laws import full_controller, position_loop
@@ -30,6 +31,7 @@ from qdelay_sitl.control.predictor import delay_echo, horizon_steps
 from qdelay_sitl.delay.site import DELAY_ON_CODES, MOTORS_DELAYED
 from qdelay_sitl.jit import kernel
 from qdelay_sitl.model.dynamics import PlantParams, plant_params
+from qdelay_sitl.model.rotations import quat_to_euler_zyx
 from qdelay_sitl.sim.metrics import SETTLE_S, rmse_per_axis
 from qdelay_sitl.sim.metrics import diverged as diverged_metric
 from qdelay_sitl.sim.results import RunResult
@@ -90,12 +92,18 @@ def _check_bound(n, k, err, bound_m, substeps, dt_phys, stopped_at, blown_at, se
 
 
 @kernel
-def _log_sample(n, li, in_bound, xn, cs_n, rotor_n, cur_idx, log_p, log_q, log_k, log_rotor, log_idx) -> None:
-    """Log sample ``li`` of run ``n``: position, attitude, gains, rotor speeds and the index of the held
-    command while it is within its bound, NaN (index -1) once it left it."""
+def _log_sample(n, li, in_bound, xn, cs_n, rotor_n, cur_idx, log_p, log_q, log_yaw, log_k, log_rotor,
+                log_idx) -> None:
+    """Log sample ``li`` of run ``n``: position, attitude (and its Z-Y-X yaw: here, not per sample from
+    Python afterwards), gains, rotor speeds and the index of the held command while it is within its bound,
+    NaN (index -1) once it left it."""
     if in_bound:
         log_p[n, li] = xn[0:3]
         log_q[n, li] = xn[6:10]
+        q_finite = True
+        for j in range(6, 10):
+            q_finite = q_finite and math.isfinite(xn[j])
+        log_yaw[n, li] = quat_to_euler_zyx(xn[6:10])[2] if q_finite else np.nan
         log_k[n, li, 0] = cs_n[CS_KP]
         log_k[n, li, 1] = cs_n[CS_KQ]
         log_k[n, li, 2] = cs_n[CS_MEST]
@@ -104,19 +112,28 @@ def _log_sample(n, li, in_bound, xn, cs_n, rotor_n, cur_idx, log_p, log_q, log_k
     else:
         log_p[n, li] = np.nan
         log_q[n, li] = np.nan
+        log_yaw[n, li] = np.nan
         log_k[n, li] = np.nan
         log_rotor[n, li] = np.nan
         log_idx[n, li] = -1
 
 
-@kernel
+@kernel(nogil=True)
 def _fly_run(n, x, rotor, cp, cs, delay_on, ref_p, ref_v, ref_a, ref_yaw, applied, substeps, dt_phys, log_every,
-             bound_m, pp, log_p, log_q, log_k, log_rotor, log_idx, stopped_at, blown_at, settled_out,
+             bound_m, pp, log_p, log_q, log_yaw, log_k, log_rotor, log_idx, stopped_at, blown_at, settled_out,
              ring_all, current_all, cur_idx_all, echo_all, meas, k_begin, k_end) -> None:
-    """Control steps ``k_begin``..``k_end`` of run ``n`` (int64) of the batch, the arrays as ``_simulate``'s.
+    """Control steps ``k_begin``..``k_end`` of run ``n`` of the batch: the one loop every run flies, a batch
+    of one in this thread, a larger one on a thread pool (``_fly_batch``; the kernel releases the GIL).
 
-    A serial kernel of its own: a batch of one calls it directly (no parallel loop to compile or load, no
-    thread pool to start), a larger batch through ``_simulate``, so both load the one compiled loop."""
+    In/out: x (N, 13), rotor (N, 4) [rad/s], cs (N, CS_DIM), ring_all (N, ring_len, 4) commands sent by
+    step modulo ring_len, current_all (N, 4) the command held, cur_idx_all (N,) its index, echo_all (N,)
+    its delay echo [s] (wire STATE's). In: meas (N, 2 + M) what the controller is told of that echo
+    (``_told``), cp (N, CP_DIM), delay_on (N,) 0 all / 1 position, ref_* (K, 3)
+    / (K,), applied (N, K) index of the command applied at step k (-1: none yet), bound_m (N,) [m].
+    Out: log_p/q/yaw/k/rotor/idx (N, L, ...) (k: k_hat_p, k_hat_q, mass estimate [kg]); stopped_at (N,) step
+    where a run left its bound, blown_at (N,) where it stopped flying (-1: never), settled_out (N,) 1 if it
+    stopped because it stayed out OUT_FOR_S without blowing up. Run ``n`` reads and writes row ``n`` only.
+    """
     ring, current, cur_idx, xn = ring_all[n], current_all[n], cur_idx_all[n], x[n]
     rotor_cmd = np.zeros(4)
     echo = -1.0 if cur_idx < 0 else echo_all[n]
@@ -133,33 +150,9 @@ def _fly_run(n, x, rotor, cp, cs, delay_on, ref_p, ref_v, ref_a, ref_yaw, applie
             _check_bound(n, k, err, bound_m[n], substeps, dt_phys, stopped_at, blown_at, settled_out)
         if k % log_every == 0 and k // log_every < log_p.shape[1]:
             _log_sample(n, k // log_every, stopped_at[n] < 0, xn, cs[n], rotor[n], cur_idx,
-                        log_p, log_q, log_k, log_rotor, log_idx)
+                        log_p, log_q, log_yaw, log_k, log_rotor, log_idx)
     cur_idx_all[n] = cur_idx
     echo_all[n] = echo
-
-
-@kernel(parallel=True)
-def _simulate(x, rotor, cp, cs, delay_on, ref_p, ref_v, ref_a, ref_yaw, applied, substeps, dt_phys, log_every,
-              bound_m, pp, log_p, log_q, log_k, log_rotor, log_idx, stopped_at, blown_at, settled_out,
-              ring_all, current_all, cur_idx_all, echo_all, meas, k_begin, k_end) -> None:
-    """Control steps ``k_begin``..``k_end`` of all N runs (parallel over runs, ``_fly_run`` each), K control
-    steps in all.
-
-    In/out: x (N, 13), rotor (N, 4) [rad/s], cs (N, CS_DIM), ring_all (N, ring_len, 4) commands sent by
-    step modulo ring_len, current_all (N, 4) the command held, cur_idx_all (N,) its index, echo_all (N,)
-    its delay echo [s] (wire STATE's). In: meas (N, 2 + M) what the controller is told of that echo
-    (``_told``), cp (N, CP_DIM), delay_on (N,) 0 all / 1 position, ref_* (K, 3)
-    / (K,), applied (N, K) index of the command applied at step k (-1: none yet), bound_m (N,) [m].
-    Out: log_p/q/k/rotor/idx (N, L, ...) (k: k_hat_p, k_hat_q, mass estimate [kg]); stopped_at (N,) step
-    where a run left its bound, blown_at (N,) where it stopped flying (-1: never), settled_out (N,) 1 if it
-    stopped because it stayed out OUT_FOR_S without blowing up.
-    """
-    for n in prange(x.shape[0]):
-        # int64, as a batch of one passes it: the parallel loop's index is unsigned, and an unsigned n would
-        # compile every callee a second time for that type
-        _fly_run(np.int64(n), x, rotor, cp, cs, delay_on, ref_p, ref_v, ref_a, ref_yaw, applied, substeps,
-                 dt_phys, log_every, bound_m, pp, log_p, log_q, log_k, log_rotor, log_idx, stopped_at, blown_at,
-                 settled_out, ring_all, current_all, cur_idx_all, echo_all, meas, k_begin, k_end)
 
 
 @dataclass(frozen=True)
@@ -267,8 +260,30 @@ def _measurement_rows(meas: list, t_s: np.ndarray, dtc: float) -> np.ndarray:
     return out
 
 
+def _fly_batch(args: tuple, n: int, k_steps: int, bar, duration_s: float) -> None:  # noqa: ANN001
+    """Fly the ``n`` runs of a batch, each whole, on ``numba.get_num_threads()`` threads (what
+    ``numba.set_num_threads`` set, e.g. a sweep worker's share of its machine): the runs are independent,
+    so a run's numbers do not depend on the thread or on the batch, and a run that ends early (left its
+    bound) frees its thread for the next. One serial kernel serves ``run`` and every batch: there is no
+    parallel kernel to compile as well."""
+    from concurrent.futures import ThreadPoolExecutor, as_completed
+
+    import numba
+
+    pool = ThreadPoolExecutor(max_workers=min(n, numba.get_num_threads()), thread_name_prefix="qdelay-run")
+    try:
+        futures = [pool.submit(_fly_run, i, *args, 0, k_steps) for i in range(n)]
+        for done, fut in enumerate(as_completed(futures), 1):
+            fut.result()
+            if bar is not None:
+                bar.update_to(done * duration_s)
+    finally:  # Ctrl-C: the queued runs are dropped, the running ones (a second or so) finish
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
 def _fly(b: _Batch, progress: bool) -> dict[str, np.ndarray]:
-    """Run the kernel over the whole batch, one sim-second per call (so a progress bar moves)."""
+    """Run the kernel over the whole batch (``_fly_run``: a batch of one here, one sim-second per call so a
+    progress bar moves; a larger one on threads, ``_fly_batch``)."""
     s0 = b.specs[0].scenario
     n, dtc, n_log = len(b.specs), s0.control_dt_s, b.n_log
     x = b.x0.copy()
@@ -276,7 +291,8 @@ def _fly(b: _Batch, progress: bool) -> dict[str, np.ndarray]:
     for i, code in enumerate(b.codes):
         rotor[i] = b.hold0[i] if code == MOTORS_DELAYED else 0.0
     cs = np.zeros((n, CS_DIM))
-    out = {"p": np.zeros((n, n_log, 3)), "q": np.zeros((n, n_log, 4)), "k": np.zeros((n, n_log, 3)),
+    out = {"p": np.zeros((n, n_log, 3)), "q": np.zeros((n, n_log, 4)), "yaw": np.zeros((n, n_log)),
+           "k": np.zeros((n, n_log, 3)),
            "rotor": np.zeros((n, n_log, 4)), "idx": np.zeros((n, n_log), np.int64),
            "stopped": np.full(n, -1, np.int64), "blown": np.full(n, -1, np.int64),
            "settled_out": np.zeros(n, np.int64)}
@@ -289,33 +305,32 @@ def _fly(b: _Batch, progress: bool) -> dict[str, np.ndarray]:
     current = np.array(b.hold0, np.float64)
     cur_idx = np.full(n, -1, np.int64)
     echo = np.full(n, -1.0)
-    chunk = max(1, int(round(1.0 / dtc)))
-    for k0 in range(0, b.k_steps, chunk):
-        k1 = min(b.k_steps, k0 + chunk)
-        args = (x, rotor, b.rows, cs, b.codes, *b.ref, b.applied, s0.substeps, s0.physics_dt_s, b.log_every,
-                b.bounds, b.pp, out["p"], out["q"], out["k"], out["rotor"], out["idx"], out["stopped"],
-                out["blown"], out["settled_out"], ring, current, cur_idx, echo, b.meas, k0, k1)
-        if n == 1:  # one run: the serial loop itself (what the parallel one calls per run)
-            _fly_run(0, *args)
+    args = (x, rotor, b.rows, cs, b.codes, *b.ref, b.applied, s0.substeps, s0.physics_dt_s, b.log_every,
+            b.bounds, b.pp, out["p"], out["q"], out["yaw"], out["k"], out["rotor"], out["idx"], out["stopped"],
+            out["blown"], out["settled_out"], ring, current, cur_idx, echo, b.meas)
+    try:
+        if n == 1:  # one sim-second per call, so a progress bar moves
+            chunk = max(1, int(round(1.0 / dtc)))
+            for k0 in range(0, b.k_steps, chunk):
+                _fly_run(0, *args, k0, min(b.k_steps, k0 + chunk))
+                if bar is not None:
+                    bar.update_to(min(b.k_steps, k0 + chunk) * dtc)
         else:
-            _simulate(*args)
+            _fly_batch(args, n, b.k_steps, bar, s0.duration_s)
+    finally:
         if bar is not None:
-            bar.update_to(k1 * dtc * n)
-    if bar is not None:
-        bar.close()
+            bar.close()
     return out
 
 
 def _result(b: _Batch, i: int, out: dict[str, np.ndarray], wall: float) -> RunResult:
     """Run ``i``'s result: its logs on the log grid, its metrics and its outcome."""
-    from qdelay_sitl.model.rotations import quat_to_euler_zyx
-
     sp = b.specs[i]
     s, dtc, n_log = sp.scenario, sp.scenario.control_dt_s, b.n_log
     t_log = b.t_ctrl[:: b.log_every][:n_log]
     p_ref_log = b.ref[0][:: b.log_every][:n_log]
     log_p, log_k, stopped, blown = out["p"][i], out["k"][i], out["stopped"][i], out["blown"][i]
-    yaw = np.array([quat_to_euler_zyx(q)[2] if np.all(np.isfinite(q)) else np.nan for q in out["q"][i]])
+    yaw = out["yaw"][i]
     idx = out["idx"][i]
     dl = np.where(idx >= 0, b.delays[i][np.clip(idx, 0, None)], np.nan)
     div = bool(stopped >= 0) or diverged_metric(log_p, p_ref_log, s.divergence_bound_m)

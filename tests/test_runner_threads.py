@@ -1,0 +1,66 @@
+"""The batched runner flies a batch's runs on a thread pool over one serial kernel (issue 24): the numbers
+do not depend on the number of threads, the thread count follows ``numba.set_num_threads`` (a sweep
+worker's share), and the logged yaw is the flown attitude's."""
+
+import dataclasses
+import threading
+
+import numba
+import numpy as np
+
+from qdelay_sitl.config.scenarios import load_scenario
+from qdelay_sitl.sim import runner
+from qdelay_sitl.sim.runner import RunSpec, run_batch
+
+SHORT = {"duration_s": 2.0}
+
+
+def _specs() -> list[RunSpec]:
+    return [RunSpec(load_scenario(name, overrides=SHORT), kind)
+            for name in ("table1/0", "table1/0.7", "table2/0.2") for kind in ("adaptive", "lee")]
+
+
+def _arrays(r) -> list[np.ndarray]:
+    return [r.p_enu_m, r.yaw_rad, r.k_hat_p, r.rotor_speed_rad_s, r.delay_s, np.array(r.rmse_m)]
+
+
+def test_a_batch_on_one_thread_and_on_every_thread_gives_the_same_numbers():
+    specs = _specs()
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        one = run_batch(specs)
+    finally:
+        numba.set_num_threads(before)
+    many = run_batch(specs)
+    for a, b in zip(one, many, strict=True):
+        assert all(np.array_equal(x, y, equal_nan=True) for x, y in zip(_arrays(a), _arrays(b), strict=True))
+    assert not np.array_equal(one[0].p_enu_m, one[2].p_enu_m)  # the runs differ: not copies of one
+
+
+def test_a_batch_uses_as_many_threads_as_numba_is_set_to(monkeypatch):
+    seen: set[str] = set()
+    real = runner._fly_run
+
+    def spy(*args):
+        seen.add(threading.current_thread().name)
+        return real(*args)
+
+    monkeypatch.setattr(runner, "_fly_run", spy)
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        run_batch(_specs())
+    finally:
+        numba.set_num_threads(before)
+    assert len(seen) == 1 and all(name.startswith("qdelay-run") for name in seen)
+
+
+def test_the_logged_yaw_is_the_flown_attitudes_and_nan_once_a_run_left_its_bound():
+    s = load_scenario("table1/0", overrides=SHORT)
+    (r,) = run_batch([RunSpec(s, "adaptive")])
+    assert np.all(np.isfinite(r.yaw_rad))
+    assert np.max(np.abs(r.yaw_rad - r.yaw_ref_rad)) < 0.05  # a bounded run tracks the yaw reference
+    off = dataclasses.replace(s, divergence_bound_m=1e-4)  # the first step's error is already over it
+    (gone,) = run_batch([RunSpec(off, "adaptive")])
+    assert gone.diverged and np.isnan(gone.yaw_rad[-1])
