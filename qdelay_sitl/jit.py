@@ -1,7 +1,7 @@
 """``kernel``: ``numba.njit(cache=True)`` whose on-disk cache is keyed on every source file it compiles in.
 
 Numba's own cache checks only the timestamp of the file that defines the function. A kernel that calls
-kernels of other modules (the batched runner's ``_fly_run`` calls ``control/laws.py``, which calls
+kernels of other modules (the batched runner's ``_fly_runs`` calls ``control/laws.py``, which calls
 ``rotations.py``, ...) compiles those callees into its own machine code, so after an edit to a callee's
 module numba loaded the old code and a run returned the old numbers until ``__pycache__`` was deleted.
 

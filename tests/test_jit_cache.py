@@ -84,9 +84,9 @@ def test_given_numbas_plain_cache_when_the_inlined_module_is_edited_then_it_retu
 
 def test_given_the_batched_runner_kernel_then_its_cache_key_covers_every_module_it_compiles_in():
     from qdelay_sitl.jit import dependency_files
-    from qdelay_sitl.sim.runner import _fly_run
+    from qdelay_sitl.sim.runner import _fly_runs
 
-    files = {p.relative_to(REPO).as_posix() for p in dependency_files(_fly_run.py_func)}
+    files = {p.relative_to(REPO).as_posix() for p in dependency_files(_fly_runs.py_func)}
     assert {
         "qdelay_sitl/sim/runner.py", "qdelay_sitl/control/laws.py", "qdelay_sitl/control/layout.py",
         "qdelay_sitl/model/rotations.py", "qdelay_sitl/model/airframe.py", "qdelay_sitl/model/dynamics.py",

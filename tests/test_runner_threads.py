@@ -1,15 +1,14 @@
-"""The batched runner flies a batch's runs on a thread pool over one serial kernel (issue 24): the numbers
-do not depend on the number of threads, the thread count follows ``numba.set_num_threads`` (a sweep
-worker's share), and the logged yaw is the flown attitude's."""
+"""The in-process runner's two kernels (issue 24): a batch's numbers do not depend on the number of threads
+its parallel loop runs on (``numba.set_num_threads``, a sweep worker's share), a run alone (the serial
+kernel) flies what it flies in a batch (``tests/test_runner.py``), and the yaw, logged in the kernel, is the
+flown attitude's."""
 
 import dataclasses
-import threading
 
 import numba
 import numpy as np
 
 from qdelay_sitl.config.scenarios import load_scenario
-from qdelay_sitl.sim import runner
 from qdelay_sitl.sim.runner import RunSpec, run_batch
 
 SHORT = {"duration_s": 2.0}
@@ -36,24 +35,6 @@ def test_a_batch_on_one_thread_and_on_every_thread_gives_the_same_numbers():
     for a, b in zip(one, many, strict=True):
         assert all(np.array_equal(x, y, equal_nan=True) for x, y in zip(_arrays(a), _arrays(b), strict=True))
     assert not np.array_equal(one[0].p_enu_m, one[2].p_enu_m)  # the runs differ: not copies of one
-
-
-def test_a_batch_uses_as_many_threads_as_numba_is_set_to(monkeypatch):
-    seen: set[str] = set()
-    real = runner._fly_run
-
-    def spy(*args):
-        seen.add(threading.current_thread().name)
-        return real(*args)
-
-    monkeypatch.setattr(runner, "_fly_run", spy)
-    before = numba.get_num_threads()
-    try:
-        numba.set_num_threads(1)
-        run_batch(_specs())
-    finally:
-        numba.set_num_threads(before)
-    assert len(seen) == 1 and all(name.startswith("qdelay-run") for name in seen)
 
 
 def test_the_logged_yaw_is_the_flown_attitudes_and_nan_once_a_run_left_its_bound():

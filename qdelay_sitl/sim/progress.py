@@ -17,8 +17,6 @@ from __future__ import annotations
 import sys
 from typing import TextIO
 
-from tqdm import tqdm
-
 _BAR_FORMAT = "{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} sim-s [{elapsed}<{remaining}]"
 
 
@@ -49,15 +47,18 @@ class SimProgress:
         self.total_s = float(total_s)
         self._shown_s = 0.0
         self._min_step_s = self.total_s / 1000.0
-        self._bar = tqdm(
-            total=self.total_s,
-            desc=desc,
-            file=self._stream,
-            disable=not self.enabled,
-            bar_format=_BAR_FORMAT,
-            leave=True,
-            dynamic_ncols=True,
-        )
+        self._bar = None
+        if self.enabled:  # tqdm imported only to draw (a piped or logged run never does)
+            from tqdm import tqdm
+
+            self._bar = tqdm(
+                total=self.total_s,
+                desc=desc,
+                file=self._stream,
+                bar_format=_BAR_FORMAT,
+                leave=True,
+                dynamic_ncols=True,
+            )
 
     def update_to(self, t_s: float) -> None:
         """Advance the bar to sim time ``t_s`` [s]. Never moves backwards; clamps at ``total_s``."""
@@ -70,7 +71,8 @@ class SimProgress:
 
     def close(self) -> None:
         """Finish the bar (idempotent)."""
-        self._bar.close()
+        if self._bar is not None:
+            self._bar.close()
 
     def __enter__(self) -> SimProgress:
         return self

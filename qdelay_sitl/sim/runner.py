@@ -2,9 +2,9 @@
 
 All runs of a batch share the control/physics steps and the reference; everything else (vehicle,
 disturbance, controller kind and gains, delay profile, where the delay acts) is per run. The loop
-itself is one serial numba kernel (``_fly_run``, one run), flown on a thread pool over the runs of a
-batch (it releases the GIL), so a batch of N runs costs about N / cores runs, and ``run`` and
-``reproduce`` compile (and load) the one kernel.
+itself is a numba kernel: ``_simulate``, parallel over runs, for a batch, so a sweep costs little more
+than its longest run; ``_fly_runs``, serial, for a batch of one (``qdelay-sitl run``: nothing parallel to
+compile, load or start).
 
 Delay semantics (``qdelay_sitl.delay``): the command computed at control step k is sent at t_k and
 arrives at t_k + h_k; at every control step the newest arrived command is applied and held (zero-order
@@ -22,6 +22,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from numba import prange
 
 from qdelay_sitl.config.scenarios import Scenario, controller_airframe, scenario_controller
 from qdelay_sitl.control.laws import full_controller, position_loop
@@ -118,12 +119,13 @@ def _log_sample(n, li, in_bound, xn, cs_n, rotor_n, cur_idx, log_p, log_q, log_y
         log_idx[n, li] = -1
 
 
-@kernel(nogil=True)
-def _fly_run(n, x, rotor, cp, cs, delay_on, ref_p, ref_v, ref_a, ref_yaw, applied, substeps, dt_phys, log_every,
-             bound_m, pp, log_p, log_q, log_yaw, log_k, log_rotor, log_idx, stopped_at, blown_at, settled_out,
-             ring_all, current_all, cur_idx_all, echo_all, meas, k_begin, k_end) -> None:
-    """Control steps ``k_begin``..``k_end`` of run ``n`` of the batch: the one loop every run flies, a batch
-    of one in this thread, a larger one on a thread pool (``_fly_batch``; the kernel releases the GIL).
+@kernel
+def _fly_runs(n_begin, n_end, x, rotor, cp, cs, delay_on, ref_p, ref_v, ref_a, ref_yaw, applied, substeps, dt_phys,
+              log_every, bound_m, pp, log_p, log_q, log_yaw, log_k, log_rotor, log_idx, stopped_at, blown_at,
+              settled_out, ring_all, current_all, cur_idx_all, echo_all, meas, k_begin, k_end) -> None:
+    """Control steps ``k_begin``..``k_end`` of runs ``n_begin``..``n_end`` of the batch, run by run, serial:
+    what a batch of one (``qdelay-sitl run``) flies, without the parallel loop's start-up per call, its
+    compile (about half the parallel kernel's CPU) or its load. ``_simulate`` runs the same body in parallel.
 
     In/out: x (N, 13), rotor (N, 4) [rad/s], cs (N, CS_DIM), ring_all (N, ring_len, 4) commands sent by
     step modulo ring_len, current_all (N, 4) the command held, cur_idx_all (N,) its index, echo_all (N,)
@@ -132,27 +134,59 @@ def _fly_run(n, x, rotor, cp, cs, delay_on, ref_p, ref_v, ref_a, ref_yaw, applie
     / (K,), applied (N, K) index of the command applied at step k (-1: none yet), bound_m (N,) [m].
     Out: log_p/q/yaw/k/rotor/idx (N, L, ...) (k: k_hat_p, k_hat_q, mass estimate [kg]); stopped_at (N,) step
     where a run left its bound, blown_at (N,) where it stopped flying (-1: never), settled_out (N,) 1 if it
-    stopped because it stayed out OUT_FOR_S without blowing up. Run ``n`` reads and writes row ``n`` only.
+    stopped because it stayed out OUT_FOR_S without blowing up. Run n reads and writes row n only.
     """
-    ring, current, cur_idx, xn = ring_all[n], current_all[n], cur_idx_all[n], x[n]
-    rotor_cmd = np.zeros(4)
-    echo = -1.0 if cur_idx < 0 else echo_all[n]
-    for k in range(k_begin, k_end):
-        if blown_at[n] < 0:
-            _send_command(delay_on[n], cp[n], cs[n], xn, ring, k, ref_p, ref_v, ref_a, ref_yaw, echo, meas[n])
-            idx = applied[n, k]
-            if idx > cur_idx:
-                current[:] = ring[idx % ring.shape[0]]
-                cur_idx = idx
-                echo = (k - idx) * cp[n, CP_DT]  # age of the command in force when it took effect
-            held_rotor_command(delay_on[n], cp[n], cs[n], xn, current, rotor_cmd)
-            err = physics_substeps(xn, rotor[n], rotor_cmd, k, substeps, dt_phys, pp, n, ref_p[k])
-            _check_bound(n, k, err, bound_m[n], substeps, dt_phys, stopped_at, blown_at, settled_out)
-        if k % log_every == 0 and k // log_every < log_p.shape[1]:
-            _log_sample(n, k // log_every, stopped_at[n] < 0, xn, cs[n], rotor[n], cur_idx,
-                        log_p, log_q, log_yaw, log_k, log_rotor, log_idx)
-    cur_idx_all[n] = cur_idx
-    echo_all[n] = echo
+    for n in range(n_begin, n_end):
+        ring, current, cur_idx, xn = ring_all[n], current_all[n], cur_idx_all[n], x[n]
+        rotor_cmd = np.zeros(4)
+        echo = -1.0 if cur_idx < 0 else echo_all[n]
+        for k in range(k_begin, k_end):
+            if blown_at[n] < 0:
+                _send_command(delay_on[n], cp[n], cs[n], xn, ring, k, ref_p, ref_v, ref_a, ref_yaw, echo, meas[n])
+                idx = applied[n, k]
+                if idx > cur_idx:
+                    current[:] = ring[idx % ring.shape[0]]
+                    cur_idx = idx
+                    echo = (k - idx) * cp[n, CP_DT]  # age of the command in force when it took effect
+                held_rotor_command(delay_on[n], cp[n], cs[n], xn, current, rotor_cmd)
+                err = physics_substeps(xn, rotor[n], rotor_cmd, k, substeps, dt_phys, pp, n, ref_p[k])
+                _check_bound(n, k, err, bound_m[n], substeps, dt_phys, stopped_at, blown_at, settled_out)
+            if k % log_every == 0 and k // log_every < log_p.shape[1]:
+                _log_sample(n, k // log_every, stopped_at[n] < 0, xn, cs[n], rotor[n], cur_idx,
+                            log_p, log_q, log_yaw, log_k, log_rotor, log_idx)
+        cur_idx_all[n] = cur_idx
+        echo_all[n] = echo
+
+
+@kernel(parallel=True)
+def _simulate(x, rotor, cp, cs, delay_on, ref_p, ref_v, ref_a, ref_yaw, applied, substeps, dt_phys, log_every,
+              bound_m, pp, log_p, log_q, log_yaw, log_k, log_rotor, log_idx, stopped_at, blown_at, settled_out,
+              ring_all, current_all, cur_idx_all, echo_all, meas, k_begin, k_end) -> None:
+    """``_fly_runs`` over all N runs, parallel over runs (a batch of more than one; the arrays as there).
+
+    The loop body is ``_fly_runs``'s, written out again: batches flown by the serial kernel instead (on one
+    thread, or a block of runs per thread) took 1.3-1.45x this loop's CPU per run (6 and 33 paper runs,
+    side by side; the cause is not found), while a batch of one took this loop 2x the serial kernel's."""
+    for n in prange(x.shape[0]):
+        ring, current, cur_idx, xn = ring_all[n], current_all[n], cur_idx_all[n], x[n]
+        rotor_cmd = np.zeros(4)
+        echo = -1.0 if cur_idx < 0 else echo_all[n]
+        for k in range(k_begin, k_end):
+            if blown_at[n] < 0:
+                _send_command(delay_on[n], cp[n], cs[n], xn, ring, k, ref_p, ref_v, ref_a, ref_yaw, echo, meas[n])
+                idx = applied[n, k]
+                if idx > cur_idx:
+                    current[:] = ring[idx % ring.shape[0]]
+                    cur_idx = idx
+                    echo = (k - idx) * cp[n, CP_DT]  # age of the command in force when it took effect
+                held_rotor_command(delay_on[n], cp[n], cs[n], xn, current, rotor_cmd)
+                err = physics_substeps(xn, rotor[n], rotor_cmd, k, substeps, dt_phys, pp, n, ref_p[k])
+                _check_bound(n, k, err, bound_m[n], substeps, dt_phys, stopped_at, blown_at, settled_out)
+            if k % log_every == 0 and k // log_every < log_p.shape[1]:
+                _log_sample(n, k // log_every, stopped_at[n] < 0, xn, cs[n], rotor[n], cur_idx,
+                            log_p, log_q, log_yaw, log_k, log_rotor, log_idx)
+        cur_idx_all[n] = cur_idx
+        echo_all[n] = echo
 
 
 @dataclass(frozen=True)
@@ -260,30 +294,9 @@ def _measurement_rows(meas: list, t_s: np.ndarray, dtc: float) -> np.ndarray:
     return out
 
 
-def _fly_batch(args: tuple, n: int, k_steps: int, bar, duration_s: float) -> None:  # noqa: ANN001
-    """Fly the ``n`` runs of a batch, each whole, on ``numba.get_num_threads()`` threads (what
-    ``numba.set_num_threads`` set, e.g. a sweep worker's share of its machine): the runs are independent,
-    so a run's numbers do not depend on the thread or on the batch, and a run that ends early (left its
-    bound) frees its thread for the next. One serial kernel serves ``run`` and every batch: there is no
-    parallel kernel to compile as well."""
-    from concurrent.futures import ThreadPoolExecutor, as_completed
-
-    import numba
-
-    pool = ThreadPoolExecutor(max_workers=min(n, numba.get_num_threads()), thread_name_prefix="qdelay-run")
-    try:
-        futures = [pool.submit(_fly_run, i, *args, 0, k_steps) for i in range(n)]
-        for done, fut in enumerate(as_completed(futures), 1):
-            fut.result()
-            if bar is not None:
-                bar.update_to(done * duration_s)
-    finally:  # Ctrl-C: the queued runs are dropped, the running ones (a second or so) finish
-        pool.shutdown(wait=True, cancel_futures=True)
-
-
 def _fly(b: _Batch, progress: bool) -> dict[str, np.ndarray]:
-    """Run the kernel over the whole batch (``_fly_run``: a batch of one here, one sim-second per call so a
-    progress bar moves; a larger one on threads, ``_fly_batch``)."""
+    """Run the kernel over the whole batch, one sim-second per call (so a progress bar moves): ``_fly_runs``
+    for a batch of one, ``_simulate`` for more."""
     s0 = b.specs[0].scenario
     n, dtc, n_log = len(b.specs), s0.control_dt_s, b.n_log
     x = b.x0.copy()
@@ -309,14 +322,15 @@ def _fly(b: _Batch, progress: bool) -> dict[str, np.ndarray]:
             b.bounds, b.pp, out["p"], out["q"], out["yaw"], out["k"], out["rotor"], out["idx"], out["stopped"],
             out["blown"], out["settled_out"], ring, current, cur_idx, echo, b.meas)
     try:
-        if n == 1:  # one sim-second per call, so a progress bar moves
-            chunk = max(1, int(round(1.0 / dtc)))
-            for k0 in range(0, b.k_steps, chunk):
-                _fly_run(0, *args, k0, min(b.k_steps, k0 + chunk))
-                if bar is not None:
-                    bar.update_to(min(b.k_steps, k0 + chunk) * dtc)
-        else:
-            _fly_batch(args, n, b.k_steps, bar, s0.duration_s)
+        chunk = max(1, int(round(1.0 / dtc)))  # a sim-second per call (so a progress bar moves)
+        for k0 in range(0, b.k_steps, chunk):
+            k1 = min(b.k_steps, k0 + chunk)
+            if n == 1:
+                _fly_runs(0, 1, *args, k0, k1)
+            else:
+                _simulate(*args, k0, k1)
+            if bar is not None:
+                bar.update_to(k1 * dtc * n)
     finally:
         if bar is not None:
             bar.close()

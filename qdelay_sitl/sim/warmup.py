@@ -1,12 +1,12 @@
 """Compile the in-process runner's kernels into numba's on-disk cache, so that the first ``qdelay-sitl run``
 or ``qdelay-sitl reproduce`` after an install loads them instead of compiling them (issue 24).
 
-``make venv`` runs it after the install (``python -m qdelay_sitl.sim.warmup``). Every in-process command
-(``run``, ``reproduce``, ``margin``, ``sweep``) flies the one serial kernel ``runner._fly_run`` (a batch on
-threads), whose argument types depend neither on the scenario nor on the controller nor on the batch size:
-a batch of one and one of two, a few control steps each, compile and check every signature the commands
-call. The cache is keyed on the kernels' sources (``qdelay_sitl/jit.py``): after an edit the next run
-compiles afresh, warm-up or not.
+``make venv`` runs it after the install (``python -m qdelay_sitl.sim.warmup``). A batch of one run flies
+the serial kernel ``runner._fly_runs`` (what ``run`` needs), a batch of two the parallel ``runner._simulate``
+(what ``reproduce``, ``margin`` and ``sweep`` need), a few control steps each: the kernels' argument types
+depend neither on the scenario nor on the controller nor on the batch size, so the two calls compile every
+signature the commands call. The cache is keyed on the kernels' sources (``qdelay_sitl/jit.py``): after an
+edit the next run compiles afresh, warm-up or not.
 
     python -m qdelay_sitl.sim.warmup        # prints what it compiled or loaded and how long it took
 """
@@ -25,7 +25,7 @@ def warm(scenario: str = "table1/0", duration_s: float = 0.01) -> list[tuple[str
     s = load_scenario(scenario, overrides={"duration_s": duration_s})
     out = []
     for what, specs in (("a run", [RunSpec(s, "adaptive")]),
-                        ("a batch of two (loads what the run compiled)", [RunSpec(s, "adaptive"), RunSpec(s, "lee")])):
+                        ("a batch of two", [RunSpec(s, "adaptive"), RunSpec(s, "lee")])):
         t0 = time.perf_counter()
         run_batch(specs)
         out.append((what, time.perf_counter() - t0))
