@@ -124,8 +124,8 @@ def _fly_runs(n_begin, n_end, x, rotor, cp, cs, delay_on, ref_p, ref_v, ref_a, r
               log_every, bound_m, pp, log_p, log_q, log_yaw, log_k, log_rotor, log_idx, stopped_at, blown_at,
               settled_out, ring_all, current_all, cur_idx_all, echo_all, meas, k_begin, k_end) -> None:
     """Control steps ``k_begin``..``k_end`` of runs ``n_begin``..``n_end`` of the batch, run by run, serial:
-    what a batch of one (``qdelay-sitl run``) flies, without the parallel loop's start-up per call, its
-    compile (about half the parallel kernel's CPU) or its load. ``_simulate`` runs the same body in parallel.
+    the closed loop. A batch of one (``qdelay-sitl run``) calls it directly, without the parallel loop's
+    start-up per call, its compile or its load; ``_simulate`` calls it per run, in parallel.
 
     In/out: x (N, 13), rotor (N, 4) [rad/s], cs (N, CS_DIM), ring_all (N, ring_len, 4) commands sent by
     step modulo ring_len, current_all (N, 4) the command held, cur_idx_all (N,) its index, echo_all (N,)
@@ -162,31 +162,17 @@ def _fly_runs(n_begin, n_end, x, rotor, cp, cs, delay_on, ref_p, ref_v, ref_a, r
 def _simulate(x, rotor, cp, cs, delay_on, ref_p, ref_v, ref_a, ref_yaw, applied, substeps, dt_phys, log_every,
               bound_m, pp, log_p, log_q, log_yaw, log_k, log_rotor, log_idx, stopped_at, blown_at, settled_out,
               ring_all, current_all, cur_idx_all, echo_all, meas, k_begin, k_end) -> None:
-    """``_fly_runs`` over all N runs, parallel over runs (a batch of more than one; the arrays as there).
-
-    The loop body is ``_fly_runs``'s, written out again: batches flown by the serial kernel instead (on one
-    thread, or a block of runs per thread) took 1.3-1.45x this loop's CPU per run (6 and 33 paper runs,
-    side by side; the cause is not found), while a batch of one took this loop 2x the serial kernel's."""
+    """``_fly_runs`` over all N runs, parallel over runs (a batch of more than one; the arrays as there): the
+    closed loop exists once, and this loop flies it as fast per run as the loop written out here did (one
+    variant's 33 paper runs, side by side), while a batch of one, which this loop flew 2x slower than the
+    serial kernel, calls ``_fly_runs`` directly."""
     for n in prange(x.shape[0]):
-        ring, current, cur_idx, xn = ring_all[n], current_all[n], cur_idx_all[n], x[n]
-        rotor_cmd = np.zeros(4)
-        echo = -1.0 if cur_idx < 0 else echo_all[n]
-        for k in range(k_begin, k_end):
-            if blown_at[n] < 0:
-                _send_command(delay_on[n], cp[n], cs[n], xn, ring, k, ref_p, ref_v, ref_a, ref_yaw, echo, meas[n])
-                idx = applied[n, k]
-                if idx > cur_idx:
-                    current[:] = ring[idx % ring.shape[0]]
-                    cur_idx = idx
-                    echo = (k - idx) * cp[n, CP_DT]  # age of the command in force when it took effect
-                held_rotor_command(delay_on[n], cp[n], cs[n], xn, current, rotor_cmd)
-                err = physics_substeps(xn, rotor[n], rotor_cmd, k, substeps, dt_phys, pp, n, ref_p[k])
-                _check_bound(n, k, err, bound_m[n], substeps, dt_phys, stopped_at, blown_at, settled_out)
-            if k % log_every == 0 and k // log_every < log_p.shape[1]:
-                _log_sample(n, k // log_every, stopped_at[n] < 0, xn, cs[n], rotor[n], cur_idx,
-                            log_p, log_q, log_yaw, log_k, log_rotor, log_idx)
-        cur_idx_all[n] = cur_idx
-        echo_all[n] = echo
+        # int64, as a batch of one passes it: the parallel loop's index is unsigned, and an unsigned n would
+        # compile every callee a second time for that type
+        i = np.int64(n)
+        _fly_runs(i, i + 1, x, rotor, cp, cs, delay_on, ref_p, ref_v, ref_a, ref_yaw, applied, substeps, dt_phys,
+                  log_every, bound_m, pp, log_p, log_q, log_yaw, log_k, log_rotor, log_idx, stopped_at, blown_at,
+                  settled_out, ring_all, current_all, cur_idx_all, echo_all, meas, k_begin, k_end)
 
 
 @dataclass(frozen=True)
