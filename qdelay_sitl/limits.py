@@ -8,6 +8,11 @@ from __future__ import annotations
 
 MAX_PORT = 65535  # a UDP / TCP port
 
+# A payload [kg]: far above what any quadrotor this models lifts (the paper airframe's four rotors at their
+# speed limit lift 4.9 kg in all), so a larger value is a typo, not an experiment; 1e300 kg would overflow
+# the dynamics' squares to inf before the run could say it diverged.
+MAX_PAYLOAD_KG = 1000.0
+
 # Commands the delay line holds in flight (``qdelay_sitl.delay.line.DelayLine``'s default ``max_pending``,
 # the plant's command line): a delay profile's largest delay must fit in it at the control rate, i.e.
 # max_delay_s <= DELAY_LINE_SLOTS * control_dt_s (4.096 s at 1 kHz, 16.4 s at 250 Hz).

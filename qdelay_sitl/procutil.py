@@ -96,6 +96,7 @@ def delay_argv(args: argparse.Namespace) -> list[str]:
 def add_process_arguments(p: argparse.ArgumentParser) -> None:
     """The command-line options ``qdelay-plant`` and ``qdelay-gateway`` share (config, overrides, endpoints)."""
     from qdelay_sitl.cli_args import CONTROLLER_KINDS, number
+    from qdelay_sitl.limits import MAX_PAYLOAD_KG
 
     p.add_argument("--config", type=Path, help="SITL config TOML (default configs/sitl/default.toml)")
     p.add_argument("--scenario", help="override the config's scenario (name or TOML path)")
@@ -103,7 +104,7 @@ def add_process_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mode", choices=("lockstep", "realtime"), help="override the config's mode")
     p.add_argument("--controller-config", metavar="NAME|PATH",
                    help="controller parameter file: a name in configs/controllers/ (robust, paper, ...) or a TOML")
-    p.add_argument("--payload-kg", type=number(min=0.0), metavar="KG",
+    p.add_argument("--payload-kg", type=number(min=0.0, max=MAX_PAYLOAD_KG), metavar="KG",
                    help="payload the vehicle carries, unknown to the controller (overrides the scenario's)")
     add_delay_arguments(p)
     p.add_argument("--zenoh", help="override the zenoh config of this process: a name (client, peer-plant, "

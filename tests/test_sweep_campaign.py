@@ -74,6 +74,7 @@ def test_given_an_edited_scenario_file_then_the_runs_get_new_keys(tmp_path):
     ('\n[axes]\ndelay_measurement = [{}, {scale = -1}]\n', "axes.delay_measurement[1].scale", ">= 0.0"),
     ('\n[axes]\ndelay_measurement = [{source = "gps"}]\n', "axes.delay_measurement[0].source", "must be one of"),
     ('\n[axes]\ndelay_measurement = [0.5]\n', "axes.delay_measurement[0]", "expected a table"),
+    ('\n[axes]\npayload_kg = [0.7, 1e300]\n', "axes.payload_kg[1]", "<= 1000"),
 ])
 def test_given_a_bad_campaign_key_then_the_error_names_the_file_and_the_key(tmp_path, extra, key, words):
     path = _write(tmp_path, BASE + extra)

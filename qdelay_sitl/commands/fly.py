@@ -9,6 +9,7 @@ from pathlib import Path
 
 def add_parser(subparsers) -> None:
     from qdelay_sitl.cli_args import CONTROLLER_KINDS, number
+    from qdelay_sitl.limits import MAX_PAYLOAD_KG
 
     p = subparsers.add_parser("fly", help="fly one scenario through plant and gateway processes over Zenoh")
     p.add_argument("name", help="scenario name (e.g. table2/0.2) or TOML path")
@@ -16,7 +17,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--controller", choices=CONTROLLER_KINDS, help="controller kind (default: the scenario's)")
     p.add_argument("--controller-config", metavar="NAME|PATH",
                    help="controller parameter file: a name in configs/controllers/ or a TOML (default: the scenario's)")
-    p.add_argument("--payload-kg", type=number(min=0.0), metavar="KG", help="override the scenario's payload [kg]")
+    p.add_argument("--payload-kg", type=number(min=0.0, max=MAX_PAYLOAD_KG), metavar="KG",
+                   help="override the scenario's payload [kg]")
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.add_argument("--config", help="SITL config (name or TOML path) whose settings to use (ports are chosen fresh)")
     p.add_argument("--duration", type=number(min=0.0, min_exclusive=True), help="override the scenario's duration [s]")

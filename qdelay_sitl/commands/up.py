@@ -27,6 +27,7 @@ GCS_CONFIG = "gcs"  # sitl/gcs.toml through the config layers (qdelay_sitl.confi
 
 def add_parser(subparsers) -> None:
     from qdelay_sitl.cli_args import CONTROLLER_KINDS, number
+    from qdelay_sitl.limits import MAX_PAYLOAD_KG
     from qdelay_sitl.procutil import add_delay_arguments, add_fleet_port_arguments
     from qdelay_sitl.rt_sched import add_rt_priority_argument
 
@@ -43,7 +44,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--controller", choices=CONTROLLER_KINDS, help="controller kind (default: the scenario's)")
     p.add_argument("--controller-config", metavar="NAME|PATH",
                    help="controller parameter file: a name in configs/controllers/ or a TOML (default: the scenario's)")
-    p.add_argument("--payload-kg", type=number(min=0.0), metavar="KG",
+    p.add_argument("--payload-kg", type=number(min=0.0, max=MAX_PAYLOAD_KG), metavar="KG",
                    help="payload the vehicle carries, unknown to the controller (m_hat stays nominal)")
     add_delay_arguments(p)
     p.add_argument("--identity", choices=("px4", "ardupilot", "off"),

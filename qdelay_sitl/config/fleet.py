@@ -33,6 +33,7 @@ from pathlib import Path
 
 from qdelay_sitl.config.process_table import output_path
 from qdelay_sitl.config.sitl import SitlConfig, load_sitl_config, resolve_sitl_config
+from qdelay_sitl.limits import MAX_PAYLOAD_KG
 from qdelay_sitl.strict import ConfigError, Section, load_toml
 
 MAX_VEHICLES = 10  # API ports 14540..14549 (PX4's convention)
@@ -60,7 +61,7 @@ def _vehicle_overrides(table, i: int, src: Path) -> dict:
     sec = Section(table, src, f"vehicle[{i}]")
     ov: dict = {}
     if sec.has("payload_kg"):
-        ov["payload_kg"] = sec.number("payload_kg", min=0.0)
+        ov["payload_kg"] = sec.number("payload_kg", min=0.0, max=MAX_PAYLOAD_KG)
     initial: dict = {}
     if sec.has("position_enu_m"):
         initial["position_enu_m"] = list(sec.vector("position_enu_m", 3))

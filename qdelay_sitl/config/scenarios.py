@@ -51,7 +51,7 @@ from qdelay_sitl.config import paths as config_paths
 from qdelay_sitl.control.params import ControllerConfig, load_controller_config
 from qdelay_sitl.delay.measurement import DelayMeasurement, delay_measurement_from_section
 from qdelay_sitl.delay.site import DELAY_ON_CODES
-from qdelay_sitl.limits import DELAY_LINE_SLOTS, MAX_CONTROL_STEPS, MAX_LOG_DT_S
+from qdelay_sitl.limits import DELAY_LINE_SLOTS, MAX_CONTROL_STEPS, MAX_LOG_DT_S, MAX_PAYLOAD_KG
 from qdelay_sitl.model.airframe import VehicleParams
 from qdelay_sitl.strict import ConfigError, Section, load_toml
 
@@ -337,7 +337,7 @@ def load_scenario(name_or_path: str, *, controller_kind: str | None = None, over
     vehicle_path = _ref_key(sec, "vehicle", base, "vehicles")
     controller_path = _ref_key(sec, "controller", base, "controllers")
     model = sec.string("model", "nominal", choices=MODELS)
-    payload = sec.number("payload_kg", 0.0, min=0.0)
+    payload = sec.number("payload_kg", 0.0, min=0.0, max=MAX_PAYLOAD_KG)
     disturbance = sec.string("disturbance", "none", choices=("none", "paper"))
     dist_phase = sec.number("disturbance_phase_rad", 0.0)
     duration = _duration(sec)

@@ -69,6 +69,7 @@ from typing import Any
 from qdelay_sitl.config import paths as config_paths
 from qdelay_sitl.control.params import KINDS as CONTROLLER_KINDS
 from qdelay_sitl.delay.site import DELAY_ON_FOR_SPLIT, SPLIT_FOR_DELAY_ON
+from qdelay_sitl.limits import MAX_PAYLOAD_KG
 from qdelay_sitl.strict import ConfigError, Section, load_toml
 from qdelay_sitl.wire.keys import check_vehicle
 
@@ -265,8 +266,9 @@ def scenario_cli_overrides(args) -> dict:
         ov["controller"] = str(resolve_controller_config(name))
     payload = getattr(args, "payload_kg", None)
     if payload is not None:
-        if not (math.isfinite(payload) and payload >= 0.0):
-            raise ConfigError("--payload-kg", None, f"must be a finite number >= 0, got {payload!r}")
+        if not (math.isfinite(payload) and 0.0 <= payload <= MAX_PAYLOAD_KG):
+            raise ConfigError("--payload-kg", None,
+                              f"must be a finite number in [0, {MAX_PAYLOAD_KG:g}] kg, got {payload!r}")
         ov["payload_kg"] = float(payload)
     delay = cli_delay_table(getattr(args, "delay", None), getattr(args, "jitter", None), getattr(args, "loss", None))
     if delay is not None:

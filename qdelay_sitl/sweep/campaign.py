@@ -47,6 +47,7 @@ from pathlib import Path
 import numpy as np
 
 from qdelay_sitl.delay.site import DELAY_ON_CODES, DELAY_ON_FOR_SPLIT
+from qdelay_sitl.limits import MAX_PAYLOAD_KG
 from qdelay_sitl.strict import ConfigError, Section, load_toml
 
 #: The axes in the order they nest (the last varies fastest, then the draw, then the controller).
@@ -159,7 +160,7 @@ def _axes(sec: Section, base_dir: Path, mc: dict) -> dict:
     delay = _delay_axis(sec, base_dir)
     if delay is not None:
         axes["delay"] = delay
-    for name, lo, hi in (("jitter_s", 0.0, None), ("loss", 0.0, 1.0), ("payload_kg", 0.0, None),
+    for name, lo, hi in (("jitter_s", 0.0, None), ("loss", 0.0, 1.0), ("payload_kg", 0.0, MAX_PAYLOAD_KG),
                          ("disturbance_phase_rad", None, None)):
         if sec.has(name):
             axes[name] = _numbers(sec, name, lo, hi)

@@ -150,3 +150,10 @@ def test_given_hostile_arguments_when_a_command_starts_then_exit_2_with_a_messag
                 assert text.strip(), shown  # a message saying what is wrong
 
     check()
+
+
+@pytest.mark.parametrize("argv", [["fly", "--payload-kg", "1e300"], ["up", "--payload-kg", "1001"]])
+def test_given_a_payload_no_quadrotor_lifts_when_given_on_the_command_line_then_exit_2_naming_the_range(argv):
+    r = subprocess.run([sys.executable, "-m", "qdelay_sitl.cli", *argv, "--out", "/nonexistent/never"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "--payload-kg: must be <= 1000" in r.stderr, r.stderr

@@ -249,6 +249,7 @@ def test_given_a_delay_the_delay_line_cannot_hold_when_the_scenario_loads_then_r
     ("duration_s = 0.0001", "duration_s", "at least one control step"),
     ("[metrics]\nt_start_s = 100", "metrics.t_start_s", "must be <= 1.99 s"),
     ("[sim]\nlog_dt_s = 1e300", "sim.log_dt_s", "must be <= 3600"),
+    ("payload_kg = 1e300", "payload_kg", "must be <= 1000"),
 ])
 def test_given_a_run_its_metrics_or_memory_cannot_take_when_loaded_then_refused(tmp_path, extra, key, words):
     p = tmp_path / "s.toml"
