@@ -236,12 +236,17 @@ class Routed:
 
 def lockstep_at_the_flown_delay(scenario, controller: str, plant_log: Path, work_dir: Path):
     """The lockstep (in-process) flight a realtime flight should match: the scenario's constant injected
-    delay plus, command by command, what the realtime loop added on top of it in that flight (each
-    command's state-to-command age over the link plus the lateness of its injected delay, from the plant's
-    log), replayed as a delay trace. Lee at 0.2 s on table2/0.2 gains ~11 % x RMSE per 5 ms of extra delay
-    and is convex in it, so neither the bare 0.2 s nor 0.2 s + the age p50 is the flight that was flown
-    (CI 2026-12-21: realtime x 0.0762 m at age p50 5.3 ms, lockstep 0.0680 at 0.200 s; under load a TLS
-    flight had age p50 2.0 ms, mean 10.2 ms, p99 86 ms). Returns (RunResult, mean total delay [s])."""
+    delay plus, command by command, what the realtime loop added on top of it in that flight, replayed as
+    a delay trace. Command k's delay is timed from its state's sim time k * dt, so the loop added: the
+    lateness of state k's publication (``period_lateness_s``, one per control step), the command's age
+    over the link (``ages_s``, one per command received, in arrival order: sequence order unless the
+    link reordered), and the lateness of the physics tick that applied it (``delay_errors_s``: one per
+    command applied, not per command, so only its mean is used). The replay applies commands on the
+    control grid, as the runner does, where the realtime plant applies them at physics ticks: it is
+    accurate to one control period. Lee at 0.2 s on table2/0.2 gains ~11 % x RMSE per 5 ms of extra
+    delay and is convex in it, so neither the bare 0.2 s nor 0.2 s + the age p50 is the flight that was
+    flown (CI 2026-12-21: realtime x 0.0762 m at age p50 5.3 ms, lockstep 0.0680 at 0.200 s; under load a
+    TLS flight had age p50 2.0 ms, mean 10.2 ms, p99 86 ms). Returns (RunResult, mean total delay [s])."""
     from dataclasses import replace
 
     import numpy as np
@@ -250,12 +255,16 @@ def lockstep_at_the_flown_delay(scenario, controller: str, plant_log: Path, work
 
     assert scenario.delay["kind"] == "constant", scenario.delay
     log = np.load(plant_log)
-    ages, late = np.asarray(log["ages_s"], float), np.asarray(log["delay_errors_s"], float)
-    n = min(ages.size, late.size)
-    added = ages[:n] + np.maximum(0.0, late[:n])
-    added = np.where(np.isfinite(added), added, np.nanmean(added))
     k_steps = int(round(scenario.duration_s / scenario.control_dt_s))
-    added = np.concatenate([added, np.full(max(0, k_steps - n), float(np.mean(added)))])[:k_steps]
+
+    def per_step(a: np.ndarray) -> np.ndarray:  # to k_steps values, the flight's mean where it has none
+        a = np.asarray(a, float)[:k_steps]
+        a = np.where(np.isfinite(a), a, np.nanmean(a))
+        return np.concatenate([a, np.full(k_steps - a.size, float(np.mean(a)))])
+
+    late_tick = np.asarray(log["delay_errors_s"], float)
+    added = (per_step(log["period_lateness_s"]).clip(min=0.0) + per_step(log["ages_s"])
+             + max(0.0, float(np.mean(late_tick))))
     h = float(scenario.delay["delay_s"]) + added
     trace = Path(work_dir) / "flown_delay.csv"
     t = np.arange(h.size) * scenario.control_dt_s

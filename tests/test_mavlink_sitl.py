@@ -1,6 +1,6 @@
 """Ground stations fly the real SITL: ``qdelay-sitl up`` starts plant and gateway as real processes
 (Zenoh peers on free loopback ports, realtime, the ``sitl`` scenario: landed and disarmed at the origin,
-robust controller, split "outer"), and a client on real UDP flies the vehicle across the Zenoh link:
+the unknown-delay headline controller, split "outer"), and a client on real UDP flies the vehicle across the Zenoh link:
 
 * a pymavlink client doing QGroundControl's connect sequence (AUTOPILOT_VERSION, PROTOCOL_VERSION,
   full parameter download, mission/fence/rally lists, SET_MODE) flies arm -> takeoff -> offboard circle

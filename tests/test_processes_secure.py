@@ -264,13 +264,15 @@ def test_given_mutual_tls_router_when_a_client_has_no_or_a_foreign_certificate_t
     assert seen == [b"good"]
 
 
-def test_given_secure_tls_link_when_flying_realtime_then_tracking_matches_the_open_link(sitl_factory):
+def test_given_secure_tls_link_when_flying_realtime_then_each_link_tracks_as_its_measured_latency_explains(
+        sitl_factory):
     """The realtime flight of test_processes_realtime (Lee, 0.2 s injected delay on the outer loop), over
     the open peer link and over mutual TLS + usrpwd through the router: each within 10 % of the lockstep
     flight at its own flown delay (0.2 s + the latency that flight's loop measured, command by command).
     The TLS flight goes through a router hop, so its latency and its RMSE are its own; what must not differ
-    is how well each link delivers what its latency explains. A link that drops or stalls commands is off
-    by far more (0.25 s without commands: 5x the y RMSE)."""
+    is how well each link delivers what its latency explains. A link that drops commands is off by far
+    more (0.25 s without commands: 5x the y RMSE); a stall shows in the measured ages, so the replay flies
+    it too: stalls are the watchdog's (1 s here, no FAILSAFE asserted), not this comparison's."""
     from _proc_helpers import lockstep_at_the_flown_delay
 
     # watchdog 1 s: on this loaded machine an open peer flight once went 0.25 s without a command (CPU

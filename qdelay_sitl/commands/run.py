@@ -22,7 +22,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--controller", choices=("adaptive", "nominal", "lee"), default=None,
                    help="controller kind (default: the scenario's)")
     p.add_argument("--controller-config", metavar="NAME|PATH", default=None,
-                   help="controller parameter file: a name in configs/controllers/ (robust = the headline, "
+                   help="controller parameter file: a name in configs/controllers/ (unknown_delay = the headline, "
                    "paper = the paper's literal gains) or a TOML path (default: the scenario's)")
     p.add_argument("--delay-on", choices=tuple(DELAY_ON_CODES), default=None, help="override the scenario's")
     p.add_argument("--duration", type=number(min=0.0, min_exclusive=True, allow_inf=True), default=None,

@@ -28,7 +28,8 @@ class InProcessBackend:
 
     Args:
         vehicle_path / controller_path: TOML configs (defaults: the paper's vehicle,
-            controllers/robust.toml as GCS sessions fly).
+            controllers/robust.toml: the measured-delay set GCS sessions flew until 2026-12-21;
+            sessions over Zenoh (`sitl.toml`) now fly unknown_delay.toml).
         payload_kg: payload added to the true vehicle (the controller keeps its nominal m_hat).
         control_dt_s / physics_dt_s: control period and RK4 step [s].
         x0: initial state (default: at rest on the ground at the origin).
@@ -44,7 +45,7 @@ class InProcessBackend:
         x0: np.ndarray | None = None,
     ) -> None:
         vpath = Path(vehicle_path or config_file("vehicles/paper.toml"))
-        cpath = Path(controller_path or config_file("controllers/robust.toml"))  # what GCS sessions fly
+        cpath = Path(controller_path or config_file("controllers/robust.toml"))  # see Args
         self.vehicle = load_vehicle(vpath, payload_kg)
         self.cfg = load_controller_config(cpath)
         self.control_dt_s = control_dt_s
