@@ -47,7 +47,8 @@ class _Version(argparse.Action):
     def __call__(self, parser, namespace, values, option_string=None) -> None:  # noqa: ANN001 - argparse's
         from qdelay_sitl import __version__
 
-        parser.exit(message=f"{parser.prog} {__version__}\n")
+        sys.stdout.write(f"{parser.prog} {__version__}\n")  # stdout, as argparse's "version" action writes it
+        parser.exit()
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -118,10 +118,20 @@ def test_given_two_dask_workers_on_separate_hosts_when_one_is_killed_mid_campaig
 
 
 def test_given_a_campaign_interrupted_at_half_when_rerun_then_only_unfinished_runs_run_and_the_table_is_the_same(
-        tmp_path, local_run):
+        tmp_path):
+    # the example campaign with 30 s flights instead of 5 s: at 5 s the 200 runs take ~3 s since the
+    # serial per-run kernel (64 runs/s), and the second half finished before a SIGINT sent at 100 landed
+    long = tmp_path / "long.toml"
+    text = CAMPAIGN.read_text(encoding="utf-8")
+    assert "duration_s = 5.0" in text
+    long.write_text(text.replace("duration_s = 5.0", "duration_s = 30.0"), encoding="utf-8")
+    sweep = [*SWEEP[:-1], str(long)]
+    whole = tmp_path / "whole"
+    r = subprocess.run([*sweep, "--out", str(whole)], capture_output=True, text=True, timeout=280)
+    assert r.returncode == 0, r.stderr[-3000:]
     out = tmp_path / "resumed"
     with Procs(tmp_path) as procs:
-        first = procs.start("first", [*SWEEP, "--out", str(out), "--batch-size", "10"])
+        first = procs.start("first", [*sweep, "--out", str(out), "--batch-size", "10"])
         _wait_runs(first, 100, 250)
         first.signal(signal.SIGINT)
         assert first.wait_exit(60) == 130, first.text[-3000:]
@@ -129,9 +139,9 @@ def test_given_a_campaign_interrupted_at_half_when_rerun_then_only_unfinished_ru
     recorded = _part_rows(out)
     assert 100 <= recorded < 200, recorded
     assert len(_table(out)) == recorded  # runs.parquet holds what was recorded when it stopped
-    r = subprocess.run([*SWEEP, "--out", str(out), "--batch-size", "10"], capture_output=True, text=True, timeout=280)
+    r = subprocess.run([*sweep, "--out", str(out), "--batch-size", "10"], capture_output=True, text=True, timeout=280)
     assert r.returncode == 0, r.stderr[-3000:]
     assert f"200 runs, {200 - recorded} to run" in r.stderr
     assert f"({200 - recorded} run now)" in r.stdout or f"{200 - recorded} run now" in r.stdout
     assert _part_rows(out) == 200  # nothing ran twice
-    assert_same_table(_table(local_run[0]), _table(out))
+    assert_same_table(_table(whole), _table(out))
