@@ -61,20 +61,51 @@ class CommandTracker:
 class Watchdog:
     """Command watchdog on *arrival* time (not application time, so long injected delays never trip it).
 
-    ``expired(now)`` is True once ``timeout_s`` passed since the last arrival (or since ``arm(now)``).
+    The link is judged on what it owes: a command answers a state, so the silence runs from the first state
+    sent after the last arrival (or from ``arm(now)``), and ``expired(now)`` is True once it passed
+    ``timeout_s``. Time in which the plant itself sent nothing is not the link's: where two states ``sent``
+    with a ``period_s`` (realtime) are more than two periods apart, the plant was not running (a host stall:
+    hypervisor steal, the scheduler), no state left it for the gateway to answer, and its own arrivals were
+    stamped late, so that gap less one period is excused (``excused_s``). Before, a 0.7 s stall of the plant
+    counted as 0.7 s of link silence in its catch-up steps and cut the rotors of a healthy link. A gateway
+    that stops answering while the plant sends on time trips it as before (no gap to excuse).
     """
 
     timeout_s: float
     last_arrival_s: float = math.nan
+    owed_since_s: float = math.nan  # the first state sent since the last arrival [s], NaN: none owed
+    excused_s: float = 0.0  # the plant's own send gaps since ``owed_since_s`` [s]
+    _last_sent_s: float = math.nan
 
     def arm(self, now_s: float) -> None:
-        self.last_arrival_s = now_s
+        self.last_arrival_s = self.owed_since_s = now_s
+        self.excused_s = 0.0
+        self._last_sent_s = math.nan
 
     def arrived(self, now_s: float) -> None:
         self.last_arrival_s = now_s
+        self.owed_since_s = math.nan
+        self.excused_s = 0.0
+
+    def sent(self, now_s: float, period_s: float | None = None) -> None:
+        """A state went out at ``now_s``; ``period_s``: the period states are due at (realtime), None: no
+        schedule (lockstep re-sends), no gap excused."""
+        if math.isnan(self.owed_since_s):
+            self.owed_since_s, self.excused_s = now_s, 0.0
+        elif period_s is not None and math.isfinite(self._last_sent_s):
+            gap = now_s - self._last_sent_s
+            if gap > 2.0 * period_s:
+                self.excused_s += gap - period_s
+        self._last_sent_s = now_s
+
+    def silence_s(self, now_s: float) -> float:
+        """The link's silence at ``now_s`` [s]: since the first state owed, less the plant's own gaps."""
+        if math.isnan(self.owed_since_s):
+            return 0.0
+        return now_s - self.owed_since_s - self.excused_s
 
     def expired(self, now_s: float) -> bool:
-        return math.isfinite(self.last_arrival_s) and now_s - self.last_arrival_s > self.timeout_s
+        return self.silence_s(now_s) > self.timeout_s
 
 
 def histogram_percentile(counts: np.ndarray, edges: np.ndarray, q: float) -> float:

@@ -177,6 +177,7 @@ class PlantNode:
         self.states.publish(k, core.t_s, core.state_for_step(), core.line.stats.last_delay_s, t_line)
         with self.lock:
             self.ages.sent(k, now_wall)
+            self.watchdog.sent(now_wall, core.dtc if self.realtime and not self.handshake else None)
 
     def link_stats(self) -> wire.LinkStats:
         st = self.core.line.stats
@@ -237,10 +238,12 @@ class PlantNode:
             self.failsafe_events += 1
             if self.realtime:
                 self.core.failsafe = self.failsafe_rotor
+            wd = self.watchdog
+            own = f" ({wd.excused_s:.3f} s of it the plant's own stall, not counted)" if wd.excused_s > 0 else ""
             self.log.error(
-                "FAILSAFE: no command for %.3f s (watchdog %.3f s): rotors -> %s %s",
-                now_wall - self.watchdog.last_arrival_s, self.watchdog.timeout_s, self.cfg.plant.failsafe,
-                "(sim time held)" if not self.realtime else f"{self.failsafe_rotor[0]:.1f} rad/s",
+                "FAILSAFE: no command for %.3f s (watchdog %.3f s): rotors -> %s %s%s",
+                now_wall - wd.last_arrival_s, wd.timeout_s, self.cfg.plant.failsafe,
+                "(sim time held)" if not self.realtime else f"{self.failsafe_rotor[0]:.1f} rad/s", own,
             )
 
     def log_events(self) -> None:
