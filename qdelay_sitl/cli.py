@@ -9,9 +9,13 @@ unknown one imports them all, so that the help and the error list every subcomma
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import pkgutil
+import signal
 import sys
+import threading
+from collections.abc import Iterator
 
 from qdelay_sitl import commands
 
@@ -51,10 +55,41 @@ class _Version(argparse.Action):
         parser.exit()
 
 
+def _raise_interrupt(_signum, _frame) -> None:
+    raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def interrupts_raise() -> Iterator[None]:
+    """SIGINT and SIGTERM raise KeyboardInterrupt in the main thread, whatever the process inherited.
+
+    A process started in the background by a shell without job control (``cmd &`` in a script, a CI step)
+    inherits SIGINT *ignored*, and Python then never installs its Ctrl-C handler: ``kill -INT`` did nothing
+    and an interrupted ``sweep`` ran on to the end. SIGTERM's default kills without cleanup (a sweep's
+    ``runs.parquet`` not written). Commands that supervise children or loops install their own handlers
+    over these (``procutil.stop_event_on_signals``). The handlers before are put back on the way out (a
+    caller's, e.g. a test calling ``main``)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {signal.SIGINT: signal.signal(signal.SIGINT, signal.default_int_handler),
+           signal.SIGTERM: signal.signal(signal.SIGTERM, _raise_interrupt)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run one subcommand. What reaches the user is one line, never a traceback: a configuration or
     option error (``ConfigError``, naming the file or option and the key) exits 2, Ctrl-C / SIGTERM exits
     130 saying what was kept (``qdelay_sitl.output.Interrupted``)."""
+    with interrupts_raise():
+        return _main(argv)
+
+
+def _main(argv: list[str] | None) -> int:
     from qdelay_sitl.output import Interrupted
     from qdelay_sitl.strict import ConfigError
 

@@ -6,6 +6,7 @@ one row for row, every number bit-identical (``wall_s`` aside), every run record
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import signal
@@ -77,6 +78,15 @@ def two_hosts():
         yield hosts
 
 
+@contextlib.contextmanager
+def _sigint_ignored():
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
 def _wait_runs(proc, at_least: int, timeout: float) -> int:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -130,7 +140,9 @@ def test_given_a_campaign_interrupted_at_half_when_rerun_then_only_unfinished_ru
     r = subprocess.run([*sweep, "--out", str(whole)], capture_output=True, text=True, timeout=280)
     assert r.returncode == 0, r.stderr[-3000:]
     out = tmp_path / "resumed"
-    with Procs(tmp_path) as procs:
+    with Procs(tmp_path) as procs, _sigint_ignored():
+        # started as a CI step or `cmd &` in a script starts it: with SIGINT ignored, inherited. Python then
+        # installs no Ctrl-C handler of its own, so the command must (before, this sweep ran on to 200/200)
         first = procs.start("first", [*sweep, "--out", str(out), "--batch-size", "10"])
         _wait_runs(first, 100, 250)
         first.signal(signal.SIGINT)
