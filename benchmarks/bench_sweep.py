@@ -137,10 +137,15 @@ def main() -> None:
             up, run, n = _timed_run(DaskExecutor(scheduler=addr), tasks, tmp / "cluster")
             rows.append(("--scheduler (dask scheduler + 2 dask workers)", up0 + up, run, n))
         finally:
-            for p in procs:
+            # workers first (a worker whose scheduler went first keeps trying to reconnect), then the
+            # scheduler; what has not stopped 15 s after SIGTERM is killed
+            for p in reversed(procs):
                 p.terminate()
-            for p in procs:
-                p.wait(10)
+                try:
+                    p.wait(15)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
     for name, up, run, n in rows:
         print(f"{name:48s} {n / run:6.2f} runs/s  ({n} runs in {run:.1f} s; start-up {up:.1f} s)")
     print(f"load average after: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
