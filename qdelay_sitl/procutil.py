@@ -93,6 +93,21 @@ def delay_argv(args: argparse.Namespace) -> list[str]:
     return out
 
 
+def add_split_argument(p: argparse.ArgumentParser) -> None:
+    """``--split full|outer``: where the injected delay acts (``qdelay_sitl.config.sitl.split_overrides``)."""
+    from qdelay_sitl.delay.site import SPLIT_CONTROLLER
+
+    p.add_argument("--split", choices=tuple(SPLIT_CONTROLLER),
+                   help="full: the gateway sends motor commands (rotor speeds) across the delayed link, the delay "
+                   "acts on both loops (delay_on = \"all\", eq (2) as written); outer: the attitude loop runs "
+                   "onboard and the delay acts on the position loop (delay_on = \"position\"). Overrides the "
+                   "scenario's delay_on; where that changes it and no --controller-config is given, the "
+                   f"controller is the split's own ({SPLIT_CONTROLLER['full']} for full: told the plant's echo of "
+                   "the motor command's age; unknown_delay_full is told only the bound; "
+                   f"{SPLIT_CONTROLLER['outer']} for outer, told only the bound). A SITL config that sets the "
+                   "other split is an error. Default: the scenario's delay_on")
+
+
 def add_process_arguments(p: argparse.ArgumentParser) -> None:
     """The command-line options ``qdelay-plant`` and ``qdelay-gateway`` share (config, overrides, endpoints)."""
     from qdelay_sitl.cli_args import CONTROLLER_KINDS, number
@@ -102,6 +117,7 @@ def add_process_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", help="override the config's scenario (name or TOML path)")
     p.add_argument("--controller", choices=CONTROLLER_KINDS, help="override the controller kind")
     p.add_argument("--mode", choices=("lockstep", "realtime"), help="override the config's mode")
+    add_split_argument(p)
     p.add_argument("--controller-config", metavar="NAME|PATH",
                    help="controller parameter file: a name in configs/controllers/ (robust, paper, ...) or a TOML")
     p.add_argument("--payload-kg", type=number(min=0.0, max=MAX_PAYLOAD_KG), metavar="KG",
@@ -130,7 +146,7 @@ def load_process_fleet(args: argparse.Namespace, role: str, read_settings: Calla
 
     return [(read_settings(cfg), scen) for cfg, scen in load_fleet(
         args.config, args.vehicles, scenario=args.scenario, controller=args.controller,
-        extra=cli_overrides(args, role), mode=args.mode, **kwargs)]
+        extra=cli_overrides(args, role), mode=args.mode, split=getattr(args, "split", None), **kwargs)]
 
 
 def run_process(role: str, args: argparse.Namespace, build: Callable[[threading.Event, logging.Logger], Any]) -> int:

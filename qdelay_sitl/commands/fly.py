@@ -10,10 +10,12 @@ from pathlib import Path
 def add_parser(subparsers) -> None:
     from qdelay_sitl.cli_args import CONTROLLER_KINDS, number
     from qdelay_sitl.limits import MAX_PAYLOAD_KG
+    from qdelay_sitl.procutil import add_split_argument
 
     p = subparsers.add_parser("fly", help="fly one scenario through plant and gateway processes over Zenoh")
     p.add_argument("name", help="scenario name (e.g. table2/0.2) or TOML path")
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    add_split_argument(p)
     p.add_argument("--controller", choices=CONTROLLER_KINDS, help="controller kind (default: the scenario's)")
     p.add_argument("--controller-config", metavar="NAME|PATH",
                    help="controller parameter file: a name in configs/controllers/ or a TOML (default: the scenario's)")
@@ -30,7 +32,7 @@ def add_parser(subparsers) -> None:
 def derived_config(args, out: Path) -> Path:
     """The SITL config this flight runs with: the user's (or none) + scenario, mode, fresh ports, logs."""
     from qdelay_sitl.config.paths import config_file
-    from qdelay_sitl.config.sitl import resolve_sitl_config, scenario_cli_overrides
+    from qdelay_sitl.config.sitl import resolve_sitl_config, scenario_cli_overrides, split_overrides
     from qdelay_sitl.config.toml_writer import dump_sitl_config
     from qdelay_sitl.launcher import free_ports
     from qdelay_sitl.strict import load_toml
@@ -53,6 +55,13 @@ def derived_config(args, out: Path) -> Path:
     if args.control_dt is not None:
         ov["sim"] = {**ov.get("sim", {}), "control_dt_s": args.control_dt}
     ov.update(scenario_cli_overrides(args))
+    if getattr(args, "split", None) is not None:  # resolved here, so the written sitl.toml flies it as is
+        from qdelay_sitl.config.scenarios import load_scenario
+
+        scen = load_scenario(data["scenario"], overrides=ov or None)
+        src = resolve_sitl_config(args.config) if args.config is not None else "command line"
+        ov.update(split_overrides(args.split, {**(scen.sitl or {}), **data}, ov, scen.delay_on, src))
+        data["split"] = args.split
     if ov:
         data["overrides"] = ov
     pp, gp = free_ports(2)

@@ -11,6 +11,11 @@ process serving them, both clients of the router; vehicle i is ``uav{i+1}``, MAV
 to the GCS port (``--gcs-port``, 14550) and to its API port ``--api-port-base`` + i (14540 + i) from its own
 socket, its logs in ``<out>/uav{i+1}/``. N = 1 is the single vehicle as before.
 
+``--split full`` (issue 22) flies the delay on the motor commands: the gateway sends rotor speeds across the
+delayed link and the plant echoes the motor command's age; the scenario's ``delay_on`` becomes "all" and,
+without ``--controller-config``, the controller is the full split's measured-delay one (``measured_full``, told
+the plant's echo; ``qdelay_sitl.delay.site.SPLIT_CONTROLLER``, ``qdelay_sitl.config.sitl.split_overrides``).
+
 ``--secure`` (issue 13) runs plant and gateway as clients of a ``qdelay-sitl router --credentials`` with
 passwords generated for this session into ``<out>/secrets/`` (0600), so only this vehicle's gateway can
 command its plant; a fleet's one plant and one gateway process log in as ``fleet.plant`` /
@@ -28,7 +33,7 @@ GCS_CONFIG = "gcs"  # sitl/gcs.toml through the config layers (qdelay_sitl.confi
 def add_parser(subparsers) -> None:
     from qdelay_sitl.cli_args import CONTROLLER_KINDS, number
     from qdelay_sitl.limits import MAX_PAYLOAD_KG
-    from qdelay_sitl.procutil import add_delay_arguments, add_fleet_port_arguments
+    from qdelay_sitl.procutil import add_delay_arguments, add_fleet_port_arguments, add_split_argument
     from qdelay_sitl.rt_sched import add_rt_priority_argument
 
     p = subparsers.add_parser(
@@ -41,6 +46,7 @@ def add_parser(subparsers) -> None:
                    "session)")
     p.add_argument("--scenario", help="scenario name or TOML path (its [sitl] table, if any, applies)")
     p.add_argument("--mode", choices=("lockstep", "realtime"))
+    add_split_argument(p)
     p.add_argument("--controller", choices=CONTROLLER_KINDS, help="controller kind (default: the scenario's)")
     p.add_argument("--controller-config", metavar="NAME|PATH",
                    help="controller parameter file: a name in configs/controllers/ or a TOML (default: the scenario's)")
@@ -96,6 +102,8 @@ def children(args) -> list:
     common += delay_argv(args)
     if getattr(args, "mode", None):
         common += ["--mode", args.mode]
+    if getattr(args, "split", None):
+        common += ["--split", args.split]
     if getattr(args, "out", None) is not None:
         common += ["--out", str(Path(args.out).resolve())]
     rt = [] if getattr(args, "rt_priority", None) is None else ["--rt-priority", str(args.rt_priority)]
@@ -146,7 +154,7 @@ def check_configs(specs) -> None:
         if spec.name in ("plant", "gateway"):
             a, _ = parser.parse_known_args(spec.argv[3:])  # after [python, -m, module]
             fleet = load_fleet(a.config, a.vehicles, scenario=a.scenario, controller=a.controller,
-                               extra=cli_overrides(a, spec.name), mode=a.mode, gcs_port=a.gcs_port,
+                               extra=cli_overrides(a, spec.name), mode=a.mode, split=a.split, gcs_port=a.gcs_port,
                                api_port_base=a.api_port_base)
             if len(fleet) > 1 and fleet[0][0].mode != "realtime":
                 raise ConfigError(fleet[0][0].source, "mode", "a fleet flies in realtime only (--mode realtime)")

@@ -68,7 +68,7 @@ from typing import Any
 
 from qdelay_sitl.config import paths as config_paths
 from qdelay_sitl.control.params import KINDS as CONTROLLER_KINDS
-from qdelay_sitl.delay.site import DELAY_ON_FOR_SPLIT, SPLIT_FOR_DELAY_ON
+from qdelay_sitl.delay.site import DELAY_ON_FOR_SPLIT, SPLIT_CONTROLLER, SPLIT_FOR_DELAY_ON
 from qdelay_sitl.limits import MAX_PAYLOAD_KG
 from qdelay_sitl.strict import ConfigError, Section, load_toml
 from qdelay_sitl.wire.keys import check_vehicle
@@ -159,11 +159,13 @@ def load_sitl_config(
     controller: str | None = None,
     mode: str | None = None,
     extra: dict | None = None,
+    split: str | None = None,
 ):
     """Load a SITL config and its scenario. Returns ``(SitlConfig, Scenario)``.
 
     ``scenario`` / ``controller`` / ``mode`` override the file (command line); ``extra`` is merged over
-    the file's tables (used by ``fly`` and tests to set ports and log paths).
+    the file's tables (used by ``fly`` and tests to set ports and log paths). ``split`` (``--split``) sets
+    where the delay acts, overriding the scenario's ``delay_on`` (``split_overrides``).
 
     Raises:
         ConfigError: naming the file and the key.
@@ -192,6 +194,12 @@ def load_sitl_config(
     scen = load_scenario(scen_name, controller_kind=ctrl_kind, overrides=overrides or None)
     # the scenario's [sitl] table is the base; this file wins
     merged = _merge(scen.sitl or {}, {k: v for k, v in data.items()})
+    if split is not None:
+        more = split_overrides(split, merged, overrides, scen.delay_on, src)
+        merged["split"] = split
+        if more:
+            overrides = {**overrides, **more}
+            scen = load_scenario(scen_name, controller_kind=ctrl_kind, overrides=overrides)
     sec = Section(merged, src)
     sec.raw("scenario")
     sec.raw("controller", None)
@@ -211,6 +219,37 @@ def load_sitl_config(
         scenario_obj=scen,
     )
     return cfg, scen
+
+
+def split_overrides(split: str, data: dict, overrides: dict, delay_on: str, src: Path) -> dict:
+    """The scenario overrides that fly ``split`` asked for on the command line: ``delay_on`` of that split
+    (``qdelay_sitl.delay.site``; "full" delays the motor commands, eq (2) as written) and, when nothing names
+    a controller (no ``[overrides] controller``, no ``--controller-config``) and the scenario's placement
+    differs, ``SPLIT_CONTROLLER[split]``. ``data`` is the SITL config (over its scenario's ``[sitl]`` table).
+
+    Raises:
+        ConfigError: an unknown split, or a SITL config that pins the other placement (its ``split`` or its
+            ``[overrides] delay_on``).
+    """
+    if split not in DELAY_ON_FOR_SPLIT:
+        raise ConfigError("--split", None, f"expected one of {tuple(DELAY_ON_FOR_SPLIT)}, got {split!r}")
+    want = DELAY_ON_FOR_SPLIT[split]
+    pinned = data.get("split")
+    if pinned is not None and pinned != split:
+        raise ConfigError(src, "split", f"split = {pinned!r} contradicts --split {split} (command line); drop "
+                                        "one of them")
+    told = overrides.get("delay_on")
+    if told is not None and told != want:
+        raise ConfigError(src, "overrides.delay_on",
+                          f"delay_on = {told!r} flies split {SPLIT_FOR_DELAY_ON.get(told, '?')!r}, which "
+                          f"contradicts --split {split} (command line: delay_on = {want!r}); drop one of them")
+    if delay_on == want:
+        return {}
+    out: dict = {"delay_on": want}
+    if "controller" not in overrides:
+        out["controller"] = str(config_paths.resolve("controllers", SPLIT_CONTROLLER[split],
+                                                     what="controller config").resolve())
+    return out
 
 
 def cli_overrides(args, role: str) -> dict | None:

@@ -15,3 +15,11 @@ SPLIT_FOR_DELAY_ON = dict(DELAY_SITES)
 DELAY_ON_FOR_SPLIT = {s: d for d, s in DELAY_SITES}
 #: Kernel code of delay_on = "all" (the held command is rotor speeds [rad/s]).
 MOTORS_DELAYED = DELAY_ON_CODES["all"]
+#: The controller each split flies when asked for on the command line (``--split``), nothing names one and the
+#: scenario was made for the other placement (its controller was tuned there: the outer split's
+#: unknown_delay.toml leaves the bound with the delay on the motor commands, ``qdelay-sitl margin``).
+#: full: measured_full, told the plant's echo of the motor command's age (an extension, labelled "measured").
+#: The full split's bound-only unknown_delay_full flies too but is slow and underdamped at a short delay: over
+#: a ground station's 2 m offboard square with 0.2 s on the motor path it overshot each corner by ~1 m
+#: (tests/test_full_split_sitl.py's session); it is one flag away (--controller-config unknown_delay_full).
+SPLIT_CONTROLLER = {"full": "measured_full", "outer": "unknown_delay"}

@@ -1,0 +1,139 @@
+"""The full split flown by a ground station (issue 22): ``qdelay-sitl up --split full --delay 0.2`` starts plant
+and gateway as real processes (Zenoh peers on free loopback ports, realtime, the ``sitl`` scenario), the gateway
+sends rotor speeds across the link with 0.2 s injected on it (the motor path: eq (2) as written, both loops
+delayed) and, with no ``--controller-config``, flies the full split's default controller (``measured_full``,
+told the plant's echo of the motor command's age). MAVSDK-Python (bundled mavsdk_server, real UDP MAVLink)
+arms, takes off to 2.5 m, holds, flies an offboard square (each corner reached and held) and lands; every
+step must pass, and MAVSDK's altitude must stay within 0.15 m of 2.5 m from 10 s after the take-off command
+for 5 s. The plant's ground truth shows the square and the landing at the origin."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import math
+import socket
+import time
+
+import numpy as np
+import pytest
+from _async_helpers import first_matching
+from _proc_helpers import PY, Procs
+from test_mavlink_sitl import _free_udp_port, _sitl_config, _stop_up
+
+pytestmark = pytest.mark.timeout(240)
+CLI = [PY, "-m", "qdelay_sitl.cli"]
+ALT_M = 2.5
+HOLD_TOL_M = 0.15
+SQUARE_NED = ((2.0, 0.0), (2.0, 2.0), (0.0, 2.0), (0.0, 0.0))  # north, east [m] at 2.5 m up
+CORNER_TOL_M = 0.3
+SETTLE_S = 2.0  # each corner: reached, then held within CORNER_TOL_M for this long
+
+
+async def _altitudes(drone, seconds: float) -> list[float]:
+    """MAVSDK's relative altitude [m] sampled for ``seconds``."""
+    out: list[float] = []
+
+    async def sample():
+        async for p in drone.telemetry.position():
+            out.append(p.relative_altitude_m)
+
+    with contextlib.suppress(asyncio.TimeoutError):
+        await asyncio.wait_for(sample(), seconds)
+    return out
+
+
+async def _errors(drone, target_ned, seconds: float) -> list[float]:
+    """MAVSDK's distance [m] to ``target_ned`` sampled for ``seconds``."""
+    out: list[float] = []
+
+    async def sample():
+        async for pv in drone.telemetry.position_velocity_ned():
+            p = pv.position
+            out.append(math.dist((p.north_m, p.east_m, p.down_m), target_ned))
+
+    with contextlib.suppress(asyncio.TimeoutError):
+        await asyncio.wait_for(sample(), seconds)
+    return out
+
+
+async def _square(drone, log: dict) -> None:
+    """Offboard: each corner of the square reached within ``CORNER_TOL_M`` (a bounded wait each) and held
+    there for ``SETTLE_S`` (an oscillating vehicle passes a corner without staying)."""
+    from mavsdk.offboard import PositionNedYaw
+
+    await drone.offboard.set_position_ned(PositionNedYaw(0.0, 0.0, -ALT_M, 0.0))
+    await drone.offboard.start()
+    await first_matching(drone.telemetry.flight_mode(), lambda m: m.name == "OFFBOARD", 5.0)
+    log["corners_s"] = []
+    for n, e in SQUARE_NED:
+        t0 = time.monotonic()
+        await drone.offboard.set_position_ned(PositionNedYaw(n, e, -ALT_M, 0.0))
+        await first_matching(drone.telemetry.position_velocity_ned(), lambda pv, n=n, e=e: math.dist(
+            (pv.position.north_m, pv.position.east_m, pv.position.down_m), (n, e, -ALT_M)) < CORNER_TOL_M, 30.0)
+        reached_s = time.monotonic() - t0
+        errs = await _errors(drone, (n, e, -ALT_M), SETTLE_S)
+        log["corners_s"].append((round(reached_s, 1), round(max(errs), 3) if errs else None))
+        assert errs and max(errs) < CORNER_TOL_M, (n, e, errs)
+    await drone.offboard.stop()
+
+
+async def _session(drone, log: dict) -> None:
+    await first_matching(drone.core.connection_state(), lambda s: s.is_connected, 30.0)
+    await first_matching(drone.telemetry.health(), lambda h: h.is_global_position_ok and h.is_home_position_ok
+                         and h.is_armable and h.is_local_position_ok, 20.0)
+    await drone.action.set_takeoff_altitude(ALT_M)
+    await drone.action.arm()
+    await first_matching(drone.telemetry.armed(), lambda a: a, 5.0)
+    await drone.action.takeoff()
+    t_takeoff = time.monotonic()
+    log["t_takeoff_wall"] = time.time()
+    await first_matching(drone.telemetry.in_air(), lambda a: a, 10.0)
+    await asyncio.sleep(max(0.0, 10.0 - (time.monotonic() - t_takeoff)))
+    alts = await _altitudes(drone, 5.0)
+    log["hold_alt_m"] = (min(alts), max(alts)) if alts else None
+    assert alts and max(abs(a - ALT_M) for a in alts) <= HOLD_TOL_M, alts
+    await _square(drone, log)
+    await drone.action.land()
+    await first_matching(drone.telemetry.landed_state(), lambda s: s.name == "ON_GROUND", 40.0)
+    await first_matching(drone.telemetry.armed(), lambda a: not a, 10.0)
+
+
+def test_given_up_split_full_with_02s_on_the_motor_path_when_mavsdk_flies_then_every_step_passes_and_it_holds_25m(
+        tmp_path):
+    pytest.importorskip("mavsdk", reason="MAVSDK-Python is in the test extra: pip install -e '.[test]'")
+    from mavsdk import System
+
+    port = _free_udp_port()
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        grpc_port = s.getsockname()[1]
+    out = tmp_path / "out"
+    log: dict = {}
+    with Procs(tmp_path) as procs:
+        drone = None
+        try:
+            cfg = _sitl_config(tmp_path, "gcs_full")
+            up = procs.start("up", [*CLI, "up", "--config", str(cfg), "--split", "full", "--delay", "0.2",
+                                    "--mavlink-link", f"udpout:127.0.0.1:{port}", "--out", str(out)])
+            up.wait_for(r"\[gateway\] .*MAVLink px4", 60)
+            drone = System(port=grpc_port)
+
+            async def main():
+                await drone.connect(system_address=f"udpin://127.0.0.1:{port}")
+                await _session(drone, log)
+
+            t0 = time.monotonic()
+            try:
+                asyncio.run(asyncio.wait_for(main(), 180.0))
+            finally:
+                print("full-split MAVSDK session", f"{time.monotonic() - t0:.1f} s", log)
+            _stop_up(procs, up)
+        finally:
+            if drone is not None:
+                drone._stop_mavsdk_server()
+    assert "[gateway] " in up.text and "controller adaptive, split full" in up.text, up.text[-3000:]
+    truth = np.load(out / "plant.npz")
+    p = truth["p_enu_m"]
+    assert np.allclose(p[-1], [0.0, 0.0, 0.0], atol=0.3), p[-1]  # back at the origin, on the ground
+    assert p[:, 0].max() > 1.7 and p[:, 1].max() > 1.7  # the square was flown (ENU east, north)
