@@ -25,12 +25,14 @@ from qdelay_sitl.config.paths import config_file
 from qdelay_sitl.config.scenarios import resolve_scenario_path
 from qdelay_sitl.config.toml_writer import dump_sitl_config
 from qdelay_sitl.console.settings import load_sitl_config
+from qdelay_sitl.delay.site import DELAY_ON_FOR_SPLIT
 from qdelay_sitl.launcher import free_ports
 
 MODES = ("lockstep", "realtime")
 IDENTITIES = ("px4", "ardupilot", "off")
 SECURITY = ("open", "usrpwd", "tls")  # qdelay_sitl.testing.secure
 CONTROLLERS = ("adaptive", "nominal", "lee")
+SPLITS = tuple(DELAY_ON_FOR_SPLIT)
 MAX_VEHICLES = 10  # qdelay_sitl.config.fleet.MAX_VEHICLES (API ports 14540..14549)
 
 
@@ -56,6 +58,10 @@ class SitlOptions:
         duration_s: simulated flight length [s].
         control_dt_s: control period [s] (default 0.004, as ``configs/sitl/default.toml``).
         delay_on: ``"all"`` (motor commands delayed, eq (2)) | ``"position"`` (outer loop delayed).
+        split: ``"full"`` (the gateway sends rotor speeds across the delayed link: ``delay_on = "all"``) |
+            ``"outer"`` (the attitude loop onboard: ``delay_on = "position"``), as ``qdelay-sitl up --split``:
+            where it changes the scenario's placement and no ``controller_config`` names one, the split's own
+            controller flies (``qdelay_sitl.delay.site.SPLIT_CONTROLLER``: ``measured_full`` for full).
         vehicle_id: the Zenoh key chunk ``qdelay/<vehicle_id>/...``.
         delay_measurement: a ``[delay_measurement]`` table (``qdelay_sitl.delay.measurement``): faults of the
             delay a measured-delay controller is told, e.g. ``{"scale": 0.5}``, ``{"noise_s": 0.05}``,
@@ -85,6 +91,7 @@ class SitlOptions:
     duration_s: float | None = None
     control_dt_s: float | None = 0.004
     delay_on: str | None = None
+    split: str | None = None
     vehicle_id: str = "uav1"
     delay_measurement: dict | None = None
     scenario_overrides: dict = field(default_factory=dict)
@@ -111,6 +118,11 @@ class SitlOptions:
             raise ValueError(f"sitl identity must be one of {IDENTITIES} or None, got {self.identity!r}")
         if self.controller is not None and self.controller not in CONTROLLERS:
             raise ValueError(f"sitl controller must be one of {CONTROLLERS}, got {self.controller!r}")
+        if self.split is not None and self.split not in SPLITS:
+            raise ValueError(f"sitl split must be one of {SPLITS} or None, got {self.split!r}")
+        if self.split is not None and self.delay_on not in (None, DELAY_ON_FOR_SPLIT[self.split]):
+            raise ValueError(f"sitl split={self.split!r} flies delay_on={DELAY_ON_FOR_SPLIT[self.split]!r}, "
+                             f"contradicting delay_on={self.delay_on!r}; give one of them")
         if self.security not in SECURITY:
             raise ValueError(f"sitl security must be one of {SECURITY}, got {self.security!r}")
         if self.delay is not None and not isinstance(self.delay, dict):
@@ -200,6 +212,17 @@ def scenario_overlay(opts: SitlOptions) -> dict:
     return data
 
 
+def _split_keys(opts: SitlOptions, overlay: dict, scen_path: Path) -> dict:
+    """The scenario keys ``opts.split`` sets (``qdelay_sitl.config.sitl.split_overrides``) over the written
+    overlay ``scen_path``: its ``delay_on`` and, unless one is named, the split's own controller."""
+    from qdelay_sitl.config.scenarios import load_scenario
+    from qdelay_sitl.config.sitl import split_overrides
+
+    scen = load_scenario(str(scen_path))
+    named = {"controller": overlay["controller"]} if "controller" in overlay else {}  # controller_config
+    return split_overrides(opts.split, scen.sitl or {}, named, scen.delay_on, scen_path)
+
+
 @dataclass(frozen=True)
 class Written:
     """The files of one instance and what the strict loaders made of them."""
@@ -229,7 +252,10 @@ def write_configs(opts: SitlOptions, directory: Path, gateway_extra: dict | None
     opts.check()
     directory = Path(directory).resolve()
     directory.mkdir(parents=True, exist_ok=True)
-    scen_path = dump_sitl_config(scenario_overlay(opts), directory / "scenario.toml")
+    overlay = scenario_overlay(opts)
+    scen_path = dump_sitl_config(overlay, directory / "scenario.toml")
+    if opts.split is not None:  # resolved into the written files, which the processes read as they are
+        scen_path = dump_sitl_config({**overlay, **_split_keys(opts, overlay, scen_path)}, scen_path)
     pp, gp = free_ports(2)
     plant_ep, gw_ep = f"tcp/127.0.0.1:{pp}", f"tcp/127.0.0.1:{gp}"
     plant_log, gw_log = directory / "plant.npz", directory / "gateway.npz"
@@ -242,6 +268,8 @@ def write_configs(opts: SitlOptions, directory: Path, gateway_extra: dict | None
         top["mode"] = opts.run_mode
     if opts.controller is not None:
         top["controller"] = opts.controller
+    if opts.split is not None:
+        top["split"] = opts.split
     net_p = {"zenoh": str(config_file("zenoh/peer-plant.json5")), "listen": [plant_ep], "connect": [gw_ep]}
     net_g = {"zenoh": str(config_file("zenoh/peer-gateway.json5")), "listen": [gw_ep], "connect": [plant_ep]}
     tap_at, router_args, tap_auth = (plant_ep, gw_ep), (), None
