@@ -50,11 +50,12 @@ COPY --from=build /opt/venv /opt/venv
 RUN mkdir -p /opt/qdelay-sitl/configs /opt/qdelay-sitl/out && chown qdelay:qdelay /opt/qdelay-sitl/out
 WORKDIR /opt/qdelay-sitl
 USER qdelay
-# Kernels compiled at build time, into the runtime user's cache (every config:scenario the compose file
+# Kernels compiled at build time, into the runtime user's cache (every config:scenario[:split] the compose file
 # starts; the cache is keyed on the kernels' sources and on this machine's CPU).
 COPY docker/warm_kernels.py /tmp/warm_kernels.py
 RUN python /tmp/warm_kernels.py docker:table2/0 docker:table2/0.2 docker:table2/0.4 docker:table2/variable \
         docker-gcs:sitl docker-gcs:sitl_delay_0.2 docker-gcs:sitl_delay_variable \
+        docker:table2/0.2:full docker-gcs:sitl_delay_0.2:full \
     && chmod -R a+rwX /home/qdelay/.cache
 # The container starts as root only for the entrypoint: it gives the command's --out folder to the runtime
 # user (the mounted folder's owner, else qdelay; the cache above is usable by any uid), drops to it, checks

@@ -30,5 +30,9 @@ services:
   gateway-gcs-delay-0.2: *rt
   plant-gcs-delay-variable: *rt
   gateway-gcs-delay-variable: *rt
+  plant-full-delay-0.2: *rt
+  gateway-full-delay-0.2: *rt
+  plant-gcs-full-delay-0.2: *rt
+  gateway-gcs-full-delay-0.2: *rt
   plant-fleet: *rt
   gateway-fleet: *rt

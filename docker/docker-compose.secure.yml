@@ -42,3 +42,7 @@ services:
   gateway-gcs-delay-0.2: *secure
   plant-gcs-delay-variable: *secure
   gateway-gcs-delay-variable: *secure
+  plant-full-delay-0.2: *secure
+  gateway-full-delay-0.2: *secure
+  plant-gcs-full-delay-0.2: *secure
+  gateway-gcs-full-delay-0.2: *secure

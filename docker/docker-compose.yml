@@ -6,7 +6,8 @@
 #
 # Pick exactly one profile: gcs, gcs-delay-0.2, gcs-delay-variable (a ground-station session: landed,
 # disarmed, MAVLink on 14550/14540), fleet (4 vehicles uav1..uav4 for one ground station: 14550 and
-# 14540-14543) or delay-0, delay-0.2, delay-0.4, delay-variable (the Table 2 flight, no MAVLink). Each starts
+# 14540-14543) or delay-0, delay-0.2, delay-0.4, delay-variable (the Table 2 flight, no MAVLink); the full
+# split (motor commands across the delayed link, --split full): full-delay-0.2 and gcs-full-delay-0.2. Each starts
 # its own plant + gateway pair (vehicle uav1 first) and uses the same MAVLink ports, so two profiles at once
 # would fight over them. The router has no profile and starts with any of them.
 # Validated without a Docker engine by tests/test_docker_compose.py (Compose v2 binary from compose-go).
@@ -202,6 +203,28 @@ services:
     <<: *gateway
     profiles: ["gcs-delay-variable"]
     command: ["qdelay-gateway", "--config", "docker-gcs", "--scenario", "sitl_delay_variable", "--out", "/opt/qdelay-sitl/out/gcs-delay-variable"]
+
+  # --- profile full-delay-0.2: the full split (issue 22): the gateway sends motor commands (rotor speeds) across
+  # the link, 0.2 s on them (eq (2) as written, both loops delayed), Table 2 row 0.2 with the full split's
+  # controller (measured_full: told the plant's echo of the motor command's age; --split full picks it) ---
+  plant-full-delay-0.2:
+    <<: *plant
+    profiles: ["full-delay-0.2"]
+    command: ["qdelay-plant", "--config", "docker", "--scenario", "table2/0.2", "--split", "full", "--out", "/opt/qdelay-sitl/out/full-delay-0.2"]
+  gateway-full-delay-0.2:
+    <<: *gateway
+    profiles: ["full-delay-0.2"]
+    command: ["qdelay-gateway", "--config", "docker", "--scenario", "table2/0.2", "--split", "full", "--out", "/opt/qdelay-sitl/out/full-delay-0.2", "--result"]
+
+  # --- profile gcs-full-delay-0.2: ground-station session in the full split, 0.2 s on the motor commands ---
+  plant-gcs-full-delay-0.2:
+    <<: *plant
+    profiles: ["gcs-full-delay-0.2"]
+    command: ["qdelay-plant", "--config", "docker-gcs", "--scenario", "sitl_delay_0.2", "--split", "full", "--out", "/opt/qdelay-sitl/out/gcs-full-delay-0.2"]
+  gateway-gcs-full-delay-0.2:
+    <<: *gateway
+    profiles: ["gcs-full-delay-0.2"]
+    command: ["qdelay-gateway", "--config", "docker-gcs", "--scenario", "sitl_delay_0.2", "--split", "full", "--out", "/opt/qdelay-sitl/out/gcs-full-delay-0.2"]
 
   # --- profile fleet: 4 vehicles uav1..uav4 (issue 10), one plant and one gateway container, landed and
   # disarmed on a 3 m grid; fly them from QGroundControl (14550: all four, system ids 1-4) or MAVSDK

@@ -242,7 +242,7 @@ def test_each_service_runs_one_of_our_console_scripts_with_configs_that_resolve_
                 f"{name}: {opt} {val}: name shipped configs by name, the image must not need a mount"
         assert args.config is not None, f"{name}: no --config"
         # ... and they load as the process would load them (scenario, zenoh config, every key)
-        cfg, scen = load_sitl_config(args.config, scenario=args.scenario)
+        cfg, scen = load_sitl_config(args.config, scenario=args.scenario, split=args.split)
         check_no_conflict(cfg)
         assert cfg.mode == "realtime"
         role = getattr(cfg, OUR_ROLES[cmd[0]])
@@ -258,7 +258,9 @@ def test_our_services_are_zenoh_clients_of_the_router_without_multicast(model, i
     from qdelay_sitl.console.settings import load_sitl_config
 
     for name, svc in _ours(model).items():
-        cfg, _ = load_sitl_config(_option(svc["command"], "--config"), scenario=_option(svc["command"], "--scenario"))
+        cmd = svc["command"]
+        cfg, _ = load_sitl_config(_option(cmd, "--config"), scenario=_option(cmd, "--scenario"),
+                                  split=_option(cmd, "--split"))
         role = getattr(cfg, OUR_ROLES[svc["command"][0]])
         z = zenoh.Config.from_file(str(role.zenoh))
         assert json.loads(z.get_json("mode")) == "client", name
@@ -284,7 +286,48 @@ def test_each_delay_profile_starts_one_plant_and_one_gateway_on_the_same_scenari
         assert roles == ["gateway", "plant"], f"{prof}: {sorted(members)}"
         scen = {_option(s["command"], "--scenario") for s in members.values()}
         assert len(scen) == 1, f"{prof}: plant and gateway fly different scenarios {scen}"
+        split = {_option(s["command"], "--split") for s in members.values()}
+        assert len(split) == 1, f"{prof}: plant and gateway fly different splits {split}"
     assert {"plant", "gateway"} <= set(model["services"]), "the base services are named plant and gateway"
+
+
+def test_the_full_split_profiles_fly_the_motor_commands_across_the_link_with_the_full_split_controller(
+        model, profiles, image_configs):
+    """Issue 22: ``full-delay-0.2`` (Table 2 row 0.2, results) and ``gcs-full-delay-0.2`` (a ground-station
+    session): plant and gateway both ``--split full``, loaded as the processes load them: delay_on "all", the
+    full split's controller (``SPLIT_CONTROLLER``), 0.2 s injected."""
+    from qdelay_sitl.console.settings import load_sitl_config
+    from qdelay_sitl.delay.site import SPLIT_CONTROLLER
+
+    full = {"full-delay-0.2": "off", "gcs-full-delay-0.2": "px4"}
+    assert set(full) <= set(profiles)
+    for prof, mavlink in full.items():
+        members = {n: s for n, s in _ours(model).items() if prof in s.get("profiles", [])}
+        assert sorted(OUR_ROLES[s["command"][0]] for s in members.values()) == ["gateway", "plant"], prof
+        for name, svc in members.items():
+            cmd = svc["command"]
+            assert _option(cmd, "--split") == "full", name
+            cfg, scen = load_sitl_config(_option(cmd, "--config"), scenario=_option(cmd, "--scenario"), split="full")
+            assert cfg.split == "full" and scen.delay_on == "all" and cfg.mavlink == mavlink, name
+            assert Path(scen.controller.source).stem == SPLIT_CONTROLLER["full"], name
+            assert scen.delay == {"kind": "constant", "delay_s": 0.2}, name
+            assert ("--result" in cmd) == (mavlink == "off" and cmd[0] == "qdelay-gateway"), name
+
+
+def test_the_image_compiles_the_kernels_of_every_config_scenario_and_split_the_services_start(model):
+    """A container's first start loads compiled kernels: docker/warm_kernels.py runs at build time for every
+    ``CONFIG:SCENARIO[:SPLIT]`` a service starts (the full split's gateway runs other kernels)."""
+    text = DOCKERFILE.read_text(encoding="utf-8").replace("\\\n", " ")
+    m = re.search(r"warm_kernels\.py ([^&]+)&&", text)
+    assert m, "the Dockerfile runs no warm_kernels.py"
+    warmed = set(m.group(1).split())
+    for name, svc in _ours(model).items():
+        cmd = svc["command"]
+        scen = _option(cmd, "--scenario")
+        if scen is None:  # the fleet: its config's scenario
+            continue
+        key = f"{_option(cmd, '--config')}:{scen}" + (f":{_option(cmd, '--split')}" if "--split" in cmd else "")
+        assert key in warmed, f"{name}: {key} is not warmed at build time ({sorted(warmed)})"
 
 
 def test_gateways_publish_mavlink_ports_for_a_host_gcs(model):
