@@ -177,12 +177,8 @@ def load_sitl_config(
     if extra:
         data = _merge(data, extra)
     base = src.resolve().parent
-    if scenario is not None:
-        data["scenario"] = scenario
-    if controller is not None:
-        data["controller"] = controller
-    if mode is not None:
-        data["mode"] = mode
+    data.update({k: v for k, v in (("scenario", scenario), ("controller", controller), ("mode", mode))
+                 if v is not None})
     top = Section(data, src)
     scen_name = top.string("scenario")
     if scen_name.endswith(".toml") and not Path(scen_name).is_absolute() and not Path(scen_name).exists():
@@ -194,12 +190,9 @@ def load_sitl_config(
     scen = load_scenario(scen_name, controller_kind=ctrl_kind, overrides=overrides or None)
     # the scenario's [sitl] table is the base; this file wins
     merged = _merge(scen.sitl or {}, {k: v for k, v in data.items()})
-    if split is not None:
-        more = split_overrides(split, merged, overrides, scen.delay_on, src)
-        merged["split"] = split
-        if more:
-            overrides = {**overrides, **more}
-            scen = load_scenario(scen_name, controller_kind=ctrl_kind, overrides=overrides)
+    if split is not None:  # --split: where the delay acts (split_overrides), the scenario reloaded with it
+        overrides, scen = _with_split(split, merged, overrides, scen, src,
+                                      lambda ov: load_scenario(scen_name, controller_kind=ctrl_kind, overrides=ov))
     sec = Section(merged, src)
     sec.raw("scenario")
     sec.raw("controller", None)
@@ -213,12 +206,20 @@ def load_sitl_config(
     if math.isinf(scen.duration_s) and mav == "off":  # mavlink on implies realtime
         raise ConfigError(scen.source, "duration_s", 'inf (no end) is for ground-station sessions (mode = '
                           '"realtime", [gateway] mavlink = "px4" | "ardupilot"); a scripted flight needs a duration')
-    cfg = SitlConfig(
-        source=src, scenario=scen_name, controller=ctrl_kind, vehicle_id=vehicle_id, mode=run_mode,
-        split=split, overrides=overrides, tables=tables, mavlink=mav, lockstep_cpu=lockstep_cpu,
-        scenario_obj=scen,
-    )
+    cfg = SitlConfig(source=src, scenario=scen_name, controller=ctrl_kind, vehicle_id=vehicle_id, mode=run_mode,
+                     split=split, overrides=overrides, tables=tables, mavlink=mav, lockstep_cpu=lockstep_cpu,
+                     scenario_obj=scen)
     return cfg, scen
+
+
+def _with_split(split: str, merged: dict, overrides: dict, scen, src: Path, reload) -> tuple[dict, object]:
+    """``(overrides, scenario)`` flying ``split`` (``split_overrides``); ``merged["split"]`` set to it."""
+    more = split_overrides(split, merged, overrides, scen.delay_on, src)
+    merged["split"] = split
+    if not more:
+        return overrides, scen
+    overrides = {**overrides, **more}
+    return overrides, reload(overrides)
 
 
 def split_overrides(split: str, data: dict, overrides: dict, delay_on: str, src: Path) -> dict:
