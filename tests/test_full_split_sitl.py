@@ -5,7 +5,7 @@ delayed) and, with no ``--controller-config``, flies the full split's default co
 told the plant's echo of the motor command's age). MAVSDK-Python (bundled mavsdk_server, real UDP MAVLink)
 arms, takes off to 2.5 m, holds, flies an offboard square (each corner reached and held) and lands; every
 step must pass, and MAVSDK's altitude must stay within 0.15 m of 2.5 m from 10 s after the take-off command
-for 5 s. The plant's ground truth shows the square and the landing at the origin."""
+for 5 s. The plant's ground truth shows the square, no climb above 2.65 m and the landing at the origin."""
 
 from __future__ import annotations
 
@@ -26,8 +26,9 @@ CLI = [PY, "-m", "qdelay_sitl.cli"]
 ALT_M = 2.5
 HOLD_TOL_M = 0.15
 SQUARE_NED = ((2.0, 0.0), (2.0, 2.0), (0.0, 2.0), (0.0, 0.0))  # north, east [m] at 2.5 m up
-CORNER_TOL_M = 0.3
-SETTLE_S = 2.0  # each corner: reached, then held within CORNER_TOL_M for this long
+CORNER_TOL_M = 0.3  # a corner is reached within this distance
+CORNER_HOLD_M = 0.2  # and held within this from 1 s after it was reached, for HELD_S
+HELD_S = 3.0
 
 
 async def _altitudes(drone, seconds: float) -> list[float]:
@@ -58,8 +59,8 @@ async def _errors(drone, target_ned, seconds: float) -> list[float]:
 
 
 async def _square(drone, log: dict) -> None:
-    """Offboard: each corner of the square reached within ``CORNER_TOL_M`` (a bounded wait each) and held
-    there for ``SETTLE_S`` (an oscillating vehicle passes a corner without staying)."""
+    """Offboard: each corner of the square reached within ``CORNER_TOL_M`` (a bounded wait each) and, from
+    1 s later, held within ``CORNER_HOLD_M`` for ``HELD_S`` (an oscillating vehicle passes a corner without staying)."""
     from mavsdk.offboard import PositionNedYaw
 
     await drone.offboard.set_position_ned(PositionNedYaw(0.0, 0.0, -ALT_M, 0.0))
@@ -72,9 +73,10 @@ async def _square(drone, log: dict) -> None:
         await first_matching(drone.telemetry.position_velocity_ned(), lambda pv, n=n, e=e: math.dist(
             (pv.position.north_m, pv.position.east_m, pv.position.down_m), (n, e, -ALT_M)) < CORNER_TOL_M, 30.0)
         reached_s = time.monotonic() - t0
-        errs = await _errors(drone, (n, e, -ALT_M), SETTLE_S)
+        await asyncio.sleep(1.0)
+        errs = await _errors(drone, (n, e, -ALT_M), HELD_S)
         log["corners_s"].append((round(reached_s, 1), round(max(errs), 3) if errs else None))
-        assert errs and max(errs) < CORNER_TOL_M, (n, e, errs)
+        assert errs and max(errs) < CORNER_HOLD_M, (n, e, errs)
     await drone.offboard.stop()
 
 
@@ -137,3 +139,4 @@ def test_given_up_split_full_with_02s_on_the_motor_path_when_mavsdk_flies_then_e
     p = truth["p_enu_m"]
     assert np.allclose(p[-1], [0.0, 0.0, 0.0], atol=0.3), p[-1]  # back at the origin, on the ground
     assert p[:, 0].max() > 1.7 and p[:, 1].max() > 1.7  # the square was flown (ENU east, north)
+    assert 2.4 < p[:, 2].max() <= ALT_M + HOLD_TOL_M  # the ground truth never left the band above 2.5 m either
