@@ -121,7 +121,7 @@ def fly(n: int, seconds: float, rt_priority: int | None = None, split: str = "ou
         "n": n, "miss_pct": min(100.0, cmd_pct + tick_pct), "cmd_pct": cmd_pct, "tick_pct": tick_pct,
         "age_p50_ms": 1e3 * float(np.percentile(ages, 50)), "age_p99_ms": 1e3 * float(np.percentile(ages, 99)),
         "delay_err_p99_ms": 1e3 * float(np.percentile(errs, 99)) if errs.size else float("nan"),
-        "split": split, "hz": control_hz,
+        "split": split, "hz": control_hz, "steps_per_vehicle": steps / n,
         "cpu_per_vehicle": sum(cpu.values()) / n / wall,
         "cpu": {k: v / wall for k, v in cpu.items()}, "load": (load0, os.getloadavg()[0]),
         "complete": all(m["complete"] for m in metas), "diverged": "diverg" in text,
@@ -132,7 +132,8 @@ def fly(n: int, seconds: float, rt_priority: int | None = None, split: str = "ou
 
 def _print_runs(runs: list[dict]) -> None:
     for r in runs:
-        print(f"{r['split']} {r['hz']:.0f} Hz N={r['n']}: misses {r['miss_pct']:.2f} % (late commands "
+        print(f"{r['split']} {r['hz']:.0f} Hz N={r['n']} ({r['steps_per_vehicle']:.0f} steps/vehicle): misses "
+              f"{r['miss_pct']:.2f} % (late commands "
               f"{r['cmd_pct']:.2f} %, late ticks {r['tick_pct']:.2f} %), age p50 {r['age_p50_ms']:.2f} p99 "
               f"{r['age_p99_ms']:.2f} ms, delay err p99 {r['delay_err_p99_ms']:.2f} ms, cpu/vehicle "
               f"{r['cpu_per_vehicle']:.3f} ({', '.join(f'{k} {v:.2f}' for k, v in r['cpu'].items())}),"
