@@ -219,8 +219,10 @@ class GatewayNode:
             self.mav.start()
             self.log.info("%s", self.mav.describe)
         self.token = s.liveliness().declare_token(keys.alive(vid, "gateway"))
-        self.log.info("gateway up: vehicle %s, scenario %s, controller %s, split %s",
-                      vid, self.scen.name, cfg.controller or self.scen.controller.kind, cfg.split)
+        told = self.scen.controller
+        self.log.info("gateway up: vehicle %s, scenario %s, controller %s, split %s, gains %s (told: %s)",
+                      vid, self.scen.name, cfg.controller or told.kind, cfg.split, Path(told.source).name,
+                      told.with_kind(cfg.controller or told.kind).delay_info)
 
     def release(self) -> None:
         """Before the session closes: no callback publishes any more (one racing the close raised "session

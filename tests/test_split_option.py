@@ -6,6 +6,7 @@ SITL config that pins the other placement is one clear error naming its key, bef
 from __future__ import annotations
 
 import argparse
+import json
 import subprocess
 from pathlib import Path
 
@@ -90,3 +91,14 @@ def test_given_fly_split_full_then_the_written_sitl_config_flies_the_motor_path_
     assert Path(written["overrides"]["controller"]).name == "measured_full.toml"
     cfg, scen = load_sitl_config(tmp_path / "sitl.toml")  # as the processes read it: no --split needed
     assert cfg.split == "full" and scen.delay_on == "all" and _told(scen) == "measured_full"
+
+
+def test_given_fly_split_full_then_both_processes_fly_the_motor_path_and_say_what_the_controller_was_told(tmp_path):
+    out = tmp_path / "out"
+    r = subprocess.run([PY, "-m", "qdelay_sitl.cli", "fly", "table2/0.2", "--split", "full", "--duration", "2",
+                        "--out", str(out), "--no-plots"], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "split full, gains measured_full.toml (told: measured)" in r.stderr, r.stderr[-3000:]
+    assert "(measured_full.toml, told: measured) lockstep split=full" in r.stdout, r.stdout
+    (run,) = json.loads((out / "results.json").read_text())["runs"]
+    assert run["delay_on"] == "all" and not run["diverged"]

@@ -124,7 +124,9 @@ def run(args) -> int:
 
         plot_all([res], out)
     m = res.meta
-    print(f"{scen.name} {controller} {cfg.mode} split={cfg.split}: rmse_m = "
+    told = scen.controller.with_kind(controller)
+    print(f"{scen.name} {controller} ({Path(told.source).name}, told: {told.delay_info}) {cfg.mode} "
+          f"split={cfg.split}: rmse_m = "
           f"[{', '.join(f'{v:.4f}' for v in res.rmse_m)}] diverged={res.diverged}; "
           f"{m['realtime_factor']:.1f}x real time; state->command age p50 "
           f"{1e3 * m['state_to_command_age_p50_s']:.3f} ms p99 {1e3 * m['state_to_command_age_p99_s']:.3f} ms")
