@@ -102,3 +102,20 @@ def test_given_fly_split_full_then_both_processes_fly_the_motor_path_and_say_wha
     assert "(measured_full.toml, told: measured) lockstep split=full" in r.stdout, r.stdout
     (run,) = json.loads((out / "results.json").read_text())["runs"]
     assert run["delay_on"] == "all" and not run["diverged"]
+
+
+def test_given_up_split_full_for_a_fleet_then_both_processes_get_it_and_every_vehicle_flies_the_full_split(tmp_path):
+    from qdelay_sitl.cli import build_parser
+    from qdelay_sitl.commands.up import check_configs, children
+    from qdelay_sitl.console.settings import load_fleet
+
+    args = build_parser("up").parse_args(["up", "--config", str(_gcs(tmp_path)), "--vehicles", "4", "--split", "full",
+                                          "--delay", "0.2"])
+    specs = children(args)
+    for spec in specs:
+        if spec.name in ("plant", "gateway"):
+            assert spec.argv[spec.argv.index("--split") + 1] == "full", spec.argv
+    check_configs(specs)  # as up checks them before starting anything
+    fleet = load_fleet(_gcs(tmp_path), 4, split="full")
+    assert [c.vehicle_id for c, _ in fleet] == ["uav1", "uav2", "uav3", "uav4"]
+    assert all(c.split == "full" and s.delay_on == "all" and _told(s) == "measured_full" for c, s in fleet)
