@@ -2,10 +2,11 @@
 and gateway as real processes (Zenoh peers on free loopback ports, realtime, the ``sitl`` scenario), the gateway
 sends rotor speeds across the link with 0.2 s injected on it (the motor path: eq (2) as written, both loops
 delayed) and, with no ``--controller-config``, flies the full split's default controller (``measured_full``,
-told the plant's echo of the motor command's age). MAVSDK-Python (bundled mavsdk_server, real UDP MAVLink)
-arms, takes off to 2.5 m, holds, flies an offboard square (each corner reached and held) and lands; every
-step must pass, and MAVSDK's altitude must stay within 0.15 m of 2.5 m from 10 s after the take-off command
-for 5 s. The plant's ground truth shows the square, no climb above 2.65 m and the landing at the origin."""
+told the plant's echo of the motor command's age); the same without ``--delay`` (the default must fly).
+MAVSDK-Python (bundled mavsdk_server, real UDP MAVLink) arms, takes off to 2.5 m, holds, flies an offboard
+square (each corner reached and held) and lands; every step must pass, and MAVSDK's altitude must stay within
+0.15 m of 2.5 m from 10 s after the take-off command for 5 s. The plant's ground truth shows the square, no
+climb above 2.65 m and the landing at the origin."""
 
 from __future__ import annotations
 
@@ -101,8 +102,8 @@ async def _session(drone, log: dict) -> None:
     await first_matching(drone.telemetry.armed(), lambda a: not a, 10.0)
 
 
-def test_given_up_split_full_with_02s_on_the_motor_path_when_mavsdk_flies_then_every_step_passes_and_it_holds_25m(
-        tmp_path):
+@pytest.mark.parametrize("delay", [["--delay", "0.2"], []], ids=["0.2s-on-the-motor-path", "default-no-delay"])
+def test_given_up_split_full_when_mavsdk_flies_then_every_step_passes_and_it_holds_25m(tmp_path, delay):
     pytest.importorskip("mavsdk", reason="MAVSDK-Python is in the test extra: pip install -e '.[test]'")
     from mavsdk import System
 
@@ -116,7 +117,7 @@ def test_given_up_split_full_with_02s_on_the_motor_path_when_mavsdk_flies_then_e
         drone = None
         try:
             cfg = _sitl_config(tmp_path, "gcs_full")
-            up = procs.start("up", [*CLI, "up", "--config", str(cfg), "--split", "full", "--delay", "0.2",
+            up = procs.start("up", [*CLI, "up", "--config", str(cfg), "--split", "full", *delay,
                                     "--mavlink-link", f"udpout:127.0.0.1:{port}", "--out", str(out)])
             up.wait_for(r"\[gateway\] .*MAVLink px4", 60)
             drone = System(port=grpc_port)
