@@ -68,7 +68,7 @@ from typing import Any
 
 from qdelay_sitl.config import paths as config_paths
 from qdelay_sitl.control.params import KINDS as CONTROLLER_KINDS
-from qdelay_sitl.delay.site import DELAY_ON_FOR_SPLIT, SPLIT_FOR_DELAY_ON
+from qdelay_sitl.delay.site import DELAY_ON_FOR_SPLIT, SPLIT_CONTROLLER, SPLIT_FOR_DELAY_ON
 from qdelay_sitl.limits import MAX_PAYLOAD_KG
 from qdelay_sitl.strict import ConfigError, Section, load_toml
 from qdelay_sitl.wire.keys import check_vehicle
@@ -159,11 +159,13 @@ def load_sitl_config(
     controller: str | None = None,
     mode: str | None = None,
     extra: dict | None = None,
+    split: str | None = None,
 ):
     """Load a SITL config and its scenario. Returns ``(SitlConfig, Scenario)``.
 
     ``scenario`` / ``controller`` / ``mode`` override the file (command line); ``extra`` is merged over
-    the file's tables (used by ``fly`` and tests to set ports and log paths).
+    the file's tables (used by ``fly`` and tests to set ports and log paths). ``split`` (``--split``) sets
+    where the delay acts, overriding the scenario's ``delay_on`` (``split_overrides``).
 
     Raises:
         ConfigError: naming the file and the key.
@@ -175,12 +177,8 @@ def load_sitl_config(
     if extra:
         data = _merge(data, extra)
     base = src.resolve().parent
-    if scenario is not None:
-        data["scenario"] = scenario
-    if controller is not None:
-        data["controller"] = controller
-    if mode is not None:
-        data["mode"] = mode
+    data.update({k: v for k, v in (("scenario", scenario), ("controller", controller), ("mode", mode))
+                 if v is not None})
     top = Section(data, src)
     scen_name = top.string("scenario")
     if scen_name.endswith(".toml") and not Path(scen_name).is_absolute() and not Path(scen_name).exists():
@@ -192,6 +190,9 @@ def load_sitl_config(
     scen = load_scenario(scen_name, controller_kind=ctrl_kind, overrides=overrides or None)
     # the scenario's [sitl] table is the base; this file wins
     merged = _merge(scen.sitl or {}, {k: v for k, v in data.items()})
+    if split is not None:  # --split: where the delay acts (split_overrides), the scenario reloaded with it
+        overrides, scen = _with_split(split, merged, overrides, scen, src,
+                                      lambda ov: load_scenario(scen_name, controller_kind=ctrl_kind, overrides=ov))
     sec = Section(merged, src)
     sec.raw("scenario")
     sec.raw("controller", None)
@@ -205,12 +206,51 @@ def load_sitl_config(
     if math.isinf(scen.duration_s) and mav == "off":  # mavlink on implies realtime
         raise ConfigError(scen.source, "duration_s", 'inf (no end) is for ground-station sessions (mode = '
                           '"realtime", [gateway] mavlink = "px4" | "ardupilot"); a scripted flight needs a duration')
-    cfg = SitlConfig(
-        source=src, scenario=scen_name, controller=ctrl_kind, vehicle_id=vehicle_id, mode=run_mode,
-        split=split, overrides=overrides, tables=tables, mavlink=mav, lockstep_cpu=lockstep_cpu,
-        scenario_obj=scen,
-    )
+    cfg = SitlConfig(source=src, scenario=scen_name, controller=ctrl_kind, vehicle_id=vehicle_id, mode=run_mode,
+                     split=split, overrides=overrides, tables=tables, mavlink=mav, lockstep_cpu=lockstep_cpu,
+                     scenario_obj=scen)
     return cfg, scen
+
+
+def _with_split(split: str, merged: dict, overrides: dict, scen, src: Path, reload) -> tuple[dict, object]:
+    """``(overrides, scenario)`` flying ``split`` (``split_overrides``); ``merged["split"]`` set to it."""
+    more = split_overrides(split, merged, overrides, scen.delay_on, src)
+    merged["split"] = split
+    if not more:
+        return overrides, scen
+    overrides = {**overrides, **more}
+    return overrides, reload(overrides)
+
+
+def split_overrides(split: str, data: dict, overrides: dict, delay_on: str, src: Path) -> dict:
+    """The scenario overrides that fly ``split`` asked for on the command line: ``delay_on`` of that split
+    (``qdelay_sitl.delay.site``; "full" delays the motor commands, eq (2) as written) and, when nothing names
+    a controller (no ``[overrides] controller``, no ``--controller-config``) and the scenario's placement
+    differs, ``SPLIT_CONTROLLER[split]``. ``data`` is the SITL config (over its scenario's ``[sitl]`` table).
+
+    Raises:
+        ConfigError: an unknown split, or a SITL config that pins the other placement (its ``split`` or its
+            ``[overrides] delay_on``).
+    """
+    if split not in DELAY_ON_FOR_SPLIT:
+        raise ConfigError("--split", None, f"expected one of {tuple(DELAY_ON_FOR_SPLIT)}, got {split!r}")
+    want = DELAY_ON_FOR_SPLIT[split]
+    pinned = data.get("split")
+    if pinned is not None and pinned != split:
+        raise ConfigError(src, "split", f"split = {pinned!r} contradicts --split {split} (command line); drop "
+                                        "one of them")
+    told = overrides.get("delay_on")
+    if told is not None and told != want:
+        raise ConfigError(src, "overrides.delay_on",
+                          f"delay_on = {told!r} flies split {SPLIT_FOR_DELAY_ON.get(told, '?')!r}, which "
+                          f"contradicts --split {split} (command line: delay_on = {want!r}); drop one of them")
+    if delay_on == want:
+        return {}
+    out: dict = {"delay_on": want}
+    if "controller" not in overrides:
+        out["controller"] = str(config_paths.resolve("controllers", SPLIT_CONTROLLER[split],
+                                                     what="controller config").resolve())
+    return out
 
 
 def cli_overrides(args, role: str) -> dict | None:
