@@ -36,13 +36,14 @@ import zenoh
 from gateway.loop import GatewayCore, ScenarioReference
 from gateway.mavlink_side import MavlinkSide
 from gateway.onboard import OnboardSync
-from gateway.settings import check_gateway_files, with_gateway_settings
+from gateway.settings import check_gateway_files, check_gateway_outputs, with_gateway_settings
 from qdelay_sitl import wire
 from qdelay_sitl.affinity import colocate_lockstep
 from qdelay_sitl.config.scenarios import controller_airframe
 from qdelay_sitl.config.sitl import SitlConfig
 from qdelay_sitl.control.api import Controller
-from qdelay_sitl.outdir import check_writable, write_or_rescue
+from qdelay_sitl.local_link import LocalServer
+from qdelay_sitl.outdir import write_or_rescue
 from qdelay_sitl.procutil import (
     add_fleet_port_arguments,
     add_process_arguments,
@@ -111,17 +112,21 @@ class GatewayNode:
         self.result = False  # --result: write results.json after the plant's flight (see the docstring)
         self._started_wall = time.time()  # a plant log older than this is a previous run's
 
-    def _decode(self, sample: zenoh.Sample, kind: wire.Kind) -> wire.Message | None:
-        """Decode ``sample`` as ``kind`` of this vehicle; a bad sample is counted (logged once) and gives None."""
+    def _decode(self, payload, key, kind: wire.Kind) -> wire.Message | None:
+        """Decode ``payload`` as ``kind`` of this vehicle; a bad sample is counted (logged once) and gives None."""
         try:
-            return wire.decode(sample.payload, expect_kind=kind, expect_vehicle=self.vh)
+            return wire.decode(payload, expect_kind=kind, expect_vehicle=self.vh)
         except wire.WireError as e:
             with self.lock:
-                self.decode.failed(str(sample.key_expr), e)
+                self.decode.failed(str(key), e)
             return None
 
     def _on_state(self, sample: zenoh.Sample) -> None:
-        msg = self._decode(sample, wire.Kind.STATE)
+        self.on_state_bytes(sample.payload, sample.key_expr, self.pub.put)
+
+    def on_state_bytes(self, payload, key, send: Callable[[bytes], None]) -> None:
+        """A state sample (wire bytes) from ``key`` (Zenoh, or the local lockstep link): its command to ``send``."""
+        msg = self._decode(payload, key, wire.Kind.STATE)
         if msg is None:
             return
         with self.lock:
@@ -140,7 +145,7 @@ class GatewayNode:
                 buf = wire.encode_rotor(self.vh, cmd.seq, cmd.t_s, cmd.values)
             else:
                 buf = wire.encode_outer(self.vh, cmd.seq, cmd.t_s, cmd.values[0:3], cmd.values[3])
-            self.pub.put(buf)
+            send(buf)
             self.sent += 1
             self._t_s = msg.t_s
             if self.onboard is not None:
@@ -163,14 +168,14 @@ class GatewayNode:
 
     def _on_onboard_status(self, sample: zenoh.Sample) -> None:
         now = time.monotonic()
-        msg = self._decode(sample, wire.Kind.ONBOARD_STATUS)
+        msg = self._decode(sample.payload, sample.key_expr, wire.Kind.ONBOARD_STATUS)
         if msg is None:
             return
         with self.lock:
             self.onboard.on_status(msg.status, now)
 
     def _on_link(self, sample: zenoh.Sample) -> None:
-        msg = self._decode(sample, wire.Kind.LINK)
+        msg = self._decode(sample.payload, sample.key_expr, wire.Kind.LINK)
         if msg is None:
             return
         self.mav.on_link(msg)
@@ -214,6 +219,9 @@ class GatewayNode:
         s.liveliness().declare_subscriber(keys.alive(vid, "plant"),
                                           zenoh.handlers.Callback(self._on_plant_alive), history=True)
         s.declare_subscriber(keys.state(vid), zenoh.handlers.Callback(self._on_state, indirect=False))
+        if cfg.mode == "lockstep" and cfg.lockstep_link == "local":  # qdelay_sitl/local_link.py
+            self.local = LocalServer(s, keys.lockstep_local(vid), lambda b, send: self.on_state_bytes(
+                b, "local lockstep link", send), self.log)
         if self.mav is not None:
             s.declare_subscriber(keys.link(vid), zenoh.handlers.Callback(self._on_link))
             self.mav.start()
@@ -230,6 +238,8 @@ class GatewayNode:
             self.released = True
         token, self.token = getattr(self, "token", None), None
         undeclare_quietly(token)
+        if getattr(self, "local", None) is not None:
+            self.local.close()
 
     def close_mavlink(self) -> None:
         if self.mav is not None:
@@ -347,15 +357,6 @@ class GatewayProcess:
         return max(n.finish(o) for n, o in zip(self.nodes, over, strict=True))
 
 
-def _check_output_folders(cfg: SitlConfig) -> None:
-    """Every folder the gateway writes is writable now (``ConfigError`` naming it and the fix): its log (and
-    results.json beside it) and the MAVLink .tlog, before anything flies."""
-    gw = cfg.gateway
-    check_writable(cfg.source, "gateway.log", gw.log)
-    if gw.mavlink != "off":
-        check_writable(cfg.source, "gateway.mavlink_tlog", gw.mavlink_tlog)
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="qdelay-gateway", description="Controller over Zenoh (issue 3).")
     add_process_arguments(p)
@@ -384,7 +385,7 @@ def main(argv: list[str] | None = None,
                                    api_port_base=args.api_port_base)
         for cfg, _ in fleet:
             check_gateway_files(cfg)
-            _check_output_folders(cfg)
+            check_gateway_outputs(cfg)
             if args.result and (cfg.gateway.log is None or cfg.gateway.mavlink != "off"):
                 raise ConfigError(cfg.source, "gateway", "--result needs --out DIR and a scripted flight "
                                                          "(mavlink = \"off\")")

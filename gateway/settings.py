@@ -21,6 +21,7 @@ from qdelay_sitl.config.process_table import (
     section,
 )
 from qdelay_sitl.config.sitl import SitlConfig
+from qdelay_sitl.outdir import check_writable
 from qdelay_sitl.strict import ConfigError
 from qdelay_sitl.zenoh_security import ClientAuth
 
@@ -89,3 +90,12 @@ def check_gateway_files(cfg: SitlConfig) -> None:
     check_session_files(cfg.source, "gateway", gw.zenoh, gw.auth)
     if gw.mavlink != "off" and gw.mavlink_config is not None and not gw.mavlink_config.is_file():
         raise ConfigError(cfg.source, "gateway.mavlink_config", f"file not found: {gw.mavlink_config}")
+
+
+def check_gateway_outputs(cfg: SitlConfig) -> None:
+    """Every folder the gateway writes is writable now (``ConfigError`` naming it and the fix): its log (and
+    results.json beside it) and the MAVLink .tlog, before anything flies."""
+    gw = cfg.gateway
+    check_writable(cfg.source, "gateway.log", gw.log)
+    if gw.mavlink != "off":
+        check_writable(cfg.source, "gateway.mavlink_tlog", gw.mavlink_tlog)

@@ -96,12 +96,16 @@ class PlantNode:
 
     # ---- Zenoh callbacks (Zenoh threads) -------------------------------------------------------------
     def _on_command(self, sample: zenoh.Sample) -> None:
+        self.on_command_bytes(sample.payload, sample.key_expr)
+
+    def on_command_bytes(self, payload, key) -> None:
+        """A command sample (wire bytes) received on ``key`` (a Zenoh key, or the local lockstep link)."""
         now = time.monotonic()
         try:
-            msg = wire.decode(sample.payload, expect_kind=self.cmd_kind, expect_vehicle=self.vh)
+            msg = wire.decode(payload, expect_kind=self.cmd_kind, expect_vehicle=self.vh)
         except wire.WireError as e:
             with self.lock:
-                self.decode.failed(str(sample.key_expr), e)
+                self.decode.failed(str(key), e)
             return
         with self.cv:
             if self.released:  # the flight is over (its report is being written) or the session closes

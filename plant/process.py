@@ -33,6 +33,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from plant.lockstep_link import attach_local_link
 from plant.node import PlantNode
 from plant.realtime import run_realtime
 from plant.settings import check_plant_files, with_plant_settings
@@ -87,6 +88,10 @@ class PlantProcess:
                 v.declare(s)
             if not all(v.wait_for_gateway() for v in self.vehicles):
                 return 0
+            if not realtime and cfg.lockstep_link == "local":
+                attach_local_link(self.vehicles[0], s)
+            else:
+                self.log.info("lockstep link: zenoh" if not realtime else "realtime: samples over zenoh")
             wall0, cpu0 = time.monotonic(), time.process_time()
             if realtime:
                 run_realtime(self.vehicles, self.stop, cfg.plant.resend_s)
@@ -98,6 +103,8 @@ class PlantProcess:
         finally:
             for v in self.vehicles:
                 v.release()
+                if getattr(v, "local_link", None) is not None:
+                    v.local_link.close()
             close_quietly(s)
         return 0
 

@@ -27,6 +27,7 @@ class StatePublisher:
         self.line = line
         self.pub = None
         self.x_initial: np.ndarray | None = None  # what goes out while the state line holds every sample
+        self.local = None  # lockstep over the local link (qdelay_sitl.local_link.LocalLink): states go there
 
     def declare(self, session, vehicle_id: str, x_initial: np.ndarray) -> None:
         self.x_initial = x_initial
@@ -41,7 +42,15 @@ class StatePublisher:
             self.line.push(k, t_s, np.append(x, echo), t_line_s)
             delayed = self.line.pop_applied(t_line_s)
             x, echo = (self.x_initial, wire.NO_ECHO) if delayed is None else (delayed[:13], float(delayed[13]))
-        self.pub.put(wire.encode_state(self.vh, k, t_s, x, delay_echo_s=echo))
+        buf = wire.encode_state(self.vh, k, t_s, x, delay_echo_s=echo)
+        local = self.local
+        if local is not None:
+            try:
+                local.send(buf)
+                return
+            except OSError:  # the gateway went: back to Zenoh, where a restarted one finds us
+                self.local = None
+        self.pub.put(buf)
 
 
 class Telemetry:

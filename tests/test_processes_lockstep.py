@@ -16,15 +16,18 @@ pytestmark = pytest.mark.timeout(120)
 
 
 @pytest.mark.parametrize(
-    "scenario, delay_on",
-    [("table1/0", "all"), ("table2/0.2", "position")],
-    ids=["split-full", "split-outer-0.2s-delay"],
+    "scenario, delay_on, link",
+    [("table1/0", "all", "zenoh"), ("table2/0.2", "position", "zenoh"), ("table1/0", "all", "local"),
+     ("table2/0.2", "position", "local")],
+    ids=["split-full", "split-outer-0.2s-delay", "split-full-local-link", "split-outer-0.2s-delay-local-link"],
 )
 def test_given_scenario_when_flown_lockstep_over_zenoh_then_trajectory_equals_in_process_run(
-    tmp_path, scenario, delay_on
+    tmp_path, scenario, delay_on, link
 ):
+    """Over Zenoh, and over the local socket (``lockstep_link = "local"``: the per-step samples bypass
+    Zenoh), the flight is the in-process run bit for bit; the plant's log says which link it flew."""
     overrides = {"duration_s": 4.0, "delay_on": delay_on, "sim": {"control_dt_s": 0.004}}
-    cfg = loopback_config(tmp_path, "lock1", overrides, scenario=scenario, mode="lockstep")
+    cfg = loopback_config(tmp_path, "lock1", overrides, scenario=scenario, mode="lockstep", lockstep_link=link)
     with Procs(tmp_path) as procs:
         gw = procs.gateway(cfg)
         plant = procs.plant(cfg)
@@ -46,3 +49,7 @@ def test_given_scenario_when_flown_lockstep_over_zenoh_then_trajectory_equals_in
     # both processes pinned themselves to one and the same CPU (lockstep_cpu = "auto")
     cpus = [re.search(r"threads pinned to CPU (\d+)", t) for t in (plant.text, gw.text)]
     assert all(cpus) and cpus[0].group(1) == cpus[1].group(1), (plant.text, gw.text)
+    assert re.search(rf"lockstep link: {link}", plant.text), plant.text
+    if link == "local":  # the gateway offered its socket and saw the plant connect; no fallback
+        assert "a plant connected on the local socket" in gw.text, gw.text
+        assert "back to Zenoh" not in plant.text, plant.text

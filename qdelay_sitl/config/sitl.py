@@ -9,6 +9,8 @@ A SITL config is a TOML file (``configs/sitl/*.toml``)::
     split = "full"                   # "full" | "outer"; default from the scenario's delay_on
     lockstep_cpu = "auto"            # lockstep: plant and gateway on one CPU ("auto" | CPU number | "off";
                                      # see qdelay_sitl.affinity)
+    lockstep_link = "zenoh"          # lockstep: the per-step samples over "zenoh", or "local": a Unix socket
+                                     # when both processes are on one machine (qdelay_sitl.local_link)
     [overrides]                      # merged over the scenario file (same keys), e.g.
     duration_s = 10.0
     sim = { control_dt_s = 0.004 }
@@ -70,6 +72,7 @@ from qdelay_sitl.config import paths as config_paths
 from qdelay_sitl.control.params import KINDS as CONTROLLER_KINDS
 from qdelay_sitl.delay.site import DELAY_ON_FOR_SPLIT, SPLIT_FOR_DELAY_ON
 from qdelay_sitl.limits import MAX_PAYLOAD_KG
+from qdelay_sitl.local_link import LINKS
 from qdelay_sitl.strict import ConfigError, Section, load_toml
 from qdelay_sitl.wire.keys import check_vehicle
 
@@ -92,6 +95,7 @@ class SitlConfig:
     mavlink: str = "off"  # [gateway] mavlink: "px4" | "ardupilot" | "off" (the whole flight depends on it)
     mavlink_sysid: int | None = None  # a fleet's vehicle i: i + 1 (qdelay_sitl.config.fleet); None: the file's
     lockstep_cpu: str | int = "auto"
+    lockstep_link: str = "zenoh"  # "zenoh" | "local" (qdelay_sitl.local_link)
     scenario_obj: object = field(default=None, compare=False, repr=False)
     plant: Any = None  # plant.settings.PlantSettings once the plant (or a tool) read its table
     gateway: Any = None  # gateway.settings.GatewaySettings, likewise
@@ -199,6 +203,7 @@ def load_sitl_config(
     sec.raw("vehicle", None)  # a fleet's [[vehicle]] tables and spacing: checked by qdelay_sitl.config.fleet
     sec.raw("fleet_spacing_m", None)
     vehicle_id, run_mode, split, lockstep_cpu = _top_level(sec, scen.delay_on)
+    lockstep_link = sec.string("lockstep_link", "zenoh", choices=LINKS)
     tables = {role: sec.table(role).data for role in ("plant", "gateway")}  # read by each process (module doc)
     mav = _mavlink(Section(tables["gateway"], src, "gateway"), run_mode)
     sec.done()
@@ -208,7 +213,7 @@ def load_sitl_config(
     cfg = SitlConfig(
         source=src, scenario=scen_name, controller=ctrl_kind, vehicle_id=vehicle_id, mode=run_mode,
         split=split, overrides=overrides, tables=tables, mavlink=mav, lockstep_cpu=lockstep_cpu,
-        scenario_obj=scen,
+        lockstep_link=lockstep_link, scenario_obj=scen,
     )
     return cfg, scen
 

@@ -8,6 +8,7 @@
 ``qdelay/<vehicle>/delay/set``     anyone -> plant: a new delay profile as TOML text (changes it live)
 ``qdelay/<vehicle>/onboard/config``  gateway -> plant, wire ``ONBOARD_CONFIG`` (split = "outer")
 ``qdelay/<vehicle>/onboard/status``  plant -> gateway, wire ``ONBOARD_STATUS`` (split = "outer")
+``qdelay/<vehicle>/lockstep/local``  queryable of the gateway: its local lockstep socket (``local_link.py``)
 """
 
 from __future__ import annotations
@@ -70,3 +71,7 @@ def onboard_config(vehicle: str) -> str:
 
 def onboard_status(vehicle: str) -> str:
     return f"{base(vehicle)}/onboard/status"
+
+
+def lockstep_local(vehicle: str) -> str:
+    return f"{base(vehicle)}/lockstep/local"
