@@ -147,6 +147,18 @@ class SourceKeyedCache(FunctionCache):
         super().__init__(py_func)
         self._digest: str | None = None
 
+    def load_overload(self, sig, target_context):  # noqa: ANN001 - numba's signature
+        """Numba's load, without its ``target_context.refresh()`` first: that imports and installs every
+        implementation registry numba has (~0.3 s of a warm 10 s ``run``'s whole process, a third of it),
+        which only a compile needs (numba's compiler refreshes the context itself). Loading machine code
+        needs the runtime (NRT) the cached code calls, initialised here as the refresh would have."""
+        from numba.core.runtime import rtsys
+
+        rtsys.initialize(target_context)
+        with self._guard_against_spurious_io_errors():
+            return self._load_overload(sig, target_context)
+        return None  # the guard swallowed an I/O error: compile instead
+
     def _index_key(self, sig, codegen):  # noqa: ANN001 - numba's signature
         if self._digest is None:
             self._digest = sources_digest(self._py_func)
