@@ -87,6 +87,12 @@ def _names(code: types.CodeType) -> set[str]:
     return names
 
 
+@functools.cache
+def _resolved(path: str) -> Path:
+    """``Path(path).resolve()``, once per file and process (a kernel's dependencies were resolved ~250 times)."""
+    return Path(path).resolve()
+
+
 def dependency_files(py_func: types.FunctionType) -> list[Path]:
     """Source files a kernel's compiled code depends on: its module and, transitively, every project module
     it (or a project kernel it calls) takes a global name from."""
@@ -101,13 +107,13 @@ def dependency_files(py_func: types.FunctionType) -> list[Path]:
         module = sys.modules.get(fn.__module__)
         if module is None or not getattr(module, "__file__", None):
             continue
-        files.add(Path(module.__file__).resolve())
+        files.add(_resolved(module.__file__))
         imports = _import_map(module)
         for name in _names(fn.__code__):
             for dep_name in sorted(imports.get(name, ())):
                 dep = sys.modules.get(dep_name) or _import_quietly(dep_name)
                 if getattr(dep, "__file__", None):
-                    files.add(Path(dep.__file__).resolve())
+                    files.add(_resolved(dep.__file__))
             value = fn.__globals__.get(name)
             if isinstance(value, Dispatcher) and _own(value.py_func.__module__):
                 stack.append(value.py_func)
@@ -170,7 +176,7 @@ def kernel(fn=None, **options):
     on the sources of every project module the kernel compiles in (see the module docstring)."""
 
     def wrap(f):
-        dispatcher = njit(cache=True, **options)(f)
+        dispatcher = njit(**options)(f)  # not cache=True: numba's own FunctionCache would be built, then replaced
         dispatcher._cache = SourceKeyedCache(dispatcher.py_func)
         return dispatcher
 
