@@ -27,12 +27,14 @@ import os
 import secrets
 import socket
 import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
 
 LINKS = ("zenoh", "local")  # the SITL config's lockstep_link
 MAX_FRAME = 65536  # larger than any sample of the wire format
 QUERY_TIMEOUT_S = 2.0
+RETRY_S = 0.05  # between queries that met no queryable
 
 Send = Callable[[bytes], None]
 
@@ -134,14 +136,24 @@ class LocalLink:
         self._sock.close()
 
 
+def _offer(session, key: str, timeout_s: float) -> bytes | None:
+    deadline = time.monotonic() + timeout_s
+    while True:
+        left = deadline - time.monotonic()
+        for reply in session.get(key, timeout=max(left, 0.05)):
+            if reply.ok is not None:
+                return reply.ok.payload.to_bytes()
+        if time.monotonic() + RETRY_S >= deadline:
+            return None
+        time.sleep(RETRY_S)
+
+
 def connect(session, key: str, on_frame: Callable[[bytes], None], on_closed: Callable[[], None],
             timeout_s: float = QUERY_TIMEOUT_S) -> tuple[LocalLink | None, str]:
-    """Ask the gateway's offer on ``key`` and connect to it: ``(link, how)`` or ``(None, why not)``."""
-    offer = None
-    for reply in session.get(key, timeout=timeout_s):
-        if reply.ok is not None:
-            offer = reply.ok.payload.to_bytes()
-            break
+    """Ask the gateway's offer on ``key`` and connect to it: ``(link, how)`` or ``(None, why not)``. The
+    query is repeated until ``timeout_s`` (a query that meets no queryable returns at once: its declaration
+    may not have reached this session yet)."""
+    offer = _offer(session, key, timeout_s)
     if offer is None:
         return None, f"no gateway answered on {key} within {timeout_s:g} s"
     try:
