@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import logging
+import signal
 import threading
 
 import numpy as np
@@ -103,3 +104,27 @@ def test_given_local_asked_for_but_the_gateway_offers_none_when_flown_lockstep_t
     p = np.load(tmp_path / "plant.npz")["p_enu_m"]
     ref = run_batch([RunSpec(load_scenario("table1/0", overrides=overrides), "adaptive")])[0]
     assert np.max(np.abs(p - ref.p_enu_m)) == 0.0
+
+
+@pytest.mark.timeout(150)
+def test_given_a_local_link_flight_when_the_gateway_is_killed_then_zenoh_and_a_new_gateway_finish_it(
+    tmp_path,
+):
+    """SIGKILL of the gateway mid-flight closes the socket: the plant says so, re-sends its state over Zenoh,
+    and a gateway started afterwards flies the rest of the flight (lockstep holds sim time meanwhile)."""
+    overrides = {"duration_s": 60.0, "delay_on": "all", "sim": {"control_dt_s": 0.004}}  # 1-4 s on the socket
+    cfg = loopback_config(tmp_path, "lockkill", overrides, mode="lockstep", controller="lee", lockstep_link="local")
+    with Procs(tmp_path) as procs:
+        gw = procs.gateway(cfg)
+        plant = procs.plant(cfg)
+        plant.wait_for("lockstep link: local socket", 45)
+        gw.wait_for("a plant connected on the local socket", 10)
+        gw.p.send_signal(signal.SIGKILL)
+        gw.p.wait(5)
+        plant.wait_for("lockstep link: the local socket closed: back to Zenoh", 10)
+        gw2 = procs.gateway(cfg, "gateway2")
+        assert plant.wait_exit(90) == 0, plant.text
+        gw2.stop()
+    meta = json.loads(str(np.load(tmp_path / "plant.npz")["meta"]))
+    assert meta["complete"] and meta["steps"] == 15000, meta
+    assert "plant connected on the local socket" not in gw2.text  # the plant stayed on Zenoh
