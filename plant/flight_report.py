@@ -29,6 +29,7 @@ class FlightReport:
         self.delay_errors = SpillColumn(float)  # bounded memory in a session of any length (spill.py)
         self.period_lateness = SpillColumn(float)
         self.state_intervals = SpillColumn(float)
+        self.transport = "zenoh"  # the lockstep link the states and commands took (plant/lockstep_link.py)
 
     def write(self, core, ages, stats, failsafe_events: int, config_rejected: int, wall: float,
               cpu: float) -> None:
@@ -41,7 +42,7 @@ class FlightReport:
         iv = np.asarray(self.state_intervals) - core.dtc
         jit50, jit99 = _percentiles(np.abs(iv))
         meta = {
-            "mode": self.cfg.mode, "split": self.cfg.split, "scenario": self.scen.name,
+            "mode": self.cfg.mode, "transport": self.transport, "split": self.cfg.split, "scenario": self.scen.name,
             "controller": self.cfg.controller or self.scen.controller.kind,
             "steps": core.k, "k_steps": core.k_steps,
             "complete": core.complete,

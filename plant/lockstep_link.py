@@ -14,11 +14,11 @@ def attach_local_link(node, session) -> bool:
     log = node.log
     vid = node.cfg.vehicle_id
 
-    def closed() -> None:
-        if node.states.local is not None:
-            node.states.local = None
-            if not node.released:
-                log.warning("lockstep link: the local socket closed: back to Zenoh")
+    def closed() -> None:  # the reader thread, once (a send that failed first already went back to Zenoh)
+        node.states.local = None
+        if not node.released:
+            node.report.transport = "local, then zenoh (the local socket closed)"
+            log.warning("lockstep link: the local socket closed: back to Zenoh")
 
     link, how = local_link.connect(session, keys.lockstep_local(vid),
                                    lambda buf: node.on_command_bytes(buf, "local lockstep link"), closed)
@@ -27,5 +27,6 @@ def attach_local_link(node, session) -> bool:
         return False
     node.states.local = link
     node.local_link = link
+    node.report.transport = "local"
     log.info("lockstep link: %s (states and commands bypass Zenoh)", how)
     return True

@@ -101,7 +101,9 @@ def test_given_local_asked_for_but_the_gateway_offers_none_when_flown_lockstep_t
         gw.stop()
     assert "lockstep link: zenoh (local asked for, but no gateway answered on qdelay/lockfb/lockstep/local" \
         in plant.text, plant.text
-    p = np.load(tmp_path / "plant.npz")["p_enu_m"]
+    log = np.load(tmp_path / "plant.npz")
+    assert json.loads(str(log["meta"]))["transport"] == "zenoh"
+    p = log["p_enu_m"]
     ref = run_batch([RunSpec(load_scenario("table1/0", overrides=overrides), "adaptive")])[0]
     assert np.max(np.abs(p - ref.p_enu_m)) == 0.0
 
@@ -127,4 +129,5 @@ def test_given_a_local_link_flight_when_the_gateway_is_killed_then_zenoh_and_a_n
         gw2.stop()
     meta = json.loads(str(np.load(tmp_path / "plant.npz")["meta"]))
     assert meta["complete"] and meta["steps"] == 15000, meta
+    assert meta["transport"] == "local, then zenoh (the local socket closed)", meta
     assert "plant connected on the local socket" not in gw2.text  # the plant stayed on Zenoh

@@ -38,6 +38,7 @@ def test_given_scenario_when_flown_lockstep_over_zenoh_then_trajectory_equals_in
     log = np.load(tmp_path / "plant.npz")
     meta = json.loads(str(log["meta"]))
     assert meta["complete"] and meta["steps"] == 1000
+    assert meta["transport"] == link  # which link the flight took, in the flight log (and results.json)
     ref = run_batch([RunSpec(load_scenario(scenario, overrides=overrides), "adaptive")])[0]
     p = log["p_enu_m"]
     assert p.shape == ref.p_enu_m.shape

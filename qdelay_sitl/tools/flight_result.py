@@ -65,7 +65,8 @@ def result_from_logs(scenario, controller: str, delay_on: str, plant_log: Path, 
         delay_s=_pad(pl["injected_delay_s"], n_log), rmse_m=rmse, paper_rmse_m=scenario.paper_rmse_m,
         diverged=bool(div),
         meta={
-            "mode": mode, "transport": "zenoh", "wall_s": meta["wall_s"], "cpu_s_plant": meta["cpu_s"],
+            "mode": mode, "transport": meta.get("transport", "zenoh"),  # lockstep_link (plant/lockstep_link.py)
+            "wall_s": meta["wall_s"], "cpu_s_plant": meta["cpu_s"],
             "realtime_factor": meta["realtime_factor"], "stopped_at_s":
                 float(stopped * scenario.control_dt_s) if stopped >= 0 else None,
             "state_to_command_age_p50_s": meta["age_p50_s"], "state_to_command_age_p99_s": meta["age_p99_s"],
