@@ -198,11 +198,8 @@ def load_sitl_config(
         overrides, scen = _with_split(split, merged, overrides, scen, src,
                                       lambda ov: load_scenario(scen_name, controller_kind=ctrl_kind, overrides=ov))
     sec = Section(merged, src)
-    sec.raw("scenario")
-    sec.raw("controller", None)
-    sec.raw("overrides", None)
-    sec.raw("vehicle", None)  # a fleet's [[vehicle]] tables and spacing: checked by qdelay_sitl.config.fleet
-    sec.raw("fleet_spacing_m", None)
+    for key in ("scenario", "controller", "overrides", "vehicle", "fleet_spacing_m"):  # read above, or a
+        sec.raw(key, None)  # fleet's [[vehicle]] tables and spacing (checked by qdelay_sitl.config.fleet)
     vehicle_id, run_mode, split, lockstep_cpu = _top_level(sec, scen.delay_on)
     lockstep_link = sec.string("lockstep_link", "zenoh", choices=LINKS)
     tables = {role: sec.table(role).data for role in ("plant", "gateway")}  # read by each process (module doc)
@@ -211,12 +208,9 @@ def load_sitl_config(
     if math.isinf(scen.duration_s) and mav == "off":  # mavlink on implies realtime
         raise ConfigError(scen.source, "duration_s", 'inf (no end) is for ground-station sessions (mode = '
                           '"realtime", [gateway] mavlink = "px4" | "ardupilot"); a scripted flight needs a duration')
-    cfg = SitlConfig(
-        source=src, scenario=scen_name, controller=ctrl_kind, vehicle_id=vehicle_id, mode=run_mode,
-        split=split, overrides=overrides, tables=tables, mavlink=mav, lockstep_cpu=lockstep_cpu,
-        lockstep_link=lockstep_link, scenario_obj=scen,
-    )
-    return cfg, scen
+    return SitlConfig(source=src, scenario=scen_name, controller=ctrl_kind, vehicle_id=vehicle_id, mode=run_mode,
+                      split=split, overrides=overrides, tables=tables, mavlink=mav, lockstep_cpu=lockstep_cpu,
+                      lockstep_link=lockstep_link, scenario_obj=scen), scen
 
 
 def _with_split(split: str, merged: dict, overrides: dict, scen, src: Path, reload) -> tuple[dict, object]:
