@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import gc
 import logging
+import os
 import signal
 import sys
 import threading
@@ -159,11 +160,28 @@ def run_process(role: str, args: argparse.Namespace, build: Callable[[threading.
 
     log = setup_logging(role, args.log_level)
     stop = stop_event_on_signals()
+    code = 1
     try:
-        return build(stop, log).run()
+        code = build(stop, log).run()
     except ConfigError as e:
         log.error("bad configuration: %s", e)
-        return 2
+        code = 2
     except Exception:
         log.exception("%s failed", role)
-        return 1
+        code = 1
+    _exit_now_if_shutdown_stuck(role, code, log)
+    return code
+
+
+def _exit_now_if_shutdown_stuck(role: str, code: int, log: logging.Logger) -> None:
+    """A Zenoh shutdown step that did not return (``zenoh_session.stuck_shutdown_steps``) would hold the
+    interpreter's exit too: flush the logs and leave with ``code`` now."""
+    zs = sys.modules.get("qdelay_sitl.zenoh_session")
+    stuck = zs.stuck_shutdown_steps() if zs is not None else []
+    if not stuck:
+        return
+    log.warning("%s exits without waiting for: %s", role, "; ".join(stuck))
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)

@@ -19,7 +19,8 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
-from collections.abc import Iterator, Sequence
+import threading
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
 import zenoh
@@ -132,23 +133,66 @@ def session(
         close_quietly(s)
 
 
-def close_quietly(s: zenoh.Session | None) -> None:
-    """Close ``s`` if open; log instead of raising (used on shutdown paths)."""
+#: How long a shutdown step (closing a session, withdrawing a token) may take before the process goes on
+#: without it [s]. Zenoh's close waits for the callbacks in flight, and has been seen to hang: a lockstep
+#: plant under a loaded machine wrote its flight log, then sat in its shutdown for over 20 s (one run in
+#: about 150 of the realtime and fault tests). A process must stop within seconds, logs flushed.
+SHUTDOWN_STEP_TIMEOUT_S = 5.0
+_stuck: list[str] = []
+
+
+def _bounded(step: Callable[[], object], what: str, timeout_s: float) -> None:
+    """Run ``step`` on a daemon thread and wait at most ``timeout_s``; a step that does not return is
+    logged once and recorded (``stuck_shutdown_steps``), and the caller goes on."""
+    done = threading.Event()
+    errors: list[BaseException] = []
+
+    def run() -> None:
+        try:
+            step()
+        except Exception as e:  # noqa: BLE001 - shutdown path: reported below, never raised
+            errors.append(e)
+        finally:
+            done.set()
+
+    threading.Thread(target=run, name=f"shutdown: {what}", daemon=True).start()
+    if not done.wait(timeout_s):
+        _stuck.append(what)
+        log.warning("%s did not return within %.1f s: going on without it", what, timeout_s)
+    elif errors:
+        log.warning("%s failed: %s", what, errors[0])
+
+
+def stuck_shutdown_steps() -> list[str]:
+    """The shutdown steps of this process that did not return in time (the process then exits with
+    ``os._exit`` once its logs are flushed: a stuck Zenoh thread would also hold up the interpreter's exit)."""
+    return list(_stuck)
+
+
+def close_quietly(s: zenoh.Session | None, timeout_s: float | None = None) -> None:
+    """Close ``s`` if open, within ``timeout_s`` (default ``SHUTDOWN_STEP_TIMEOUT_S``); log instead of
+    raising or hanging (used on shutdown paths)."""
     if s is None:
         return
     try:
-        if not s.is_closed():
-            s.close()
-    except Exception as e:  # pragma: no cover - shutdown path
-        log.warning("closing zenoh session failed: %s", e)
+        if s.is_closed():
+            return
+    except Exception:  # noqa: BLE001 - shutdown path
+        return
+    _bounded(s.close, "closing the zenoh session", SHUTDOWN_STEP_TIMEOUT_S if timeout_s is None else timeout_s)
 
 
-def undeclare_quietly(token) -> None:
-    """Withdraw a liveliness token (or any declared entity) if there is one; the session may already be
-    gone on a shutdown path, and then there is nothing left to withdraw."""
+def undeclare_quietly(token, timeout_s: float | None = None) -> None:
+    """Withdraw a liveliness token (or any declared entity) if there is one, within ``timeout_s``; the
+    session may already be gone on a shutdown path, and then there is nothing left to withdraw."""
     if token is None:
         return
-    try:
-        token.undeclare()
-    except Exception:  # noqa: BLE001 - shutdown path: the session may be closed already
-        pass
+
+    def undeclare() -> None:
+        try:
+            token.undeclare()
+        except Exception:  # noqa: BLE001 - shutdown path: the session may be closed already
+            pass
+
+    _bounded(undeclare, "withdrawing a liveliness token",
+             SHUTDOWN_STEP_TIMEOUT_S if timeout_s is None else timeout_s)
