@@ -8,6 +8,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from qdelay_sitl.control.layout import (
+    CP_DOB_GAIN,
+    CP_DOB_MAX,
+    CP_EST_APPLY_TAU,
+    CP_EST_DELAY,
+    CP_EST_MMAX,
+    CP_EST_MMIN,
+    CP_EST_MODE,
+    CP_EST_RAMP,
+    CP_EST_T0,
+    CP_EST_TAU,
     CP_JEST_APPLY,
     CP_JEST_FAST,
     CP_JEST_MAX,
@@ -41,6 +51,10 @@ class EstimatorConfig:
     regressor_delay_s: float = -1.0  # >= 0: regressor = the command sent this long ago (fixed); < 0: measured
     disturbance_gain: float = 0.0  # fraction of the unexplained specific force cancelled in eq (5)
     disturbance_max_m_s2: float = 2.0  # bound of that cancellation per axis
+    # > 0: the filter time constant grows linearly from filter_start_s to filter_s over this time [s] after the
+    # estimator's first step (fast while the commands still sit near the trim, slow and delay-robust after)
+    filter_ramp_s: float = 0.0
+    filter_start_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -67,11 +81,25 @@ def estimator_config(est_sec: Section) -> EstimatorConfig:
         else -1.0,
         disturbance_gain=est_sec.number("disturbance_gain", 0.0, min=0.0, max=1.0),
         disturbance_max_m_s2=est_sec.number("disturbance_max_m_s2", 2.0, min=0.0),
+        filter_ramp_s=est_sec.number("filter_ramp_s", 0.0, min=0.0),
+        filter_start_s=est_sec.number("filter_start_s", 0.0, min=0.0),
     )
     est_sec.done()
     if est.mass_min_kg >= est.mass_max_kg:
         raise est_sec.error("mass_min_kg", "must be below mass_max_kg")
+    if est.filter_ramp_s > 0.0 and not 0.0 < est.filter_start_s <= est.filter_s:
+        raise est_sec.error("filter_start_s", f"must be in (0, filter_s = {est.filter_s:g}] with filter_ramp_s > 0, "
+                            f"got {est.filter_start_s:g}")
     return est
+
+
+def estimator_row(cp: np.ndarray, est: EstimatorConfig) -> None:
+    """Write ``est`` into the parameter row ``cp`` (``laws.mass_estimate`` reads it)."""
+    cp[CP_EST_MODE] = float(ESTIMATORS.index(est.kind))
+    cp[CP_EST_TAU], cp[CP_EST_MMIN], cp[CP_EST_MMAX] = est.filter_s, est.mass_min_kg, est.mass_max_kg
+    cp[CP_EST_APPLY_TAU], cp[CP_EST_DELAY] = est.apply_filter_s, est.regressor_delay_s
+    cp[CP_DOB_GAIN], cp[CP_DOB_MAX] = est.disturbance_gain, est.disturbance_max_m_s2
+    cp[CP_EST_T0], cp[CP_EST_RAMP] = est.filter_start_s, est.filter_ramp_s
 
 
 def predictor_config(pred_sec: Section) -> PredictorConfig:

@@ -45,12 +45,8 @@ from qdelay_sitl.control.layout import (
     CP_DOB_GAIN,
     CP_DOB_MAX,
     CP_DT,
-    CP_EST_APPLY_TAU,
     CP_EST_DELAY,
-    CP_EST_MMAX,
-    CP_EST_MMIN,
     CP_EST_MODE,
-    CP_EST_TAU,
     CP_G,
     CP_GAMMA_P,
     CP_GAMMA_Q,
@@ -85,22 +81,20 @@ from qdelay_sitl.control.layout import (
     CS_KP,
     CS_KQ,
     CS_MEST,
-    CS_MRAW,
     CS_P_INIT,
     CS_Q_INIT,
     CS_SP_PREV,
     CS_SQ_PREV,
     CS_TAU,
-    CS_TF,
     CS_TPREV,
     CS_U1,
-    CS_VF,
     CS_WD,
     CS_WD_DOT,
     KIND_ADAPTIVE,
     KIND_LEE,
     KIND_NOMINAL,
 )
+from qdelay_sitl.control.mass_estimate import _finite_or_zero, mass_estimate
 from qdelay_sitl.control.predictor import command_in_force, fixed_steps, gain_scale, horizon_steps, predict, push
 from qdelay_sitl.jit import kernel
 from qdelay_sitl.model.airframe import rotor_speeds_from_wrench
@@ -142,14 +136,6 @@ def adapt_gain(
     return k_next if k_next <= k_max else k_max
 
 
-@kernel
-def _finite_or_zero(v: np.ndarray) -> bool:
-    for i in range(v.shape[0]):
-        if not math.isfinite(v[i]):
-            return False
-    return True
-
-
 @kernel(inline="always")  # IR-inlined into both loops: no call cost over the two copies it replaced
 def robust_term(
     cp: np.ndarray, cs: np.ndarray, e1: np.ndarray, e1d: np.ndarray, c_btp: int, c_k0: int, c_alpha: int,
@@ -180,72 +166,6 @@ def robust_term(
         )
         cs[s_prev : s_prev + 3] = s
     return du
-
-
-@kernel
-def mass_estimate(cp: np.ndarray, cs: np.ndarray, v: np.ndarray, m_hat: float, g: float) -> float:
-    """Extension of eq (5), not in the paper: the thrust-to-acceleration estimate of the mass [kg].
-
-    The plant's eq (2a) reads ``p_dd + g e3 = tau_p / m - d_p / m``: the specific force the vehicle shows
-    is the commanded force divided by the true mass. Both sides are passed through the same first-order
-    low-pass ``1 / (T s + 1)`` (the filtered regressor of Slotine & Li's composite adaptation, "Composite
-    adaptive control of robot manipulators", Automatica 25(4), 1989, and Applied Nonlinear Control
-    Sec. 8.8), and the least-squares ratio of the filtered signals gives 1/m:
-
-        a_f = d/dt LPF(v),  y = a_f + g e3,  phi = LPF(tau_p sent),  m_est = |phi|^2 / (y . phi)
-
-    clipped to ``[m_min, m_max]`` (projection; also taken when y . phi <= 0), then passed through a second
-    low-pass ``1 / (T_a s + 1)`` before eq (5) uses it (``apply_filter_s``; 0 = none). Linearised about
-    hover, the loop estimate -> thrust -> (delay h) -> acceleration -> estimate is stable for T_a > h
-    when T is short, and for T > 2 h without T_a. Nothing here integrates the
-    tracking error: the estimate follows the airframe's response to its own commands at the filter's
-    bandwidth 1/T, which sits well below the delayed loop's crossover, so it removes the weight offset
-    that the switching term (14) leaves inside its boundary layer (``g (m/m_hat - 1) / (K1 + G/2)``)
-    without adding loop gain at crossover. With delay h the command seen in ``a_f`` is the one sent h
-    earlier; for T >> h that shifts phi by about h |d tau_p/dt| (a small bias while manoeuvring, none in
-    steady flight). The zero-mean disturbance d_p leaks in attenuated by the filter. Updates stop while
-    ``|phi| < 0.2 m_hat g`` (no information; e.g. motors idle); the estimate starts at m_hat.
-
-    ``cs`` holds the filter state; the caller stores the command it sends in ``cs[CS_TPREV]``.
-    """
-    tau = cp[CP_EST_TAU]
-    dt = cp[CP_DT]
-    if cs[CS_EST_INIT] == 0.0:
-        cs[CS_VF : CS_VF + 3] = v
-        cs[CS_TF : CS_TF + 3] = 0.0
-        cs[CS_TF + 2] = m_hat * g  # the trim the plant holds before the first command arrives
-        cs[CS_TPREV : CS_TPREV + 3] = cs[CS_TF : CS_TF + 3]
-        cs[CS_MEST] = m_hat
-        cs[CS_MRAW] = m_hat
-        cs[CS_EST_INIT] = 1.0
-    if not (_finite_or_zero(v) and _finite_or_zero(cs[CS_TPREV : CS_TPREV + 3])):
-        return cs[CS_MEST]
-    a = dt / (tau + dt)
-    y_dot_phi = 0.0
-    phi2 = 0.0
-    vf_old = cs[CS_VF : CS_VF + 3].copy()
-    for i in range(3):
-        vf_new = cs[CS_VF + i] + a * (v[i] - cs[CS_VF + i])
-        acc = (vf_new - cs[CS_VF + i]) / dt
-        cs[CS_VF + i] = vf_new
-        cs[CS_TF + i] += a * (cs[CS_TPREV + i] - cs[CS_TF + i])
-        y = acc + (g if i == 2 else 0.0)
-        y_dot_phi += y * cs[CS_TF + i]
-        phi2 += cs[CS_TF + i] ** 2
-    lo, hi = cp[CP_EST_MMIN], cp[CP_EST_MMAX]
-    if phi2 >= (0.2 * m_hat * g) ** 2:
-        m = hi if y_dot_phi <= phi2 / hi else phi2 / y_dot_phi
-        cs[CS_MRAW] = min(hi, max(lo, m))
-    t_apply = cp[CP_EST_APPLY_TAU]
-    if t_apply <= 0.0:
-        cs[CS_MEST] = cs[CS_MRAW]
-    else:
-        cs[CS_MEST] += dt / (t_apply + dt) * (cs[CS_MRAW] - cs[CS_MEST])
-    if phi2 >= (0.2 * m_hat * g) ** 2:  # the disturbance estimate: what the mass estimate leaves unexplained
-        for i in range(3):
-            y = (cs[CS_VF + i] - vf_old[i]) / dt + (g if i == 2 else 0.0)
-            cs[CS_DOB + i] = y - cs[CS_TF + i] / cs[CS_MEST]
-    return cs[CS_MEST]
 
 
 @kernel

@@ -83,7 +83,9 @@ CP_JEST_SLOW = 141  # band-pass: slow low-pass [s] (its output is removed: the d
 CP_JEST_MEMORY = 142  # forgetting time of the least-squares sums [s]
 CP_JEST_MAX = 143  # the estimate stays within [J_hat / 2, this x J_hat]
 CP_JEST_APPLY = 144  # low-pass [s] between the estimate and the law / predictor
-CP_DIM = 145
+CP_EST_T0 = 145  # the estimator's filter time constant at start-up [s] (with CP_EST_RAMP > 0)
+CP_EST_RAMP = 146  # time [s] over which it grows linearly to CP_EST_TAU (0: constant CP_EST_TAU)
+CP_DIM = 147
 
 # --- state row
 CS_KP = 0  # k_hat_p
@@ -120,4 +122,8 @@ CS_MPRED_K = CS_MPRED_ECHO + 2  # motor commands pushed so far (index of the nex
 CS_MPRED_RING = CS_MPRED_ECHO + 3  # (PRED_RING_LEN, 4): wrench (u1 [N], tau_q [N m]) of each command, by index
 CS_JEST = CS_MPRED_RING + 4 * PRED_RING_LEN  # (24,) inertia estimate: filters, sums, estimate (motor_predictor.py)
 CS_MPRED_RATE = CS_JEST + 24  # low-passed rate of change of the measured age [s/s]
-CS_DIM = CS_MPRED_RATE + 1
+# mass estimate with a growing filter (CP_EST_RAMP > 0): its age [s], previous velocity, low-passed acceleration
+CS_EST_AGE = CS_MPRED_RATE + 1
+CS_EST_VPREV = CS_EST_AGE + 1  # (3,) [m/s]
+CS_EST_AF = CS_EST_AGE + 4  # (3,) [m/s^2]
+CS_DIM = CS_EST_AGE + 7

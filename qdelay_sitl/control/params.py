@@ -29,6 +29,8 @@ A controller TOML (``configs/controllers/*.toml``) looks like::
     mass_min_kg = 0.5            # projection bounds of the estimate [kg]
     mass_max_kg = 5.0
     apply_filter_s = 0.0         # second low-pass [s] between the estimate and eq (5) (0: none)
+    filter_ramp_s = 0.0          # > 0: T grows linearly from filter_start_s to filter_s over this long [s]
+    filter_start_s = 0.15        # T at the estimator's first step [s] (with filter_ramp_s > 0)
     regressor_delay_s = 0.4      # regressor = the command sent this long ago, a fixed delay (absent: the
                                  # command in force by the measured delay with the predictor on, else the one sent)
     disturbance_gain = 0.0       # fraction of the specific force the mass estimate leaves unexplained (a filtered
@@ -65,12 +67,12 @@ from pathlib import Path
 import numpy as np
 
 from qdelay_sitl.control.extensions import (
-    ESTIMATORS,
     PREDICTORS,
     EstimatorConfig,
     MotorPredictorConfig,
     PredictorConfig,
     estimator_config,
+    estimator_row,
     motor_predictor_config,
     motor_predictor_row,
     predictor_config,
@@ -83,15 +85,7 @@ from qdelay_sitl.control.layout import (
     CP_CHAT,
     CP_CHAT_MODE,
     CP_DIM,
-    CP_DOB_GAIN,
-    CP_DOB_MAX,
     CP_DT,
-    CP_EST_APPLY_TAU,
-    CP_EST_DELAY,
-    CP_EST_MMAX,
-    CP_EST_MMIN,
-    CP_EST_MODE,
-    CP_EST_TAU,
     CP_G,
     CP_GAMMA_P,
     CP_GAMMA_Q,
@@ -238,7 +232,8 @@ class ControllerConfig:
             for k, v in g.__dict__.items():
                 d[f"{name}.{k}"] = list(v) if isinstance(v, tuple) else v
         for k, v in self.estimator.__dict__.items():
-            d[f"estimator.{k}"] = v
+            if not (k.startswith("filter_") and k != "filter_s" and self.estimator.filter_ramp_s == 0.0):
+                d[f"estimator.{k}"] = v  # the growing filter's keys only where it is on (the other files as before)
         for k, v in self.predictor.__dict__.items():
             d[f"predictor.{k}"] = v
         if self.motor_predictor.kind != "off":  # absent when off: the files without it list what they did before
@@ -352,14 +347,7 @@ def controller_row(cfg: ControllerConfig, vehicle_nominal: VehicleParams, contro
     cp[CP_JHAT : CP_JHAT + 3] = cfg.j_hat_kg_m2
     cp[CP_CHAT : CP_CHAT + 9] = cfg.c_hat
     cp[CP_CHAT_MODE] = 1.0 if cfg.c_hat_rigid_body else 0.0
-    cp[CP_EST_MODE] = float(ESTIMATORS.index(cfg.estimator.kind))
-    cp[CP_EST_TAU] = cfg.estimator.filter_s
-    cp[CP_EST_MMIN] = cfg.estimator.mass_min_kg
-    cp[CP_EST_MMAX] = cfg.estimator.mass_max_kg
-    cp[CP_EST_APPLY_TAU] = cfg.estimator.apply_filter_s
-    cp[CP_EST_DELAY] = cfg.estimator.regressor_delay_s
-    cp[CP_DOB_GAIN] = cfg.estimator.disturbance_gain
-    cp[CP_DOB_MAX] = cfg.estimator.disturbance_max_m_s2
+    estimator_row(cp, cfg.estimator)
     cp[CP_PRED_HFIX] = cfg.predictor.horizon_s
     cp[CP_PRED_BLEND] = cfg.predictor.measured_weight
     # the baselines (nominal, lee) are told nothing about the delay: no predictor, no reference preview
