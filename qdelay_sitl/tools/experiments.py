@@ -43,7 +43,8 @@ VARIANTS = (
         "unknown_delay/position", "unknown_delay", "position",
         "Headline, the paper comparison. Told only the delay's bound h_max = 0.8 s, as the paper: the paper's "
         "controller with the thrust-to-acceleration mass estimate (regressor delayed by a fixed h_max / 2 = "
-        "0.4 s), a filtered disturbance estimate and the predictor at a fixed 0.3 s horizon, all fixed from the "
+        "0.4 s, a filter growing from 0.15 s to 0.5 s over the first 3 s), a filtered disturbance estimate and "
+        "the predictor at a fixed 0.3 s horizon, all fixed from the "
         "bound, never from a measurement (results are bit for bit the same whatever the plant echoes); the "
         "delay acts on the outer loop's output.",
     ),
@@ -152,6 +153,12 @@ _EXTENSION_NOTES = (
     "  mismatch over [0, h_max] is then 0.4 s, below its 0.5 s filter), the predictor (Extension B) runs",
     "  at a fixed 0.3 s horizon with the fixed gain factor 1 / (1 + (0.3 / 0.6)^2) = 0.8. The rule that",
     "  chose them is in unknown_delay.toml (one parameter at a time, every row bounded, most cells).",
+    "- Its mass estimate's filter grows from 0.15 s to 0.5 s over the first 3 s (`filter_start_s`,",
+    "  `filter_ramp_s`; the paper has no estimator, so the choice is ours): a least-squares memory that",
+    "  grows from the start, so the unknown payload's weight is learnt in about a second, while the",
+    "  commands in flight still sit near the trim m_hat g and the unknown delay hardly matters; afterwards",
+    "  the estimate is as slow, hence as delay-robust, as with the constant 0.5 s filter it replaced.",
+    "  Table 3 z over the whole run fell from 0.25-0.31 m to about 0.17-0.23 m (alpha_p 4 -> 3 with it).",
     "- Extension C (not in the paper): a filtered disturbance estimate, the specific force the mass",
     "  estimate leaves unexplained (same filters, same fixed-delay regressor), cancelled in eq (5) within",
     "  1 m/s^2 per axis: the paper's d_p = cos(0.5 t) N is what the fixed-horizon prediction cannot see.",
@@ -202,11 +209,13 @@ _EXTENSION_NOTES = (
     "- Delay margins: see `qdelay-sitl margin` (margin.md) and the README table for the measured values",
     "  per controller, payload and delay placement. The baselines `nominal` and `lee` share robust.toml's",
     "  position gains / model but fly without the estimator and the predictor.",
-    "- Remaining misses of the headline (unknown_delay, tables above): table1/0.3 (x/y ~1.9x, z ~3x) and",
-    "  the z of the 0.7 kg rows (1.4-1.8x). Both are what a fixed horizon costs where the true delay is 0:",
-    "  the prediction counts commands as in flight that already acted, which lowers the loop gain at zero",
-    "  delay; Table 3's z is mostly the start-up sink (after 10 s it is ~0.08 m). The measured-delay",
-    "  variants (measured, robust) do better there because they are told the delay.",
+    "- Remaining misses of the headline (unknown_delay, tables above): table1/0.3 (x/y ~1.9x, z ~2.5x:",
+    "  with the lighter vehicle the paper's d_p = cos(0.5 t) N moves it more, and a fixed horizon counts",
+    "  commands as in flight that already acted where the true delay is 0) and table2/variable's z (the",
+    "  delay's 0.8 s peaks excite the z loop). Its delay margin stays near 0.5 s: the fixed 0.3 s horizon",
+    "  leaves 0.5 s of a 0.8 s delay in a loop whose crossover is near 3 rad/s; lower gains or a 0.4 s",
+    "  horizon raised the margin to 0.6-0.7 s but put 5-17 cells above 1.25x (the z start-up and the",
+    "  disturbance). The measured-delay variants (measured, robust) do better because they are told the delay.",
     "- Start-up: before the first command arrives the plant holds m_hat g, so a 1.9 kg vehicle sinks at",
     "  ~4.6 m/s^2 for h seconds; the estimator learns the mass from that response (the trim is the",
     "  command in force), and the settled tables show what is left after 10 s.",
