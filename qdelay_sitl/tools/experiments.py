@@ -158,7 +158,7 @@ _EXTENSION_NOTES = (
     "  grows from the start, so the unknown payload's weight is learnt in about a second, while the",
     "  commands in flight still sit near the trim m_hat g and the unknown delay hardly matters; afterwards",
     "  the estimate is as slow, hence as delay-robust, as with the constant 0.5 s filter it replaced.",
-    "  Table 3 z over the whole run fell from 0.25-0.31 m to about 0.17-0.23 m (alpha_p 4 -> 3 with it).",
+    "  Table 3 z over the whole run fell from 0.25-0.31 m to 0.18-0.23 m (alpha_p 4 -> 3 with it).",
     "- Extension C (not in the paper): a filtered disturbance estimate, the specific force the mass",
     "  estimate leaves unexplained (same filters, same fixed-delay regressor), cancelled in eq (5) within",
     "  1 m/s^2 per axis: the paper's d_p = cos(0.5 t) N is what the fixed-horizon prediction cannot see.",
