@@ -106,8 +106,9 @@ def test_given_the_exact_model_and_no_disturbance_then_the_estimate_stays_at_the
     assert np.max(dev4[r4.t_s >= 10.0]) < 0.01, np.max(dev4[r4.t_s >= 10.0])
 
 
-def _settle_time_s(cp: np.ndarray, m_true: float = 1.9, tol: float = 0.05) -> float:
-    """Seconds until the estimate stays within ``tol`` of the true mass of a vehicle falling under the trim."""
+def _fall_under_the_trim(cp: np.ndarray, m_true: float = 1.9, tol: float = 0.05) -> tuple[float, float]:
+    """A vehicle of ``m_true`` kg falling under the trim m_hat g (m_hat = 1 kg) for 6 s: the seconds until the
+    estimate stays within ``tol`` of the true mass, and the final estimate [kg]."""
     cs = np.zeros(CS_DIM)
     v = np.zeros(3)
     last_out = 0.0
@@ -117,22 +118,16 @@ def _settle_time_s(cp: np.ndarray, m_true: float = 1.9, tol: float = 0.05) -> fl
         v = v + DT * np.array([0.0, 0.0, 1.0 * G / m_true - G])
         if abs(m / m_true - 1.0) > tol:
             last_out = (k + 1) * DT
-    return last_out
+    return last_out, m
 
 
 def test_given_a_growing_filter_then_the_unknown_weight_is_learnt_faster_and_the_same_mass_is_found():
     # unknown_delay.toml's choice: T from 0.15 s to 0.5 s over 3 s; the constant 0.5 s filter it replaced
     grow = _row({**EST, "filter_s": 0.5, "apply_filter_s": 0.0, "filter_start_s": 0.15, "filter_ramp_s": 3.0})
     const = _row({**EST, "filter_s": 0.5, "apply_filter_s": 0.0})
-    t_grow, t_const = _settle_time_s(grow), _settle_time_s(const)
+    (t_grow, m_grow), (t_const, _) = _fall_under_the_trim(grow), _fall_under_the_trim(const)
     assert t_grow < 0.6 * t_const, (t_grow, t_const)
-    cs = np.zeros(CS_DIM)
-    v = np.zeros(3)
-    for _ in range(5000):
-        m = mass_estimate(grow, cs, v, 1.0, G)
-        cs[CS_TPREV : CS_TPREV + 3] = (0.0, 0.0, 1.0 * G)
-        v = v + DT * np.array([0.0, 0.0, 1.0 * G / 1.9 - G])
-    assert m == pytest.approx(1.9, rel=1e-3)
+    assert m_grow == pytest.approx(1.9, rel=1e-3)
 
 
 @pytest.mark.parametrize("start", [0.0, 0.6])
