@@ -55,6 +55,30 @@ def _filtered_acceleration(cs: np.ndarray, v: np.ndarray, a: float, dt: float, r
 
 
 @kernel
+def _start(cs: np.ndarray, v: np.ndarray, m_hat: float, g: float) -> None:
+    """The filters' first state: at the velocity ``v``, the trim the plant holds before the first command
+    arrives, the estimate at m_hat."""
+    cs[CS_VF : CS_VF + 3] = v
+    cs[CS_TF : CS_TF + 3] = 0.0
+    cs[CS_TF + 2] = m_hat * g
+    cs[CS_TPREV : CS_TPREV + 3] = cs[CS_TF : CS_TF + 3]
+    cs[CS_MEST] = m_hat
+    cs[CS_MRAW] = m_hat
+    cs[CS_EST_INIT] = 1.0
+    cs[CS_EST_VPREV : CS_EST_VPREV + 3] = v
+
+
+@kernel
+def _apply(cp: np.ndarray, cs: np.ndarray, dt: float) -> None:
+    """The estimate eq (5) uses: the raw one through ``1 / (T_a s + 1)`` (``apply_filter_s``; 0 = none)."""
+    t_apply = cp[CP_EST_APPLY_TAU]
+    if t_apply <= 0.0:
+        cs[CS_MEST] = cs[CS_MRAW]
+    else:
+        cs[CS_MEST] += dt / (t_apply + dt) * (cs[CS_MRAW] - cs[CS_MEST])
+
+
+@kernel
 def mass_estimate(cp: np.ndarray, cs: np.ndarray, v: np.ndarray, m_hat: float, g: float) -> float:
     """Extension of eq (5), not in the paper: the thrust-to-acceleration estimate of the mass [kg].
 
@@ -88,14 +112,7 @@ def mass_estimate(cp: np.ndarray, cs: np.ndarray, v: np.ndarray, m_hat: float, g
     tau = cp[CP_EST_TAU]
     dt = cp[CP_DT]
     if cs[CS_EST_INIT] == 0.0:
-        cs[CS_VF : CS_VF + 3] = v
-        cs[CS_TF : CS_TF + 3] = 0.0
-        cs[CS_TF + 2] = m_hat * g  # the trim the plant holds before the first command arrives
-        cs[CS_TPREV : CS_TPREV + 3] = cs[CS_TF : CS_TF + 3]
-        cs[CS_MEST] = m_hat
-        cs[CS_MRAW] = m_hat
-        cs[CS_EST_INIT] = 1.0
-        cs[CS_EST_VPREV : CS_EST_VPREV + 3] = v
+        _start(cs, v, m_hat, g)
     if not (_finite_or_zero(v) and _finite_or_zero(cs[CS_TPREV : CS_TPREV + 3])):
         return cs[CS_MEST]
     ramp = cp[CP_EST_RAMP] > 0.0
@@ -116,11 +133,7 @@ def mass_estimate(cp: np.ndarray, cs: np.ndarray, v: np.ndarray, m_hat: float, g
         m = hi if y_dot_phi <= phi2 / hi else phi2 / y_dot_phi
         cs[CS_MRAW] = min(hi, max(lo, m))
         cs[CS_EST_AGE] += dt  # the growing filter ages while it learns (not while idle on the ground)
-    t_apply = cp[CP_EST_APPLY_TAU]
-    if t_apply <= 0.0:
-        cs[CS_MEST] = cs[CS_MRAW]
-    else:
-        cs[CS_MEST] += dt / (t_apply + dt) * (cs[CS_MRAW] - cs[CS_MEST])
+    _apply(cp, cs, dt)
     if phi2 >= (0.2 * m_hat * g) ** 2:  # the disturbance estimate: what the mass estimate leaves unexplained
         for i in range(3):
             y = acc3[i] + (g if i == 2 else 0.0)
