@@ -19,7 +19,7 @@ class PlantSettings:
     zenoh: Path | None
     listen: tuple[str, ...] | None
     connect: tuple[str, ...] | None
-    watchdog_s: float  # command watchdog on arrival time, wall clock [s]
+    watchdog_s: float  # command watchdog on arrival time, wall clock [s]; own stalls excused (link.Watchdog)
     failsafe: str  # "cut" | "hover"
     resend_s: float  # lockstep: re-send the state after this long without a command [s]
     link_rate_hz: float  # link statistics publication rate (wall clock) [Hz]

@@ -18,7 +18,8 @@ A SITL config is a TOML file (``configs/sitl/*.toml``)::
     zenoh = "../zenoh/peer-plant.json5"   # relative to this file
     listen = ["tcp/127.0.0.1:7451"]       # optional endpoint overrides
     connect = ["tcp/127.0.0.1:7452"]
-    watchdog_s = 0.25                # command watchdog on arrival time, wall clock [s]
+    watchdog_s = 0.25                # command watchdog on arrival time, wall clock [s]: silence since the first
+                                     # unanswered state, the plant's own send gaps not counted
     failsafe = "cut"                 # "cut": rotors to minimum speed | "hover": true hover speed
     resend_s = 0.05                  # lockstep: re-send the state if no command came for this long [s]
     link_rate_hz = 10.0              # link statistics publication rate (wall clock) [Hz]
