@@ -13,36 +13,22 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
-import socket
 import time
 
 import numpy as np
 import pytest
 from _async_helpers import first_matching
-from _proc_helpers import PY, Procs
-from test_mavlink_sitl import _free_udp_port, _sitl_config, _stop_up
+from _mavsdk_helpers import fly_up_with_mavsdk, takeoff_and_hold
+from _proc_helpers import Procs
+from test_mavlink_sitl import _sitl_config
 
 pytestmark = pytest.mark.timeout(240)
-CLI = [PY, "-m", "qdelay_sitl.cli"]
 ALT_M = 2.5
 HOLD_TOL_M = 0.15
 SQUARE_NED = ((2.0, 0.0), (2.0, 2.0), (0.0, 2.0), (0.0, 0.0))  # north, east [m] at 2.5 m up
 CORNER_TOL_M = 0.3  # a corner is reached within this distance
 CORNER_HOLD_M = 0.2  # and held within this from 1 s after it was reached, for HELD_S
 HELD_S = 3.0
-
-
-async def _altitudes(drone, seconds: float) -> list[float]:
-    """MAVSDK's relative altitude [m] sampled for ``seconds``."""
-    out: list[float] = []
-
-    async def sample():
-        async for p in drone.telemetry.position():
-            out.append(p.relative_altitude_m)
-
-    with contextlib.suppress(asyncio.TimeoutError):
-        await asyncio.wait_for(sample(), seconds)
-    return out
 
 
 async def _errors(drone, target_ned, seconds: float) -> list[float]:
@@ -82,20 +68,7 @@ async def _square(drone, log: dict) -> None:
 
 
 async def _session(drone, log: dict) -> None:
-    await first_matching(drone.core.connection_state(), lambda s: s.is_connected, 30.0)
-    await first_matching(drone.telemetry.health(), lambda h: h.is_global_position_ok and h.is_home_position_ok
-                         and h.is_armable and h.is_local_position_ok, 20.0)
-    await drone.action.set_takeoff_altitude(ALT_M)
-    await drone.action.arm()
-    await first_matching(drone.telemetry.armed(), lambda a: a, 5.0)
-    await drone.action.takeoff()
-    t_takeoff = time.monotonic()
-    log["t_takeoff_wall"] = time.time()
-    await first_matching(drone.telemetry.in_air(), lambda a: a, 10.0)
-    await asyncio.sleep(max(0.0, 10.0 - (time.monotonic() - t_takeoff)))
-    alts = await _altitudes(drone, 5.0)
-    log["hold_alt_m"] = (min(alts), max(alts)) if alts else None
-    assert alts and max(abs(a - ALT_M) for a in alts) <= HOLD_TOL_M, alts
+    await takeoff_and_hold(drone, log, ALT_M, HOLD_TOL_M)
     await _square(drone, log)
     await drone.action.land()
     await first_matching(drone.telemetry.landed_state(), lambda s: s.name == "ON_GROUND", 40.0)
@@ -104,37 +77,12 @@ async def _session(drone, log: dict) -> None:
 
 @pytest.mark.parametrize("delay", [["--delay", "0.2"], []], ids=["0.2s-on-the-motor-path", "default-no-delay"])
 def test_given_up_split_full_when_mavsdk_flies_then_every_step_passes_and_it_holds_25m(tmp_path, delay):
-    pytest.importorskip("mavsdk", reason="MAVSDK-Python is in the test extra: pip install -e '.[test]'")
-    from mavsdk import System
-
-    port = _free_udp_port()
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        grpc_port = s.getsockname()[1]
     out = tmp_path / "out"
     log: dict = {}
     with Procs(tmp_path) as procs:
-        drone = None
-        try:
-            cfg = _sitl_config(tmp_path, "gcs_full")
-            up = procs.start("up", [*CLI, "up", "--config", str(cfg), "--split", "full", *delay,
-                                    "--mavlink-link", f"udpout:127.0.0.1:{port}", "--out", str(out)])
-            up.wait_for(r"\[gateway\] .*MAVLink px4", 60)
-            drone = System(port=grpc_port)
-
-            async def main():
-                await drone.connect(system_address=f"udpin://127.0.0.1:{port}")
-                await _session(drone, log)
-
-            t0 = time.monotonic()
-            try:
-                asyncio.run(asyncio.wait_for(main(), 180.0))
-            finally:
-                print("full-split MAVSDK session", f"{time.monotonic() - t0:.1f} s", log)
-            _stop_up(procs, up)
-        finally:
-            if drone is not None:
-                drone._stop_mavsdk_server()
+        up = fly_up_with_mavsdk(procs, ["--config", str(_sitl_config(tmp_path, "gcs_full")), "--split", "full",
+                                        *delay, "--out", str(out)], _session, log, 180.0, "full-split MAVSDK session",
+                                ready_s=60)
     assert "[gateway] " in up.text and "controller adaptive, split full" in up.text, up.text[-3000:]
     truth = np.load(out / "plant.npz")
     p = truth["p_enu_m"]

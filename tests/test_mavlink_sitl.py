@@ -232,35 +232,12 @@ async def _mavsdk_mission(drone, log: list) -> None:
 
 
 def test_given_sitl_up_when_mavsdk_flies_offboard_over_zenoh_then_it_lands_where_it_was_sent(tmp_path):
-    pytest.importorskip("mavsdk", reason="MAVSDK-Python is in the test extra: pip install -e '.[test]'")
-    from mavsdk import System
+    from _mavsdk_helpers import fly_up_with_mavsdk  # it imports this module's _free_udp_port and _stop_up
 
-    port = _free_udp_port()
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        grpc_port = s.getsockname()[1]
     out = tmp_path / "out"
-    log: list = []
-    with Procs(tmp_path) as procs:
-        drone = None
-        try:
-            cfg = _sitl_config(tmp_path, "gcs_mavsdk")
-            up = procs.start("up", [*CLI, "up", "--config", str(cfg),  # px4 by default (the sitl scenario)
-                                    "--mavlink-link", f"udpout:127.0.0.1:{port}", "--out", str(out)])
-            up.wait_for(r"\[gateway\] .*MAVLink px4", 30)
-            drone = System(port=grpc_port)
-
-            async def main():
-                await drone.connect(system_address=f"udpin://127.0.0.1:{port}")
-                await _mavsdk_mission(drone, log)
-
-            t0 = time.monotonic()
-            asyncio.run(asyncio.wait_for(main(), 100.0))
-            print("MAVSDK flight over the processes", f"{time.monotonic() - t0:.1f} s", log)
-            _stop_up(procs, up)
-        finally:
-            if drone is not None:
-                drone._stop_mavsdk_server()
+    with Procs(tmp_path) as procs:  # px4 by default (the sitl scenario)
+        fly_up_with_mavsdk(procs, ["--config", str(_sitl_config(tmp_path, "gcs_mavsdk")), "--out", str(out)],
+                           _mavsdk_mission, [], 100.0, "MAVSDK flight over the processes")
     truth = np.load(out / "plant.npz")["p_enu_m"]
     assert np.allclose(truth[-1], [1.0, 2.0, 0.0], atol=0.4), truth[-1]  # ENU (east, north, up)
     assert truth[:, 2].max() > 2.6
