@@ -143,3 +143,26 @@ def test_given_the_gateway_core_and_the_plant_core_in_lockstep_then_the_full_spl
     p = np.asarray(plant.log.as_arrays()["p_enu_m"])
     assert p.shape == ref.p_enu_m.shape
     assert np.max(np.abs(p - ref.p_enu_m)) == 0.0
+
+
+def test_the_attitude_integral_is_off_unless_configured_and_its_integral_is_clipped():
+    # Extension (unknown_delay_full): u_q += k_iq int e_1q dt in eq (21); every other file writes k_iq = 0, so
+    # the paper's law runs unchanged there. The integral is clipped per axis at attitude_integral_max.
+    from qdelay_sitl.control.laws import attitude_integral
+    from qdelay_sitl.control.layout import CP_KI_Q, CP_KI_QMAX, CS_IQ
+    off = _row(0.001, {"kind": "fixed_horizon", "horizon_s": 0.4, "max_delay_s": 0.8})
+    assert off[CP_KI_Q] == 0.0
+    for name in ("measured_full", "unknown_delay", "robust", "paper"):
+        cfg = load_controller_config(config_file(f"controllers/{name}.toml"))
+        assert controller_row(cfg, PAPER, 0.001)[CP_KI_Q] == 0.0, name
+    cp = _row(0.01, {"kind": "fixed_horizon", "horizon_s": 0.4, "max_delay_s": 0.8, "attitude_integral": 2.0,
+                     "attitude_integral_max": 0.05})
+    assert (cp[CP_KI_Q], cp[CP_KI_QMAX]) == (2.0, 0.05)
+    cs = np.zeros(CS_DIM)
+    u = np.zeros(3)
+    attitude_integral(cp, cs, np.array([1.0, -1.0, 0.5]), u)
+    np.testing.assert_allclose(cs[CS_IQ : CS_IQ + 3], [0.01, -0.01, 0.005])
+    np.testing.assert_allclose(u, [0.02, -0.02, 0.01])
+    for _ in range(20):
+        attitude_integral(cp, cs, np.array([1.0, -1.0, 0.5]), np.zeros(3))
+    np.testing.assert_allclose(cs[CS_IQ : CS_IQ + 3], [0.05, -0.05, 0.05])

@@ -24,6 +24,8 @@ from qdelay_sitl.control.layout import (
     CP_JEST_MEMORY,
     CP_JEST_MODE,
     CP_JEST_SLOW,
+    CP_KI_Q,
+    CP_KI_QMAX,
     CP_MPRED_BLEND,
     CP_MPRED_HFIX,
     CP_MPRED_HMAX,
@@ -134,6 +136,8 @@ class MotorPredictorConfig:
     inertia_memory_s: float = 10.0
     inertia_max_ratio: float = 5.0
     inertia_apply_s: float = 0.5
+    attitude_integral: float = 0.0  # k_iq [1/s^3]: u_q += k_iq * integral of e_1q (eq 21); 0 = the paper's law
+    attitude_integral_max: float = 0.0  # bound of that integral per axis [rad s]
 
 
 def motor_predictor_config(sec: Section) -> MotorPredictorConfig:
@@ -150,6 +154,8 @@ def motor_predictor_config(sec: Section) -> MotorPredictorConfig:
         inertia_memory_s=sec.number("inertia_memory_s", 10.0, min=0.0, min_exclusive=True),
         inertia_max_ratio=sec.number("inertia_max_ratio", 5.0, min=1.0),
         inertia_apply_s=sec.number("inertia_apply_s", 0.5, min=0.0),
+        attitude_integral=sec.number("attitude_integral", 0.0, min=0.0),
+        attitude_integral_max=sec.number("attitude_integral_max", 0.0, min=0.0),
     )
     if mp.inertia_slow_s <= mp.inertia_fast_s:
         raise sec.error("inertia_slow_s", "must be above inertia_fast_s")
@@ -167,6 +173,8 @@ def motor_predictor_row(cp: np.ndarray, mp: MotorPredictorConfig, adaptive: bool
     cp[CP_JEST_MODE] = float(INERTIA_ESTIMATES.index(mp.inertia_estimate)) if adaptive and mp.kind != "off" else 0.0
     cp[CP_JEST_FAST], cp[CP_JEST_SLOW], cp[CP_JEST_MEMORY] = mp.inertia_fast_s, mp.inertia_slow_s, mp.inertia_memory_s
     cp[CP_JEST_MAX], cp[CP_JEST_APPLY] = mp.inertia_max_ratio, mp.inertia_apply_s
+    on = adaptive and mp.kind != "off"
+    cp[CP_KI_Q], cp[CP_KI_QMAX] = (mp.attitude_integral, mp.attitude_integral_max) if on else (0.0, 0.0)
     if mp.kind != "off" and mp.max_delay_s / control_dt_s > PRED_RING_LEN - 2:
         raise ValueError(f"motor_predictor.max_delay_s = {mp.max_delay_s:g} s needs more than the "
                          f"{PRED_RING_LEN - 2} commands the ring keeps at a {control_dt_s:g} s control period")

@@ -57,6 +57,8 @@ from qdelay_sitl.control.layout import (
     CP_K1Q,
     CP_K2P,
     CP_K2Q,
+    CP_KI_Q,
+    CP_KI_QMAX,
     CP_KIND,
     CP_KMAX_P,
     CP_KMAX_Q,
@@ -78,6 +80,7 @@ from qdelay_sitl.control.layout import (
     CP_WMIN,
     CS_DOB,
     CS_EST_INIT,
+    CS_IQ,
     CS_KP,
     CS_KQ,
     CS_MEST,
@@ -243,6 +246,16 @@ def position_law(
 
 
 @kernel
+def attitude_integral(cp: np.ndarray, cs: np.ndarray, e1: np.ndarray, u: np.ndarray) -> None:
+    """Extension (not in the paper): ``u += k_iq * int e_1q dt`` in eq (21), the integral clipped to
+    ``+-CP_KI_QMAX`` per axis: rejects a constant torque disturbance d_q (eq 2b) without a high K_1q."""
+    lim, ki, dt = cp[CP_KI_QMAX], cp[CP_KI_Q], cp[CP_DT]
+    for i in range(3):
+        cs[CS_IQ + i] = min(lim, max(-lim, cs[CS_IQ + i] + dt * e1[i]))
+        u[i] += ki * cs[CS_IQ + i]
+
+
+@kernel
 def attitude_loop(cp: np.ndarray, cs: np.ndarray, x: np.ndarray, tau_p: np.ndarray, yaw_d: float) -> np.ndarray:
     """Inner loop: tau_p, psi_d -> rotor speeds (4,) [rad/s] through the inverse mixer (4), saturated.
 
@@ -279,6 +292,8 @@ def attitude_loop(cp: np.ndarray, cs: np.ndarray, x: np.ndarray, tau_p: np.ndarr
         u = np.empty(3)
         for i in range(3):
             u[i] = qdd_d[i] + cp[CP_K1Q + i] * e1[i] + cp[CP_K2Q + i] * e1d[i]  # eq (21)
+        if cp[CP_KI_Q] != 0.0:  # extension (full split): integral action on e_1q
+            attitude_integral(cp, cs, e1, u)
         if kind != KIND_NOMINAL:
             u += robust_term(  # eqs (25)-(27), added as eq (20)
                 cp, cs, e1, e1d, CP_BTPQ, CP_K0_Q, CP_ALPHA_Q, CP_OMEGA_Q, CP_GAMMA_Q, CP_RATE_Q, CP_RATE_DOWN_Q,

@@ -85,7 +85,9 @@ CP_JEST_MAX = 143  # the estimate stays within [J_hat / 2, this x J_hat]
 CP_JEST_APPLY = 144  # low-pass [s] between the estimate and the law / predictor
 CP_EST_T0 = 145  # the estimator's filter time constant at start-up [s] (with CP_EST_RAMP > 0)
 CP_EST_RAMP = 146  # time [s] over which it grows linearly to CP_EST_TAU (0: constant CP_EST_TAU)
-CP_DIM = 147
+CP_KI_Q = 147  # integral gain of e_1q in eq (21) [1/s^3] (extension, full split: 0 = none, the paper's law)
+CP_KI_QMAX = 148  # bound of that integral per axis [rad s]
+CP_DIM = 149
 
 # --- state row
 CS_KP = 0  # k_hat_p
@@ -126,4 +128,5 @@ CS_MPRED_RATE = CS_JEST + 24  # low-passed rate of change of the measured age [s
 CS_EST_AGE = CS_MPRED_RATE + 1
 CS_EST_VPREV = CS_EST_AGE + 1  # (3,) [m/s]
 CS_EST_AF = CS_EST_AGE + 4  # (3,) [m/s^2]
-CS_DIM = CS_EST_AGE + 7
+CS_IQ = CS_EST_AGE + 7  # (3,) integral of e_1q [rad s] (CP_KI_Q)
+CS_DIM = CS_IQ + 3
