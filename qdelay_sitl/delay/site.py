@@ -21,5 +21,6 @@ MOTORS_DELAYED = DELAY_ON_CODES["all"]
 #: full: measured_full, told the plant's echo of the motor command's age (an extension, labelled "measured").
 #: The full split's bound-only unknown_delay_full flies too but is slow and underdamped at a short delay: over
 #: a ground station's 2 m offboard square with 0.2 s on the motor path it overshot the corners by 0.5-1.1 m
-#: (one session of tests/test_full_split_sitl.py); it is one flag away (--controller-config unknown_delay_full).
+#: (one session of tests/test_full_split_sitl.py, with its gains before the attitude integral; not re-flown
+#: since); it is one flag away (--controller-config unknown_delay_full).
 SPLIT_CONTROLLER = {"full": "measured_full", "outer": "unknown_delay"}
