@@ -173,6 +173,26 @@ class Procs:
             p.stop()
 
 
+def fly_lockstep_pair(tmp: Path, cfg: Path, timeout_s: float) -> tuple[dict, Proc, Proc]:
+    """A lockstep flight of ``cfg`` between a real gateway and plant process: both exit cleanly (the plant
+    within ``timeout_s``, the gateway on the plant's liveliness going); returns (the plant log's meta, plant,
+    gateway). The logs are ``tmp/plant.npz`` and ``tmp/gateway.npz``."""
+    import json
+
+    import numpy as np
+
+    with Procs(tmp) as procs:
+        gw = procs.gateway(cfg)
+        plant = procs.plant(cfg)
+        assert plant.wait_exit(timeout_s) == 0, plant.text
+        gw.wait_for("plant liveliness lost", 10)
+        gw.stop()
+        assert gw.p.returncode == 0, gw.text
+    meta = json.loads(str(np.load(tmp / "plant.npz")["meta"]))
+    assert meta["complete"] and meta["steps"] == 1000
+    return meta, plant, gw
+
+
 def client_args(endpoint: str) -> list[str]:
     """Process arguments making a plant or gateway a Zenoh client of the router at ``endpoint``."""
     return ["--zenoh", str(ZENOH / "client.json5"), "--connect", endpoint, "--listen", "none"]

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import json
 import re
 
 import numpy as np
 import pytest
-from _proc_helpers import Procs, loopback_config
+from _proc_helpers import fly_lockstep_pair, loopback_config
 
 from qdelay_sitl.config.scenarios import load_scenario
 from qdelay_sitl.sim.runner import RunSpec, run_batch
@@ -28,16 +27,8 @@ def test_given_scenario_when_flown_lockstep_over_zenoh_then_trajectory_equals_in
     Zenoh), the flight is the in-process run bit for bit; the plant's log says which link it flew."""
     overrides = {"duration_s": 4.0, "delay_on": delay_on, "sim": {"control_dt_s": 0.004}}
     cfg = loopback_config(tmp_path, "lock1", overrides, scenario=scenario, mode="lockstep", lockstep_link=link)
-    with Procs(tmp_path) as procs:
-        gw = procs.gateway(cfg)
-        plant = procs.plant(cfg)
-        assert plant.wait_exit(90) == 0, plant.text
-        gw.wait_for("plant liveliness lost", 10)
-        gw.stop()
-        assert gw.p.returncode == 0, gw.text
+    meta, plant, gw = fly_lockstep_pair(tmp_path, cfg, 90)
     log = np.load(tmp_path / "plant.npz")
-    meta = json.loads(str(log["meta"]))
-    assert meta["complete"] and meta["steps"] == 1000
     assert meta["transport"] == link  # which link the flight took, in the flight log (and results.json)
     ref = run_batch([RunSpec(load_scenario(scenario, overrides=overrides), "adaptive")])[0]
     p = log["p_enu_m"]

@@ -5,11 +5,9 @@ plant's echo of the motor command's age (``measured_full``) or only the bound (`
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pytest
-from _proc_helpers import Procs, loopback_config
+from _proc_helpers import fly_lockstep_pair, loopback_config
 
 from qdelay_sitl.config.paths import config_file
 from qdelay_sitl.config.scenarios import load_scenario
@@ -28,17 +26,9 @@ def test_given_the_full_split_with_delay_when_flown_lockstep_over_zenoh_then_it_
     overrides = {"duration_s": 4.0, "delay_on": "all", "sim": {"control_dt_s": 0.004},
                  "controller": str(config_file(f"controllers/{controller}.toml"))}
     cfg = loopback_config(tmp_path, "lockfull", overrides, scenario=scenario, mode="lockstep")
-    with Procs(tmp_path) as procs:
-        gw = procs.gateway(cfg)
-        plant = procs.plant(cfg)
-        assert plant.wait_exit(150) == 0, plant.text
-        gw.wait_for("plant liveliness lost", 10)
-        gw.stop()
-        assert gw.p.returncode == 0, gw.text
+    meta, plant, _ = fly_lockstep_pair(tmp_path, cfg, 150)
     assert "split full" in plant.text, plant.text
     log = np.load(tmp_path / "plant.npz")
-    meta = json.loads(str(log["meta"]))
-    assert meta["complete"] and meta["steps"] == 1000
     ref = run_batch([RunSpec(load_scenario(scenario, overrides=overrides), "adaptive")])[0]
     assert ref.delay_on == "all"
     p = log["p_enu_m"]
