@@ -23,6 +23,8 @@ scenario of one's own can build on a shipped one. Keys (all checked, unknown key
     duration_s = 60.0            # inf: no end, until stopped (realtime ground-station sessions only)
     ground_z_m = 0.0             # optional flat ground [m] (absent: no ground, as in the paper runs)
     delay_on = "position"        # "all" (eq 2 literally: motor commands delayed) | "position"
+    delay_state_share = 0.0      # share of [delay] on the state path (0: eq 2, command path only; 1: state
+                                 # path only; 0.5: half each), in-process runs only (qdelay_sitl.delay.directions)
     [delay]                      # a delay profile table, see qdelay_sitl.delay.profile_from_config
     kind = "constant"
     delay_s = 0.2
@@ -109,6 +111,8 @@ class Scenario:
     reference_offset_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     # faults of the delay a measured-delay controller is told ([delay_measurement]; None: the echo as it is)
     delay_measurement: DelayMeasurement | None = None
+    # share of the injected delay on the state path (qdelay_sitl.delay.directions; 0: eq (2), command path only)
+    delay_state_share: float = 0.0
 
     @property
     def substeps(self) -> int:
@@ -342,6 +346,7 @@ def load_scenario(name_or_path: str, *, controller_kind: str | None = None, over
     dist_phase = sec.number("disturbance_phase_rad", 0.0)
     duration = _duration(sec)
     delay_on = sec.string("delay_on", "position", choices=tuple(DELAY_ON_CODES))
+    state_share = sec.number("delay_state_share", 0.0, min=0.0, max=1.0)
     ground = sec.number("ground_z_m") if sec.has("ground_z_m") else None
     delay = sec.raw("delay", {"kind": "constant", "delay_s": 0.0})
     if not isinstance(delay, dict):
@@ -365,7 +370,7 @@ def load_scenario(name_or_path: str, *, controller_kind: str | None = None, over
         delay=delay, physics_dt_s=physics_dt, control_dt_s=control_dt, log_dt_s=log_dt,
         initial_position_enu_m=pos0, initial_yaw_rad=yaw0, initial_velocity_enu_m_s=vel0, metrics_t_start_s=t_start,
         divergence_bound_m=bound, base_dir=base, source=path, sitl=sitl, ground_z_m=ground, model=model,
-        disturbance_phase_rad=dist_phase, delay_measurement=measurement,
+        disturbance_phase_rad=dist_phase, delay_measurement=measurement, delay_state_share=state_share,
     )
 
 

@@ -209,6 +209,10 @@ def load_sitl_config(
     if math.isinf(scen.duration_s) and mav == "off":  # mavlink on implies realtime
         raise ConfigError(scen.source, "duration_s", 'inf (no end) is for ground-station sessions (mode = '
                           '"realtime", [gateway] mavlink = "px4" | "ardupilot"); a scripted flight needs a duration')
+    if scen.delay_state_share != 0.0:  # the processes delay the state path through [plant] instead
+        raise ConfigError(scen.source, "delay_state_share", "is for in-process runs (run, reproduce, margin, "
+                          'sweep); the SITL processes delay the state path with [plant] delay_path = "state" | '
+                          '"both" and state_delay')
     return SitlConfig(source=src, scenario=scen_name, controller=ctrl_kind, vehicle_id=vehicle_id, mode=run_mode,
                       split=split, overrides=overrides, tables=tables, mavlink=mav, lockstep_cpu=lockstep_cpu,
                       lockstep_link=lockstep_link, scenario_obj=scen), scen

@@ -13,6 +13,8 @@ hold). ``delay_on = "all"`` delays the motor commands (eq 2 literally: both tau_
 and mixer undelayed on the current state. Before the first command arrives the plant holds the
 controller's trim: thrust m_hat g, level, zero torques (the paper does not say; a DDE solver's constant
 history would do the same).
+The state path (``delay_state_share`` > 0, ``delay/directions.py``): the controller answers each state
+sample as it arrives, h_s after it was published; the onboard attitude loop ("position") reads the current state.
 """
 
 from __future__ import annotations
@@ -30,11 +32,12 @@ from qdelay_sitl.control.layout import CP_DT, CP_MPRED_MODE, CS_DIM, CS_KP, CS_K
 from qdelay_sitl.control.motor_predictor import motor_echo, motor_horizon, predicted_controller
 from qdelay_sitl.control.params import controller_row
 from qdelay_sitl.control.predictor import delay_echo, horizon_steps
-from qdelay_sitl.delay.round_trip import RoundTripPings, told_round_trip_s
+from qdelay_sitl.delay.directions import link_delays
 from qdelay_sitl.delay.site import DELAY_ON_CODES, MOTORS_DELAYED
 from qdelay_sitl.jit import kernel
 from qdelay_sitl.model.dynamics import PlantParams, plant_params
 from qdelay_sitl.model.rotations import quat_to_euler_zyx
+from qdelay_sitl.sim.links import StatePath, commands_unsent, measurement_rows, state_path
 from qdelay_sitl.sim.metrics import SETTLE_S, rmse_per_axis
 from qdelay_sitl.sim.metrics import diverged as diverged_metric
 from qdelay_sitl.sim.results import RunResult
@@ -69,23 +72,42 @@ def _told(echo, meas_n, k) -> float:
 
 
 @kernel
-def _send_command(code, cp_n, cs_n, xn, ring, k, ref_p, ref_v, ref_a, ref_yaw, echo, meas_n) -> None:
-    """Run ``n``'s controller at control step ``k`` and store what it sends in ring slot ``k``: the rotor
-    speeds [rad/s] (delay on the motors) or the position loop's (tau_p [N], psi_d [rad])."""
+def _send_command(code, cp_n, cs_n, xn, ring, k, ks, ref_p, ref_v, ref_a, ref_yaw, echo, meas_n) -> None:
+    """Run ``n``'s controller at control step ``k`` on the state sample of step ``ks`` (``k`` unless the
+    state path is delayed) and store what it sends in ring slot ``k``: the rotor speeds [rad/s] (delay on
+    the motors) or the position loop's (tau_p [N], psi_d [rad]). The reference is the state sample's, at
+    its time t_ks (+ the predictor's horizon), as the gateway asks for it at the sample's stamp."""
     slot = k % ring.shape[0]
     if code == MOTORS_DELAYED and cp_n[CP_MPRED_MODE] != 0.0:  # the full-split predictor (motor_predictor.py)
         motor_echo(cs_n, _told(echo, meas_n, k), cp_n)  # the echo of the motor command's age, as over the wire
         d = motor_horizon(cp_n, cs_n)
-        kr = k + d
+        kr = ks + d
         ring[slot] = predicted_controller(cp_n, cs_n, xn, ref_p[kr], ref_v[kr], ref_a[kr], ref_yaw[kr], d)
     elif code == MOTORS_DELAYED:
-        ring[slot] = full_controller(cp_n, cs_n, xn, ref_p[k], ref_v[k], ref_a[k], ref_yaw[k])
+        ring[slot] = full_controller(cp_n, cs_n, xn, ref_p[ks], ref_v[ks], ref_a[ks], ref_yaw[ks])
     else:
         delay_echo(cs_n, _told(echo, meas_n, k), cp_n)  # the plant's delay echo with the state, as over the wire
-        kr = k + horizon_steps(cp_n, cs_n)  # the predictor's reference time t + h (else k)
+        kr = ks + horizon_steps(cp_n, cs_n)  # the predictor's reference time t + h (else ks)
         tau = position_loop(cp_n, cs_n, xn, ref_p[kr], ref_v[kr], ref_a[kr])
         ring[slot, 0:3] = tau
-        ring[slot, 3] = ref_yaw[k]
+        ring[slot, 3] = ref_yaw[ks]
+
+
+@kernel
+def _state_seen(n, k, xn, echo, seen, sring, sheld, sinfo) -> int:
+    """Publish run ``n``'s state sample ``k`` (the state ``xn`` and its delay echo [s]) into its state path
+    and hold the newest one arrived (``links.StatePath``) in ``sheld[n]`` (13 state values, then the echo
+    it carried). Returns its index when it is new at this step (the controller answers it), else -1 (no
+    new sample: nothing is sent, as a gateway answers each state sample once)."""
+    slot = k % sring.shape[1]
+    sring[n, slot, 0:13] = xn
+    sring[n, slot, 13] = echo
+    j = seen[n, k]
+    if j > sinfo[n, 1]:
+        sheld[n, :] = sring[n, j % sring.shape[1]]
+        sinfo[n, 1] = j
+        return j
+    return -1
 
 
 @kernel
@@ -131,7 +153,8 @@ def _log_sample(n, li, in_bound, xn, cs_n, rotor_n, cur_idx, log_p, log_q, log_y
 @kernel
 def _fly_runs(n_begin, n_end, x, rotor, cp, cs, delay_on, ref_p, ref_v, ref_a, ref_yaw, applied, substeps, dt_phys,
               log_every, bound_m, pp, log_p, log_q, log_yaw, log_k, log_rotor, log_idx, stopped_at, blown_at,
-              settled_out, ring_all, current_all, cur_idx_all, echo_all, meas, k_begin, k_end) -> None:
+              settled_out, ring_all, current_all, cur_idx_all, echo_all, meas, seen, sring, sheld, sinfo, k_begin,
+              k_end) -> None:
     """Control steps ``k_begin``..``k_end`` of runs ``n_begin``..``n_end`` of the batch, run by run, serial:
     the closed loop. A batch of one (``qdelay-sitl run``) calls it directly, without the parallel loop's
     start-up per call, its compile or its load; ``_simulate`` calls it per run, in parallel.
@@ -139,7 +162,9 @@ def _fly_runs(n_begin, n_end, x, rotor, cp, cs, delay_on, ref_p, ref_v, ref_a, r
     In/out: x (N, 13), rotor (N, 4) [rad/s], cs (N, CS_DIM), ring_all (N, ring_len, 4) commands sent by
     step modulo ring_len, current_all (N, 4) the command held, cur_idx_all (N,) its index, echo_all (N,)
     its delay echo [s] (wire STATE's). In: meas (N, 2 + M) what the controller is told of that echo
-    (``_told``), cp (N, CP_DIM), delay_on (N,) 0 all / 1 position, ref_* (K, 3)
+    (``_told``); the state path (``links.StatePath``): seen (N, K) the state sample read at step k, in/out
+    sring, sheld, sinfo (``_state_seen``; sinfo[n, 0] = 0: the current state is read); cp (N, CP_DIM),
+    delay_on (N,) 0 all / 1 position, ref_* (K, 3)
     / (K,), applied (N, K) index of the command applied at step k (-1: none yet), bound_m (N,) [m].
     Out: log_p/q/yaw/k/rotor/idx (N, L, ...) (k: k_hat_p, k_hat_q, mass estimate [kg]); stopped_at (N,) step
     where a run left its bound, blown_at (N,) where it stopped flying (-1: never), settled_out (N,) 1 if it
@@ -151,7 +176,13 @@ def _fly_runs(n_begin, n_end, x, rotor, cp, cs, delay_on, ref_p, ref_v, ref_a, r
         echo = -1.0 if cur_idx < 0 else echo_all[n]
         for k in range(k_begin, k_end):
             if blown_at[n] < 0:
-                _send_command(delay_on[n], cp[n], cs[n], xn, ring, k, ref_p, ref_v, ref_a, ref_yaw, echo, meas[n])
+                ks = k if sinfo[n, 0] == 0 else _state_seen(n, k, xn, echo, seen, sring, sheld, sinfo)
+                if sinfo[n, 0] == 0:
+                    _send_command(delay_on[n], cp[n], cs[n], xn, ring, k, k, ref_p, ref_v, ref_a, ref_yaw, echo,
+                                  meas[n])
+                elif ks >= 0:  # a new state sample arrived: answer it (else nothing is sent this step)
+                    _send_command(delay_on[n], cp[n], cs[n], sheld[n, 0:13], ring, k, ks, ref_p, ref_v, ref_a,
+                                  ref_yaw, sheld[n, 13], meas[n])
                 idx = applied[n, k]
                 if idx > cur_idx:
                     current[:] = ring[idx % ring.shape[0]]
@@ -170,7 +201,7 @@ def _fly_runs(n_begin, n_end, x, rotor, cp, cs, delay_on, ref_p, ref_v, ref_a, r
 @kernel(parallel=True)
 def _simulate(x, rotor, cp, cs, delay_on, ref_p, ref_v, ref_a, ref_yaw, applied, substeps, dt_phys, log_every,
               bound_m, pp, log_p, log_q, log_yaw, log_k, log_rotor, log_idx, stopped_at, blown_at, settled_out,
-              ring_all, current_all, cur_idx_all, echo_all, meas, k_begin, k_end) -> None:
+              ring_all, current_all, cur_idx_all, echo_all, meas, seen, sring, sheld, sinfo, k_begin, k_end) -> None:
     """``_fly_runs`` over all N runs, parallel over runs (a batch of more than one; the arrays as there): the
     closed loop exists once, and this loop flies it as fast per run as the loop written out here did (one
     variant's 33 paper runs, side by side), while a batch of one, which this loop flew 2x slower than the
@@ -181,7 +212,8 @@ def _simulate(x, rotor, cp, cs, delay_on, ref_p, ref_v, ref_a, ref_yaw, applied,
         i = np.int64(n)
         _fly_runs(i, i + 1, x, rotor, cp, cs, delay_on, ref_p, ref_v, ref_a, ref_yaw, applied, substeps, dt_phys,
                   log_every, bound_m, pp, log_p, log_q, log_yaw, log_k, log_rotor, log_idx, stopped_at, blown_at,
-                  settled_out, ring_all, current_all, cur_idx_all, echo_all, meas, k_begin, k_end)
+                  settled_out, ring_all, current_all, cur_idx_all, echo_all, meas, seen, sring, sheld, sinfo, k_begin,
+                  k_end)
 
 
 @dataclass(frozen=True)
@@ -218,6 +250,7 @@ class _Batch:
     bounds: np.ndarray  # (N,) divergence bound [m]
     pp: PlantParams  # of the N vehicles
     meas: np.ndarray  # (N, 2 + M) the delay measurement faults: absent, scale, additive error per step [s]
+    state: StatePath  # which state sample the controller reads at each step (links.StatePath)
 
 
 def _check_shared(specs: list[RunSpec]) -> None:
@@ -244,7 +277,7 @@ def _prepare(specs: list[RunSpec]) -> _Batch:
     # PRED_RING_LEN steps past the end as well: the predictor reads the reference at t + h.
     t_ctrl, ref_p, ref_v, ref_a, ref_yaw = reference_grid(s0, extra_steps=PRED_RING_LEN)
     log_every = max(1, int(round(s0.log_dt_s / dtc)))
-    vehicles, dists, x0s, rows, hold0, codes, bounds, delays, lost, meas = [], [], [], [], [], [], [], [], [], []
+    vehicles, dists, x0s, rows, hold0, codes, bounds, links, meas = [], [], [], [], [], [], [], [], []
     max_delay = 0.0
     seq = np.arange(k_steps)
     for sp in specs:
@@ -259,42 +292,20 @@ def _prepare(specs: list[RunSpec]) -> _Batch:
         hold0.append(initial_hold(s, cfg, sp.effective_delay_on))
         bounds.append(s.divergence_bound_m)
         prof = profile_from_config(s.delay, s.base_dir, source=s.source)
-        delays.append(prof.delays_s(t_ctrl, seq))
-        lost.append(prof.lost(seq))
+        links.append(link_delays(prof, t_ctrl, seq, s.delay_state_share))  # both directions (delay/directions.py)
         max_delay = max(max_delay, float(prof.max_delay_s))
         meas.append(s.delay_measurement)
-    delay_arr = np.array(delays)
-    applied = schedule(t_ctrl, delay_arr, np.array(lost, dtype=bool), t_ctrl).astype(np.int64)
+    delay_arr = np.array([ln.h_cmd_s for ln in links])
+    seen = state_path(t_ctrl, links, dtc)
+    applied = schedule(t_ctrl, delay_arr, commands_unsent(links, seen), t_ctrl).astype(np.int64)
     grounds = [math.nan if sp.scenario.ground_z_m is None else sp.scenario.ground_z_m for sp in specs]
     return _Batch(
         specs=specs, k_steps=k_steps, log_every=log_every, n_log=(k_steps + log_every - 1) // log_every,
         t_ctrl=t_ctrl, ref=(ref_p, ref_v, ref_a, ref_yaw), delays=delay_arr, applied=applied,
         ring_len=int(math.ceil(max_delay / dtc)) + 3, x0=np.array(x0s), hold0=hold0, rows=np.array(rows),
         codes=np.array(codes, np.int64), bounds=np.array(bounds), pp=plant_params(vehicles, dists, grounds),
-        meas=_measurement_rows(meas, t_ctrl[:k_steps], dtc, delay_arr, lost),
+        meas=measurement_rows(meas, t_ctrl[:k_steps], dtc, links), state=seen,
     )
-
-
-def _measurement_rows(meas: list, t_s: np.ndarray, dtc: float, delays: np.ndarray, lost: list) -> np.ndarray:
-    """(N, 2 + M) rows for ``_told``: M = 1 (a constant error) unless some run's error varies in time.
-    A run told the round-trip estimate (``source = "round_trip"``) reads no echo: its row is scale 0 and,
-    per step, the faulted estimate itself (NaN before the first ping returned)."""
-    varying = any(m is not None and (m.noise_s > 0.0 or m.drift != 0.0 or m.source == "round_trip")
-                  for m in meas)
-    out = np.zeros((len(meas), 2 + (t_s.size if varying else 1)))
-    for i, m in enumerate(meas):
-        if m is None:
-            out[i, 1] = 1.0
-            continue
-        out[i, 0] = 1.0 if m.absent else 0.0
-        out[i, 1] = m.scale
-        out[i, 2:] = m.additive_s(t_s, dtc) if varying else m.bias_s + m.offset_s
-        if m.source == "round_trip":
-            pings = RoundTripPings(m.ping_period_s, m.window)
-            est = told_round_trip_s(t_s, delays[i][:t_s.size], np.asarray(lost[i], bool)[:t_s.size], pings)
-            out[i, 1] = 0.0
-            out[i, 2:] = m.scale * est + out[i, 2:]
-    return out
 
 
 def _fly(b: _Batch, progress: bool) -> dict[str, np.ndarray]:
@@ -323,7 +334,8 @@ def _fly(b: _Batch, progress: bool) -> dict[str, np.ndarray]:
     echo = np.full(n, -1.0)
     args = (x, rotor, b.rows, cs, b.codes, *b.ref, b.applied, s0.substeps, s0.physics_dt_s, b.log_every,
             b.bounds, b.pp, out["p"], out["q"], out["yaw"], out["k"], out["rotor"], out["idx"], out["stopped"],
-            out["blown"], out["settled_out"], ring, current, cur_idx, echo, b.meas)
+            out["blown"], out["settled_out"], ring, current, cur_idx, echo, b.meas, b.state.seen,
+            *b.state.arrays(n))
     try:
         chunk = max(1, int(round(1.0 / dtc)))  # a sim-second per call (so a progress bar moves)
         for k0 in range(0, b.k_steps, chunk):
