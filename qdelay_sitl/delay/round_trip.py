@@ -92,7 +92,8 @@ def true_loop_delay_s(t_ctrl_s: np.ndarray, h_cmd_s: np.ndarray, h_state_s: np.n
 def told_round_trip_s(t_ctrl_s: np.ndarray, h_cmd_s: np.ndarray, lost_cmd: np.ndarray, pings: RoundTripPings,
                       h_state_s: np.ndarray | None = None, lost_state: np.ndarray | None = None) -> np.ndarray:
     """The round-trip estimate [s] a controller is told at each control step (NaN: none yet). Without a
-    state path (the in-process runner: eq 2 delays the input only) the answer returns undelayed."""
+    state path (eq (2): the input delayed only, ``delay/directions.py`` share 0) the answer returns
+    undelayed; the runner passes its state path's delays and loss (``sim/links.py``)."""
     zero = np.zeros_like(np.asarray(h_cmd_s, np.float64))
     h_s = zero if h_state_s is None else h_state_s
     l_s = np.zeros(zero.shape, bool) if lost_state is None else lost_state
