@@ -118,6 +118,27 @@ def test_given_the_delay_on_the_state_path_then_the_echo_misses_it_and_the_round
     assert echo.diverged or max(echo.rmse_m) > 2.0 * max(rtt.rmse_m)
 
 
+def test_given_jitter_and_loss_on_the_state_path_then_the_controllers_read_the_newest_sample_every_step():
+    """50 ms of jitter on 1 ms samples reorders them all the time and 5 % are lost: the controller keeps
+    answering every step from the newest sample it holds (its predictor's ring stays one command a step),
+    so the flight stays what the command path's is, within centimetres, for the bound-only headline and
+    for measured.toml told the round trip."""
+    delay = {"kind": "paper_variable", "jitter": {"kind": "uniform", "width_s": 0.05, "seed": 5},
+             "loss": {"probability": 0.05, "seed": 6}}
+    specs = []
+    for share in (0.0, 1.0):
+        for ctrl, meas in (("unknown_delay", None), ("measured", DelayMeasurement(source="round_trip"))):
+            s = load_scenario("table2/variable", overrides={"duration_s": 20.0, "delay_state_share": share,
+                                                              "delay": delay})
+            cfg = load_controller_config(resolve_controller_config(ctrl))
+            specs.append(RunSpec(dataclasses.replace(s, controller=cfg, delay_measurement=meas), "adaptive",
+                                 "position"))
+    runs = run_batch(specs)
+    for cmd, state in zip(runs[:2], runs[2:], strict=True):
+        assert not state.diverged, state.outcome
+        np.testing.assert_allclose(state.rmse_m, cmd.rmse_m, atol=0.03)
+
+
 def test_given_a_state_share_when_the_sitl_processes_load_it_then_a_config_error_names_the_key():
     from qdelay_sitl.config.sitl import load_sitl_config
 

@@ -51,15 +51,12 @@ def state_path(t_ctrl_s: np.ndarray, links: list[LinkDelays], dtc: float) -> Sta
 
 
 def commands_unsent(links: list[LinkDelays], seen: StatePath) -> np.ndarray:
-    """(N, K) True where command k is lost or never sent: a controller whose state path is delayed answers
-    each state sample once, when it arrives, so it sends nothing at a step where no new sample arrived
-    (before the first one the plant holds its trim; through a lost or overtaken sample it holds the last
-    command)."""
+    """(N, K) True where command k is lost or never sent: a controller whose state path is delayed sends
+    nothing until its first state sample has arrived (the plant holds its trim meanwhile)."""
     lost = np.array([ln.lost_cmd for ln in links], bool)
     for i, o in enumerate(seen.on):
         if o:
-            j = seen.seen[i]
-            lost[i] |= j <= np.concatenate(([-1], j[:-1]))  # no sample newer than the last step's
+            lost[i] |= seen.seen[i] < 0
     return lost
 
 

@@ -13,8 +13,8 @@ hold). ``delay_on = "all"`` delays the motor commands (eq 2 literally: both tau_
 and mixer undelayed on the current state. Before the first command arrives the plant holds the
 controller's trim: thrust m_hat g, level, zero torques (the paper does not say; a DDE solver's constant
 history would do the same).
-The state path (``delay_state_share`` > 0, ``delay/directions.py``): the controller answers each state
-sample as it arrives, h_s after it was published; the onboard attitude loop ("position") reads the current state.
+The state path (``delay_state_share`` > 0, ``delay/directions.py``): every step, the controller reads the
+newest state sample arrived (h_s old) and no sooner; the onboard attitude loop ("position") reads the current state.
 """
 
 from __future__ import annotations
@@ -97,8 +97,7 @@ def _send_command(code, cp_n, cs_n, xn, ring, k, ks, ref_p, ref_v, ref_a, ref_ya
 def _state_seen(n, k, xn, echo, seen, sring, sheld, sinfo) -> int:
     """Publish run ``n``'s state sample ``k`` (the state ``xn`` and its delay echo [s]) into its state path
     and hold the newest one arrived (``links.StatePath``) in ``sheld[n]`` (13 state values, then the echo
-    it carried). Returns its index when it is new at this step (the controller answers it), else -1 (no
-    new sample: nothing is sent, as a gateway answers each state sample once)."""
+    it carried). Returns its index (-1: none has arrived yet, and nothing is sent)."""
     slot = k % sring.shape[1]
     sring[n, slot, 0:13] = xn
     sring[n, slot, 13] = echo
@@ -106,8 +105,7 @@ def _state_seen(n, k, xn, echo, seen, sring, sheld, sinfo) -> int:
     if j > sinfo[n, 1]:
         sheld[n, :] = sring[n, j % sring.shape[1]]
         sinfo[n, 1] = j
-        return j
-    return -1
+    return sinfo[n, 1]
 
 
 @kernel
@@ -180,7 +178,7 @@ def _fly_runs(n_begin, n_end, x, rotor, cp, cs, delay_on, ref_p, ref_v, ref_a, r
                 if sinfo[n, 0] == 0:
                     _send_command(delay_on[n], cp[n], cs[n], xn, ring, k, k, ref_p, ref_v, ref_a, ref_yaw, echo,
                                   meas[n])
-                elif ks >= 0:  # a new state sample arrived: answer it (else nothing is sent this step)
+                elif ks >= 0:  # the newest state sample arrived (held while none newer comes)
                     _send_command(delay_on[n], cp[n], cs[n], sheld[n, 0:13], ring, k, ks, ref_p, ref_v, ref_a,
                                   ref_yaw, sheld[n, 13], meas[n])
                 idx = applied[n, k]
