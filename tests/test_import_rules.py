@@ -6,7 +6,8 @@ console scripts (qdelay_sitl/console/) those (console/settings.py: the SITL conf
 whoever starts both processes needs it) and their process's ``main`` and ``build_parser``, its testing kit
 (qdelay_sitl/testing) anything, the one place where the two sides meet; the vehicle model (qdelay_sitl/model)
 depends on nothing but itself and jit; and no two folders import each other, directly or round a longer loop
-(a folder: a package under qdelay_sitl/, plant/ or gateway/, or a top-level module of qdelay_sitl)."""
+(a folder: a package under qdelay_sitl/, plant/ or gateway/, or a top-level module of qdelay_sitl); nor do
+two modules inside a folder (testing/options.py and testing/secure.py once did)."""
 
 from __future__ import annotations
 
@@ -134,9 +135,9 @@ def _folder_edges() -> dict[str, dict[str, list[str]]]:
     return {a: {b: sorted(where) for b, where in out.items()} for a, out in edges.items()}
 
 
-def _folder_cycles(edges: dict[str, dict[str, list[str]]]) -> list[str]:
-    """Each group of folders that import each other round a loop (strongly connected, Tarjan), with the imports
-    that close it."""
+def _cycles(edges: dict[str, dict[str, list[str]]]) -> list[str]:
+    """Each group of folders (or modules) that import each other round a loop (strongly connected, Tarjan), with
+    the imports that close it."""
     index: dict[str, int] = {}
     low: dict[str, int] = {}
     stack: list[str] = []
@@ -169,7 +170,7 @@ def _folder_cycles(edges: dict[str, dict[str, list[str]]]) -> list[str]:
 
 
 def test_given_every_import_then_no_two_folders_import_each_other_round_a_loop():
-    cycles = _folder_cycles(_folder_edges())
+    cycles = _cycles(_folder_edges())
     assert cycles == [], "folder-level import cycles (layers point down only):\n" + "\n".join(cycles)
 
 
@@ -180,8 +181,60 @@ def test_given_a_lazy_import_that_closes_a_loop_then_the_cycle_check_reports_it(
         (tmp_path / "qdelay_sitl" / folder).mkdir(parents=True)
         (tmp_path / "qdelay_sitl" / folder / "m.py").write_text(text)
     monkeypatch.setattr(sys.modules[__name__], "REPO", tmp_path)
-    assert _folder_cycles(_folder_edges()) == [
+    assert _cycles(_folder_edges()) == [
         "cycle qdelay_sitl.config <-> qdelay_sitl.sim\n"
         "  qdelay_sitl.config -> qdelay_sitl.sim: qdelay_sitl/config/m.py:2\n"
         "  qdelay_sitl.sim -> qdelay_sitl.config: qdelay_sitl/sim/m.py:1",
+    ]
+
+
+def _module_of(path: Path) -> str:
+    parts = list(path.relative_to(REPO).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _module_edges() -> dict[str, dict[str, list[str]]]:
+    """module -> project module it imports -> the ``file:line`` of each import (lazy ones too). ``from a import b``
+    is an arrow to the module ``a.b`` when there is one (Python runs ``a/__init__.py`` first, but a package's
+    submodules reaching each other through it is not a loop of theirs), else to ``a``."""
+    paths = {_module_of(p): p for top in PROJECT for p in sorted((REPO / top).rglob("*.py"))}
+
+    def resolve(name: str) -> str | None:
+        while name and name not in paths:
+            name = name.rpartition(".")[0]
+        return name or None
+
+    edges: dict[str, dict[str, set[str]]] = {}
+    for src, path in paths.items():
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                names = [f"{node.module}.{a.name}" for a in node.names]
+            else:
+                continue
+            where = f"{path.relative_to(REPO).as_posix()}:{node.lineno}"
+            for dst in {resolve(n) for n in names} - {None, src}:
+                edges.setdefault(src, {}).setdefault(dst, set()).add(where)
+    return {a: {b: sorted(where) for b, where in out.items()} for a, out in edges.items()}
+
+
+def test_given_every_import_then_no_two_modules_import_each_other_round_a_loop():
+    cycles = _cycles(_module_edges())
+    assert cycles == [], "module-level import cycles:\n" + "\n".join(cycles)
+
+
+def test_given_two_modules_of_one_folder_that_import_each_other_then_the_module_check_reports_it(tmp_path, monkeypatch):
+    # the check itself can fail: options -> secure at the top, secure -> options in a function, one folder
+    pkg = tmp_path / "qdelay_sitl" / "testing"
+    pkg.mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "options.py").write_text("from qdelay_sitl.testing.secure import S\n")
+    (pkg / "secure.py").write_text("def f():\n    from qdelay_sitl.testing import options\n    return options\n")
+    monkeypatch.setattr(sys.modules[__name__], "REPO", tmp_path)
+    assert _cycles(_folder_edges()) == []
+    assert _cycles(_module_edges()) == [
+        "cycle qdelay_sitl.testing.options <-> qdelay_sitl.testing.secure\n"
+        "  qdelay_sitl.testing.options -> qdelay_sitl.testing.secure: qdelay_sitl/testing/options.py:1\n"
+        "  qdelay_sitl.testing.secure -> qdelay_sitl.testing.options: qdelay_sitl/testing/secure.py:2",
     ]
