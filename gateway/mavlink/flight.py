@@ -29,18 +29,17 @@ control tick is ``flight_loop.reference`` over that state; fence, landing / RTL 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 
 import numpy as np
 
 from gateway.mavlink import flight_loop
 from gateway.mavlink.flight_loop import IN_AIR_HEIGHT_M, LAND_LEAD_M
+from gateway.mavlink.flight_modes import MODE_OF
 from gateway.mavlink.flight_state import (
     FlightState,
     apply_setpoint,
     disarm,
     land,
-    start_land,
     start_mission,
     start_takeoff,
 )
@@ -86,8 +85,8 @@ __all__ = [  # the flight logic's vocabulary, importable from here as before the
 class FlightManager:
     """Pure flight logic for one vehicle: the commands (arm, modes, takeoff, land, RTL, reposition,
     setpoints, missions) on the ``FlightState`` it owns (``state``), and the control tick
-    (``reference``, ``flight_loop.py``). What a mode does when entered is the table ``_ON_ENTER``. All
-    positions ENU [m], times [s] (sim/gateway clock)."""
+    (``reference``, ``flight_loop.py``). What a mode does when entered is its object's ``enter``
+    (``flight_modes/``). All positions ENU [m], times [s] (sim/gateway clock)."""
 
     ARMABLE = {
         Identity.PX4: {Mode.HOLD, Mode.POSITION, Mode.TAKEOFF, Mode.OFFBOARD, Mode.MISSION},
@@ -210,7 +209,7 @@ class FlightManager:
             return Outcome(DENIED, "RTL denied: landed")
         self.state.switch(mode)
         if self.state.armed:
-            _ON_ENTER[mode](self.state, t_s)
+            MODE_OF[mode].enter(self.state, t_s)
         return Outcome(ACCEPTED)
 
     def takeoff(self, t_s: float, x: np.ndarray, health: Health, height_m: float | None) -> Outcome:
@@ -327,26 +326,3 @@ class FlightManager:
     def set_mission_current(self, seq: int) -> None:
         """MISSION_SET_CURRENT: the item to fly next (0 <= ``seq`` < items; the caller checks)."""
         self.state.plan.seq = seq
-
-
-def _enter_hold(s: FlightState, t_s: float) -> None:
-    s.shaper.hold_here()
-
-
-def _enter_offboard(s: FlightState, t_s: float) -> None:
-    if s.last_sp is not None:
-        apply_setpoint(s, t_s, s.last_sp)
-
-
-# what an armed vehicle does on entering a mode (set_mode); what it does each tick: flight_loop._ON_TICK
-_ON_ENTER: dict[Mode, Callable[[FlightState, float], None]] = {
-    Mode.HOLD: _enter_hold,
-    Mode.POSITION: _enter_hold,
-    Mode.LOITER: _enter_hold,
-    Mode.GUIDED: _enter_hold,
-    Mode.TAKEOFF: lambda s, t_s: start_takeoff(s, None),
-    Mode.LAND: lambda s, t_s: start_land(s),
-    Mode.RTL: lambda s, t_s: s.rtl.start(),
-    Mode.OFFBOARD: _enter_offboard,
-    Mode.MISSION: start_mission,
-}

@@ -2,28 +2,27 @@
 
 ``reference(state, t_s, x, health)`` turns one vehicle's ``FlightState`` (``flight_state.py``: the state and
 the small objects it owns: setpoint shaper, geofence, mission plan, touchdown detector, RTL phases) into the
-controller's ``Reference`` each tick; the mode's per-tick rule is looked up in ``_ON_TICK``. The commands
-that change the state from MAVLink are ``FlightManager`` (``flight.py``), which owns the state.
+controller's ``Reference`` each tick; what the mode flown does each tick is its object's ``tick``
+(``flight_modes/``). The commands that change the state from MAVLink are ``FlightManager`` (``flight.py``),
+which owns the state.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
 
-from gateway.mavlink.flight_state import FlightState, disarm, goto_mission_item, land, start_land
+from gateway.mavlink.flight_modes import MODE_OF
+from gateway.mavlink.flight_state import FlightState, disarm, land, start_land
 from gateway.mavlink.flight_types import (
     FENCE_HOLD,
     FENCE_LAND,
     FENCE_RTL,
     SEV_CRITICAL,
     SEV_INFO,
-    SEV_WARNING,
     Health,
     LandedState,
 )
-from gateway.mavlink.modes import HOLD_MODE, Identity, Mode
+from gateway.mavlink.modes import HOLD_MODE, Mode
 from qdelay_sitl.control.api import Reference
 
 IN_AIR_HEIGHT_M = 0.3  # above ground height at arming: in air
@@ -136,62 +135,9 @@ def _wants_up(s: FlightState) -> bool:
 
 
 def _mode_logic(s: FlightState, t_s: float, x: np.ndarray) -> None:
-    mode = s.mode
-    if mode == Mode.MISSION and s.rtl.flying_in_mission:
-        _rtl_tick(s, t_s, x)
-    else:
-        tick = _ON_TICK.get(mode)
-        if tick is not None:
-            tick(s, t_s, x)
+    MODE_OF[s.mode].tick(s, t_s, x)
     if s.mode == Mode.MISSION and s.rtl.landing and not s.armed:
         s.rtl.end()
-
-
-def _takeoff_tick(s: FlightState, t_s: float, x: np.ndarray) -> None:
-    if s.takeoff_target is None:
-        return
-    if s.shaper.arrived(0.05) and abs(x[2] - s.takeoff_target[2]) < s.settings.acceptance_radius_m:
-        s.event(SEV_INFO, "Takeoff complete")
-        s.takeoff_target = None
-        if s.identity == Identity.PX4:
-            s.switch(Mode.HOLD)
-
-
-def _offboard_tick(s: FlightState, t_s: float, x: np.ndarray) -> None:
-    if t_s - s.last_sp_t > s.settings.offboard_loss_timeout_s:
-        s.mode = HOLD_MODE[s.identity]
-        s.shaper.hold_here()
-        s.event(SEV_WARNING, "Offboard lost: holding")
-
-
-def _guided_tick(s: FlightState, t_s: float, x: np.ndarray) -> None:
-    sh = s.shaper
-    if sh.kind == sh.VELOCITY and t_s - s.velocity_mode_t > s.settings.guided_velocity_timeout_s:
-        sh.hold_here()
-
-
-def _rtl_tick(s: FlightState, t_s: float, x: np.ndarray) -> None:
-    on_ground = s.landed_state == LandedState.ON_GROUND
-    land_at = s.rtl.step(s.shaper, s.home_enu, s.settings, on_ground)
-    if land_at is not None:
-        start_land(s, land_at)
-
-
-def _mission_tick(s: FlightState, t_s: float, x: np.ndarray) -> None:
-    it = s.plan.current()
-    if it is None or it.kind in ("land", "rtl"):
-        return  # past the end, or it ends in a landing; the land detector disarms
-    sh = s.shaper
-    acc = s.settings.acceptance_radius_m
-    reached = sh.arrived(acc) and float(np.linalg.norm(x[0:3] - sh.p_target)) <= acc
-    if not reached or not s.plan.held(t_s, it.hold_s):
-        return
-    if s.plan.advance():
-        goto_mission_item(s)
-    else:
-        s.event(SEV_INFO, "Mission finished")
-        s.mode = HOLD_MODE[s.identity]
-        sh.hold_here()
 
 
 def _check_fence(s: FlightState, t_s: float, x: np.ndarray) -> None:
@@ -209,12 +155,3 @@ def _check_fence(s: FlightState, t_s: float, x: np.ndarray) -> None:
         s.mode = Mode.LAND
         start_land(s)
 
-
-# what an armed vehicle does each tick in a mode (reference)
-_ON_TICK: dict[Mode, Callable[[FlightState, float, np.ndarray], None]] = {
-    Mode.TAKEOFF: _takeoff_tick,
-    Mode.OFFBOARD: _offboard_tick,
-    Mode.GUIDED: _guided_tick,
-    Mode.RTL: _rtl_tick,
-    Mode.MISSION: _mission_tick,
-}
