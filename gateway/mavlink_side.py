@@ -44,7 +44,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from gateway.loop import Command, GatewayCore
+from gateway.core import Command, GatewayCore
 from gateway.mavlink.backend import BackendSnapshot
 from gateway.mavlink.config import config_from_dict
 from gateway.mavlink.transport import parse_url

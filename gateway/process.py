@@ -1,6 +1,6 @@
 """``qdelay-gateway --config FILE``: the controller as a Zenoh process (issue 3).
 
-Subscribes to ``qdelay/<vehicle>/state``, runs the controller (``gateway/loop.py``) on every new state
+Subscribes to ``qdelay/<vehicle>/state``, runs the controller (``gateway/core.py``) on every new state
 sample and publishes rotor speeds on ``.../motors`` (split "full") or tau_p and psi_d on ``.../outer``
 (split "outer"). Watches the plant's liveliness token ``.../alive/plant``: when it goes, the gateway stops
 commanding and says so; when it comes back it starts over with a fresh controller (resync) without a
@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-from gateway.loop import GatewayCore, ScenarioReference
+from gateway.core import GatewayCore, ScenarioReference
 from gateway.mavlink_side import MavlinkSide
 from gateway.onboard import OnboardSync
 from gateway.settings import check_gateway_files, check_gateway_outputs, with_gateway_settings

@@ -62,7 +62,7 @@ def test_given_four_vehicles_without_positions_when_loaded_then_they_start_on_a_
 
 
 def test_given_a_scripted_fleet_when_loaded_then_each_vehicle_flies_the_pattern_translated_to_its_start(tmp_path):
-    from gateway.loop import ScenarioReference
+    from gateway.core import ScenarioReference
     from qdelay_sitl.trajectories import ReferenceChunks
 
     base = BASE.replace('"sitl"', '"table1/0"').replace('vehicle_id = "solo"',

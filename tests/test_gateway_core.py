@@ -1,4 +1,4 @@
-"""The gateway core's per-step records (``gateway/loop.py``): the Command and the on-grid Reference it
+"""The gateway core's per-step records (``gateway/core.py``): the Command and the on-grid Reference it
 builds without the frozen dataclasses' ``__init__`` (a per-step cost) are the records that ``__init__``
 builds: equal, the same fields, still immutable."""
 
@@ -9,7 +9,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from gateway.loop import Command, GatewayCore, ScenarioReference
+from gateway.core import Command, GatewayCore, ScenarioReference
 from qdelay_sitl.config.scenarios import controller_airframe, load_scenario
 from qdelay_sitl.control.api import Controller, Reference
 from qdelay_sitl.model.dynamics import hover_state

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gateway.loop import GatewayCore
+from gateway.core import GatewayCore
 from gateway.mavlink.config import MavlinkConfig
 from gateway.mavlink.vehicle import MavlinkVehicle
 from gateway.mavlink_side import GatewayBridge

@@ -123,7 +123,7 @@ def test_given_the_gateway_core_and_the_plant_core_in_lockstep_then_the_full_spl
     # The process side of the full split: the plant's core echoes the age of the motor command in force with
     # every state (as plant/publishing.py puts it on the wire), the gateway's core feeds it to the controller
     # and asks the reference at t + its horizon; the flight equals the in-process runner's bit for bit.
-    from gateway.loop import GatewayCore, ScenarioReference
+    from gateway.core import GatewayCore, ScenarioReference
     from plant.core import PlantCore
     from qdelay_sitl.config.scenarios import controller_airframe
     from qdelay_sitl.control.api import Controller

@@ -115,7 +115,7 @@ class _Recorder:
 
 
 def test_given_a_scenario_delay_measurement_then_the_gateway_core_tells_the_controller_the_faulted_echo():
-    from gateway.loop import GatewayCore, ScenarioReference
+    from gateway.core import GatewayCore, ScenarioReference
 
     s = load_scenario("table2/0.4", overrides={"duration_s": 1.0, "delay_measurement": {"scale": 1.5,
                                                                                          "bias_s": -0.1}})
