@@ -2,7 +2,7 @@
 
 The process shell (``gateway/process.py``) feeds it decoded state samples from Zenoh and publishes what
 it returns. The reference is handed in with the state when the caller has it (the MAVLink vehicle's
-``tick`` gives the ground station's, ``gateway/mavlink_side.py``); otherwise it comes from a
+``tick`` gives the ground station's, ``gateway/mavlink_adapter.py``); otherwise it comes from a
 ``ReferenceSource``: the scenario's trajectory.
 """
 

@@ -6,7 +6,7 @@ sample and publishes rotor speeds on ``.../motors`` (split "full") or tau_p and 
 commanding and says so; when it comes back it starts over with a fresh controller (resync) without a
 restart. The reference is the scenario's trajectory (``ScenarioReference``), or, with
 ``[gateway] mavlink = "px4" | "ardupilot"`` (realtime only), a ground station's through the MAVLink vehicle
-(``gateway/mavlink_side.py``: QGroundControl, MAVSDK, MAVProxy; .tlog beside the plant's log).
+(``gateway/mavlink_adapter.py``: QGroundControl, MAVSDK, MAVProxy; .tlog beside the plant's log).
 
 Split "outer": the attitude loop runs onboard in the plant, so the gateway publishes its controller's
 attitude parameters on ``.../onboard/config`` (``gateway/onboard.py`` says when: (re)sync, retune,
@@ -34,7 +34,7 @@ import numpy as np
 import zenoh
 
 from gateway.core import GatewayCore, ScenarioReference
-from gateway.mavlink_side import MavlinkSide
+from gateway.mavlink_adapter import MavlinkSide
 from gateway.onboard import OnboardSync
 from gateway.settings import check_gateway_files, check_gateway_outputs, with_gateway_settings
 from qdelay_sitl import wire

@@ -11,7 +11,7 @@ import numpy as np
 from gateway.core import GatewayCore
 from gateway.mavlink.config import MavlinkConfig
 from gateway.mavlink.vehicle import MavlinkVehicle
-from gateway.mavlink_side import GatewayBridge
+from gateway.mavlink_adapter import GatewayBridge
 from qdelay_sitl.control.api import Controller
 from qdelay_sitl.control.params import load_controller_config
 from qdelay_sitl.model.airframe import VehicleParams

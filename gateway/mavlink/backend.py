@@ -1,6 +1,6 @@
 """The MAVLink vehicle's view of the rest of the gateway: ``VehicleBackend`` (a Protocol).
 
-The issue-3 gateway process implements it over Zenoh (``gateway/mavlink_side.py``);
+The issue-3 gateway process implements it over Zenoh (``gateway/mavlink_adapter.py``);
 ``qdelay_sitl.testing.mavlink_backend.InProcessBackend`` implements it in-process for tests. All quantities ENU/FLU, SI.
 """
 
