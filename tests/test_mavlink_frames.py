@@ -118,3 +118,13 @@ def test_heading_rotation_keeps_length_and_forward_means_nose_direction(v, yaw):
     assert np.isclose(np.linalg.norm(out), np.linalg.norm(v), rtol=1e-9, atol=1e-9)
     fwd = fr.rotate_yaw_enu([1.0, 0, 0], yaw)
     assert np.allclose(fwd, [math.cos(yaw), math.sin(yaw), 0.0])
+
+
+@settings(deadline=None)  # the first example loads the kernel from numba's cache
+@given(unit_quat)
+def test_given_a_quaternion_then_the_telemetry_euler_angles_are_the_models_zyx_angles(q):
+    # frames.euler_from_quat is the model's quat_to_euler_zyx in plain Python (no numba compile in the
+    # MAVLink thread): the two must not drift apart
+    from qdelay_sitl.model.rotations import quat_to_euler_zyx
+
+    assert np.allclose(fr.euler_from_quat(q), quat_to_euler_zyx(q), rtol=0.0, atol=1e-12)
