@@ -1,4 +1,4 @@
-"""One small object per flight mode (gateway/mavlink/flight_modes/): every mode a vehicle can be switched to
+"""One small object per flight mode (gateway/mavlink/flight/modes/): every mode a vehicle can be switched to
 has one, and switching to it while armed runs its ``enter`` (the flights themselves: test_mavlink_flight.py)."""
 
 from __future__ import annotations
@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from gateway.mavlink.flight import FlightManager, Health
-from gateway.mavlink.flight_modes import MODE_OF
+from gateway.mavlink.flight.modes import MODE_OF
 from gateway.mavlink.modes import Identity, Mode, modes_of
 
 

@@ -21,7 +21,7 @@ from gateway.mavlink.common import (
     int_frame,
 )
 from gateway.mavlink.flight import FlightManager
-from gateway.mavlink.flight_types import SEV_WARNING, MissionItem
+from gateway.mavlink.flight.types import SEV_WARNING, MissionItem
 from gateway.mavlink.modes import Identity
 from gateway.mavlink.transport import Link
 from gateway.mavlink.transport import mavlink as M

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-from gateway.mavlink.flight_types import ACCEPTED, UNSUPPORTED, Outcome
+from gateway.mavlink.flight.types import ACCEPTED, UNSUPPORTED, Outcome
 from gateway.mavlink.telemetry import DATA_STREAM_GROUPS, Telemetry
 from gateway.mavlink.transport import Link
 

@@ -37,7 +37,7 @@ from gateway.mavlink.commands import CommandProtocol
 from gateway.mavlink.common import REJECT_TEXT_PERIOD_S
 from gateway.mavlink.config import MavlinkConfig
 from gateway.mavlink.flight import FlightManager
-from gateway.mavlink.flight_types import SEV_WARNING, Health
+from gateway.mavlink.flight.types import SEV_WARNING, Health
 from gateway.mavlink.missions import MissionProtocol
 from gateway.mavlink.modes import Identity, custom_mode
 from gateway.mavlink.param_protocol import ParamProtocol

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from gateway.mavlink.flight_types import MissionItem
+from gateway.mavlink.flight.types import MissionItem
 
 
 class MissionPlan:

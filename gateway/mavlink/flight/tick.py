@@ -1,9 +1,9 @@
 """The flight manager's control tick (pure): what happens each tick in the mode flown.
 
-``reference(state, t_s, x, health)`` turns one vehicle's ``FlightState`` (``flight_state.py``: the state and
+``reference(state, t_s, x, health)`` turns one vehicle's ``FlightState`` (``state.py``: the state and
 the small objects it owns: setpoint shaper, geofence, mission plan, touchdown detector, RTL phases) into the
 controller's ``Reference`` each tick; what the mode flown does each tick is its object's ``tick``
-(``flight_modes/``). The commands that change the state from MAVLink are ``FlightManager`` (``flight.py``),
+(``modes/``). The commands that change the state from MAVLink are ``FlightManager`` (``manager.py``),
 which owns the state.
 """
 
@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from gateway.mavlink.flight_modes import MODE_OF
-from gateway.mavlink.flight_state import FlightState, disarm, land, start_land
-from gateway.mavlink.flight_types import (
+from gateway.mavlink.flight.modes import MODE_OF
+from gateway.mavlink.flight.state import FlightState, disarm, land, start_land
+from gateway.mavlink.flight.types import (
     FENCE_HOLD,
     FENCE_LAND,
     FENCE_RTL,

@@ -1,6 +1,6 @@
 """One small object per flight mode (as PX4's flight tasks): what an armed vehicle does on entering the mode
 (``enter``, from ``FlightManager.set_mode``) and each control tick in it (``tick``, from
-``flight_loop.reference``), both over the vehicle's ``FlightState`` (``flight_state.py``), which holds
+``flight.tick.reference``), both over the vehicle's ``FlightState`` (``flight/state.py``), which holds
 everything the modes share. ``MODE_OF[mode]`` is the mode's object; the modes keep no state of their own."""
 
 from __future__ import annotations
@@ -9,14 +9,14 @@ from typing import Protocol
 
 import numpy as np
 
-from gateway.mavlink.flight_modes.guided import Guided
-from gateway.mavlink.flight_modes.hold import Hold
-from gateway.mavlink.flight_modes.land import Land
-from gateway.mavlink.flight_modes.mission import Mission
-from gateway.mavlink.flight_modes.offboard import Offboard
-from gateway.mavlink.flight_modes.rtl import Rtl
-from gateway.mavlink.flight_modes.takeoff import Takeoff
-from gateway.mavlink.flight_state import FlightState
+from gateway.mavlink.flight.modes.guided import Guided
+from gateway.mavlink.flight.modes.hold import Hold
+from gateway.mavlink.flight.modes.land import Land
+from gateway.mavlink.flight.modes.mission import Mission
+from gateway.mavlink.flight.modes.offboard import Offboard
+from gateway.mavlink.flight.modes.rtl import Rtl
+from gateway.mavlink.flight.modes.takeoff import Takeoff
+from gateway.mavlink.flight.state import FlightState
 from gateway.mavlink.modes import Mode
 
 

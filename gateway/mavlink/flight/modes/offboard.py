@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from gateway.mavlink.flight_state import FlightState, apply_setpoint
-from gateway.mavlink.flight_types import SEV_WARNING
+from gateway.mavlink.flight.state import FlightState, apply_setpoint
+from gateway.mavlink.flight.types import SEV_WARNING
 from gateway.mavlink.modes import HOLD_MODE
 
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from gateway.mavlink.flight_state import FlightState, start_land
-from gateway.mavlink.flight_types import LandedState
+from gateway.mavlink.flight.state import FlightState, start_land
+from gateway.mavlink.flight.types import LandedState
 
 
 class Rtl:

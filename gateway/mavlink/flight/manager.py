@@ -21,9 +21,9 @@ Rules follow the autopilots the vehicle imitates (see ``docs`` in ``mavlink-clie
   a breach by the vehicle triggers the configured action once (warn, hold, RTL or land).
 
 Home is the position at arming (as PX4 sets it); ground height is the height at arming. The manager owns
-one ``FlightState`` (``flight_state.py``: a dataclass, the small objects it owns and the mode actions); the
-control tick is ``flight_loop.reference`` over that state; fence, landing / RTL and the mission plan are
-``fence.py``, ``landing.py``, ``mission_plan.py``; results and settings ``flight_types.py``.
+one ``FlightState`` (``state.py``: a dataclass, the small objects it owns and the mode actions); the
+control tick is ``tick.reference`` over that state (what each mode does: ``modes/``); fence, landing / RTL
+and the mission plan are ``fence.py``, ``landing.py``, ``mission_plan.py``; results and settings ``types.py``.
 """
 
 from __future__ import annotations
@@ -32,10 +32,9 @@ import math
 
 import numpy as np
 
-from gateway.mavlink import flight_loop
-from gateway.mavlink.flight_loop import IN_AIR_HEIGHT_M, LAND_LEAD_M
-from gateway.mavlink.flight_modes import MODE_OF
-from gateway.mavlink.flight_state import (
+from gateway.mavlink.flight import tick
+from gateway.mavlink.flight.modes import MODE_OF
+from gateway.mavlink.flight.state import (
     FlightState,
     apply_setpoint,
     disarm,
@@ -43,23 +42,12 @@ from gateway.mavlink.flight_state import (
     start_mission,
     start_takeoff,
 )
-from gateway.mavlink.flight_types import (
+from gateway.mavlink.flight.types import (
     ACCEPTED,
     DENIED,
     FAILED,
-    FENCE_HOLD,
-    FENCE_LAND,
-    FENCE_NONE,
-    FENCE_RTL,
-    FENCE_WARN,
-    IN_PROGRESS,
     MISSION_KINDS,
-    SEV_CRITICAL,
-    SEV_ERROR,
     SEV_INFO,
-    SEV_NOTICE,
-    SEV_WARNING,
-    TEMPORARILY_REJECTED,
     UNSUPPORTED,
     FlightSettings,
     Health,
@@ -74,19 +62,12 @@ from gateway.mavlink.shaper import SetpointShaper, ShaperLimits
 from qdelay_sitl.control.api import Reference
 from qdelay_sitl.model.rotations import yaw_enu_of_state
 
-__all__ = [  # the flight logic's vocabulary, importable from here as before the split
-    "ACCEPTED", "DENIED", "FAILED", "IN_PROGRESS", "TEMPORARILY_REJECTED", "UNSUPPORTED",
-    "SEV_CRITICAL", "SEV_ERROR", "SEV_INFO", "SEV_NOTICE", "SEV_WARNING",
-    "FENCE_HOLD", "FENCE_LAND", "FENCE_NONE", "FENCE_RTL", "FENCE_WARN", "IN_AIR_HEIGHT_M", "LAND_LEAD_M",
-    "FlightManager", "FlightSettings", "Health", "LandedState", "MissionItem", "Outcome", "Setpoint",
-]
-
 
 class FlightManager:
     """Pure flight logic for one vehicle: the commands (arm, modes, takeoff, land, RTL, reposition,
     setpoints, missions) on the ``FlightState`` it owns (``state``), and the control tick
-    (``reference``, ``flight_loop.py``). What a mode does when entered is its object's ``enter``
-    (``flight_modes/``). All positions ENU [m], times [s] (sim/gateway clock)."""
+    (``reference``, ``tick.py``). What a mode does when entered is its object's ``enter``
+    (``modes/``). All positions ENU [m], times [s] (sim/gateway clock)."""
 
     ARMABLE = {
         Identity.PX4: {Mode.HOLD, Mode.POSITION, Mode.TAKEOFF, Mode.OFFBOARD, Mode.MISSION},
@@ -143,7 +124,7 @@ class FlightManager:
     # ------------------------------------------------------------------ the control tick
     def reference(self, t_s: float, x: np.ndarray, health: Health | None = None) -> Reference | None:
         """The controller's reference at ``t_s`` for state ``x`` (13,), or None when disarmed."""
-        return flight_loop.reference(self.state, t_s, x, health)
+        return tick.reference(self.state, t_s, x, health)
 
     # ------------------------------------------------------------------ commands
     def _arm_denied(self, x: np.ndarray, health: Health, force: bool) -> Outcome | None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gateway.mavlink.flight_state import FlightState, start_land
+from gateway.mavlink.flight.state import FlightState, start_land
 
 
 class Land:

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gateway.mavlink.flight_types import FlightSettings
+from gateway.mavlink.flight.types import FlightSettings
 from gateway.mavlink.shaper import SetpointShaper
 
 LAND_DETECT_SPEED_M_S = 0.15

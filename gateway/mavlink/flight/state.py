@@ -1,6 +1,6 @@
 """One vehicle's flight state (pure): a dataclass of what the flight manager knows, the small objects it
 owns (setpoint shaper, geofence, mission plan, touchdown detector, RTL phases), and the mode actions both
-the commands (``flight.py``) and the control tick (``flight_loop.py``) take: start a takeoff, a landing, a
+the commands (``manager.py``) and the control tick (``tick.py``) take: start a takeoff, a landing, a
 mission or its next item, apply a setpoint, land, disarm. ENU [m], times [s]."""
 
 from __future__ import annotations
@@ -10,8 +10,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gateway.mavlink.fence import Geofence
-from gateway.mavlink.flight_types import (
+from gateway.mavlink.flight.fence import Geofence
+from gateway.mavlink.flight.landing import ReturnToLaunch, TouchdownDetector
+from gateway.mavlink.flight.mission_plan import MissionPlan
+from gateway.mavlink.flight.types import (
     ACCEPTED,
     DENIED,
     SEV_INFO,
@@ -21,8 +23,6 @@ from gateway.mavlink.flight_types import (
     Setpoint,
     finite,
 )
-from gateway.mavlink.landing import ReturnToLaunch, TouchdownDetector
-from gateway.mavlink.mission_plan import MissionPlan
 from gateway.mavlink.modes import INITIAL_MODE, Identity, Mode, mode_name
 from gateway.mavlink.shaper import SetpointShaper
 from qdelay_sitl.control.api import Reference

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from gateway.mavlink.flight_types import FlightSettings
+from gateway.mavlink.flight.types import FlightSettings
 
 
 class Geofence:

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from gateway.mavlink.flight_modes.rtl import Rtl
-from gateway.mavlink.flight_state import FlightState, goto_mission_item, start_mission
-from gateway.mavlink.flight_types import SEV_INFO
+from gateway.mavlink.flight.modes.rtl import Rtl
+from gateway.mavlink.flight.state import FlightState, goto_mission_item, start_mission
+from gateway.mavlink.flight.types import SEV_INFO
 from gateway.mavlink.modes import HOLD_MODE
 
 
