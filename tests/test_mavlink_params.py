@@ -7,7 +7,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from gateway.mavlink.flight import FlightManager
-from gateway.mavlink.params import (
+from gateway.mavlink.param_store import (
     MAV_PARAM_TYPE_INT32,
     MAV_PARAM_TYPE_REAL32,
     ParamError,
@@ -108,7 +108,7 @@ def test_controller_with_is_pure():
 
 def test_callback_refusal_is_reported_and_value_kept():
     store = ParamStore()
-    from gateway.mavlink.params import ParamSpec
+    from gateway.mavlink.param_store import ParamSpec
 
     def refuse(name, value):
         raise ValueError("controller busy")

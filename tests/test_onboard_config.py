@@ -16,7 +16,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from gateway.mavlink.params import controller_with
+from gateway.mavlink.param_store import controller_with
 from gateway.onboard import STATUS_FRESH_S, OnboardSync
 from plant.core import PlantCore
 from qdelay_sitl.config.scenarios import controller_airframe, load_scenario

@@ -36,7 +36,7 @@ from gateway.mavlink.flight import (
     Outcome,
 )
 from gateway.mavlink.modes import Identity, Mode, mode_from_ardupilot, mode_from_custom, mode_from_px4
-from gateway.mavlink.params import ParamError, ParamStore
+from gateway.mavlink.param_store import ParamError, ParamStore
 from gateway.mavlink.streams import StreamSchedule
 from gateway.mavlink.telemetry import Telemetry
 from gateway.mavlink.transport import Link

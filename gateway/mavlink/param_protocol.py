@@ -1,5 +1,5 @@
 """The MAVLink vehicle's parameter protocol: PARAM_REQUEST_LIST (every PARAM_VALUE, paced per poll),
-PARAM_REQUEST_READ by name or index, PARAM_SET validated and echoed (the store itself is ``params.py``).
+PARAM_REQUEST_READ by name or index, PARAM_SET validated and echoed (the store itself is ``param_store.py``).
 
 ``ParamProtocol`` is owned by ``MavlinkVehicle`` (``vehicle.py``), which routes the messages addressed to
 it here and calls :meth:`ParamProtocol.pump` once a tick.
@@ -11,7 +11,7 @@ from collections import deque
 from collections.abc import Callable
 
 from gateway.mavlink.common import param_name
-from gateway.mavlink.params import (
+from gateway.mavlink.param_store import (
     MAV_PARAM_TYPE_INT32,
     ParamError,
     ParamStore,

@@ -41,7 +41,7 @@ from gateway.mavlink.flight.types import SEV_WARNING, Health
 from gateway.mavlink.missions import MissionProtocol
 from gateway.mavlink.modes import Identity, custom_mode
 from gateway.mavlink.param_protocol import ParamProtocol
-from gateway.mavlink.params import (
+from gateway.mavlink.param_store import (
     ParamError,
     ParamStore,
     bind_controller,
