@@ -15,7 +15,7 @@ motors-off command:
 Motors off also resets the gateway controller's adaptive state (gains back to their initial values,
 gains and live retunes kept), as the in-process backend does, so k_hat does not wind up on the ground
 between flights. In split ``"outer"`` it also asks the plant to reset the onboard attitude loop's
-adaptive state (``gateway/onboard.py``: an ONBOARD_CONFIG with the reset flag), and again when the
+adaptive state (``gateway/onboard_sync.py``: an ONBOARD_CONFIG with the reset flag), and again when the
 motors come back on: the onboard loop keeps running on the ground (tau_p = 0), so without the second
 reset k_hat_q would start a flight with whatever it gathered while landed. The plant must still get an
 answer to every state: in realtime its start handshake and its command watchdog wait for one.
@@ -49,7 +49,7 @@ from gateway.mavlink.backend import BackendSnapshot
 from gateway.mavlink.config import config_from_dict
 from gateway.mavlink.transport import parse_url
 from gateway.mavlink.vehicle import MavlinkVehicle
-from gateway.onboard import OnboardSync
+from gateway.onboard_sync import OnboardSync
 from qdelay_sitl import wire
 from qdelay_sitl.config.paths import config_file
 from qdelay_sitl.control.api import Controller, Reference

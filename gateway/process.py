@@ -9,7 +9,7 @@ restart. The reference is the scenario's trajectory (``ScenarioReference``), or,
 (``gateway/mavlink_adapter.py``: QGroundControl, MAVSDK, MAVProxy; .tlog beside the plant's log).
 
 Split "outer": the attitude loop runs onboard in the plant, so the gateway publishes its controller's
-attitude parameters on ``.../onboard/config`` (``gateway/onboard.py`` says when: (re)sync, retune,
+attitude parameters on ``.../onboard/config`` (``gateway/onboard_sync.py`` says when: (re)sync, retune,
 motors off/on with an adaptive-state reset, re-send while the plant reports an older generation) and
 reads the onboard loop's status (k_hat_q, actual rotor speeds) on ``.../onboard/status`` for MAVLink.
 
@@ -35,7 +35,7 @@ import zenoh
 
 from gateway.core import GatewayCore, ScenarioReference
 from gateway.mavlink_adapter import MavlinkSide
-from gateway.onboard import OnboardSync
+from gateway.onboard_sync import OnboardSync
 from gateway.settings import check_gateway_files, check_gateway_outputs, with_gateway_settings
 from qdelay_sitl import wire
 from qdelay_sitl.affinity import colocate_lockstep

@@ -3,7 +3,7 @@
 * ``qdelay_sitl.control.onboard``: the attitude section of a parameter row, checked entry by entry;
 * ``PlantCore.offer_onboard_config``: checked at once, applied at the next control-step boundary, with
   the adaptive-state reset when asked; a refused one changes nothing;
-* ``gateway.onboard.OnboardSync``: when the gateway publishes (sync, retune, reset requests, re-send
+* ``gateway.onboard_sync.OnboardSync``: when the gateway publishes (sync, retune, reset requests, re-send
   while the plant reports an older generation) and when its status is fresh enough for telemetry.
 """
 
@@ -17,7 +17,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from gateway.mavlink.param_store import controller_with
-from gateway.onboard import STATUS_FRESH_S, OnboardSync
+from gateway.onboard_sync import STATUS_FRESH_S, OnboardSync
 from plant.core import PlantCore
 from qdelay_sitl.config.scenarios import controller_airframe, load_scenario
 from qdelay_sitl.control import onboard
