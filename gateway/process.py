@@ -1,15 +1,15 @@
 """``qdelay-gateway --config FILE``: the controller as a Zenoh process (issue 3).
 
-Subscribes to ``qdelay/<vehicle>/state``, runs the controller (``gateway/loop.py``) on every new state
+Subscribes to ``qdelay/<vehicle>/state``, runs the controller (``gateway/core.py``) on every new state
 sample and publishes rotor speeds on ``.../motors`` (split "full") or tau_p and psi_d on ``.../outer``
 (split "outer"). Watches the plant's liveliness token ``.../alive/plant``: when it goes, the gateway stops
 commanding and says so; when it comes back it starts over with a fresh controller (resync) without a
 restart. The reference is the scenario's trajectory (``ScenarioReference``), or, with
 ``[gateway] mavlink = "px4" | "ardupilot"`` (realtime only), a ground station's through the MAVLink vehicle
-(``gateway/mavlink_side.py``: QGroundControl, MAVSDK, MAVProxy; .tlog beside the plant's log).
+(``gateway/mavlink_adapter.py``: QGroundControl, MAVSDK, MAVProxy; .tlog beside the plant's log).
 
 Split "outer": the attitude loop runs onboard in the plant, so the gateway publishes its controller's
-attitude parameters on ``.../onboard/config`` (``gateway/onboard.py`` says when: (re)sync, retune,
+attitude parameters on ``.../onboard/config`` (``gateway/onboard_sync.py`` says when: (re)sync, retune,
 motors off/on with an adaptive-state reset, re-send while the plant reports an older generation) and
 reads the onboard loop's status (k_hat_q, actual rotor speeds) on ``.../onboard/status`` for MAVLink.
 
@@ -33,9 +33,9 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-from gateway.loop import GatewayCore, ScenarioReference
-from gateway.mavlink_side import MavlinkSide
-from gateway.onboard import OnboardSync
+from gateway.core import GatewayCore, ScenarioReference
+from gateway.mavlink_adapter import MavlinkSide
+from gateway.onboard_sync import OnboardSync
 from gateway.settings import check_gateway_files, check_gateway_outputs, with_gateway_settings
 from qdelay_sitl import wire
 from qdelay_sitl.affinity import colocate_lockstep
