@@ -8,6 +8,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from qdelay_sitl.control.layout import (
+    CP_DCHK_BIAS_DB,
+    CP_DCHK_FIT,
+    CP_DCHK_MEMORY,
+    CP_DCHK_MODE,
+    CP_DCHK_SCALE_DB,
+    CP_DCHK_STEADY,
+    CP_DCHK_STEP,
+    CP_DCHK_WARMUP,
     CP_DOB_GAIN,
     CP_DOB_MAX,
     CP_EST_APPLY_TAU,
@@ -31,6 +39,7 @@ from qdelay_sitl.control.layout import (
     CP_MPRED_HMAX,
     CP_MPRED_HTAU,
     CP_MPRED_MODE,
+    DCHK_CANDIDATES,
     PRED_RING_LEN,
 )
 from qdelay_sitl.strict import Section
@@ -39,6 +48,7 @@ ESTIMATORS = ("off", "thrust_ratio")
 PREDICTORS = ("off", "double_integrator", "fixed_horizon")
 MOTOR_PREDICTORS = ("off", "measured", "fixed_horizon")
 INERTIA_ESTIMATES = ("off", "band_pass")
+DELAY_CHECKS = ("off", "rates")
 
 
 @dataclass(frozen=True)
@@ -138,6 +148,14 @@ class MotorPredictorConfig:
     inertia_apply_s: float = 0.5
     attitude_integral: float = 0.0  # k_iq [1/s^3]: u_q += k_iq * integral of e_1q (eq 21); 0 = the paper's law
     attitude_integral_max: float = 0.0  # bound of that integral per axis [rad s]
+    delay_check: str = "off"  # "off" | "rates": the told age corrected by the delay the rates show (delay_check.py)
+    check_memory_s: float = 1.0
+    check_fit_s: float = 10.0
+    check_scale_band: float = 0.1
+    check_bias_band_s: float = 0.02
+    check_step_s: float = 0.025
+    check_warmup_s: float = 2.0
+    check_steady_only: bool = False
 
 
 def motor_predictor_config(sec: Section) -> MotorPredictorConfig:
@@ -156,7 +174,19 @@ def motor_predictor_config(sec: Section) -> MotorPredictorConfig:
         inertia_apply_s=sec.number("inertia_apply_s", 0.5, min=0.0),
         attitude_integral=sec.number("attitude_integral", 0.0, min=0.0),
         attitude_integral_max=sec.number("attitude_integral_max", 0.0, min=0.0),
+        delay_check=sec.string("delay_check", "off", choices=DELAY_CHECKS),
+        check_memory_s=sec.number("check_memory_s", 1.0, min=0.0, min_exclusive=True),
+        check_fit_s=sec.number("check_fit_s", 10.0, min=0.0, min_exclusive=True),
+        check_scale_band=sec.number("check_scale_band", 0.1, min=0.0),
+        check_bias_band_s=sec.number("check_bias_band_s", 0.02, min=0.0),
+        check_step_s=sec.number("check_step_s", 0.025, min=0.0, min_exclusive=True),
+        check_warmup_s=sec.number("check_warmup_s", 2.0, min=0.0),
+        check_steady_only=sec.boolean("check_steady_only", False),
     )
+    if mp.delay_check != "off" and mp.kind != "measured":
+        raise sec.error("delay_check", "checks a told age: needs kind = \"measured\"")
+    if mp.delay_check != "off" and mp.max_delay_s / mp.check_step_s + 1 > DCHK_CANDIDATES:
+        raise sec.error("check_step_s", f"max_delay_s / check_step_s + 1 must be <= {DCHK_CANDIDATES}")
     if mp.inertia_slow_s <= mp.inertia_fast_s:
         raise sec.error("inertia_slow_s", "must be above inertia_fast_s")
     if mp.horizon_s > mp.max_delay_s:
@@ -175,6 +205,10 @@ def motor_predictor_row(cp: np.ndarray, mp: MotorPredictorConfig, adaptive: bool
     cp[CP_JEST_MAX], cp[CP_JEST_APPLY] = mp.inertia_max_ratio, mp.inertia_apply_s
     on = adaptive and mp.kind != "off"
     cp[CP_KI_Q], cp[CP_KI_QMAX] = (mp.attitude_integral, mp.attitude_integral_max) if on else (0.0, 0.0)
+    cp[CP_DCHK_MODE] = float(DELAY_CHECKS.index(mp.delay_check)) if on else 0.0
+    cp[CP_DCHK_MEMORY], cp[CP_DCHK_FIT], cp[CP_DCHK_STEP] = mp.check_memory_s, mp.check_fit_s, mp.check_step_s
+    cp[CP_DCHK_SCALE_DB], cp[CP_DCHK_BIAS_DB] = mp.check_scale_band, mp.check_bias_band_s
+    cp[CP_DCHK_WARMUP], cp[CP_DCHK_STEADY] = mp.check_warmup_s, float(mp.check_steady_only)
     if mp.kind != "off" and mp.max_delay_s / control_dt_s > PRED_RING_LEN - 2:
         raise ValueError(f"motor_predictor.max_delay_s = {mp.max_delay_s:g} s needs more than the "
                          f"{PRED_RING_LEN - 2} commands the ring keeps at a {control_dt_s:g} s control period")

@@ -87,7 +87,16 @@ CP_EST_T0 = 145  # the estimator's filter time constant at start-up [s] (with CP
 CP_EST_RAMP = 146  # time [s] over which it grows linearly to CP_EST_TAU (0: constant CP_EST_TAU)
 CP_KI_Q = 147  # integral gain of e_1q in eq (21) [1/s^3] (extension, full split: 0 = none, the paper's law)
 CP_KI_QMAX = 148  # bound of that integral per axis [rad s]
-CP_DIM = 149
+# Extension (not in the paper): the check of the told motor-command age against the rates (control/delay_check.py)
+CP_DCHK_MODE = 149  # 0: off (the told age as is), 1: corrected by the delay the rates show
+CP_DCHK_MEMORY = 150  # forgetting time [s] of the rate-to-torque least squares per candidate delay
+CP_DCHK_FIT = 151  # forgetting time [s] of the fit of that delay on the told age (scale, bias)
+CP_DCHK_SCALE_DB = 152  # dead band of the fitted scale around 1 (the told age trusted within it)
+CP_DCHK_BIAS_DB = 153  # dead band [s] of the fitted bias around 0
+CP_DCHK_STEP = 154  # spacing [s] of the candidate delays over [0, CP_MPRED_HMAX]
+CP_DCHK_WARMUP = 155  # time [s] before the fit is used (the told age as is until then)
+CP_DCHK_STEADY = 156  # 1: the check acts on a steady told age only (stands aside while it changes)
+CP_DIM = 157
 
 # --- state row
 CS_KP = 0  # k_hat_p
@@ -129,4 +138,7 @@ CS_EST_AGE = CS_MPRED_RATE + 1
 CS_EST_VPREV = CS_EST_AGE + 1  # (3,) [m/s]
 CS_EST_AF = CS_EST_AGE + 4  # (3,) [m/s^2]
 CS_IQ = CS_EST_AGE + 7  # (3,) integral of e_1q [rad s] (CP_KI_Q)
-CS_DIM = CS_IQ + 3
+CS_DCHK = CS_IQ + 3  # (DCHK_LEN,) the delay check's filters, sums and fit (control/delay_check.py)
+DCHK_CANDIDATES = 33  # at most this many candidate delays
+DCHK_LEN = 24 + 9 * DCHK_CANDIDATES
+CS_DIM = CS_DCHK + DCHK_LEN

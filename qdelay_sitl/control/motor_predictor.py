@@ -38,10 +38,12 @@ import math
 
 import numpy as np
 
+from qdelay_sitl.control.delay_check import check_scale, corrected_age, delay_check_update
 from qdelay_sitl.control.laws import attitude_loop, position_law
 from qdelay_sitl.control.layout import (
     CP_CHAT,
     CP_CHAT_MODE,
+    CP_DCHK_MODE,
     CP_DT,
     CP_G,
     CP_JEST_APPLY,
@@ -102,6 +104,8 @@ def _told_age(cp: np.ndarray, cs: np.ndarray) -> float:
     """The told age [s], clipped to ``CP_MPRED_HMAX`` and blended with the bound's horizon (mode 1); while the
     link echoes and none has landed, the time since the first command (all of them are in flight)."""
     h = cs[CS_MPRED_K] * cp[CP_DT] if cs[CS_MPRED_ECHO] == 0.5 else cs[CS_MPRED_H]
+    if cp[CP_DCHK_MODE] != 0.0 and cs[CS_MPRED_ECHO] == 1.0:  # checked against the rates (delay_check.py)
+        h = corrected_age(cp, cs, h)
     h = min(h, cp[CP_MPRED_HMAX])
     w = cp[CP_MPRED_BLEND]
     return (1.0 - w) * cp[CP_MPRED_HFIX] + w * h if w != 1.0 else h
@@ -132,7 +136,7 @@ def motor_horizon(cp: np.ndarray, cs: np.ndarray) -> int:
     if cp[CP_MPRED_MODE] != 1.0 or cs[CS_MPRED_ECHO] != 1.0:
         return motor_in_flight(cp, cs)
     h = _told_age(cp, cs)
-    r = cs[CS_MPRED_RATE]
+    r = cs[CS_MPRED_RATE] * (check_scale(cs) if cp[CP_DCHK_MODE] != 0.0 else 1.0)
     return _steps(cp, min(cp[CP_MPRED_HMAX], max(0.0, h * (1.0 + r) + r * cp[CP_MPRED_HTAU])))
 
 
@@ -250,6 +254,8 @@ def predicted_controller(
 ) -> np.ndarray:
     """Both loops on the state predicted d steps ahead (the reference must be the one at t + d dt): rotor
     speeds (4,) [rad/s]; the wrench sent goes into the ring."""
+    if cp[CP_DCHK_MODE] != 0.0:  # extension: the told age checked against the rates (delay_check.py)
+        delay_check_update(cp, cs, x[10:13])
     de = motor_in_flight(cp, cs)
     wr = np.empty(4)
     _wrench_of(cp, cs, int(cs[CS_MPRED_K]) - 1 - de, wr)  # in force during the last step

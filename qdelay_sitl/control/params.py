@@ -238,8 +238,10 @@ class ControllerConfig:
             d[f"predictor.{k}"] = v
         if self.motor_predictor.kind != "off":  # absent when off: the files without it list what they did before
             for k, v in self.motor_predictor.__dict__.items():
-                if not (k.startswith("attitude_integral") and self.motor_predictor.attitude_integral == 0.0):
-                    d[f"motor_predictor.{k}"] = v  # the integral's keys only where it is on
+                mp = self.motor_predictor
+                if not ((k.startswith("attitude_integral") and mp.attitude_integral == 0.0)
+                        or (k.startswith(("check_", "delay_check")) and mp.delay_check == "off")):
+                    d[f"motor_predictor.{k}"] = v  # the integral's and the check's keys only where they are on
         d.update(lee_kx=self.lee_kx, lee_kv=self.lee_kv, lee_kr=self.lee_kr, lee_kw=self.lee_kw)
         d.update(h_max_s=self.h_max_s, delay_info=self.delay_info)
         return d

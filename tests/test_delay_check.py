@@ -1,0 +1,51 @@
+"""The full split's check of the told motor-command age against the body rates (control/delay_check.py): a wrong
+echo that the measured-delay controller alone diverges on is corrected, and the check is configured strictly."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from qdelay_sitl.config.paths import config_file
+from qdelay_sitl.config.scenarios import load_scenario
+from qdelay_sitl.control.params import controller_config_from_dict, load_controller_config
+from qdelay_sitl.delay.measurement import DelayMeasurement
+from qdelay_sitl.sim.runner import RunSpec, run_batch
+from qdelay_sitl.strict import ConfigError
+
+
+def _spec(check: str, fault: DelayMeasurement, row: str, duration_s: float) -> RunSpec:
+    cfg = load_controller_config(config_file("controllers/measured_full.toml"))
+    cfg = dataclasses.replace(cfg, motor_predictor=dataclasses.replace(cfg.motor_predictor, delay_check=check))
+    s = load_scenario(row, overrides={"duration_s": duration_s})
+    return RunSpec(dataclasses.replace(s, controller=cfg, delay_measurement=fault), "adaptive", "all")
+
+
+def test_given_a_wrong_echo_then_the_rate_check_keeps_measured_full_bounded_where_the_told_age_alone_diverges():
+    # Table 2's 0.4 s row with the delay on the motor commands, the echo told x0.5 (0.2 s) or +0.1 s: the
+    # shipped measured_full (its check on) stays bounded and near its exact-echo RMSE; the same controller with
+    # the check off, flying the told age, leaves the bound.
+    x05, bias = DelayMeasurement(scale=0.5), DelayMeasurement(bias_s=0.1)
+    with_check = run_batch([_spec("rates", f, "table2/0.4", 15.0) for f in (x05, bias)])
+    without = run_batch([_spec("off", f, "table2/0.4", 15.0) for f in (x05, bias)])
+    for r in with_check:
+        assert not r.diverged, r.outcome
+        assert max(r.rmse_m) < 0.1, r.rmse_m
+    assert all(r.diverged for r in without), [r.outcome for r in without]
+
+
+def test_given_the_shipped_measured_full_then_its_check_is_on():
+    cfg = load_controller_config(config_file("controllers/measured_full.toml"))
+    assert cfg.motor_predictor.delay_check == "rates" and cfg.delay_info == "measured"
+
+
+def test_given_a_check_without_a_told_age_or_with_too_many_candidates_then_the_config_is_refused():
+    with pytest.raises(ConfigError, match="delay_check"):
+        controller_config_from_dict({"motor_predictor": {"kind": "fixed_horizon", "horizon_s": 0.4,
+                                                         "delay_check": "rates"}})
+    with pytest.raises(ConfigError, match="check_step_s"):
+        controller_config_from_dict({"motor_predictor": {"kind": "measured", "max_delay_s": 0.8,
+                                                         "delay_check": "rates", "check_step_s": 0.01}})
+    with pytest.raises(ConfigError, match="delay_check"):
+        controller_config_from_dict({"motor_predictor": {"kind": "measured", "delay_check": "always"}})
