@@ -80,7 +80,8 @@ VARIANTS = (
         "echo of the age of the motor command in force (clipped to h_max = 0.8 s): both loops close on the "
         "rigid-body state predicted at the time the new command takes effect, integrated over the motor "
         "commands in flight on the nominal model (mixer (4), eq (2b) with an estimated J, eq (2a) with the "
-        "mass estimate); the reference at t + h.",
+        "mass estimate); the reference at t + h. The told age is checked against the delay the body rates "
+        "show, a persistently wrong one corrected (control/delay_check.py).",
     ),
     Variant(
         "unknown_delay_full/all", "unknown_delay_full", "all",
@@ -201,6 +202,9 @@ _EXTENSION_NOTES = (
     "  +-0.4 s of the delay is left in both loops and its gains are low (K_1q = 2.25, K_1p = 0.3 on x, y, no",
     "  switching terms), with an integral of e_1q in eq (21) against d_q and J_hat at the paper's J (an upper",
     "  bound); of Table 3 (payload, d_q) in the full split it holds the 0.2 s row only.",
+    "- `measured_full` checks the told age against the delay the body rates show (`control/delay_check.py`,",
+    "  an extension): a persistently scaled or biased echo of a steady delay is corrected from the data;",
+    "  while the delay changes the echo is taken as told (benchmarks/delay_faults.py --delay-on all).",
     "",
     "## Where each controller breaks",
     "",
