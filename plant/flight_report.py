@@ -30,6 +30,7 @@ class FlightReport:
         self.period_lateness = SpillColumn(float)
         self.state_intervals = SpillColumn(float)
         self.transport = "zenoh"  # the lockstep link the states and commands took (plant/lockstep_link.py)
+        self.states_resent = 0  # lockstep: states re-sent after resend_s without an answer (plant/node.py)
 
     def write(self, core, ages, stats, failsafe_events: int, config_rejected: int, wall: float,
               cpu: float) -> None:
@@ -56,6 +57,7 @@ class FlightReport:
             "onboard_configs_applied": core.onboard_configs_applied,
             "onboard_config_rejected": config_rejected,
             "link": stats.__dict__,
+            "states_resent": self.states_resent,
         }
         log.info(
             "flight %s: %d/%s steps, sim %.3f s in wall %.3f s (%.1fx), cpu %.3f s; age p50 %.3f ms"

@@ -301,6 +301,7 @@ class PlantNode:
                 if core.k == k and not core.done and now - self._progress >= resend:
                     self.check_watchdog(now)
                     self.publish_state(now)  # command lost or gateway not listening yet: ask again
+                    self.report.states_resent += 1  # its answer, if the first one also comes, is a duplicate
                     self._maybe_link(now)
 
     # ---- on the process's session ---------------------------------------------------------------------

@@ -140,8 +140,12 @@ def test_given_link_fault_profile_when_flown_then_bounded_or_failsafe_no_nan_and
         assert link["lost"] == exp["lost"], (figures, exp)
         assert link["out_of_order"] == exp["out_of_order"], (figures, exp)
         # on top of the injected copies, the plant counts a duplicate for every command answering a
-        # state it re-sent (resend_s = 50 ms without an answer, e.g. while routes form at start)
-        assert exp["duplicated"] <= link["duplicated"] <= exp["duplicated"] + 5 + n // 100, (figures, exp)
+        # state it re-sent (resend_s = 50 ms without an answer: while routes form at start, or whenever a
+        # loaded machine keeps the gateway from answering in time); at most one per re-send, which the
+        # plant counts
+        resent = log.meta["states_resent"]
+        figures["states_resent"] = resent
+        assert exp["duplicated"] <= link["duplicated"] <= exp["duplicated"] + resent, (figures, exp)
     else:
         exp = {}
         lp = case.delay.get("loss", {})
