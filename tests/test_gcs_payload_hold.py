@@ -44,7 +44,7 @@ def _truth_error(out: Path, from_s: float, to_s: float) -> float:
 def test_given_up_with_an_unknown_payload_when_a_gcs_takes_off_then_the_vehicle_holds_the_altitude(tmp_path, extra):
     """Also with 0.4 s injected on the command path and the unknown-delay headline (told only its 0.8 s
     bound): issue 20's ground-station check of the paper's premise."""
-    gcs = udp.Gcs()
+    gcs = udp.Gcs(command_retries=3)  # over real processes: a GCS's retries (MAVSDK: 3)
     out = tmp_path / "out"
     with Procs(tmp_path) as procs:
         try:

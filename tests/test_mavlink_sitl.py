@@ -167,7 +167,7 @@ def _fly_over_processes(gcs: udp.Gcs, identity: Identity, info: dict) -> dict:
 @pytest.mark.parametrize("identity", [Identity.PX4, Identity.ARDUPILOT])
 def test_given_sitl_up_when_qgc_style_client_flies_over_zenoh_then_it_lands_disarmed_with_tlog_beside_truth(
         tmp_path, identity):
-    gcs = udp.Gcs()
+    gcs = udp.Gcs(command_retries=3)  # over real processes: a GCS's retries (MAVSDK: 3)
     out = tmp_path / "out"
     with Procs(tmp_path) as procs:
         try:

@@ -26,7 +26,11 @@ pytestmark = pytest.mark.timeout(150)
 class Gcs:
     """A minimal ground station on a UDP socket (sysid 255, compid 190, like QGroundControl)."""
 
-    def __init__(self, sysid: int = 255, compid: int = 190, key: bytes | None = None) -> None:
+    def __init__(self, sysid: int = 255, compid: int = 190, key: bytes | None = None,
+                 command_retries: int = 0) -> None:
+        """``command_retries``: re-sends of a COMMAND_LONG whose ack does not come within the timeout (0: the
+        one ack must come in time; the tests over real processes use MAVSDK's 3, ../shared/reference)."""
+        self.command_retries = command_retries
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.settimeout(0.05)
@@ -80,11 +84,17 @@ class Gcs:
         self.sock.sendto(data, self.peer)
 
     def command(self, cmd: int, *params: float, timeout: float = 0.5) -> int:
-        """COMMAND_LONG; returns the result of the one COMMAND_ACK (must come within ``timeout``)."""
+        """COMMAND_LONG; returns the result of the first COMMAND_ACK for it, which must come within ``timeout``
+        of a send; sent again up to ``command_retries`` times (MAVSDK's rule: 0.5 s, 3 retries)."""
         p = list(params) + [0.0] * (7 - len(params))
-        self.send(M.MAVLink_command_long_message(1, 1, cmd, 0, *p))
-        ack = self.wait("COMMAND_ACK", lambda m: m.command == cmd, timeout)
-        return ack.result
+        for attempt in range(self.command_retries + 1):
+            self.send(M.MAVLink_command_long_message(1, 1, cmd, 0, *p))
+            try:
+                return self.wait("COMMAND_ACK", lambda m: m.command == cmd, timeout).result
+            except AssertionError:
+                if attempt == self.command_retries:
+                    raise
+        raise AssertionError("unreachable")
 
     def heartbeat_mode(self, timeout: float = 3.0):
         hb = self.wait("HEARTBEAT", timeout=timeout)

@@ -89,7 +89,7 @@ def _telemetry(gcs: udp.Gcs, since: float) -> tuple[list, list, list]:
 
 def test_given_outer_split_when_gcs_retunes_attitude_gain_then_onboard_loop_runs_it_and_telemetry_is_onboard(
         tmp_path):
-    gcs = udp.Gcs()
+    gcs = udp.Gcs(command_retries=3)  # over real processes: a GCS's retries (MAVSDK: 3)
     out = tmp_path / "out"
     with Procs(tmp_path) as procs:
         try:
