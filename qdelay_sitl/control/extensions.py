@@ -18,6 +18,16 @@ from qdelay_sitl.control.layout import (
     CP_EST_RAMP,
     CP_EST_T0,
     CP_EST_TAU,
+    CP_GA_DOWN,
+    CP_GA_EST_DELAY,
+    CP_GA_K1F,
+    CP_GA_K2F,
+    CP_GA_MODE,
+    CP_GA_RHO0,
+    CP_GA_SIGMA,
+    CP_GA_TE,
+    CP_GA_THP,
+    CP_GA_UP,
     CP_JEST_APPLY,
     CP_JEST_FAST,
     CP_JEST_MAX,
@@ -39,6 +49,7 @@ ESTIMATORS = ("off", "thrust_ratio")
 PREDICTORS = ("off", "double_integrator", "fixed_horizon")
 MOTOR_PREDICTORS = ("off", "measured", "fixed_horizon")
 INERTIA_ESTIMATES = ("off", "band_pass")
+GAIN_ADAPTATIONS = ("off", "ringing")
 
 
 @dataclass(frozen=True)
@@ -178,3 +189,47 @@ def motor_predictor_row(cp: np.ndarray, mp: MotorPredictorConfig, adaptive: bool
     if mp.kind != "off" and mp.max_delay_s / control_dt_s > PRED_RING_LEN - 2:
         raise ValueError(f"motor_predictor.max_delay_s = {mp.max_delay_s:g} s needs more than the "
                          f"{PRED_RING_LEN - 2} commands the ring keeps at a {control_dt_s:g} s control period")
+
+
+@dataclass(frozen=True)
+class GainAdaptationConfig:
+    """The response-driven feedback reduction of the outer loop (``control/gain_adapt.py``), an extension."""
+
+    kind: str = "off"
+    k1_floor: tuple[float, float, float] = (1.0, 1.0, 1.0)  # the floor's K_1p
+    k2_floor: tuple[float, float, float] = (1.0, 1.0, 1.0)  # the floor's K_2p
+    highpass_s: float = 0.5  # T_h [s]: the detector sees s - LPF_{T_h}(s)
+    energy_s: float = 1.0  # T_e [s]: low-pass of |s_hp|^2
+    threshold: float = 0.02  # sigma_0: RMS of s_hp above which rho falls
+    rate_down: float = 1.0  # gamma_down [1/s]
+    rate_up: float = 0.02  # gamma_up [1/s]
+    rho0: float = 1.0  # rho at the first step
+    regressor_delay_floor_s: float = -1.0  # >= 0: the estimator's fixed regressor delay at rho = 0 (< 0: unchanged)
+
+
+def gain_adaptation_config(sec: Section) -> GainAdaptationConfig:
+    """The ``[gain_adaptation]`` table (every key checked)."""
+    ga = GainAdaptationConfig(
+        kind=sec.string("kind", "off", choices=GAIN_ADAPTATIONS),
+        k1_floor=sec.vector("k1_floor", 3, 1.0, min=0.0),
+        k2_floor=sec.vector("k2_floor", 3, 1.0, min=0.0),
+        highpass_s=sec.number("highpass_s", 0.5, min=0.0, min_exclusive=True),
+        energy_s=sec.number("energy_s", 1.0, min=0.0, min_exclusive=True),
+        threshold=sec.number("threshold", 0.02, min=0.0, min_exclusive=True),
+        rate_down=sec.number("rate_down", 1.0, min=0.0),
+        rate_up=sec.number("rate_up", 0.02, min=0.0),
+        rho0=sec.number("rho0", 1.0, min=0.0, max=1.0),
+        regressor_delay_floor_s=sec.number("regressor_delay_floor_s", min=0.0) if sec.has("regressor_delay_floor_s")
+        else -1.0,
+    )
+    sec.done()
+    return ga
+
+
+def gain_adaptation_row(cp: np.ndarray, ga: GainAdaptationConfig, adaptive: bool) -> None:
+    """Write ``ga`` into the parameter row ``cp`` (off for the baselines: they fly their gains as they are)."""
+    cp[CP_GA_MODE] = float(GAIN_ADAPTATIONS.index(ga.kind)) if adaptive else 0.0
+    cp[CP_GA_K1F : CP_GA_K1F + 3], cp[CP_GA_K2F : CP_GA_K2F + 3] = ga.k1_floor, ga.k2_floor
+    cp[CP_GA_THP], cp[CP_GA_TE], cp[CP_GA_SIGMA] = ga.highpass_s, ga.energy_s, ga.threshold
+    cp[CP_GA_DOWN], cp[CP_GA_UP], cp[CP_GA_RHO0] = ga.rate_down, ga.rate_up, ga.rho0
+    cp[CP_GA_EST_DELAY] = ga.regressor_delay_floor_s

@@ -24,6 +24,9 @@ Interpretation choices (the paper leaves these open or is ambiguous):
 * Extension, named ``delay-compensating predictor`` (not in the paper; off = the law above): the
   outer loop closes on the state predicted at the time its command takes effect, from a measured
   delay echo; see ``predictor.py``. The caller passes the reference at t + ``predictor.horizon_s``.
+* Extension, named ``response-driven feedback reduction`` (not in the paper; off = the law above): the
+  outer feedback moves between the tuned gains and a delay-robust floor by a weight adapted from the
+  sliding variable's ringing, no delay information; see ``gain_adapt.py``.
 * ||tau_p|| = 0 (Assumption 3): keep the previous z_B, as the paper says; likewise x_B when
   y_A x z_B vanishes.
 """
@@ -35,6 +38,7 @@ import math
 import numpy as np
 
 from qdelay_sitl.control.desired_attitude import desired_attitude, desired_rates
+from qdelay_sitl.control.gain_adapt import feedback_weight, regressor_delay_s
 from qdelay_sitl.control.layout import (
     CP_ALPHA_P,
     CP_ALPHA_Q,
@@ -48,6 +52,9 @@ from qdelay_sitl.control.layout import (
     CP_EST_DELAY,
     CP_EST_MODE,
     CP_G,
+    CP_GA_K1F,
+    CP_GA_K2F,
+    CP_GA_MODE,
     CP_GAMMA_P,
     CP_GAMMA_Q,
     CP_JHAT,
@@ -199,7 +206,7 @@ def position_law(
     est = kind == KIND_ADAPTIVE and cp[CP_EST_MODE] != 0.0
     est_fixed = est and cp[CP_EST_DELAY] >= 0.0  # regressor delayed by a fixed time, not the measured one
     if est:
-        de = fixed_steps(cp, cp[CP_EST_DELAY]) if est_fixed else d
+        de = fixed_steps(cp, regressor_delay_s(cp, cs)) if est_fixed else d  # gain_adapt.py may lengthen it
         if de > 0 and cs[CS_EST_INIT] != 0.0:
             cs[CS_TPREV : CS_TPREV + 3] = command_in_force(cp, cs, de)  # regressor: the command in force
         m_hat = mass_estimate(cp, cs, x[3:6], m_hat, g)  # extension: m_hat of eq (5) estimated
@@ -223,11 +230,18 @@ def position_law(
     for i in range(3):
         u[i] = a_d[i] + cp[CP_K1P + i] * e1[i] + cp[CP_K2P + i] * e1d[i]  # eq (7)
     if kind != KIND_NOMINAL:
-        u += robust_term(  # eqs (13)-(15), added as eq (6)
+        du = robust_term(  # eqs (13)-(15), added as eq (6)
             cp, cs, e1, e1d, CP_BTPP, CP_K0_P, CP_ALPHA_P, CP_OMEGA_P, CP_GAMMA_P, CP_RATE_P, CP_RATE_DOWN_P,
             CP_KMAX_P, CS_KP, CS_SP_PREV, CS_P_INIT,
         )
         cs[CS_P_INIT] = 1.0
+        if kind == KIND_ADAPTIVE and cp[CP_GA_MODE] != 0.0:  # extension: toward the floor gains (gain_adapt.py)
+            rho = feedback_weight(cp, cs, cs[CS_SP_PREV : CS_SP_PREV + 3])
+            for i in range(3):
+                floor = cp[CP_GA_K1F + i] * e1[i] + cp[CP_GA_K2F + i] * e1d[i]
+                u[i] = a_d[i] + rho * (u[i] - a_d[i] + du[i]) + (1.0 - rho) * floor
+        else:
+            u += du
     if pred and d > 0:
         f = gain_scale(cp, d)  # extension: feedback scheduled on the measured delay
         for i in range(3):

@@ -87,7 +87,18 @@ CP_EST_T0 = 145  # the estimator's filter time constant at start-up [s] (with CP
 CP_EST_RAMP = 146  # time [s] over which it grows linearly to CP_EST_TAU (0: constant CP_EST_TAU)
 CP_KI_Q = 147  # integral gain of e_1q in eq (21) [1/s^3] (extension, full split: 0 = none, the paper's law)
 CP_KI_QMAX = 148  # bound of that integral per axis [rad s]
-CP_DIM = 149
+# Extension (not in the paper): response-driven feedback reduction of the outer loop, control/gain_adapt.py
+CP_GA_MODE = 149  # 0: off (eqs 6-7 as they are), 1: the weight rho moves the feedback toward the floor gains
+CP_GA_K1F = 150  # (3,) the floor's K_1p
+CP_GA_K2F = 153  # (3,) the floor's K_2p
+CP_GA_THP = 156  # high-pass time constant T_h [s] of the detector on s
+CP_GA_TE = 157  # energy low-pass time constant T_e [s]
+CP_GA_SIGMA = 158  # RMS threshold sigma_0 of the high-passed s
+CP_GA_DOWN = 159  # reduction rate gamma_down [1/s]
+CP_GA_UP = 160  # recovery rate gamma_up [1/s]
+CP_GA_RHO0 = 161  # initial rho
+CP_GA_EST_DELAY = 162  # the estimator's fixed regressor delay at rho = 0 [s] (< 0: CP_EST_DELAY whatever rho)
+CP_DIM = 163
 
 # --- state row
 CS_KP = 0  # k_hat_p
@@ -129,4 +140,9 @@ CS_EST_AGE = CS_MPRED_RATE + 1
 CS_EST_VPREV = CS_EST_AGE + 1  # (3,) [m/s]
 CS_EST_AF = CS_EST_AGE + 4  # (3,) [m/s^2]
 CS_IQ = CS_EST_AGE + 7  # (3,) integral of e_1q [rad s] (CP_KI_Q)
-CS_DIM = CS_IQ + 3
+# response-driven feedback reduction (control/gain_adapt.py): its weight rho, the low-passed s, the energy
+CS_GA_INIT = CS_IQ + 3  # 1 once it has run
+CS_GA_RHO = CS_GA_INIT + 1  # rho in [0, 1]
+CS_GA_SLP = CS_GA_INIT + 2  # (3,) LPF_{T_h}(s)
+CS_GA_E = CS_GA_INIT + 5  # LPF_{T_e}(|s_hp|^2)
+CS_DIM = CS_GA_INIT + 6

@@ -51,6 +51,7 @@ A controller TOML (``configs/controllers/*.toml``) looks like::
     measured_weight = 1.0        # "measured": horizon = (1 - w) horizon_s + w * told age
     max_delay_s = 1.5            # the told age is clipped to this [s]
     echo_filter_s = 0.2          # low-pass [s] on the told age
+    [gain_adaptation]            # extension: response-driven feedback reduction (gain_adapt.py; keys: extensions.py)
     [lee]                        # baseline gains (force per metre, etc.)
     kx = 4.0
     kv = 2.8
@@ -69,10 +70,13 @@ import numpy as np
 from qdelay_sitl.control.extensions import (
     PREDICTORS,
     EstimatorConfig,
+    GainAdaptationConfig,
     MotorPredictorConfig,
     PredictorConfig,
     estimator_config,
     estimator_row,
+    gain_adaptation_config,
+    gain_adaptation_row,
     motor_predictor_config,
     motor_predictor_row,
     predictor_config,
@@ -186,6 +190,7 @@ class ControllerConfig:
     predictor: PredictorConfig = PredictorConfig()
     h_max_s: float | None = None  # the delay bound the controller is designed for (the paper's premise)
     motor_predictor: MotorPredictorConfig = MotorPredictorConfig()
+    gain_adaptation: GainAdaptationConfig = GainAdaptationConfig()  # [gain_adaptation], control/gain_adapt.py
 
     @property
     def delay_info(self) -> str:
@@ -240,6 +245,8 @@ class ControllerConfig:
             for k, v in self.motor_predictor.__dict__.items():
                 if not (k.startswith("attitude_integral") and self.motor_predictor.attitude_integral == 0.0):
                     d[f"motor_predictor.{k}"] = v  # the integral's keys only where it is on
+        if self.gain_adaptation.kind != "off":  # absent when off: the other files list what they did before
+            d.update({f"gain_adaptation.{k}": v for k, v in self.gain_adaptation.__dict__.items()})
         d.update(lee_kx=self.lee_kx, lee_kv=self.lee_kv, lee_kr=self.lee_kr, lee_kw=self.lee_kw)
         d.update(h_max_s=self.h_max_s, delay_info=self.delay_info)
         return d
@@ -295,11 +302,13 @@ def controller_config_from_dict(data: dict, file: str | Path = "<config>") -> Co
     est = estimator_config(sec.table("estimator"))
     pred = predictor_config(sec.table("predictor"))
     mpred = motor_predictor_config(sec.table("motor_predictor"))
+    gain_ad = gain_adaptation_config(sec.table("gain_adaptation"))
     h_max = sec.number("h_max_s", min=0.0, min_exclusive=True) if sec.has("h_max_s") else None
     if h_max is not None:
         for tab, key, v in (("predictor", "horizon_s", pred.horizon_s), ("estimator", "regressor_delay_s",
                                                                          est.regressor_delay_s),
-                            ("motor_predictor", "horizon_s", mpred.horizon_s)):
+                            ("motor_predictor", "horizon_s", mpred.horizon_s),
+                            ("gain_adaptation", "regressor_delay_floor_s", gain_ad.regressor_delay_floor_s)):
             if v > h_max:
                 raise sec.table(tab).error(key, f"must be <= h_max_s ({h_max:g}), got {v:g}")
     lee = sec.table("lee")
@@ -323,6 +332,7 @@ def controller_config_from_dict(data: dict, file: str | Path = "<config>") -> Co
         predictor=pred,
         h_max_s=h_max,
         motor_predictor=mpred,
+        gain_adaptation=gain_ad,
     )
     lee.done()
     sec.done()
@@ -362,6 +372,7 @@ def controller_row(cfg: ControllerConfig, vehicle_nominal: VehicleParams, contro
         )
     cp[CP_PRED_HMAX] = cfg.predictor.max_delay_s
     motor_predictor_row(cp, cfg.motor_predictor, cfg.kind == "adaptive", control_dt_s)
+    gain_adaptation_row(cp, cfg.gain_adaptation, cfg.kind == "adaptive")
     cp[CP_PRED_H0] = cfg.predictor.gain_delay_s
     cp[CP_PRED_HTAU] = cfg.predictor.echo_filter_s
     for base, g in (
