@@ -41,6 +41,8 @@ from qdelay_sitl.control.layout import (
     CP_EST_DELAY,
     CP_GA_DOWN,
     CP_GA_EST_DELAY,
+    CP_GA_K1F,
+    CP_GA_K2F,
     CP_GA_MODE,
     CP_GA_RHO0,
     CP_GA_SIGMA,
@@ -51,6 +53,7 @@ from qdelay_sitl.control.layout import (
     CS_GA_INIT,
     CS_GA_RHO,
     CS_GA_SLP,
+    CS_SP_PREV,
 )
 from qdelay_sitl.jit import kernel
 
@@ -83,6 +86,24 @@ def feedback_weight(cp: np.ndarray, cs: np.ndarray, s: np.ndarray) -> float:
         rho_dot = cp[CP_GA_UP]
     cs[CS_GA_RHO] = min(1.0, max(0.0, rho + dt * rho_dot))
     return rho
+
+
+@kernel(inline="always")  # IR-inlined into the position loop, as the u += du it replaces
+def with_switching_term(
+    cp: np.ndarray, cs: np.ndarray, u: np.ndarray, du: np.ndarray, a_d: np.ndarray, e1: np.ndarray, e1d: np.ndarray,
+    adaptive: bool,
+) -> np.ndarray:
+    """eq (6) with eq (7)'s ``u`` (3,) and the switching term ``du`` (3,) of eq (14): ``u + du`` when the
+    extension is off (``CP_GA_MODE`` 0) or the controller is not the adaptive one; else the blend of the module
+    docstring, ``a_d + rho (u - a_d + du) + (1 - rho) (K_1f e1 + K_2f e1d)``, rho from :func:`feedback_weight`."""
+    if not adaptive or cp[CP_GA_MODE] == 0.0:
+        return u + du
+    rho = feedback_weight(cp, cs, cs[CS_SP_PREV : CS_SP_PREV + 3])  # s of this step (laws.robust_term stores it)
+    out = np.empty(3)
+    for i in range(3):
+        floor = cp[CP_GA_K1F + i] * e1[i] + cp[CP_GA_K2F + i] * e1d[i]
+        out[i] = a_d[i] + rho * (u[i] - a_d[i] + du[i]) + (1.0 - rho) * floor
+    return out
 
 
 @kernel

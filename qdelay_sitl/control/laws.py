@@ -38,7 +38,7 @@ import math
 import numpy as np
 
 from qdelay_sitl.control.desired_attitude import desired_attitude, desired_rates
-from qdelay_sitl.control.gain_adapt import feedback_weight, regressor_delay_s
+from qdelay_sitl.control.gain_adapt import regressor_delay_s, with_switching_term
 from qdelay_sitl.control.layout import (
     CP_ALPHA_P,
     CP_ALPHA_Q,
@@ -52,9 +52,6 @@ from qdelay_sitl.control.layout import (
     CP_EST_DELAY,
     CP_EST_MODE,
     CP_G,
-    CP_GA_K1F,
-    CP_GA_K2F,
-    CP_GA_MODE,
     CP_GAMMA_P,
     CP_GAMMA_Q,
     CP_JHAT,
@@ -235,13 +232,7 @@ def position_law(
             CP_KMAX_P, CS_KP, CS_SP_PREV, CS_P_INIT,
         )
         cs[CS_P_INIT] = 1.0
-        if kind == KIND_ADAPTIVE and cp[CP_GA_MODE] != 0.0:  # extension: toward the floor gains (gain_adapt.py)
-            rho = feedback_weight(cp, cs, cs[CS_SP_PREV : CS_SP_PREV + 3])
-            for i in range(3):
-                floor = cp[CP_GA_K1F + i] * e1[i] + cp[CP_GA_K2F + i] * e1d[i]
-                u[i] = a_d[i] + rho * (u[i] - a_d[i] + du[i]) + (1.0 - rho) * floor
-        else:
-            u += du
+        u = with_switching_term(cp, cs, u, du, a_d, e1, e1d, kind == KIND_ADAPTIVE)  # u + du (gain_adapt.py)
     if pred and d > 0:
         f = gain_scale(cp, d)  # extension: feedback scheduled on the measured delay
         for i in range(3):

@@ -44,7 +44,8 @@ VARIANTS = (
         "Headline, the paper comparison. Told only the delay's bound h_max = 0.8 s, as the paper: the paper's "
         "controller with the thrust-to-acceleration mass estimate (regressor delayed by a fixed h_max / 2 = "
         "0.4 s, a filter growing from 0.15 s to 0.5 s over the first 3 s), a filtered disturbance estimate and "
-        "the predictor at a fixed 0.3 s horizon, all fixed from the "
+        "the predictor at a fixed 0.3 s horizon, and a feedback reduction toward delay-robust floor gains driven "
+        "by the sliding variable's ringing, all fixed from the "
         "bound, never from a measurement (results are bit for bit the same whatever the plant echoes); the "
         "delay acts on the outer loop's output.",
     ),
@@ -213,10 +214,12 @@ _EXTENSION_NOTES = (
     "- Remaining misses of the headline (unknown_delay, tables above): table1/0.3 (x/y ~1.9x, z ~2.5x:",
     "  with the lighter vehicle the paper's d_p = cos(0.5 t) N moves it more, and a fixed horizon counts",
     "  commands as in flight that already acted where the true delay is 0) and table2/variable's z (the",
-    "  delay's 0.8 s peaks excite the z loop). Its delay margin stays near 0.5 s: the fixed 0.3 s horizon",
-    "  leaves 0.5 s of a 0.8 s delay in a loop whose crossover is near 3 rad/s; lower gains or a 0.4 s",
-    "  horizon raised the margin to 0.6-0.7 s but put 5-17 cells above 1.25x (the z start-up and the",
-    "  disturbance). The measured-delay variants (measured, robust) do better because they are told the delay.",
+    "  delay's 0.8 s peaks excite the z loop). Its fixed 0.3 s horizon leaves 0.5 s of a 0.8 s delay in a",
+    "  loop whose crossover is near 3 rad/s (margin 0.51 s); lower fixed gains or a 0.4 s horizon held only",
+    "  0.6-0.7 s and put 5-17 cells above 1.25x. The response-driven feedback reduction",
+    "  (`control/gain_adapt.py`, unknown_delay.toml point 7) keeps the tuned gains while s is calm and falls",
+    "  to floor gains (K_1p 0.75, K_2p 1.5) and a 0.8 s regressor delay while s rings: margin 0.96 / 0.91 s",
+    "  (0 / 0.7 kg), Monte Carlo 199/200, the paper rows as before.",
     "- Start-up: before the first command arrives the plant holds m_hat g, so a 1.9 kg vehicle sinks at",
     "  ~4.6 m/s^2 for h seconds; the estimator learns the mass from that response (the trim is the",
     "  command in force), and the settled tables show what is left after 10 s.",
