@@ -96,7 +96,18 @@ CP_DCHK_BIAS_DB = 153  # dead band [s] of the fitted bias around 0
 CP_DCHK_STEP = 154  # spacing [s] of the candidate delays over [0, CP_MPRED_HMAX]
 CP_DCHK_WARMUP = 155  # time [s] before the fit is used (the told age as is until then)
 CP_DCHK_STEADY = 156  # 1: the check acts on a steady told age only (stands aside while it changes)
-CP_DIM = 157
+# Extension (not in the paper): response-driven feedback reduction of the outer loop, control/gain_adapt.py
+CP_GA_MODE = 157  # 0: off (eqs 6-7 as they are), 1: the weight rho moves the feedback toward the floor gains
+CP_GA_K1F = 158  # (3,) the floor's K_1p
+CP_GA_K2F = 161  # (3,) the floor's K_2p
+CP_GA_THP = 164  # high-pass time constant T_h [s] of the detector on s
+CP_GA_TE = 165  # energy low-pass time constant T_e [s]
+CP_GA_SIGMA = 166  # RMS threshold sigma_0 of the high-passed s
+CP_GA_DOWN = 167  # reduction rate gamma_down [1/s]
+CP_GA_UP = 168  # recovery rate gamma_up [1/s]
+CP_GA_RHO0 = 169  # initial rho
+CP_GA_EST_DELAY = 170  # the estimator's fixed regressor delay at rho = 0 [s] (< 0: CP_EST_DELAY whatever rho)
+CP_DIM = 171
 
 # --- state row
 CS_KP = 0  # k_hat_p
@@ -141,4 +152,9 @@ CS_IQ = CS_EST_AGE + 7  # (3,) integral of e_1q [rad s] (CP_KI_Q)
 CS_DCHK = CS_IQ + 3  # (DCHK_LEN,) the delay check's filters, sums and fit (control/delay_check.py)
 DCHK_CANDIDATES = 33  # at most this many candidate delays
 DCHK_LEN = 24 + 9 * DCHK_CANDIDATES
-CS_DIM = CS_DCHK + DCHK_LEN
+# response-driven feedback reduction (control/gain_adapt.py): its weight rho, the low-passed s, the energy
+CS_GA_INIT = CS_DCHK + DCHK_LEN  # 1 once it has run
+CS_GA_RHO = CS_GA_INIT + 1  # rho in [0, 1]
+CS_GA_SLP = CS_GA_INIT + 2  # (3,) LPF_{T_h}(s)
+CS_GA_E = CS_GA_INIT + 5  # LPF_{T_e}(|s_hp|^2)
+CS_DIM = CS_GA_INIT + 6
