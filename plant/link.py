@@ -87,6 +87,12 @@ class Watchdog:
         self.owed_since_s = math.nan
         self.excused_s = 0.0
 
+    def owe_nothing(self) -> None:
+        """The plant sent nothing (its state line delivered no sample yet): no answer is owed until it does."""
+        self.owed_since_s = math.nan
+        self.excused_s = 0.0
+        self._last_sent_s = math.nan
+
     def sent(self, now_s: float, period_s: float | None = None) -> None:
         """A state went out at ``now_s``; ``period_s``: the period states are due at (realtime), None: no
         schedule (lockstep re-sends), no gap excused."""

@@ -20,7 +20,7 @@ import tomllib
 import numpy as np
 import zenoh
 
-from plant.core import PlantCore
+from plant.core import GridProfile, PlantCore
 from plant.crash import divergence_ends_session, session_ground_z_m
 from plant.deadlines import DeadlineWatch
 from plant.flight_report import FlightReport
@@ -28,6 +28,7 @@ from plant.link import AgeStats, CommandTracker, Watchdog
 from plant.publishing import StatePublisher, Telemetry
 from qdelay_sitl import wire
 from qdelay_sitl.delay import DelayLine, profile_from_config
+from qdelay_sitl.delay.directions import direction_profiles
 from qdelay_sitl.strict import ConfigError
 from qdelay_sitl.wire import keys
 from qdelay_sitl.zenoh_session import undeclare_quietly
@@ -44,13 +45,17 @@ class PlantNode:
         self.cfg, self.scen, self.stop, self.log = cfg, scen, stop, log
         ps = cfg.plant
         self.realtime = cfg.mode == "realtime"
-        cmd_profile = profile_from_config(scen.delay, scen.base_dir, source=scen.source)
+        # the scenario's delay_state_share of [delay] rides the state path, the rest the command path, as the
+        # in-process runner splits it (delay/directions.py); [plant] delay_path = "state" | "both" instead
+        # puts [plant] state_delay on the state path (sitl.py refuses the two together)
+        cmd_profile, state_profile = direction_profiles(
+            profile_from_config(scen.delay, scen.base_dir, source=scen.source), scen.delay_state_share)
         if ps.delay_path == "state":
             cmd_profile = None
         self.core = PlantCore(scen, cfg.split, cmd_profile, pop_every_substep=self.realtime,
                               controller_kind=cfg.controller)
-        if ps.delay_path == "state":
-            self.core.line = DelayLine(None)
+        if cmd_profile is None:  # all of the delay on the state path: none on the commands
+            self.core.set_profile(None)
         if self.realtime:  # a vehicle that comes down rests on the ground; the session goes on (plant/crash.py)
             self.core.pp.ground_z[0] = session_ground_z_m(scen.ground_z_m, self.core.ref_p, self.core.x)
             self.core.divergence_stops = divergence_ends_session(cfg.mavlink)
@@ -62,11 +67,12 @@ class PlantNode:
             w.push_command(0, w.hold0)
             w.step_lockstep()
             w.physics(0, w.begin_step())
-        state_line = None
         if ps.delay_path in ("state", "both"):
-            state_line = DelayLine(
-                profile_from_config(ps.state_delay, cfg.source.resolve().parent, source=cfg.source,
-                                    key="plant.state_delay"))
+            state_profile = profile_from_config(ps.state_delay, cfg.source.resolve().parent, source=cfg.source,
+                                                key="plant.state_delay")
+        state_line = None  # on the control grid, as the command line (GridProfile: the runner's expressions)
+        if state_profile is not None:
+            state_line = DelayLine(GridProfile(state_profile, self.core.k_steps, self.core.dtc))
         self.vh = wire.vehicle_hash(cfg.vehicle_id)
         self.states = StatePublisher(self.vh, state_line)
         self.telemetry = Telemetry(self.vh, ps.link_rate_hz)
@@ -150,8 +156,11 @@ class PlantNode:
             with self.lock:
                 self.decode.failed(str(sample.key_expr), e)
             return
+        cmd, state = direction_profiles(prof, self.scen.delay_state_share)
         with self.lock:
-            self.core.set_profile(prof)
+            self.core.set_profile(cmd)
+            if state is not None and self.states.line is not None:
+                self.states.line.profile = GridProfile(state, self.core.k_steps, self.core.dtc)
         self.log.info("delay profile changed: %s", prof.describe())
 
     def _on_onboard_config(self, sample: zenoh.Sample) -> None:
@@ -171,17 +180,24 @@ class PlantNode:
                 self.config_rejected += 1
 
     # ---- what goes out ---------------------------------------------------------------------------------
-    def publish_state(self, now_wall: float) -> None:
+    def publish_state(self, now_wall: float) -> bool:
         """The state of control step ``core.k`` with its delay echo (the age of the command in force when it
         took effect), through the state line on its clock (flight wall time in realtime, sim time in
-        lockstep); its send time counted for the command ages."""
+        lockstep; the realtime start handshake goes past it); its send time counted for the command ages.
+        False: the state line delivered nothing yet, nothing went out and nothing is owed (the watchdog
+        counts from the first state sent)."""
         core = self.core
         k = core.k
         t_line = now_wall - self.t0 if self.realtime else core.t_s
-        self.states.publish(k, core.t_s, core.state_for_step(), core.line.stats.last_delay_s, t_line)
+        sent = self.states.publish(k, core.t_s, core.state_for_step(), core.line.stats.last_delay_s, t_line,
+                                   direct=self.handshake)
         with self.lock:
+            if not sent:
+                self.watchdog.owe_nothing()
+                return False
             self.ages.sent(k, now_wall)
             self.watchdog.sent(now_wall, core.dtc if self.realtime and not self.handshake else None)
+        return True
 
     def link_stats(self) -> wire.LinkStats:
         st = self.core.line.stats
@@ -282,9 +298,21 @@ class PlantNode:
         if core.done:
             self.cv.notify_all()
             return
-        self.publish_state(self._progress)
+        self._lockstep_publish(self._progress)
         self._maybe_link(self._progress)
         self._maybe_status(self._progress)
+
+    def _lockstep_publish(self, now: float) -> None:
+        """Send the state of step ``core.k``; while the state line has delivered none yet, the gateway has
+        nothing to answer, so those steps are flown on the held trim without a command (the in-process
+        runner's ``commands_unsent``) until one goes out or the flight ends."""
+        core = self.core
+        while not self.publish_state(now) and not core.done:
+            core.step_lockstep()
+            if core.events:
+                self.log_events()
+        if core.done:
+            self.cv.notify_all()
 
     def run_lockstep(self) -> None:
         core = self.core
@@ -293,7 +321,7 @@ class PlantNode:
         self.watchdog.arm(now)
         with self.cv:
             self._progress = now
-            self.publish_state(now)
+            self._lockstep_publish(now)
             while not core.done and not self.stop.is_set():
                 k = core.k
                 self.cv.wait(resend)
@@ -310,7 +338,7 @@ class PlantNode:
         cfg, log = self.cfg, self.log
         vid = cfg.vehicle_id
         self.session = s
-        self.states.declare(s, vid, self.core.state_for_step())
+        self.states.declare(s, vid)
         self.telemetry.declare(s, vid, onboard_status=cfg.split == "outer")
         s.declare_subscriber(keys.command(vid, cfg.split), zenoh.handlers.Callback(self._on_command, indirect=False))
         s.declare_subscriber(keys.delay_set(vid), zenoh.handlers.Callback(self._on_delay_set))

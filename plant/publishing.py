@@ -19,38 +19,53 @@ BLOCK = zenoh.CongestionControl.BLOCK
 
 
 class StatePublisher:
-    """The state samples of one vehicle: ``line`` (``plant.delay_path`` "state" / "both": a ``DelayLine`` of
-    the state and its delay echo; None: published as computed) and the Zenoh publisher they leave on."""
+    """The state samples of one vehicle: ``line`` (the scenario's ``delay_state_share`` of [delay], or
+    ``plant.delay_path`` "state" / "both": a ``DelayLine`` of the state, its delay echo and its time; None:
+    published as computed) and the Zenoh publisher they leave on.
+
+    Wire semantics of a delayed state: the sample sent at control step k carries the state values of the
+    newest sample the line delivered by then, with *that sample's* measurement time ``t_s`` (as a sensor's
+    time stamp or MAVLink's ``time_boot_ms`` would) and the delay echo it was measured with; its ``seq``
+    stays k, the plant's request number, which the command answering it carries back (command ages, the
+    watchdog and lockstep's wait count from it, and the command path delays it from t_k). Before the line
+    delivered anything, nothing goes out (``publish`` returns False): the gateway has nothing to answer."""
 
     def __init__(self, vehicle_hash: int, line: DelayLine | None) -> None:
         self.vh = vehicle_hash
         self.line = line
         self.pub = None
-        self.x_initial: np.ndarray | None = None  # what goes out while the state line holds every sample
         self.local = None  # lockstep over the local link (qdelay_sitl.local_link.LocalLink): states go there
+        self._pushed = -1  # the newest control step pushed into the line (a re-send pushes nothing)
 
-    def declare(self, session, vehicle_id: str, x_initial: np.ndarray) -> None:
-        self.x_initial = x_initial
+    def declare(self, session, vehicle_id: str) -> None:
         self.pub = session.declare_publisher(keys.state(vehicle_id), congestion_control=BLOCK, express=True)
 
-    def publish(self, k: int, t_s: float, x: np.ndarray, echo_s: float, t_line_s: float) -> None:
+    def publish(self, k: int, t_s: float, x: np.ndarray, echo_s: float, t_line_s: float,
+                direct: bool = False) -> bool:
         """State ``x`` of control step ``k`` at sim time ``t_s`` with the delay echo ``echo_s`` [s] (the age of
         the command in force when it took effect; not finite or negative: none), entering the state line
-        at ``t_line_s`` (its clock: wall time of the flight in realtime, sim time in lockstep)."""
+        at ``t_line_s`` (its clock: wall time of the flight in realtime, sim time in lockstep); what goes out
+        is the line's newest delivered sample (class docstring). ``direct``: past the line (the realtime
+        start handshake, before the flight's clock). False: nothing was sent (the line delivered none yet)."""
         echo = echo_s if math.isfinite(echo_s) and echo_s >= 0.0 else wire.NO_ECHO
-        if self.line is not None:
-            self.line.push(k, t_s, np.append(x, echo), t_line_s)
+        if self.line is not None and not direct:
+            if k > self._pushed:
+                self.line.push(k, t_s, np.append(x, (echo, t_s)), t_line_s)
+                self._pushed = k
             delayed = self.line.pop_applied(t_line_s)
-            x, echo = (self.x_initial, wire.NO_ECHO) if delayed is None else (delayed[:13], float(delayed[13]))
+            if delayed is None:
+                return False
+            x, echo, t_s = delayed[:13], float(delayed[13]), float(delayed[14])
         buf = wire.encode_state(self.vh, k, t_s, x, delay_echo_s=echo)
         local = self.local
         if local is not None:
             try:
                 local.send(buf)
-                return
+                return True
             except OSError:  # the gateway went: back to Zenoh, where a restarted one finds us
                 self.local = None
         self.pub.put(buf)
+        return True
 
 
 class Telemetry:

@@ -139,10 +139,37 @@ def test_given_jitter_and_loss_on_the_state_path_then_the_controllers_read_the_n
         np.testing.assert_allclose(state.rmse_m, cmd.rmse_m, atol=0.03)
 
 
-def test_given_a_state_share_when_the_sitl_processes_load_it_then_a_config_error_names_the_key():
+def test_given_a_state_share_when_the_sitl_processes_load_it_then_it_is_taken_unless_plant_delay_path_says_it_too():
+    """The processes fly the share as the in-process runner does (the plant splits [delay] between its two
+    lines, delay/directions.py ``direction_profiles``); with [plant] delay_path = "state" | "both" it would
+    say twice what rides the state path: refused, naming the key. Out of [0, 1]: refused."""
     from qdelay_sitl.config.sitl import load_sitl_config
 
+    cfg, scen = load_sitl_config(None, scenario="table2/0.2", extra={"overrides": {"delay_state_share": 1.0}})
+    assert scen.delay_state_share == 1.0
+    plant = {"delay_path": "both", "state_delay": {"kind": "constant", "delay_s": 0.1}}
     with pytest.raises(ConfigError, match="delay_state_share"):
-        load_sitl_config(None, scenario="table2/0.2", extra={"overrides": {"delay_state_share": 1.0}})
+        load_sitl_config(None, scenario="table2/0.2",
+                         extra={"overrides": {"delay_state_share": 0.5}, "plant": plant})
     with pytest.raises(ConfigError, match="delay_state_share"):
         load_scenario("table2/0.2", overrides={"delay_state_share": 1.5})
+
+
+@pytest.mark.parametrize("share", [0.0, 0.5, 1.0])
+def test_given_a_share_then_the_plant_lines_profiles_answer_what_the_runner_reads(share):
+    """``direction_profiles`` (the SITL plant's command and state lines) answer ``link_delays`` (the
+    in-process runner's arrays) bit for bit, sample by sample as a ``DelayLine`` asks, jitter and loss too."""
+    from qdelay_sitl.delay.directions import direction_profiles
+
+    prof = DelayProfile.constant(0.4, jitter=UniformJitter(0.05, seed=2), loss=LossModel(0.1, seed=3))
+    t = np.arange(500) * DT
+    seq = np.arange(t.size)
+    ln = link_delays(prof, t, seq, share)
+    cmd, state = direction_profiles(prof, share)
+    for p, h, lost in ((cmd, ln.h_cmd_s, ln.lost_cmd), (state, ln.h_state_s, ln.lost_state)):
+        if p is None:
+            assert not h.any() and not np.asarray(lost).any()
+            continue
+        one = np.array([p.delays_s(t[i : i + 1], seq[i : i + 1])[0] for i in range(t.size)])
+        np.testing.assert_array_equal(one, h)
+        np.testing.assert_array_equal(p.lost(seq), lost)

@@ -24,7 +24,7 @@ scenario of one's own can build on a shipped one. Keys (all checked, unknown key
     ground_z_m = 0.0             # optional flat ground [m] (absent: no ground, as in the paper runs)
     delay_on = "position"        # "all" (eq 2 literally: motor commands delayed) | "position"
     delay_state_share = 0.0      # share of [delay] on the state path (0: eq 2, command path only; 1: state
-                                 # path only; 0.5: half each), in-process runs only (qdelay_sitl.delay.directions)
+                                 # path only; 0.5: half each; qdelay_sitl.delay.directions), in-process and SITL alike
     [delay]                      # a delay profile table, see qdelay_sitl.delay.profile_from_config
     kind = "constant"
     delay_s = 0.2

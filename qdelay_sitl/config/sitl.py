@@ -25,6 +25,8 @@ A SITL config is a TOML file (``configs/sitl/*.toml``)::
     link_rate_hz = 10.0              # link statistics publication rate (wall clock) [Hz]
     delay_path = "command"           # "command" (eq 2) | "state" | "both"
     state_delay = { kind = "constant", delay_s = 0.0 }   # profile of the state path
+                                     # (or the scenario's delay_state_share: that share of [delay] on the
+                                     # state path, as the in-process runner flies it; not both)
     log = "plant.npz"                # optional: write the flight log here at exit
     exit_when_done = true            # exit 0 after duration_s of sim time
     username = "uav1.plant"          # optional: log in to a router started with --credentials (issue 13)
@@ -209,10 +211,10 @@ def load_sitl_config(
     if math.isinf(scen.duration_s) and mav == "off":  # mavlink on implies realtime
         raise ConfigError(scen.source, "duration_s", 'inf (no end) is for ground-station sessions (mode = '
                           '"realtime", [gateway] mavlink = "px4" | "ardupilot"); a scripted flight needs a duration')
-    if scen.delay_state_share != 0.0:  # the processes delay the state path through [plant] instead
-        raise ConfigError(scen.source, "delay_state_share", "is for in-process runs (run, reproduce, margin, "
-                          'sweep); the SITL processes delay the state path with [plant] delay_path = "state" | '
-                          '"both" and state_delay')
+    if scen.delay_state_share != 0.0 and tables["plant"].get("delay_path", "command") != "command":
+        raise ConfigError(scen.source, "delay_state_share", "and [plant] delay_path = "
+                          f"{tables['plant']['delay_path']!r} both put a delay on the state path: say it once "
+                          "(delay_state_share splits [delay] between the two paths, as the in-process runner does)")
     return SitlConfig(source=src, scenario=scen_name, controller=ctrl_kind, vehicle_id=vehicle_id, mode=run_mode,
                       split=split, overrides=overrides, tables=tables, mavlink=mav, lockstep_cpu=lockstep_cpu,
                       lockstep_link=lockstep_link, scenario_obj=scen), scen

@@ -68,3 +68,45 @@ def state_seen(t_ctrl_s: np.ndarray, h_state_s: np.ndarray, lost_state: np.ndarr
     the newest sample k, published at t_ctrl_s[k], whose arrival t_ctrl_s[k] + h_state_s[k] is by then."""
     t = np.asarray(t_ctrl_s, np.float64)
     return schedule(t, h_state_s, lost_state, t)
+
+
+class DirectionProfile:
+    """One direction of ``link_delays`` as a profile a process's ``DelayLine`` reads sample by sample (the
+    SITL plant's command line and state line): ``share`` of ``profile``'s delay, its jitter, loss and
+    duplication drawn at ``seq + seq_offset``. Answers what ``link_delays`` answers for that direction, bit
+    for bit (the same expressions), so lockstep processes fly the in-process run's state path."""
+
+    def __init__(self, profile: DelayProfile, share: float, seq_offset: int = 0) -> None:
+        self.profile = profile
+        self.share = float(share)
+        self.seq_offset = int(seq_offset)
+
+    def delays_s(self, t_send_s, seq) -> np.ndarray:
+        return self.share * self.profile.delays_s(t_send_s, np.asarray(seq, np.int64) + self.seq_offset)
+
+    def lost(self, seq) -> np.ndarray:
+        return self.profile.lost(np.asarray(seq, np.int64) + self.seq_offset)
+
+    def duplicated(self, seq) -> np.ndarray:
+        return self.profile.duplicated(np.asarray(seq, np.int64) + self.seq_offset)
+
+    @property
+    def max_delay_s(self) -> float:
+        return self.share * float(self.profile.max_delay_s)
+
+    def describe(self) -> str:
+        return f"{self.share:g} x ({self.profile.describe()})"
+
+    def __getattr__(self, name: str):
+        return getattr(self.profile, name)
+
+
+def direction_profiles(prof: DelayProfile | None, state_share: float):
+    """(command path, state path) profiles of ``prof`` split as ``link_delays`` splits it (None: that
+    direction carries no delay and loses nothing). Share 0 gives ``(prof, None)``: eq (2) as it was."""
+    if not 0.0 <= state_share <= 1.0:
+        raise ValueError(f"state_share must be in [0, 1], got {state_share!r}")
+    if prof is None or state_share == 0.0:
+        return prof, None
+    state = DirectionProfile(prof, state_share, STATE_SEQ_OFFSET)
+    return (None if state_share == 1.0 else DirectionProfile(prof, 1.0 - state_share)), state
