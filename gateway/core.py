@@ -154,7 +154,9 @@ class GatewayCore:
             if seq < last.seq:
                 return None
         m = self.measurement  # the outer loop's predictor, or the full split's (motor_predictor.py)
-        told = delay_echo_s if m is None else m.told_s(delay_echo_s, float(m.additive_s(t_s, self._dt)))
+        # a time-varying fault is drawn at the control step answering (seq), as the runner draws it at step k:
+        # a delayed state's t_s is its older measurement time (plant/publishing.py)
+        told = delay_echo_s if m is None else m.told_s(delay_echo_s, float(m.additive_s(seq * self._dt, self._dt)))
         if self.split == "outer":
             self.controller.delay_echo(told)
         else:

@@ -23,9 +23,10 @@ JITTER_LOSS = {"kind": "constant", "delay_s": 0.4, "jitter": {"kind": "uniform",
 @pytest.mark.parametrize(
     "scenario, share, controller, delay",
     [("table2/0.4", 1.0, None, None), ("table2/0.4", 0.5, None, None), ("table2/0.4", 0.5, "measured", None),
-     ("table3/variable", 0.5, "unknown_delay", None), ("table2/0.4", 0.5, None, JITTER_LOSS)],
+     ("table3/variable", 0.5, "unknown_delay", None), ("table2/0.4", 0.5, None, JITTER_LOSS),
+     ("table2/0.4", 0.5, "measured", "noisy-echo")],
     ids=["0.4-share1", "0.4-share0.5", "0.4-share0.5-measured", "variable-share0.5-unknown_delay",
-         "0.4-share0.5-jitter-loss"],
+         "0.4-share0.5-jitter-loss", "0.4-share0.5-measured-noisy-drifting-echo"],
 )
 def test_given_a_state_share_when_flown_lockstep_over_zenoh_then_the_trajectory_equals_the_in_process_run(
     tmp_path, scenario, share, controller, delay
@@ -34,7 +35,9 @@ def test_given_a_state_share_when_flown_lockstep_over_zenoh_then_the_trajectory_
                  "delay_state_share": share}
     if controller is not None:
         overrides["controller"] = str(config_file(f"controllers/{controller}.toml"))
-    if delay is not None:
+    if delay == "noisy-echo":  # a time-varying fault of the told delay: drawn at the step answering, both sides
+        overrides["delay_measurement"] = {"noise_s": 0.02, "noise_hold_s": 0.05, "seed": 3, "drift": 0.01}
+    elif delay is not None:
         overrides["delay"] = delay
     cfg = loopback_config(tmp_path, "lockstate", overrides, scenario=scenario, mode="lockstep")
     meta, plant, _ = fly_lockstep_pair(tmp_path, cfg, 150)
@@ -47,7 +50,7 @@ def test_given_a_state_share_when_flown_lockstep_over_zenoh_then_the_trajectory_
     gw = np.load(tmp_path / "gateway.npz")
     seq, t_s = gw["seq"], gw["t_s"]
     # the first state went out when the first sample arrived, stamped with its own time (0), not the step's
-    h0 = share * 0.4 if delay is None and "variable" not in scenario else None
+    h0 = share * 0.4 if not isinstance(delay, dict) and "variable" not in scenario else None
     if h0 is not None:
         assert seq[0] == round(h0 / 0.004) and t_s[0] == 0.0
     assert np.all(t_s <= seq * 0.004 + 1e-12) and np.all(np.diff(seq) == 1)  # one command a step, then on
