@@ -69,7 +69,7 @@ class RealtimeNode(Protocol):
 
     def log_events(self) -> None: ...
 
-    def publish_state(self, now_wall: float) -> None: ...
+    def publish_state(self, now_wall: float) -> bool: ...
 
     def publish_telemetry(self, now_wall: float) -> None:
         """The link statistics and onboard status, each if due."""
@@ -102,10 +102,12 @@ class RealtimeStepper:
     def _publish(self, wall: float) -> None:
         """The state of control step ``core.k`` goes out at wall time ``wall`` (monotonic [s])."""
         node = self.node
-        node.publish_state(wall)
+        sent = node.publish_state(wall)  # False: the state line delivered nothing yet (plant/publishing.py)
         lateness = wall - node.t0 - node.core.t_s
         node.report.period_lateness.append(lateness)
         node.deadlines.tick(lateness)
+        if not sent:
+            return
         if math.isfinite(self._last_state_wall):
             node.report.state_intervals.append(wall - self._last_state_wall)
         self._last_state_wall = wall
