@@ -12,13 +12,11 @@ offset type    field
 2      u8      format version (``VERSION`` = 2; a decoder rejects any other version)
 3      u8      kind (``Kind``)
 4      u32     vehicle id hash: CRC-32 of the UTF-8 vehicle id (``vehicle_hash``)
-8      u32     sequence number. State: the plant's control-step counter (the step that sent it).
-               Rotor / outer command: the sequence number of the state sample it answers (so the
-               plant can match a command to its state and count lost / duplicated / out-of-order
-               commands; its send time is ``seq * control_dt``).
-12     f64     sim time [s] of the sample (state: the time the state was measured, its own stamp:
-               ``seq * control_dt`` unless the state path is delayed, then the older time of the
-               sample the plant's state line delivered; command: that of the state it answers)
+8      u32     sequence number. State: the plant's control step that sent it. Rotor / outer command:
+               the sequence number of the state sample it answers (so the plant can match a
+               command to its state and count lost / duplicated / out-of-order commands).
+12     f64     sim time [s] of the sample (state: its own measurement stamp, older than seq * control_dt
+               on a delayed state path; command: that of the state it was computed from)
 20     u64     sender's ``time.monotonic_ns()`` at send [ns] (comparable between processes on one
                host only; diagnostics)
 ====== ======= ===================================================================================
