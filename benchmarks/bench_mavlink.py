@@ -2,10 +2,10 @@
 
 1. setpoint-in -> motor-command-out latency inside the gateway: a client thread sends
    SET_POSITION_TARGET_LOCAL_NED over real UDP; the time from ``sendto`` to the rotor command computed
-   from a Reference carrying that setpoint (``Controller.step`` in ``apply_reference``). Two drivers:
-   ``event`` (the loop wakes on the socket and polls at once) and ``tick`` (poll once per 250 Hz
+   from a Reference carrying that setpoint (``Controller.step`` in ``backend.apply``). Two drivers:
+   ``event`` (the loop wakes on the socket and ticks at once) and ``tick`` (tick once per 250 Hz
    control tick, as a gateway loop driven by the plant's state does: adds up to one period).
-2. ingest: a sender subprocess floods setpoints at a fixed rate while the 250 Hz control loop (poll +
+2. ingest: a sender subprocess floods setpoints at a fixed rate while the 250 Hz control loop (tick +
    controller + plant step) runs in real time; prints messages handled per second and the control
    deadlines missed (a tick that ends later than its period after its due time).
 
@@ -42,7 +42,7 @@ def _airborne_vehicle(port: int):
     cfg = MavlinkConfig(identity=Identity.PX4, links=(f"udpout:127.0.0.1:{port}",), rates_hz={"HEARTBEAT": 1.0})
     cfg.rates_hz = {"HEARTBEAT": 1.0}
     backend = InProcessBackend(control_dt_s=CONTROL_DT)
-    vehicle = MavlinkVehicle(cfg, backend)
+    vehicle = MavlinkVehicle(cfg, backend.tuning)
     # hover at 2 m in Offboard, flown by the flight manager directly (no MAVLink needed for this part)
     fm = vehicle.manager
     ok = Health(True, True)
@@ -51,7 +51,7 @@ def _airborne_vehicle(port: int):
     fm.takeoff(t, backend.plant.x, ok, 2.0)
     for _ in range(int(6.0 / CONTROL_DT)):
         t += CONTROL_DT
-        backend.apply_reference(t, fm.reference(t, backend.plant.x, ok))
+        backend.apply(fm.reference(t, backend.plant.x, ok))
         backend.advance()
     return vehicle, backend, t
 
@@ -91,16 +91,15 @@ def latency(seconds: float, driver: str) -> np.ndarray:
     vehicle, backend, t_sim = _airborne_vehicle(cs.getsockname()[1])
     base = time.monotonic() - t_sim  # continue the manager's clock
     out_t: dict[float, float] = {}
-    orig = backend.apply_reference
 
-    def hooked(now_s, ref):
-        orig(now_s, ref)
+    def tick() -> None:  # the vehicle's tick, then the controller on its reference
+        ref = vehicle.tick(time.monotonic() - base, backend.status())
+        backend.apply(ref)
         if ref is not None:
             key = round(float(ref.p_enu[0]), 6)
             if key not in out_t:
                 out_t[key] = time.monotonic()
 
-    backend.apply_reference = hooked
     vport = vehicle.links[0].sock.getsockname()[1]
     # one setpoint so that Offboard is accepted, then the measured stream
     mav = M.MAVLink(None, 255, 190)
@@ -109,7 +108,7 @@ def latency(seconds: float, driver: str) -> np.ndarray:
     )
     cs.sendto(first.pack(mav), ("127.0.0.1", vport))
     time.sleep(0.05)
-    vehicle.poll(time.monotonic() - base)
+    tick()
     vehicle.manager.set_mode(time.monotonic() - base, backend.plant.x, Mode.OFFBOARD)
     proc = subprocess.Popen([sys.executable, "-c", LAT_SENDER, str(vport), str(seconds)], stdout=subprocess.PIPE)
     next_t = time.monotonic()
@@ -118,9 +117,9 @@ def latency(seconds: float, driver: str) -> np.ndarray:
     while proc.poll() is None:
         if driver == "event":
             select.select(vehicle.links, [], [], CONTROL_DT)
-            vehicle.poll(time.monotonic() - base)
+            tick()
         else:
-            vehicle.poll(time.monotonic() - base)
+            tick()
             next_t += CONTROL_DT
             time.sleep(max(0.0, next_t - time.monotonic()))
         backend.advance()
@@ -181,7 +180,7 @@ def ingest(rate: float, seconds: float) -> dict:
     while (
         proc.poll() is None if proc else time.monotonic() - t_start < seconds
     ) and time.monotonic() - t_start < seconds + 5:
-        vehicle.poll(time.monotonic() - base)
+        backend.apply(vehicle.tick(time.monotonic() - base, backend.status()))
         backend.advance()
         ticks += 1
         done = time.monotonic()

@@ -2,9 +2,10 @@
 MAVLink vehicle: ``[gateway] mavlink = "px4" | "ardupilot"`` in the SITL config turns the Zenoh gateway
 into a vehicle that ground stations fly.
 
-Data is passed, not parked: per state sample ``MavlinkSide.command`` hands the sample to the vehicle
-(``ref = vehicle.tick(now, snapshot)``: MAVLink in/out and this tick's reference, under the vehicle's
-lock, the only lock) and the reference straight to ``GatewayCore.on_state(seq, t, x, ref)``, or, when
+Data is passed, not parked: per state sample ``MavlinkSide.command`` hands the status to the vehicle
+(``ref = vehicle.tick(now, status)``: MAVLink in/out and this tick's reference) and the reference
+straight to ``GatewayCore.on_state(seq, t, x, ref)``, all under the node's lock (``GatewayNode.lock``,
+the only lock: the vehicle's own thread takes it too), or, when
 the flight manager gives no reference (disarmed, or landed waiting to disarm), answers with a
 motors-off command:
 
@@ -20,10 +21,12 @@ motors come back on: the onboard loop keeps running on the ground (tau_p = 0), s
 reset k_hat_q would start a flight with whatever it gathered while landed. The plant must still get an
 answer to every state: in realtime its start handshake and its command watchdog wait for one.
 
-``GatewayBridge`` is the vehicle's ``VehicleBackend`` for its own 50 Hz thread (heartbeats and GCS
-traffic while no state arrives): the status the process knows (plant alive, link delay, the last
-state and rotor command, the controller's gains through the callable it was given; the core knows
-nothing of it).
+``GatewayStatus`` is what the process knows of its vehicle (plant alive, link delay, the last state
+and rotor command), turned into the vehicle's status with the controller's gains and the onboard
+loop's status of that moment; a liveliness change ticks the vehicle with the new status. Between
+state samples the vehicle's own 50 Hz thread (heartbeats and GCS traffic) ticks on the last status,
+aged. Live tuning (the QD_* parameters) is the ``LiveTuning`` the node hands to both the vehicle and
+the core's controller factory; the core knows nothing of MAVLink.
 
 ``link_delay_s`` (NAMED_VALUE_FLOAT ``QD_DELAY``) is the loop delay the controller lives with, from the
 plant's LINK statistics: measured state -> command age of the last command plus the injected delay of
@@ -40,19 +43,17 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
 
 import numpy as np
 
 from gateway.core import Command, GatewayCore
-from gateway.mavlink.backend import BackendSnapshot
+from gateway.mavlink.backend import BackendSnapshot, LiveTuning
 from gateway.mavlink.config import config_from_dict
 from gateway.mavlink.transport import parse_url
 from gateway.mavlink.vehicle import MavlinkVehicle
 from gateway.onboard_sync import OnboardSync
 from qdelay_sitl import wire
 from qdelay_sitl.config.paths import config_file
-from qdelay_sitl.control.api import Controller, Reference
 from qdelay_sitl.model.airframe import VehicleParams
 from qdelay_sitl.model.rotations import yaw_enu_of_state
 from qdelay_sitl.strict import ConfigError, load_toml
@@ -85,46 +86,38 @@ def mavlink_config(cfg):
     return config_from_dict(data, path)
 
 
-class GatewayBridge:
-    """``VehicleBackend`` of the Zenoh gateway's MAVLink vehicle (see the module docstring).
+class GatewayStatus:
+    """What the Zenoh gateway knows of its vehicle, as data (see the module docstring).
 
     Args:
         rotor_max_rad_s: rotor speed at full output [rad/s] (SERVO_OUTPUT_RAW scaling).
-        controller: the live controller (gains for telemetry, QD_* parameters for live retunes), or a
-            callable returning None when there is none.
     """
 
-    def __init__(self, rotor_max_rad_s: float = 1100.0,
-                 controller: Callable[[], Controller | None] = lambda: None) -> None:
+    def __init__(self, rotor_max_rad_s: float = 1100.0) -> None:
         self.rotor_max_rad_s = float(rotor_max_rad_s)
         self.plant_alive = False
         self.link_delay_s = math.nan
-        self.controller = controller  # () -> the live Controller or None
         self._state: tuple[float, np.ndarray, float] | None = None  # (t_s, x, arrived), one assignment
         self._rotor = np.zeros(4)
-        self.onboard = None  # split "outer": an OnboardSync whose status(now) is the onboard loop's
 
-    def on_state(self, t_s: float, x: np.ndarray, now_mono_s: float) -> BackendSnapshot:
-        """A decoded (finite) state sample at sim time ``t_s`` arrived at gateway time ``now_mono_s``:
-        kept for the vehicle's thread, and returned as the snapshot of that moment."""
+    def on_state(self, t_s: float, x: np.ndarray, now_mono_s: float) -> None:
+        """A decoded (finite) state sample at sim time ``t_s`` arrived at gateway time ``now_mono_s``."""
         self._state = (float(t_s), np.array(x, dtype=float), float(now_mono_s))
-        return self.snapshot(now_mono_s)
 
     def on_command(self, rotor_rad_s) -> None:
         """The rotor command just published (for SERVO_OUTPUT_RAW / ACTUATOR_OUTPUT_STATUS; zeros
         while the motors are off)."""
         self._rotor = np.array(rotor_rad_s, dtype=float)
 
-    # ------------------------------------------------------------------ VehicleBackend
-    def snapshot(self, now_s: float) -> BackendSnapshot | None:
+    def at(self, now_s: float, k_hat: tuple[float, float] = (0.0, 0.0), onboard=None) -> BackendSnapshot | None:
+        """The vehicle's status at gateway time ``now_s`` [s] (None before the first state), with the
+        controller's gains ``k_hat`` and, split "outer", the onboard loop's fresh status (``onboard``:
+        an ``OnboardSync.status``, None when there is none)."""
         st = self._state
         if st is None:
             return None
         t_s, x, arrived = st
-        ctrl = self.controller()
-        gains = (0.0, 0.0) if ctrl is None else ctrl.gains
-        rotor = self._rotor
-        onboard = self.onboard.status(now_s) if self.onboard is not None else None
+        gains, rotor = k_hat, self._rotor
         if onboard is not None:  # split "outer": what the onboard loop really does
             gains = (gains[0], onboard.k_hat_q)
             rotor = onboard.rotor_rad_s
@@ -134,39 +127,26 @@ class GatewayBridge:
             link_delay_s=self.link_delay_s,
         )
 
-    def apply_reference(self, now_s: float, ref: Reference | None) -> None:
-        """Nothing to do: the gateway takes the reference from ``tick``'s return (the thread's polls,
-        between state samples, fly nothing)."""
-
-    def controller_config(self):
-        ctrl = self.controller()
-        return None if ctrl is None else ctrl.cfg
-
-    def set_controller_config(self, cfg) -> None:
-        ctrl = self.controller()
-        if ctrl is None:
-            raise ValueError("no controller attached")
-        ctrl.set_config(cfg)
-
 
 class MavlinkSide:
-    """Bridge + MAVLink vehicle of one gateway process (see the module docstring).
+    """Status + MAVLink vehicle of one gateway node (see the module docstring). Every method but
+    ``start`` / ``close`` runs under ``lock``.
 
     Args:
         cfg: the SITL config (``cfg.gateway.mavlink`` != "off").
-        core: the process's ``GatewayCore`` (references are handed to its ``on_state``).
-        bridge: the ``GatewayBridge`` (``make_bridge``) the core's controller factory reads.
+        core: the node's ``GatewayCore`` (references are handed to its ``on_state``).
+        tuning: the ``LiveTuning`` the core's controllers are built from (the vehicle's QD_* parameters).
         vehicle_nominal: the controller's airframe (rotor limits and thrust coefficient for telemetry).
-        onboard: split "outer": the process's ``OnboardSync`` (motors off/on ask it for a reset; its
+        lock: the node's lock (``GatewayNode.lock``), which the vehicle's thread takes for its ticks.
+        onboard: split "outer": the node's ``OnboardSync`` (motors off/on ask it for a reset; its
             status feeds telemetry).
     """
 
-    def __init__(self, cfg, core: GatewayCore, bridge: GatewayBridge, vehicle_nominal: VehicleParams,
-                 log, onboard: OnboardSync | None = None) -> None:
-        self.cfg, self.core, self.bridge, self.log = cfg, core, bridge, log
+    def __init__(self, cfg, core: GatewayCore, tuning: LiveTuning, vehicle_nominal: VehicleParams,
+                 log, lock, onboard: OnboardSync | None = None) -> None:
+        self.cfg, self.core, self.log = cfg, core, log
         self.onboard = onboard
-        bridge.onboard = onboard
-        bridge.controller = lambda: core.controller
+        self.status = GatewayStatus(vehicle_nominal.rotor_speed_max_rad_s)
         self.split = core.split
         self.kind = wire.Kind.ROTOR if self.split == "full" else wire.Kind.OUTER
         self.k_f = float(vehicle_nominal.thrust_coeff)
@@ -176,15 +156,11 @@ class MavlinkSide:
         self.off_commands = 0
         mc = mavlink_config(cfg)
         try:
-            self.vehicle = MavlinkVehicle(mc, bridge)  # after the controller is set: binds the QD_* parameters
+            self.vehicle = MavlinkVehicle(mc, tuning, lock)  # binds the QD_* parameters to the tuning
         except OSError as exc:
             raise ConfigError(cfg.source, "gateway.mavlink_links", f"cannot open a MAVLink link: {exc}") from None
         self.describe = (f"MAVLink {mc.identity.value} sysid {mc.sysid} on {', '.join(mc.links)}"
                          f"{'; tlog ' + str(self.vehicle.tlog.path) if self.vehicle.tlog else ''}")
-
-    @staticmethod
-    def make_bridge(vehicle_nominal: VehicleParams) -> GatewayBridge:
-        return GatewayBridge(vehicle_nominal.rotor_speed_max_rad_s)
 
     def start(self) -> None:
         self.vehicle.start(rate_hz=POLL_RATE_HZ)
@@ -193,20 +169,29 @@ class MavlinkSide:
         """Stop the vehicle's thread, close the sockets, flush the .tlog."""
         self.vehicle.close()
 
+    def _status(self, now: float) -> BackendSnapshot | None:
+        onboard = self.onboard.status(now) if self.onboard is not None else None
+        return self.status.at(now, self.core.controller.gains, onboard)
+
     def set_plant_alive(self, alive: bool) -> None:
-        self.bridge.plant_alive = alive
+        """The plant's liveliness changed: the vehicle is ticked with the new status (its thread then
+        ages that one)."""
+        self.status.plant_alive = alive
+        now = time.monotonic()
+        self.vehicle.tick(now, self._status(now))
 
     def on_link(self, msg: wire.Message) -> None:
         """A decoded LINK sample: the loop delay for telemetry."""
         st = msg.link
         injected = st.applied_delay_s if math.isfinite(st.applied_delay_s) else 0.0
-        self.bridge.link_delay_s = st.age_last_s + injected if math.isfinite(st.age_last_s) else math.nan
+        self.status.link_delay_s = st.age_last_s + injected if math.isfinite(st.age_last_s) else math.nan
 
     def command(self, msg: wire.Message) -> Command | None:
         """The command answering state sample ``msg`` (None: the controller gave nothing usable)."""
-        b = self.bridge
+        b = self.status
         now = time.monotonic()
-        ref = self.vehicle.tick(now, b.on_state(msg.t_s, msg.values, now))
+        b.on_state(msg.t_s, msg.values, now)
+        ref = self.vehicle.tick(now, self._status(now))
         if ref is None:  # motors off
             if not self.motors_were_off:
                 self.core.controller.reset()  # fresh adaptive state for the next flight, tuning kept

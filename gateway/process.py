@@ -34,6 +34,7 @@ import numpy as np
 import zenoh
 
 from gateway.core import GatewayCore, ScenarioReference
+from gateway.mavlink.backend import LiveTuning
 from gateway.mavlink_adapter import MavlinkSide
 from gateway.onboard_sync import OnboardSync
 from gateway.settings import check_gateway_files, check_gateway_outputs, with_gateway_settings
@@ -69,20 +70,18 @@ class GatewayNode:
         ctrl_cfg = scen.controller if cfg.controller is None else scen.controller.with_kind(cfg.controller)
         vn = controller_airframe(scen)
         self.onboard = OnboardSync() if cfg.split == "outer" else None
-        bridge = MavlinkSide.make_bridge(vn) if cfg.gateway.mavlink != "off" else None
-
-        def make_controller() -> Controller:  # a resync keeps live MAVLink retunes (bridge's config)
-            live = bridge.controller_config() if bridge is not None else None
-            return Controller.from_config(live if live is not None else ctrl_cfg, vn, scen.control_dt_s)
-
+        # the core's controllers are built on the live set (a resync keeps retunes); QD_* parameters tune it
+        self.tuning = LiveTuning(ctrl_cfg, lambda c: Controller.from_config(c, vn, scen.control_dt_s))
+        self.lock = threading.Lock()  # the only one: Zenoh callbacks and the MAVLink vehicle's thread
         if reference is None:  # with MAVLink, each step's reference comes from the vehicle's tick instead
             reference = ScenarioReference(scen)
         if scen.delay_measurement is not None and scen.delay_measurement.source == "round_trip":
             raise ConfigError(scen.source, "delay_measurement.source", "'round_trip' is computed in-process "
                               "only (run, reproduce, margin, sweep): the gateway does not ping over the link yet")
-        self.core = GatewayCore(make_controller, reference, cfg.split, record=cfg.gateway.log is not None,
-                                measurement=scen.delay_measurement, control_dt_s=scen.control_dt_s)
-        self.mav = MavlinkSide(cfg, self.core, bridge, vn, log, self.onboard) if bridge is not None else None
+        self.core = GatewayCore(self.tuning.new_controller, reference, cfg.split, record=cfg.gateway.log
+                                is not None, measurement=scen.delay_measurement, control_dt_s=scen.control_dt_s)
+        self.mav = (MavlinkSide(cfg, self.core, self.tuning, vn, log, self.lock, self.onboard)
+                    if cfg.gateway.mavlink != "off" else None)
         # load the numba kernels now (a first call can take seconds), before the token says "ready"
         warm = Controller.from_config(ctrl_cfg, vn, scen.control_dt_s)
         ref0 = self.core.reference.reference(0.0)
@@ -97,7 +96,6 @@ class GatewayNode:
             _ = warm.horizon_s
             warm.position(0.0, x0, ref0)
         self.vh = wire.vehicle_hash(cfg.vehicle_id)
-        self.lock = threading.Lock()
         self.plant_alive = False
         self.plant_seen = False
         self._plant_lost_mono = math.inf  # when its liveliness last went (monotonic [s])
@@ -178,7 +176,8 @@ class GatewayNode:
         msg = self._decode(sample.payload, sample.key_expr, wire.Kind.LINK)
         if msg is None:
             return
-        self.mav.on_link(msg)
+        with self.lock:
+            self.mav.on_link(msg)
 
     def _on_plant_alive(self, sample: zenoh.Sample) -> None:
         mono = time.monotonic()

@@ -40,7 +40,7 @@ def test_mavproxy_arms_takes_off_and_flies_to_a_position_in_ardupilot_identity(t
         port = s.getsockname()[1]
     cfg = MavlinkConfig(identity=Identity.ARDUPILOT, links=(f"udpout:127.0.0.1:{port}",))
     backend = InProcessBackend()
-    vehicle = MavlinkVehicle(cfg, backend)
+    vehicle = MavlinkVehicle(cfg, backend.tuning)
     loop = SimLoop(vehicle, backend).start()
     out = open(tmp_path / "mavproxy.log", "wb")
     proc = subprocess.Popen(

@@ -77,7 +77,7 @@ def test_mavsdk_connects_arms_takes_off_flies_offboard_and_lands():
     grpc_port = _free_port(socket.SOCK_STREAM)
     cfg = MavlinkConfig(identity=Identity.PX4, links=(f"udpout:127.0.0.1:{port}",))
     backend = InProcessBackend()
-    vehicle = MavlinkVehicle(cfg, backend)
+    vehicle = MavlinkVehicle(cfg, backend.tuning)
     loop = SimLoop(vehicle, backend).start()
     drone = System(port=grpc_port)
     log: list = []

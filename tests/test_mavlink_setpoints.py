@@ -26,7 +26,7 @@ VEL_YAW = 0b0000_1001_1100_0111  # velocity + yaw (MAVSDK set_velocity_ned)
 
 @pytest.fixture(scope="module")
 def vehicle():
-    v = MavlinkVehicle(MavlinkConfig(links=("udpin:127.0.0.1:0",)), InProcessBackend())
+    v = MavlinkVehicle(MavlinkConfig(links=("udpin:127.0.0.1:0",)), InProcessBackend().tuning)
     yield v
     v.close()
 

@@ -108,7 +108,7 @@ def sim(request):
         )
         backend = InProcessBackend()
         backend.advance()  # load the compiled kernels (seconds, cold) before the real-time loop starts
-        vehicle = MavlinkVehicle(cfg, backend)
+        vehicle = MavlinkVehicle(cfg, backend.tuning)
         loop = SimLoop(vehicle, backend).start()
         made.append((loop, vehicle, gcs))
         gcs.wait("HEARTBEAT", timeout=5.0)

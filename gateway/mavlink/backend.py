@@ -1,18 +1,20 @@
-"""The MAVLink vehicle's view of the rest of the gateway: ``VehicleBackend`` (a Protocol).
+"""The MAVLink vehicle's seam to the rest of the gateway, as data: ``BackendSnapshot`` (the status
+``vehicle.tick(now, status) -> reference`` is driven with) and ``LiveTuning`` (the controller parameter
+set the QD_* parameters tune live, shared by the vehicle and whoever builds the controller).
 
-The issue-3 gateway process implements it over Zenoh (``gateway/mavlink_adapter.py``);
-``qdelay_sitl.testing.mavlink_backend.InProcessBackend`` implements it in-process for tests. All quantities ENU/FLU, SI.
+The issue-3 gateway process drives the vehicle over Zenoh (``gateway/mavlink_adapter.py``);
+``qdelay_sitl.testing.mavlink_backend.InProcessBackend`` in-process for tests. All quantities ENU/FLU, SI.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Protocol
 
 import numpy as np
 
-from qdelay_sitl.control.api import Reference
+from qdelay_sitl.control.api import Controller
 
 
 @dataclass(frozen=True)
@@ -40,17 +42,36 @@ class BackendSnapshot:
     link_delay_s: float = math.nan
 
 
-class VehicleBackend(Protocol):
-    """What ``MavlinkVehicle`` needs from the gateway."""
+class LiveTuning:
+    """The live controller parameter set and the controller it tunes (one object, handed to both sides).
 
-    def snapshot(self, now_s: float) -> BackendSnapshot | None:
-        """Latest data at gateway time ``now_s`` [s] (None before anything is known)."""
+    Whoever runs the controller builds it with ``new_controller`` (a gateway resync builds a fresh one:
+    it starts on the live set, so retunes survive); the MAVLink vehicle's QD_* parameters read
+    ``config`` and write through ``set``. Both run under the one lock of the vehicle's driver.
 
-    def apply_reference(self, now_s: float, ref: Reference | None) -> None:
-        """The flight manager's reference for the controller this tick (None: disarmed, motors off)."""
+    Args:
+        cfg: the parameter set to start from (a ``ControllerConfig``).
+        build: ``cfg -> Controller`` (e.g. ``Controller.from_config`` on the nominal airframe and period).
+    """
 
-    def controller_config(self):
-        """The live ``ControllerConfig`` (None: no tunable controller on this side)."""
+    def __init__(self, cfg, build: Callable[[object], Controller]) -> None:
+        self._cfg = cfg
+        self._build = build
+        self._live: Controller | None = None
 
-    def set_controller_config(self, cfg) -> None:
-        """Retune the controller live (raise ``ValueError`` to refuse)."""
+    @property
+    def config(self):
+        """The live ``ControllerConfig``."""
+        return self._cfg
+
+    def new_controller(self) -> Controller:
+        """A fresh controller on the live set; later retunes reach it (and no older one)."""
+        self._live = self._build(self._cfg)
+        return self._live
+
+    def set(self, cfg) -> None:
+        """Retune live: the controller built last gets ``cfg`` at once (adaptive state kept); a
+        ``ValueError`` from it refuses the change."""
+        if self._live is not None:
+            self._live.set_config(cfg)
+        self._cfg = cfg

@@ -1,9 +1,10 @@
 """The MAVLink vehicle (thin shell): endpoints, protocols and telemetry around the pure flight manager.
 
-Drive it from the gateway loop with ``vehicle.poll(now_s)`` (non-blocking: drains every link, handles
-the messages, gives the backend this tick's ``Reference`` through ``apply_reference``, sends due
-telemetry) or let it run its own thread (``start()`` / ``stop()``). ``close()`` flushes the .tlog and
-closes the sockets.
+Driven one way: ``ref = vehicle.tick(now_s, status)`` (non-blocking: drains every link, handles the
+messages, sends due telemetry and returns this tick's ``Reference``, None: motors off), with ``status``
+a ``BackendSnapshot`` its driver built, under the driver's lock (``lock``). Between the driver's
+ticks (e.g. no state arrives) the vehicle's own thread (``start()`` / ``stop()``) takes that lock and
+ticks on the last status, aged to now. ``close()`` flushes the .tlog and closes the sockets.
 
 Protocol rules implemented (from the clients' sources, ``mavlink-clients.md``):
 
@@ -27,12 +28,12 @@ import math
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from gateway.mavlink import frames
-from gateway.mavlink.backend import BackendSnapshot, VehicleBackend
+from gateway.mavlink.backend import BackendSnapshot, LiveTuning
 from gateway.mavlink.commands import CommandProtocol
 from gateway.mavlink.common import REJECT_TEXT_PERIOD_S
 from gateway.mavlink.config import MavlinkConfig
@@ -76,13 +77,16 @@ class MavlinkVehicle:
 
     Args:
         cfg: MAVLink configuration (identity, sysid, links, home, signing, tlog, rates, params).
-        backend: the rest of the gateway (``VehicleBackend``).
-        clock: gateway clock [s] (monotonic) used when ``poll`` is called without a time.
+        tuning: the live controller parameter set the QD_* parameters tune (None: no controller here).
+        lock: the driver's lock, held around every ``tick`` (the driver's and the thread's); default: a
+            lock of the vehicle's own.
+        clock: gateway clock [s] (monotonic) of the vehicle's thread.
     """
 
-    def __init__(self, cfg: MavlinkConfig, backend: VehicleBackend, clock=time.monotonic) -> None:
+    def __init__(self, cfg: MavlinkConfig, tuning: LiveTuning | None = None, lock=None,
+                 clock=time.monotonic) -> None:
         self.cfg = cfg
-        self.backend = backend
+        self.lock = threading.Lock() if lock is None else lock
         self.clock = clock
         self.identity = Identity(cfg.identity)
         self.sysid = cfg.sysid
@@ -90,8 +94,8 @@ class MavlinkVehicle:
         self.geo = frames.GeoReference(cfg.home_lat_deg, cfg.home_lon_deg, cfg.home_alt_m, cfg.geo_method)
         self.params = ParamStore()
         bind_flight_settings(self.params, self.manager)
-        if backend.controller_config() is not None:
-            bind_controller(self.params, backend.controller_config, backend.set_controller_config)
+        if tuning is not None:
+            bind_controller(self.params, lambda: tuning.config, tuning.set)
         for name, value in cfg.params.items():
             try:
                 self.params.set(name, value)
@@ -127,10 +131,10 @@ class MavlinkVehicle:
         self._dispatch = self._dispatch_table()
         self._reject_texts: dict[str, float] = {}
         self._last_snap: BackendSnapshot | None = None
+        self._last_tick_s = 0.0  # gateway time of the last tick (ages _last_snap for the thread)
         self._health = Health(False, False)
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
-        self._lock = threading.Lock()
 
     def _dispatch_table(self) -> dict[str, tuple[int, Callable]]:
         """Message type -> (how it must be addressed to us, handler(link, peer, msg, now))."""
@@ -161,46 +165,38 @@ class MavlinkVehicle:
         self.stats.params_sent += 1
 
     # ================================================================== driving
-    def poll(self, now_s: float | None = None):
-        """One non-blocking step at gateway time ``now_s`` [s] on the backend's ``snapshot``; the
-        reference goes to ``backend.apply_reference`` and is returned (None: motors off)."""
-        now = self.clock() if now_s is None else now_s
-        with self._lock:
-            return self._tick(now, self.backend.snapshot(now), self.backend.apply_reference)
-
     def tick(self, now_s: float, snap: BackendSnapshot | None):
-        """One non-blocking step at gateway time ``now_s`` [s] on the state sample just arrived
-        (``snap``): MAVLink in/out and this tick's reference, returned to the caller (None: motors off,
-        i.e. disarmed or landed waiting to disarm). The backend is not asked for a snapshot, nor told
-        the reference."""
-        with self._lock:
-            return self._tick(now_s, snap)
-
-    def _tick(self, now: float, snap: BackendSnapshot | None, apply=None):
-        """``poll`` / ``tick`` under the lock: health, MAVLink in, the flight manager's reference (to
-        ``apply(now, ref)`` if given, before anything is sent), MAVLink out."""
+        """One non-blocking step at gateway time ``now_s`` [s] on status ``snap`` (None: nothing known
+        yet): health, MAVLink in, the flight manager's reference, MAVLink out; returns the reference
+        (None: motors off, i.e. disarmed or landed waiting to disarm). The caller holds ``lock``."""
         self.stats.polls += 1
-        self._last_snap = snap
+        self._last_snap, self._last_tick_s = snap, now_s
         if snap is None:
             self._health = Health(False, False)
         else:
             self._health = Health(bool(snap.plant_alive), snap.state_age_s <= self.cfg.state_timeout_s)
         for link in self.links:
             for peer, msg in link.receive():
-                self._handle(link, peer, msg, now)
+                self._handle(link, peer, msg, now_s)
         x = None if snap is None else snap.x
         ref = None
         if x is not None and np.all(np.isfinite(x)):
-            ref = self.manager.reference(now, x, self._health)
+            ref = self.manager.reference(now_s, x, self._health)
         elif self.manager.armed:
-            ref = self.manager.reference(now, self.manager.last_x, Health(self._health.plant_alive, False))
-        if apply is not None:
-            apply(now, ref)
-        self._after_tick(now)
+            ref = self.manager.reference(now_s, self.manager.last_x, Health(self._health.plant_alive, False))
+        self._after_tick(now_s)
         return ref
 
+    def _aged(self, now_s: float) -> BackendSnapshot | None:
+        """The last status as it stands at ``now_s`` [s]: its state older by the time since."""
+        s = self._last_snap
+        if s is None:
+            return None
+        return replace(s, state_age_s=s.state_age_s + max(0.0, now_s - self._last_tick_s))
+
     def start(self, rate_hz: float = 200.0) -> None:
-        """Run ``poll`` in a background thread at ``rate_hz`` (waits on the sockets in between)."""
+        """Tick at ``rate_hz`` in a background thread, under ``lock``, on the last status aged to now
+        (waits on the sockets in between)."""
         import select
 
         if self._thread is not None:
@@ -212,9 +208,10 @@ class MavlinkVehicle:
             while not self._stop.is_set():
                 t0 = self.clock()
                 try:
-                    self.poll(t0)
+                    with self.lock:
+                        self.tick(t0, self._aged(t0))
                 except Exception:  # the vehicle must keep running; log with traceback once per kind
-                    log.exception("MAVLink poll failed")
+                    log.exception("MAVLink tick failed")
                 wait = period - (self.clock() - t0)
                 if wait > 0:
                     try:

@@ -1,10 +1,11 @@
-"""In-process ``VehicleBackend``: the lead's ``Plant`` and ``Controller`` stepped in real time beside a
+"""In-process vehicle side: the lead's ``Plant`` and ``Controller`` stepped in real time beside a
 ``MavlinkVehicle``, without Zenoh (tests and benchmarks; the real gateway process owns its loop).
 
-Loop per control tick (``control_dt_s``): ``vehicle.poll(now)`` -> ``apply_reference`` computes the
-rotor command with ``Controller.step`` (no delay line here) -> the plant advances ``control_dt_s``
-with that command held. Disarmed (reference None) means rotors at zero and the controller reset, so
-adaptive gains do not wind up on the ground.
+Loop per control tick (``control_dt_s``), under the vehicle's lock: ``ref = vehicle.tick(now,
+backend.status())`` -> ``backend.apply(ref)`` computes the rotor command with ``Controller.step`` (no
+delay line here) -> the plant advances ``control_dt_s`` with that command held. Disarmed (reference
+None) means rotors at zero and the controller reset, so adaptive gains do not wind up on the ground.
+The vehicle is built with ``backend.tuning`` (its QD_* parameters retune ``backend.ctrl`` live).
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gateway.mavlink.backend import BackendSnapshot
+from gateway.mavlink.backend import BackendSnapshot, LiveTuning
 from qdelay_sitl.config.paths import config_file
 from qdelay_sitl.config.scenarios import load_vehicle
 from qdelay_sitl.control.api import Controller, Reference
@@ -24,7 +25,7 @@ from qdelay_sitl.model.dynamics import Plant, hover_state
 
 
 class InProcessBackend:
-    """Plant + controller in this process (``VehicleBackend``).
+    """Plant + controller in this process: the status it gives the vehicle, the reference it applies.
 
     Args:
         vehicle_path / controller_path: TOML configs (defaults: the paper's vehicle,
@@ -51,17 +52,18 @@ class InProcessBackend:
         self.control_dt_s = control_dt_s
         self.substeps = max(1, int(round(control_dt_s / physics_dt_s)))
         self.plant = Plant(self.vehicle, None, hover_state() if x0 is None else x0, physics_dt_s, ground_z_m=0.0)
-        self.ctrl = Controller.from_config(self.cfg, self.vehicle, control_dt_s)
+        self.tuning = LiveTuning(self.cfg, lambda c: Controller.from_config(c, self.vehicle, control_dt_s))
+        self.ctrl = self.tuning.new_controller()
         self.rotor = np.zeros(4)
         self.ref: Reference | None = None
         self.plant_alive = True
         self.state_age_s = 0.0
         self.link_delay_s = 0.0
         self.t_rotor_out: float | None = None  # perf_counter() when the last rotor command was computed
-        self._lock = threading.Lock()
 
-    # ------------------------------------------------------------------ VehicleBackend
-    def snapshot(self, now_s: float) -> BackendSnapshot:
+    # ------------------------------------------------------------------ the vehicle's seam
+    def status(self) -> BackendSnapshot:
+        """The vehicle's status now (the plant's state, fresh)."""
         return BackendSnapshot(
             t_s=self.plant.t_s,
             x=self.plant.x.copy(),
@@ -73,7 +75,8 @@ class InProcessBackend:
             link_delay_s=self.link_delay_s,
         )
 
-    def apply_reference(self, now_s: float, ref: Reference | None) -> None:
+    def apply(self, ref: Reference | None) -> None:
+        """The vehicle's reference of this tick: the rotor command (None: motors off, controller reset)."""
         self.ref = ref
         if ref is None:
             self.rotor = np.zeros(4)
@@ -81,12 +84,6 @@ class InProcessBackend:
         else:
             self.rotor = np.asarray(self.ctrl.step(self.plant.t_s, self.plant.x, ref), dtype=float)
         self.t_rotor_out = time.perf_counter()
-
-    def controller_config(self):
-        return self.ctrl.cfg
-
-    def set_controller_config(self, cfg) -> None:
-        self.ctrl.set_config(cfg)
 
     # ------------------------------------------------------------------ stepping
     def advance(self) -> None:
@@ -116,9 +113,7 @@ class SimLoop:
         period = self.backend.control_dt_s / self.speed
         next_t = time.monotonic()
         while not self._stop.is_set():
-            now = time.monotonic()
-            self.vehicle.poll(now)
-            self.backend.advance()
+            self.step(time.monotonic())
             self.ticks += 1
             next_t += period
             wait = next_t - time.monotonic()
@@ -128,6 +123,12 @@ class SimLoop:
                 self.overruns += 1
                 if wait < -0.5:
                     next_t = time.monotonic()
+
+    def step(self, now_s: float) -> None:
+        """One control tick at gateway time ``now_s`` [s]: vehicle tick, controller, plant."""
+        with self.vehicle.lock:
+            self.backend.apply(self.vehicle.tick(now_s, self.backend.status()))
+        self.backend.advance()
 
     def stop(self) -> None:
         self._stop.set()
