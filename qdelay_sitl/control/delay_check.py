@@ -18,6 +18,14 @@ commands in flight are the controller's own, so the data say which delay acts: e
   within ``check_bias_band_s`` of 0 as 0, so an echo the rates confirm is used as told, and the fit only
   answers an echo that is persistently wrong (a scale, a bias, a clock offset); white noise is filtered by
   the echo's own low-pass.
+* **While the fit stands aside** (``check_steady_only``: the told age changing), ``check_while_changing =
+  "landing_offset"`` flies the told age plus its offset at the first landing: the first command's age when it
+  landed (a time the controller measures itself, none of the told value) minus the told age's mean over the
+  warm-up, dead-banded as the bias (0 if that landing came later than h_max: then the echo was negative at
+  first, and the first landing no delay). It answers a bias (a clock offset) from the start, a scale not (at a
+  small first delay a scale gives no offset). Measured and dropped: the offset h_r minus the equally forgotten
+  told age while changing: h_r lags the rising delay by up to 0.1-0.2 s (it stayed at 0 until 3.5 s on the
+  variable profile), and the exact echo lost both variable rows.
 
 Where the paper is silent (it has no measurement), chosen here: the finite-difference acceleration (the
 sim's state is noise free; a noisy gyro would want the band-pass of ``motor_predictor.inertia_estimate``), the
@@ -62,6 +70,7 @@ CONFIDENT_SPREAD_S = 0.1
 # offsets in cs[CS_DCHK:]
 _W, _INIT, _T, _MY, _MYY, _HR, _WFIT, _FT, _FTT, _FH, _FTH, _A, _B = 0, 3, 4, 6, 9, 12, 13, 14, 15, 16, 17, 19, 20
 _LAND, _LANDED, _TOLDF = 21, 22, 23  # _TOLDF: the told age through the identifier's forgetting (same lag)
+_OFF, _ASIDE = 5, 18  # _OFF: the sum of the told age over the warm-up, then the offset at landing; _ASIDE: fit aside
 # _LAND: # the time [s] from the first command to its landing (the first echo), and its flag
 _CAND = 24  # per candidate c: mean phi (3), mean phi^2 (3), mean y phi (3)
 
@@ -141,11 +150,25 @@ def _fit(cp: np.ndarray, cs: np.ndarray, h_told: float, a: float) -> None:
     var_t = cs[b + _FTT] / wsum - mt * mt
     cov = cs[b + _FTH] / wsum - mt * mh
     if cp[CP_DCHK_STEADY] != 0.0 and (var_t > RIDGE_S2 or abs(cs[CS_MPRED_RATE]) > STEADY_RATE):  # stand aside
-        cs[b + _A], cs[b + _B] = 1.0, 0.0
+        cs[b + _A], cs[b + _B], cs[b + _ASIDE] = 1.0, 0.0, 1.0
         return
+    cs[b + _ASIDE] = 0.0
     scale = 1.0 + _deadband((cov + RIDGE_S2) / (max(var_t, 0.0) + RIDGE_S2) - 1.0, cp[CP_DCHK_SCALE_DB])
     cs[b + _A] = scale
     cs[b + _B] = _deadband(mh - scale * mt, cp[CP_DCHK_BIAS_DB])
+
+
+@kernel
+def _landing_offset(cp: np.ndarray, cs: np.ndarray) -> None:
+    """Over the warm-up, the sum of the told age; at its end, the offset of the first command's age at landing
+    from the told age's mean over the warm-up (0 if that landing is past h_max: it was no delay)."""
+    b, dt = CS_DCHK, cp[CP_DT]
+    t = cs[b + _T]
+    if t < cp[CP_DCHK_WARMUP] + 0.5 * dt:
+        cs[b + _OFF] += cs[CS_MPRED_H]
+    elif t < cp[CP_DCHK_WARMUP] + 1.5 * dt:  # the warm-up's last step
+        mean = cs[b + _OFF] / max(1.0, round(cp[CP_DCHK_WARMUP] / dt))
+        cs[b + _OFF] = cs[b + _LAND] - mean if cs[b + _LAND] <= cp[CP_MPRED_HMAX] else 0.0
 
 
 @kernel
@@ -168,6 +191,7 @@ def delay_check_update(cp: np.ndarray, cs: np.ndarray, w: np.ndarray) -> None:
         cs[b + _LANDED] = 1.0
     if cs[b + _LANDED] != 0.0:
         cs[b + _T] += dt  # time since the first landing
+        _landing_offset(cp, cs)
     a = dt / (cp[CP_DCHK_MEMORY] + dt)
     _update_candidates(cp, cs, y, a)
     h_r, conf = _best_candidate(cp, cs)
@@ -185,6 +209,8 @@ def corrected_age(cp: np.ndarray, cs: np.ndarray, h_told: float) -> float:
     b = CS_DCHK
     if cs[b + _WFIT] == 0.0:  # before the fit: the first command's age at landing (none of the told value)
         return cs[b + _LAND] if cs[b + _LANDED] != 0.0 else h_told
+    if cp[CP_DCHK_STEADY] == 2.0 and cs[b + _ASIDE] != 0.0 and cs[b + _T] >= cp[CP_DCHK_WARMUP] + 1.5 * cp[CP_DT]:
+        return max(0.0, h_told + _deadband(cs[b + _OFF], cp[CP_DCHK_BIAS_DB]))  # the fit aside: the landing's offset
     return max(0.0, cs[b + _A] * h_told + cs[b + _B])
 
 

@@ -49,6 +49,7 @@ PREDICTORS = ("off", "double_integrator", "fixed_horizon")
 MOTOR_PREDICTORS = ("off", "measured", "fixed_horizon")
 INERTIA_ESTIMATES = ("off", "band_pass")
 DELAY_CHECKS = ("off", "rates")
+CHECK_WHILE_CHANGING = ("as_told", "landing_offset")
 
 
 @dataclass(frozen=True)
@@ -156,6 +157,7 @@ class MotorPredictorConfig:
     check_step_s: float = 0.025
     check_warmup_s: float = 2.0
     check_steady_only: bool = False
+    check_while_changing: str = "as_told"  # "as_told" | "landing_offset": while the fit stands aside (delay_check.py)
 
 
 def motor_predictor_config(sec: Section) -> MotorPredictorConfig:
@@ -182,11 +184,14 @@ def motor_predictor_config(sec: Section) -> MotorPredictorConfig:
         check_step_s=sec.number("check_step_s", 0.025, min=0.0, min_exclusive=True),
         check_warmup_s=sec.number("check_warmup_s", 2.0, min=0.0),
         check_steady_only=sec.boolean("check_steady_only", False),
+        check_while_changing=sec.string("check_while_changing", "as_told", choices=CHECK_WHILE_CHANGING),
     )
     if mp.delay_check != "off" and mp.kind != "measured":
         raise sec.error("delay_check", "checks a told age: needs kind = \"measured\"")
     if mp.delay_check != "off" and mp.max_delay_s / mp.check_step_s + 1 > DCHK_CANDIDATES:
         raise sec.error("check_step_s", f"max_delay_s / check_step_s + 1 must be <= {DCHK_CANDIDATES}")
+    if mp.check_while_changing != "as_told" and not (mp.check_steady_only and mp.delay_check != "off"):
+        raise sec.error("check_while_changing", "acts while the fit stands aside: needs check_steady_only = true")
     if mp.inertia_slow_s <= mp.inertia_fast_s:
         raise sec.error("inertia_slow_s", "must be above inertia_fast_s")
     if mp.horizon_s > mp.max_delay_s:
@@ -208,7 +213,8 @@ def motor_predictor_row(cp: np.ndarray, mp: MotorPredictorConfig, adaptive: bool
     cp[CP_DCHK_MODE] = float(DELAY_CHECKS.index(mp.delay_check)) if on else 0.0
     cp[CP_DCHK_MEMORY], cp[CP_DCHK_FIT], cp[CP_DCHK_STEP] = mp.check_memory_s, mp.check_fit_s, mp.check_step_s
     cp[CP_DCHK_SCALE_DB], cp[CP_DCHK_BIAS_DB] = mp.check_scale_band, mp.check_bias_band_s
-    cp[CP_DCHK_WARMUP], cp[CP_DCHK_STEADY] = mp.check_warmup_s, float(mp.check_steady_only)
+    cp[CP_DCHK_WARMUP], cp[CP_DCHK_STEADY] = mp.check_warmup_s, float(mp.check_steady_only) * (
+        1.0 + CHECK_WHILE_CHANGING.index(mp.check_while_changing))
     if mp.kind != "off" and mp.max_delay_s / control_dt_s > PRED_RING_LEN - 2:
         raise ValueError(f"motor_predictor.max_delay_s = {mp.max_delay_s:g} s needs more than the "
                          f"{PRED_RING_LEN - 2} commands the ring keeps at a {control_dt_s:g} s control period")

@@ -95,7 +95,8 @@ CP_DCHK_SCALE_DB = 152  # dead band of the fitted scale around 1 (the told age t
 CP_DCHK_BIAS_DB = 153  # dead band [s] of the fitted bias around 0
 CP_DCHK_STEP = 154  # spacing [s] of the candidate delays over [0, CP_MPRED_HMAX]
 CP_DCHK_WARMUP = 155  # time [s] before the fit is used (the told age as is until then)
-CP_DCHK_STEADY = 156  # 1: the check acts on a steady told age only (stands aside while it changes)
+CP_DCHK_STEADY = 156  # 1: the check acts on a steady told age only (stands aside while it changes); 2: and then adds
+# the told age's offset at the first landing (check_while_changing = "landing_offset")
 CP_DIM = 157
 
 # --- state row
