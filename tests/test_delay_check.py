@@ -15,9 +15,11 @@ from qdelay_sitl.sim.runner import RunSpec, run_batch
 from qdelay_sitl.strict import ConfigError
 
 
-def _spec(check: str, fault: DelayMeasurement, row: str, duration_s: float) -> RunSpec:
+def _spec(check: str, fault: DelayMeasurement, row: str, duration_s: float, changing: str = "") -> RunSpec:
     cfg = load_controller_config(config_file("controllers/measured_full.toml"))
-    cfg = dataclasses.replace(cfg, motor_predictor=dataclasses.replace(cfg.motor_predictor, delay_check=check))
+    mp = dataclasses.replace(cfg.motor_predictor, delay_check=check)
+    cfg = dataclasses.replace(cfg, motor_predictor=dataclasses.replace(mp, check_while_changing=changing) if changing
+                              else mp)
     s = load_scenario(row, overrides={"duration_s": duration_s})
     return RunSpec(dataclasses.replace(s, controller=cfg, delay_measurement=fault), "adaptive", "all")
 
@@ -35,6 +37,17 @@ def test_given_a_wrong_echo_then_the_rate_check_keeps_measured_full_bounded_wher
     assert all(r.diverged for r in without), [r.outcome for r in without]
 
 
+def test_given_a_biased_echo_on_the_variable_row_then_the_landing_offset_keeps_measured_full_bounded():
+    # Table 2's variable row (the fit stands aside all through the rising delay), the echo told +0.1 s: the
+    # shipped measured_full (the told age shifted by its offset at the first landing) stays bounded; the same
+    # check flying the told age as is while it stands aside (issue 22's 4/6) leaves the bound within 12 s.
+    bias = DelayMeasurement(bias_s=0.1)
+    shipped, as_told = run_batch([_spec("rates", bias, "table2/variable", 12.0),
+                                  _spec("rates", bias, "table2/variable", 12.0, changing="as_told")])
+    assert not shipped.diverged and max(shipped.rmse_m) < 0.5, (shipped.outcome, shipped.rmse_m)
+    assert as_told.diverged, as_told.outcome
+
+
 def test_given_the_shipped_measured_full_then_its_check_is_on():
     cfg = load_controller_config(config_file("controllers/measured_full.toml"))
     assert cfg.motor_predictor.delay_check == "rates" and cfg.delay_info == "measured"
@@ -49,3 +62,6 @@ def test_given_a_check_without_a_told_age_or_with_too_many_candidates_then_the_c
                                                          "delay_check": "rates", "check_step_s": 0.01}})
     with pytest.raises(ConfigError, match="delay_check"):
         controller_config_from_dict({"motor_predictor": {"kind": "measured", "delay_check": "always"}})
+    with pytest.raises(ConfigError, match="check_while_changing"):
+        controller_config_from_dict({"motor_predictor": {"kind": "measured", "delay_check": "rates",
+                                                         "check_while_changing": "offset"}})
