@@ -16,7 +16,7 @@ from qdelay_sitl.strict import ConfigError
 
 
 def _spec(check: str, fault: DelayMeasurement, row: str, duration_s: float, changing: str = "") -> RunSpec:
-    cfg = load_controller_config(config_file("controllers/measured_full.toml"))
+    cfg = load_controller_config(config_file("controllers/measured_full_checked.toml"))
     mp = dataclasses.replace(cfg.motor_predictor, delay_check=check)
     cfg = dataclasses.replace(cfg, motor_predictor=dataclasses.replace(mp, check_while_changing=changing) if changing
                               else mp)
@@ -26,7 +26,7 @@ def _spec(check: str, fault: DelayMeasurement, row: str, duration_s: float, chan
 
 def test_given_a_wrong_echo_then_the_rate_check_keeps_measured_full_bounded_where_the_told_age_alone_diverges():
     # Table 2's 0.4 s row with the delay on the motor commands, the echo told x0.5 (0.2 s) or +0.1 s: the
-    # shipped measured_full (its check on) stays bounded and near its exact-echo RMSE; the same controller with
+    # shipped measured_full_checked (its check on) stays bounded and near its exact-echo RMSE; the same controller with
     # the check off, flying the told age, leaves the bound.
     x05, bias = DelayMeasurement(scale=0.5), DelayMeasurement(bias_s=0.1)
     with_check = run_batch([_spec("rates", f, "table2/0.4", 15.0) for f in (x05, bias)])
@@ -39,7 +39,7 @@ def test_given_a_wrong_echo_then_the_rate_check_keeps_measured_full_bounded_wher
 
 def test_given_a_biased_echo_on_the_variable_row_then_the_landing_offset_keeps_measured_full_bounded():
     # Table 2's variable row (the fit stands aside all through the rising delay), the echo told +0.1 s: the
-    # shipped measured_full (the told age shifted by its offset at the first landing) stays bounded; the same
+    # shipped measured_full_checked (the told age shifted by its offset at the first landing) stays bounded; the same
     # check flying the told age as is while it stands aside (issue 22's 4/6) leaves the bound within 12 s.
     bias = DelayMeasurement(bias_s=0.1)
     shipped, as_told = run_batch([_spec("rates", bias, "table2/variable", 12.0),
@@ -48,8 +48,8 @@ def test_given_a_biased_echo_on_the_variable_row_then_the_landing_offset_keeps_m
     assert as_told.diverged, as_told.outcome
 
 
-def test_given_the_shipped_measured_full_then_its_check_is_on():
-    cfg = load_controller_config(config_file("controllers/measured_full.toml"))
+def test_given_the_shipped_measured_full_checked_then_its_check_is_on():
+    cfg = load_controller_config(config_file("controllers/measured_full_checked.toml"))
     assert cfg.motor_predictor.delay_check == "rates" and cfg.delay_info == "measured"
 
 
