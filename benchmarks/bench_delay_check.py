@@ -81,8 +81,8 @@ def main() -> int:
         t_on.append(_block(on, xs))
         t_off.append(_block(off, xs))
     m_on, m_off = statistics.median(t_on), statistics.median(t_off)
-    print(f"Controller.step (+ motor_echo), measured_full_checked, {1 / sc.control_dt_s:g} Hz, {DELAY_S:g} s on the motor "
-          f"commands, {a.repeats} alternating blocks of {a.steps} calls, medians per call:")
+    print(f"Controller.step (+ motor_echo), measured_full_checked, {1 / sc.control_dt_s:g} Hz, {DELAY_S:g} s on the "
+          f"motor commands, {a.repeats} alternating blocks of {a.steps} calls, medians per call:")
     print(f"  delay_check on {m_on * 1e6:.1f} us | off {m_off * 1e6:.1f} us | the check adds "
           f"{(m_on - m_off) * 1e6:.1f} us ({m_on / m_off:.2f}x)")
     return 0
