@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
 import pytest
 
 from qdelay_sitl.config.paths import config_file
@@ -65,3 +66,32 @@ def test_given_a_check_without_a_told_age_or_with_too_many_candidates_then_the_c
     with pytest.raises(ConfigError, match="check_while_changing"):
         controller_config_from_dict({"motor_predictor": {"kind": "measured", "delay_check": "rates",
                                                          "check_while_changing": "offset"}})
+
+
+def _check_row(dt: float):
+    from qdelay_sitl.config.scenarios import CONFIG_DIR, load_vehicle
+    from qdelay_sitl.control.api import Controller
+
+    cfg = load_controller_config(config_file("controllers/measured_full_checked.toml"))
+    return Controller(cfg, load_vehicle(CONFIG_DIR / "vehicles" / "paper.toml", 0.0), dt)
+
+
+@pytest.mark.parametrize("pending_steps", [0, 50])
+def test_the_check_times_only_a_landing_of_its_own_first_command(pending_steps):
+    # Before its fit runs the check flies the first command's age at landing, a time the controller measures
+    # itself -- but only when it saw no command in force before (the echo negative). A gateway resets its
+    # controller at motors on while its own motors-off command (0.2 s old) is in force: then there is no landing
+    # to time, and the told age is flown (it flew one control step before: the SITL hold swung 2.8-5.2 m).
+    from qdelay_sitl.control.delay_check import corrected_age, delay_check_update
+    from qdelay_sitl.control.layout import CS_MPRED_K
+    from qdelay_sitl.control.motor_predictor import motor_echo
+
+    dt = 0.004
+    c = _check_row(dt)
+    cp, cs = c.row, c.state
+    for k in range(pending_steps + 20):
+        motor_echo(cs, -1.0 if k < pending_steps else 0.2, cp)
+        delay_check_update(cp, cs, np.zeros(3))
+        cs[CS_MPRED_K] = k + 1.0
+    want = pending_steps * dt if pending_steps else 0.2  # timed by the controller / the told age
+    assert corrected_age(cp, cs, 0.2) == pytest.approx(want)

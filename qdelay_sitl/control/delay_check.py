@@ -70,6 +70,7 @@ CONFIDENT_SPREAD_S = 0.1
 # offsets in cs[CS_DCHK:]
 _W, _INIT, _T, _MY, _MYY, _HR, _WFIT, _FT, _FTT, _FH, _FTH, _A, _B = 0, 3, 4, 6, 9, 12, 13, 14, 15, 16, 17, 19, 20
 _LAND, _LANDED, _TOLDF = 21, 22, 23  # _TOLDF: the told age through the identifier's forgetting (same lag)
+# _LANDED: 0 none yet, 1 its own first command landed (timed: _LAND), 2 one it did not send was in force at once
 _OFF, _ASIDE = 5, 18  # _OFF: the sum of the told age over the warm-up, then the offset at landing; _ASIDE: fit aside
 # _LAND: # the time [s] from the first command to its landing (the first echo), and its flag
 _CAND = 24  # per candidate c: mean phi (3), mean phi^2 (3), mean y phi (3)
@@ -168,7 +169,8 @@ def _landing_offset(cp: np.ndarray, cs: np.ndarray) -> None:
         cs[b + _OFF] += cs[CS_MPRED_H]
     elif t < cp[CP_DCHK_WARMUP] + 1.5 * dt:  # the warm-up's last step
         mean = cs[b + _OFF] / max(1.0, round(cp[CP_DCHK_WARMUP] / dt))
-        cs[b + _OFF] = cs[b + _LAND] - mean if cs[b + _LAND] <= cp[CP_MPRED_HMAX] else 0.0
+        timed = cs[b + _LANDED] == 1.0 and cs[b + _LAND] <= cp[CP_MPRED_HMAX]
+        cs[b + _OFF] = cs[b + _LAND] - mean if timed else 0.0
 
 
 @kernel
@@ -177,6 +179,8 @@ def delay_check_update(cp: np.ndarray, cs: np.ndarray, w: np.ndarray) -> None:
     before the new command is pushed. Leaves the scale and bias for ``corrected_age``."""
     b = CS_DCHK
     dt = cp[CP_DT]
+    if cs[b + _LANDED] == 0.0 and cs[CS_MPRED_ECHO] == 0.5:  # none of its commands landed yet: it can time one
+        cs[b + _LAND] = -1.0
     if cs[b + _INIT] == 0.0:
         cs[b + _W : b + _W + 3] = w
         cs[b + _INIT] = 1.0
@@ -187,8 +191,11 @@ def delay_check_update(cp: np.ndarray, cs: np.ndarray, w: np.ndarray) -> None:
     if not (math.isfinite(y[0]) and math.isfinite(y[1]) and math.isfinite(y[2])):
         return
     if cs[b + _LANDED] == 0.0 and cs[CS_MPRED_ECHO] == 1.0:  # the first command landed: its age, whatever is told
-        cs[b + _LAND] = cs[CS_MPRED_K] * dt
-        cs[b + _LANDED] = 1.0
+        if cs[b + _LAND] < 0.0:  # it saw none in force before: the one in force now is its own first
+            cs[b + _LAND] = cs[CS_MPRED_K] * dt
+            cs[b + _LANDED] = 1.0
+        else:  # a command it did not send was in force from its first step (the gateway's motors-off command
+            cs[b + _LANDED] = 2.0  # before a take-off): no landing to time, the told age until the fit runs
     if cs[b + _LANDED] != 0.0:
         cs[b + _T] += dt  # time since the first landing
         _landing_offset(cp, cs)
@@ -208,7 +215,7 @@ def corrected_age(cp: np.ndarray, cs: np.ndarray, h_told: float) -> float:
     """The told age [s] as the check corrects it (the told one until the fit has run)."""
     b = CS_DCHK
     if cs[b + _WFIT] == 0.0:  # before the fit: the first command's age at landing (none of the told value)
-        return cs[b + _LAND] if cs[b + _LANDED] != 0.0 else h_told
+        return cs[b + _LAND] if cs[b + _LANDED] == 1.0 else h_told
     if cp[CP_DCHK_STEADY] == 2.0 and cs[b + _ASIDE] != 0.0 and cs[b + _T] >= cp[CP_DCHK_WARMUP] + 1.5 * cp[CP_DT]:
         return max(0.0, h_told + _deadband(cs[b + _OFF], cp[CP_DCHK_BIAS_DB]))  # the fit aside: the landing's offset
     return max(0.0, cs[b + _A] * h_told + cs[b + _B])
