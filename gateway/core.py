@@ -17,7 +17,7 @@ import numpy as np
 
 from qdelay_sitl.control.api import Controller, Reference
 from qdelay_sitl.delay.measurement import DelayMeasurement
-from qdelay_sitl.delay.site import DELAY_ON_FOR_SPLIT
+from qdelay_sitl.delay.site import DELAY_ON_CODES, DELAY_ON_FOR_SPLIT, MOTORS_DELAYED
 from qdelay_sitl.records import frozen_record
 from qdelay_sitl.spill import SpillColumn
 from qdelay_sitl.wire import Kind
@@ -123,6 +123,8 @@ class GatewayCore:
         self._make = make_controller
         self.reference = reference
         self.split = split
+        self.code = DELAY_ON_CODES[DELAY_ON_FOR_SPLIT[split]]  # the placement (delay/site.py)
+        self._kind = Kind.ROTOR if self.code == MOTORS_DELAYED else Kind.OUTER
         self.record = record
         self.measurement = measurement  # faults of the delay the controller is told (None: the echo as is)
         self._dt = control_dt_s
@@ -142,10 +144,10 @@ class GatewayCore:
 
         ``ref``: this step's reference when the caller has it (the MAVLink vehicle's ``tick``: a ground
         station's setpoint has no known future, so the predictor closes on it as it stands); otherwise
-        the ``reference`` source is asked for ``t_s``, or for t + the predictor's horizon in split
-        "outer", exactly as the in-process runner does.
+        the ``reference`` source is asked for t + the horizon the told echo gives (``t_s`` while the split's
+        predictor is off), exactly as the in-process runner does: both call ``control/step.py``.
         ``delay_echo_s``: the plant's delay echo carried by the state sample (wire ``STATE``; -1: none).
-        It is fed to the outer loop's predictor (``control/predictor.py``) and the full split's
+        It is fed to the outer loop's predictor (``control/predictor.py``) or the full split's
         (``control/motor_predictor.py``), each idle unless its controller config turns it on."""
         last = self._last
         if last is not None:
@@ -153,30 +155,19 @@ class GatewayCore:
                 return last
             if seq < last.seq:
                 return None
-        m = self.measurement  # the outer loop's predictor, or the full split's (motor_predictor.py)
+        m = self.measurement  # what the controller is told of the echo (None: the echo as is)
         # a time-varying fault is drawn at the control step answering (seq), as the runner draws it at step k:
         # a delayed state's t_s is its older measurement time (plant/publishing.py)
         told = delay_echo_s if m is None else m.told_s(delay_echo_s, float(m.additive_s(seq * self._dt, self._dt)))
-        if self.split == "outer":
-            self.controller.delay_echo(told)
-        else:
-            self.controller.motor_echo(told)
+        ctrl = self.controller
+        d = ctrl.tell(self.code, told)  # the control step of control/step.py, as the runner calls it
         if ref is None:
-            t_ref = t_s + (self.controller.horizon_s if self.split == "outer" else self.controller.motor_horizon_s)
-            ref = self.reference.reference(t_ref)
-        if self.split == "full":
-            vals = np.asarray(self.controller.step(t_s, x, ref), dtype=float)
-            kind = Kind.ROTOR
-        else:
-            outer = self.controller.position(t_s, x, ref)
-            vals = np.empty(4)
-            vals[0:3] = outer.thrust_enu_n
-            vals[3] = outer.yaw_rad
-            kind = Kind.OUTER
+            ref = self.reference.reference(t_s + d * ctrl.control_dt_s)
+        vals = ctrl.command(self.code, x, ref, d)
         if not _all_finite(vals):
             self.rejected_nonfinite += 1
             return None
-        cmd = frozen_record(Command, {"kind": kind, "seq": seq, "t_s": t_s, "values": vals})
+        cmd = frozen_record(Command, {"kind": self._kind, "seq": seq, "t_s": t_s, "values": vals})
         self._last = cmd
         if self.record:
             k_p, k_q = self.controller.gains

@@ -87,14 +87,9 @@ class GatewayNode:
         ref0 = self.core.reference.reference(0.0)
         x0 = np.zeros(13)
         x0[6] = 1.0
-        # only what this split calls: every cached kernel costs a load at start-up (a restarted gateway
-        # must be back before the plant's failsafe lets the vehicle fall out of its bound)
-        if cfg.split == "full":
-            warm.step(0.0, x0, ref0)
-        else:
-            warm.delay_echo(-1.0)  # the predictor's entry points, called with every state
-            _ = warm.horizon_s
-            warm.position(0.0, x0, ref0)
+        # only what a state sample calls (control/step.py): every cached kernel costs a load at start-up (a
+        # restarted gateway must be back before the plant's failsafe lets the vehicle fall out of its bound)
+        warm.command(self.core.code, x0, ref0, warm.tell(self.core.code, -1.0))
         self.vh = wire.vehicle_hash(cfg.vehicle_id)
         self.plant_alive = False
         self.plant_seen = False

@@ -100,18 +100,17 @@ def test_given_a_told_delay_then_faults_combine_and_never_go_negative():
 class _Recorder:
     """A controller stand-in that records the delay echoes it is told (a unit fake: the core's wiring only)."""
 
-    horizon_s = 0.0
+    control_dt_s = 0.001
 
     def __init__(self) -> None:
         self.told: list[float] = []
 
-    def delay_echo(self, age_s: float) -> None:
+    def tell(self, code: int, age_s: float) -> int:
         self.told.append(age_s)
+        return 0
 
-    def position(self, t_s, x, ref):
-        from types import SimpleNamespace
-
-        return SimpleNamespace(thrust_enu_n=np.array([0.0, 0.0, 10.0]), yaw_rad=0.0)
+    def command(self, code, x, ref, d):
+        return np.array([0.0, 0.0, 10.0, 0.0])
 
 
 def test_given_a_scenario_delay_measurement_then_the_gateway_core_tells_the_controller_the_faulted_echo():

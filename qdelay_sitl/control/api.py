@@ -7,11 +7,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from qdelay_sitl.control import onboard
-from qdelay_sitl.control.laws import attitude_loop, full_controller, position_loop
-from qdelay_sitl.control.layout import CP_MPRED_MODE, CS_DIM, CS_KP, CS_KQ, CS_TAU, CS_U1
-from qdelay_sitl.control.motor_predictor import motor_echo, motor_horizon, predicted_controller
+from qdelay_sitl.control.laws import attitude_loop
+from qdelay_sitl.control.layout import CS_DIM, CS_KP, CS_KQ, CS_TAU, CS_U1
 from qdelay_sitl.control.params import ControllerConfig, controller_row
-from qdelay_sitl.control.predictor import delay_echo, horizon_s
+from qdelay_sitl.control.step import command, horizon, tell_echo
+from qdelay_sitl.delay.site import MOTORS_DELAYED, POSITION_DELAYED
 from qdelay_sitl.model.airframe import VehicleParams
 
 
@@ -84,31 +84,46 @@ class Controller:
         stays the configuration the controller was built from."""
         self.row = onboard.with_section(self.row, onboard.check_section(values, layout_id))
 
+    def tell(self, code: int, told_s: float) -> int:
+        """Step 1 of a control step (``control/step.py``): the delay echo ``told_s`` [s] the controller is told
+        (-1: none yet) to placement ``code``'s predictor (``delay/site.py``: 0 motor commands delayed, split
+        "full"; 1 the position loop's output, split "outer"); returns the horizon d [control steps]: the
+        command wants the reference at t + d * control_dt_s."""
+        return tell_echo(code, self.row, self.state, float(told_s))
+
+    def command(self, code: int, x: np.ndarray, ref: Reference, d: int) -> np.ndarray:
+        """Step 2: placement ``code``'s command (4,) for state ``x`` and the reference at t + d dt: rotor speeds
+        [rad/s] (code 0) or (tau_p [N], psi_d [rad]) (code 1)."""
+        out = np.empty(4)
+        command(code, self.row, self.state, np.asarray(x, np.float64), ref.p_enu, ref.v_enu, ref.a_enu,
+                float(ref.yaw_rad), d, out)
+        return out
+
     def delay_echo(self, age_s: float) -> None:
-        """The plant's delay echo [s] (age of the command in force when it took effect) for the outer
-        loop's predictor (``predictor.delay_echo``; ignored unless the config turns the predictor on)."""
-        delay_echo(self.state, float(age_s), self.row)
+        """The plant's delay echo [s] for the outer loop's predictor: ``tell`` in split "outer"."""
+        self.tell(POSITION_DELAYED, age_s)
 
     def motor_echo(self, age_s: float) -> None:
-        """The plant's echo [s] of the age of the motor command in force (split "full") for the full split's
-        predictor (``motor_predictor.motor_echo``; ignored unless the config turns it on)."""
-        motor_echo(self.state, float(age_s), self.row)
+        """The plant's echo [s] of the motor command's age for the full split's predictor: ``tell`` in split
+        "full"."""
+        self.tell(MOTORS_DELAYED, age_s)
 
     @property
     def motor_horizon_s(self) -> float:
         """The full split's prediction horizon [s]: ``step`` wants the reference at t + this (0 when its
         predictor is off or has no echo yet)."""
-        return motor_horizon(self.row, self.state) * self.control_dt_s
+        return horizon(MOTORS_DELAYED, self.row, self.state) * self.control_dt_s
 
     @property
     def horizon_s(self) -> float:
         """The outer loop's prediction horizon [s]: ``position`` wants the reference at t + this (0 when
         the predictor is off or has no echo yet)."""
-        return float(horizon_s(self.row, self.state))
+        return horizon(POSITION_DELAYED, self.row, self.state) * self.control_dt_s
 
     def position(self, t_s: float, x: np.ndarray, ref: Reference) -> OuterCommand:
-        tau = position_loop(self.row, self.state, np.asarray(x, np.float64), ref.p_enu, ref.v_enu, ref.a_enu)
-        return OuterCommand(tau, ref.yaw_rad)
+        """The outer split's command (``command`` code 1) as (tau_p, psi_d)."""
+        out = self.command(POSITION_DELAYED, x, ref, 0)  # d: the full split's predictor's only
+        return OuterCommand(out[0:3], float(out[3]))
 
     def attitude(self, t_s: float, x: np.ndarray, outer: OuterCommand) -> np.ndarray:
         return attitude_loop(
@@ -117,12 +132,8 @@ class Controller:
         )
 
     def step(self, t_s: float, x: np.ndarray, ref: Reference) -> np.ndarray:
-        x = np.asarray(x, np.float64)
-        if self.row[CP_MPRED_MODE] != 0.0:  # the full split's predictor, as the runner calls it
-            d = motor_horizon(self.row, self.state)
-            return predicted_controller(self.row, self.state, x, ref.p_enu, ref.v_enu, ref.a_enu,
-                                        float(ref.yaw_rad), d)
-        return full_controller(self.row, self.state, x, ref.p_enu, ref.v_enu, ref.a_enu, float(ref.yaw_rad))
+        """The full split's command (``command`` code 0): rotor speeds (4,) [rad/s]."""
+        return self.command(MOTORS_DELAYED, x, ref, horizon(MOTORS_DELAYED, self.row, self.state))
 
     @property
     def gains(self) -> tuple[float, float]:

@@ -15,6 +15,8 @@ SPLIT_FOR_DELAY_ON = dict(DELAY_SITES)
 DELAY_ON_FOR_SPLIT = {s: d for d, s in DELAY_SITES}
 #: Kernel code of delay_on = "all" (the held command is rotor speeds [rad/s]).
 MOTORS_DELAYED = DELAY_ON_CODES["all"]
+#: Kernel code of delay_on = "position" (the held command is the position loop's (tau_p [N], psi_d [rad])).
+POSITION_DELAYED = DELAY_ON_CODES["position"]
 #: The controller each split flies when asked for on the command line (``--split``), nothing names one and the
 #: scenario was made for the other placement (its controller was tuned there: the outer split's
 #: unknown_delay.toml leaves the bound with the delay on the motor commands, ``qdelay-sitl margin``).

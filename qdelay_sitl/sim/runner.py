@@ -27,11 +27,9 @@ import numpy as np
 from numba import prange
 
 from qdelay_sitl.config.scenarios import Scenario, controller_airframe, scenario_controller
-from qdelay_sitl.control.laws import full_controller, position_loop
-from qdelay_sitl.control.layout import CP_DT, CP_MPRED_MODE, CS_DIM, CS_KP, CS_KQ, CS_MEST, PRED_RING_LEN
-from qdelay_sitl.control.motor_predictor import motor_echo, motor_horizon, predicted_controller
+from qdelay_sitl.control.layout import CP_DT, CS_DIM, CS_KP, CS_KQ, CS_MEST, PRED_RING_LEN
 from qdelay_sitl.control.params import controller_row
-from qdelay_sitl.control.predictor import delay_echo, horizon_steps
+from qdelay_sitl.control.step import command, tell_echo
 from qdelay_sitl.delay.directions import link_delays
 from qdelay_sitl.delay.site import DELAY_ON_CODES, MOTORS_DELAYED
 from qdelay_sitl.jit import kernel
@@ -75,22 +73,12 @@ def _told(echo, meas_n, k) -> float:
 def _send_command(code, cp_n, cs_n, xn, ring, k, ks, ref_p, ref_v, ref_a, ref_yaw, echo, meas_n) -> None:
     """Run ``n``'s controller at control step ``k`` on the state sample of step ``ks`` (``k`` unless the
     state path is delayed) and store what it sends in ring slot ``k``: the rotor speeds [rad/s] (delay on
-    the motors) or the position loop's (tau_p [N], psi_d [rad]). The reference is the state sample's, at
-    its time t_ks (+ the predictor's horizon), as the gateway asks for it at the sample's stamp."""
-    slot = k % ring.shape[0]
-    if code == MOTORS_DELAYED and cp_n[CP_MPRED_MODE] != 0.0:  # the full-split predictor (motor_predictor.py)
-        motor_echo(cs_n, _told(echo, meas_n, k), cp_n)  # the echo of the motor command's age, as over the wire
-        d = motor_horizon(cp_n, cs_n)
-        kr = ks + d
-        ring[slot] = predicted_controller(cp_n, cs_n, xn, ref_p[kr], ref_v[kr], ref_a[kr], ref_yaw[kr], d)
-    elif code == MOTORS_DELAYED:
-        ring[slot] = full_controller(cp_n, cs_n, xn, ref_p[ks], ref_v[ks], ref_a[ks], ref_yaw[ks])
-    else:
-        delay_echo(cs_n, _told(echo, meas_n, k), cp_n)  # the plant's delay echo with the state, as over the wire
-        kr = ks + horizon_steps(cp_n, cs_n)  # the predictor's reference time t + h (else ks)
-        tau = position_loop(cp_n, cs_n, xn, ref_p[kr], ref_v[kr], ref_a[kr])
-        ring[slot, 0:3] = tau
-        ring[slot, 3] = ref_yaw[ks]
+    the motors) or the position loop's (tau_p [N], psi_d [rad]) (``control/step.py``: the told echo, as over
+    the wire, gives the horizon d; the reference is the sample's at t_ks + d dt, as the gateway asks for it
+    at the sample's stamp)."""
+    d = tell_echo(code, cp_n, cs_n, _told(echo, meas_n, k))
+    kr = ks + d
+    command(code, cp_n, cs_n, xn, ref_p[kr], ref_v[kr], ref_a[kr], ref_yaw[kr], d, ring[k % ring.shape[0]])
 
 
 @kernel
