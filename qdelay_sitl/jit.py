@@ -143,6 +143,29 @@ def sources_digest(py_func: types.FunctionType) -> str:
     return h.hexdigest()
 
 
+def _rebuild_env_unimported(modname: str, consts: list, env_name: str):  # noqa: ANN202 - numba's Environment
+    """Numba's ``environment._rebuild_env`` (called by the pickle of a cached kernel, once per function compiled
+    into it) without importing a numba module that is not imported yet, only to hand its ``__dict__`` to the
+    environment: the runner's kernel carries functions of ``numba.np.arrayobj``, ``arraymath``, ``linalg``,
+    ``numba.cpython.unicode``, ..., whose import was ~0.06 s of CPU, a third of the kernel's load, in a warm
+    10 s ``run``. An environment's globals are read only by object-mode code (``pylowering``), which a
+    nopython kernel has none of; its constants (what nopython code reads, to raise or to box) are restored as
+    numba restores them. Project modules are imported by then and get their own dictionary, as in numba."""
+    from numba.core.environment import Environment, lookup_environment
+
+    env = lookup_environment(env_name)
+    if env is not None:
+        return env
+    module = sys.modules.get(modname)
+    if module is None and not modname.startswith("numba."):
+        module = importlib.import_module(modname)
+    env = Environment(module.__dict__ if module is not None else {"__name__": modname})
+    env.consts[:] = consts
+    env.env_name = env_name
+    Environment._memo[env_name] = env
+    return env
+
+
 class SourceKeyedCache(FunctionCache):
     """Numba's function cache with the dependency sources' digest added to every index key.
 
@@ -158,11 +181,17 @@ class SourceKeyedCache(FunctionCache):
         implementation registry numba has (~0.3 s of a warm 10 s ``run``'s whole process, a third of it),
         which only a compile needs (numba's compiler refreshes the context itself). Loading machine code
         needs the runtime (NRT) the cached code calls, initialised here as the refresh would have."""
+        from numba.core import environment
         from numba.core.runtime import rtsys
 
         rtsys.initialize(target_context)
-        with self._guard_against_spurious_io_errors():
-            return self._load_overload(sig, target_context)
+        rebuild = environment._rebuild_env
+        environment._rebuild_env = _rebuild_env_unimported  # what the cached data's pickle calls, by name
+        try:
+            with self._guard_against_spurious_io_errors():
+                return self._load_overload(sig, target_context)
+        finally:
+            environment._rebuild_env = rebuild
         return None  # the guard swallowed an I/O error: compile instead
 
     def _index_key(self, sig, codegen):  # noqa: ANN001 - numba's signature
@@ -171,13 +200,27 @@ class SourceKeyedCache(FunctionCache):
         return (*super()._index_key(sig, codegen), self._digest)
 
 
+class _CacheOnFirstUse:
+    """A kernel's ``SourceKeyedCache``, built when the dispatcher first asks its cache anything (a compile or a
+    load): building one looks for its cache folder and tries a write there, ~0.3 ms per kernel, and a
+    ``run`` imports 69 kernels to load one (``runner._fly_runs``, its callees compiled into it)."""
+
+    def __init__(self, dispatcher: Dispatcher) -> None:
+        self._dispatcher = dispatcher
+
+    def __getattr__(self, name: str):  # noqa: ANN204 - whatever the cache's attribute is
+        cache = SourceKeyedCache(self._dispatcher.py_func)
+        self._dispatcher._cache = cache
+        return getattr(cache, name)
+
+
 def kernel(fn=None, **options):
     """``@kernel`` / ``@kernel(parallel=True)``: ``numba.njit(cache=True, **options)`` with the cache keyed
     on the sources of every project module the kernel compiles in (see the module docstring)."""
 
     def wrap(f):
         dispatcher = njit(**options)(f)  # not cache=True: numba's own FunctionCache would be built, then replaced
-        dispatcher._cache = SourceKeyedCache(dispatcher.py_func)
+        dispatcher._cache = _CacheOnFirstUse(dispatcher)
         return dispatcher
 
     return wrap(fn) if fn is not None else wrap

@@ -93,3 +93,32 @@ def test_a_run_without_figures_removes_the_figures_an_earlier_run_left(tmp_path)
         rc, _, printed = _imports(["run", "table1/0", "--duration", "0.5", *extra, "--out", str(out)], tmp_path)
         assert rc == 0, printed
     assert (out / "results.json").is_file() and not (out / "figures").exists()
+
+
+_KERNELS_PROBE = """
+import json, sys
+from qdelay_sitl.cli import main
+rc = main(sys.argv[1:])
+import numba.np.ufunc.parallel as parallel
+from qdelay_sitl.sim import runner
+print(json.dumps({"rc": rc, "serial": runner._fly_runs.stats.cache_hits.total(),
+                  "serial_compiled": runner._fly_runs.stats.cache_misses.total(),
+                  "parallel": len(runner._simulate.signatures), "threads": bool(parallel._is_initialized),
+                  "numba_impl": sorted(m for m in sys.modules if m.startswith(("numba.np.", "numba.cpython."))
+                                       and m.endswith(("arraymath", "arrayobj", "linalg", "unicode")))}))
+"""
+
+
+def test_a_run_loads_the_serial_kernel_only_and_starts_no_threads(tmp_path):
+    # Given a warm cache (the first run fills it), when `run` flies a batch of one, then it loads one kernel,
+    # runner._fly_runs, from the cache: not the parallel _simulate (nothing compiled or loaded for it, no
+    # threading layer started), and the loaded kernel's environments did not import numba's implementation
+    # modules (jit._rebuild_env_unimported: their import was a third of the load)
+    argv = ["run", "table1/0", "--duration", "0.5", "--out", str(tmp_path / "o")]
+    subprocess.run([sys.executable, "-m", "qdelay_sitl.cli", *argv], cwd=tmp_path, check=True,
+                   capture_output=True, timeout=600)
+    r = subprocess.run([sys.executable, "-c", _KERNELS_PROBE, *argv], cwd=tmp_path, capture_output=True,
+                       text=True, timeout=600)
+    got = json.loads(r.stdout.strip().splitlines()[-1])
+    assert got == {"rc": 0, "serial": 1, "serial_compiled": 0, "parallel": 0, "threads": False,
+                   "numba_impl": []}, r.stdout + r.stderr

@@ -140,3 +140,53 @@ def test_given_awkward_import_statements_then_the_scan_maps_each_name_to_its_mod
         "dynamics": {"qdelay_sitl.model"}, "af": {"qdelay_sitl.model"}, "qdelay_sitl": {"qdelay_sitl.sim.step"},
     }
     assert {k: set(v) for k, v in _parsed_import_map(src).items()} == got
+
+
+NUMBA_IMPL_PROBE = '''
+import json, sys
+import numpy as np
+from qdelay_sitl.jit import kernel
+
+
+@kernel
+def solve_sized(n, a, b):
+    out = np.empty(n)  # numba.np.arrayobj's implementation; n < 0 raises there
+    out[:] = np.linalg.solve(a, b)  # numba.np.linalg's; a singular matrix raises there
+    return out
+
+
+def outcome(*args):
+    try:
+        return solve_sized(*args).tolist()
+    except Exception as exc:  # noqa: BLE001 - the probe reports whatever the kernel raised
+        return f"{type(exc).__name__}: {exc}"
+
+
+a = np.array([[2.0, 1.0], [1.0, 3.0]])
+b = np.array([1.0, 2.0])
+print(json.dumps({"solved": outcome(2, a, b), "negative": outcome(-1, a, b), "singular": outcome(2, a * 0.0, b),
+                  "loaded": solve_sized.stats.cache_hits.total(),
+                  "imported": sorted(m for m in ("numba.np.arrayobj", "numba.np.linalg") if m in sys.modules)}))
+'''
+
+
+@pytest.mark.timeout(300)
+def test_given_a_cached_kernel_with_numbas_own_implementations_then_a_fresh_process_loads_it_and_raises_as_compiled(
+        tmp_path):
+    # jit._rebuild_env_unimported gives the environments of numba's implementation modules (arrayobj, linalg)
+    # their constants but not their module dictionary, so loading does not import those modules; the loaded
+    # kernel must still compute and raise exactly what the freshly compiled one did.
+    (tmp_path / "probe_impl.py").write_text(NUMBA_IMPL_PROBE)
+
+    def run() -> dict:
+        out = subprocess.run([sys.executable, str(tmp_path / "probe_impl.py")], cwd=tmp_path,
+                             env={"PYTHONPATH": f"{tmp_path}:{REPO}", "PATH": ""}, capture_output=True, text=True,
+                             timeout=240, check=True)
+        return __import__("json").loads(out.stdout.strip().splitlines()[-1])
+
+    compiled, loaded = run(), run()
+    assert compiled["loaded"] == 0 and loaded["loaded"] == 1
+    assert loaded["imported"] == [] and compiled["imported"] == ["numba.np.arrayobj", "numba.np.linalg"]
+    assert loaded["solved"] == compiled["solved"] == pytest.approx([0.2, 0.6])
+    assert loaded["negative"] == compiled["negative"] and compiled["negative"].startswith("ValueError")
+    assert loaded["singular"] == compiled["singular"] and compiled["singular"].startswith("LinAlgError")
