@@ -166,6 +166,17 @@ def _rebuild_env_unimported(modname: str, consts: list, env_name: str):  # noqa:
     return env
 
 
+def _same_parameters(f, g) -> bool:
+    """True if ``f`` and ``g`` take the same parameters: numba's private ``_rebuild_env`` is replaced only while
+    it is the function ``_rebuild_env_unimported`` was written against (another numba loads as numba does)."""
+    import inspect
+
+    try:
+        return list(inspect.signature(f).parameters) == list(inspect.signature(g).parameters)
+    except (TypeError, ValueError):
+        return False
+
+
 class SourceKeyedCache(FunctionCache):
     """Numba's function cache with the dependency sources' digest added to every index key.
 
@@ -186,7 +197,8 @@ class SourceKeyedCache(FunctionCache):
 
         rtsys.initialize(target_context)
         rebuild = environment._rebuild_env
-        environment._rebuild_env = _rebuild_env_unimported  # what the cached data's pickle calls, by name
+        if _same_parameters(rebuild, _rebuild_env_unimported):  # a numba whose pickle calls it as we know
+            environment._rebuild_env = _rebuild_env_unimported  # what the cached data's pickle calls, by name
         try:
             with self._guard_against_spurious_io_errors():
                 return self._load_overload(sig, target_context)
