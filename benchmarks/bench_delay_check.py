@@ -1,6 +1,6 @@
 """Realtime cost of the full split's delay check (control/delay_check.py): Controller.step with it on vs off.
 
-measured_full_checked flies hover-to-step at 1 kHz with 0.2 s on the motor commands (a Python delay line, the told
+measured_full flies hover-to-step at 1 kHz with 0.2 s on the motor commands (a Python delay line, the told
 age echoed exact); its measured states are recorded, then replayed into two controllers built from the same
 config, one with ``delay_check = "rates"`` (as shipped) and one with ``"off"``, in alternating blocks of
 --steps calls (side by side, the same inputs). Prints the median per-call time of each [us], their
@@ -72,7 +72,7 @@ def main() -> int:
     ap.add_argument("--repeats", type=int, default=7)
     a = ap.parse_args()
     sc = load_scenario("table2/0.2")
-    cfg = load_controller_config(resolve_controller_config("measured_full_checked"))
+    cfg = load_controller_config(resolve_controller_config("measured_full"))
     on, off = _controller(cfg, sc, "rates"), _controller(cfg, sc, "off")
     xs = _record(on, sc, a.steps)
     _block(on, xs[:50]), _block(off, xs[:50])  # warm-up (numba)
@@ -81,7 +81,7 @@ def main() -> int:
         t_on.append(_block(on, xs))
         t_off.append(_block(off, xs))
     m_on, m_off = statistics.median(t_on), statistics.median(t_off)
-    print(f"Controller.step (+ motor_echo), measured_full_checked, {1 / sc.control_dt_s:g} Hz, {DELAY_S:g} s on the "
+    print(f"Controller.step (+ motor_echo), measured_full, {1 / sc.control_dt_s:g} Hz, {DELAY_S:g} s on the "
           f"motor commands, {a.repeats} alternating blocks of {a.steps} calls, medians per call:")
     print(f"  delay_check on {m_on * 1e6:.1f} us | off {m_off * 1e6:.1f} us | the check adds "
           f"{(m_on - m_off) * 1e6:.1f} us ({m_on / m_off:.2f}x)")

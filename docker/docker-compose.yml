@@ -206,7 +206,8 @@ services:
 
   # --- profile full-delay-0.2: the full split (issue 22): the gateway sends motor commands (rotor speeds) across
   # the link, 0.2 s on them (eq (2) as written, both loops delayed), Table 2 row 0.2 with the full split's
-  # controller (measured_full: told the plant's echo of the motor command's age; --split full picks it) ---
+  # controller (measured_full: told the plant's echo of the motor command's age, checked against the body rates;
+  # --split full picks it) ---
   plant-full-delay-0.2:
     <<: *plant
     profiles: ["full-delay-0.2"]

@@ -17,7 +17,7 @@ from qdelay_sitl.strict import ConfigError
 
 
 def _spec(check: str, fault: DelayMeasurement, row: str, duration_s: float, changing: str = "") -> RunSpec:
-    cfg = load_controller_config(config_file("controllers/measured_full_checked.toml"))
+    cfg = load_controller_config(config_file("controllers/measured_full.toml"))
     mp = dataclasses.replace(cfg.motor_predictor, delay_check=check)
     cfg = dataclasses.replace(cfg, motor_predictor=dataclasses.replace(mp, check_while_changing=changing) if changing
                               else mp)
@@ -27,7 +27,7 @@ def _spec(check: str, fault: DelayMeasurement, row: str, duration_s: float, chan
 
 def test_given_a_wrong_echo_then_the_rate_check_keeps_measured_full_bounded_where_the_told_age_alone_diverges():
     # Table 2's 0.4 s row with the delay on the motor commands, the echo told x0.5 (0.2 s) or +0.1 s: the
-    # shipped measured_full_checked (its check on) stays bounded and near its exact-echo RMSE; the same controller with
+    # shipped measured_full (its check on) stays bounded and near its exact-echo RMSE; the same controller with
     # the check off, flying the told age, leaves the bound.
     x05, bias = DelayMeasurement(scale=0.5), DelayMeasurement(bias_s=0.1)
     with_check = run_batch([_spec("rates", f, "table2/0.4", 15.0) for f in (x05, bias)])
@@ -40,7 +40,7 @@ def test_given_a_wrong_echo_then_the_rate_check_keeps_measured_full_bounded_wher
 
 def test_given_a_biased_echo_on_the_variable_row_then_the_landing_offset_keeps_measured_full_bounded():
     # Table 2's variable row (the fit stands aside all through the rising delay), the echo told +0.1 s: the
-    # shipped measured_full_checked (the told age shifted by its offset at the first landing) stays bounded; the same
+    # shipped measured_full (the told age shifted by its offset at the first landing) stays bounded; the same
     # check flying the told age as is while it stands aside (issue 22's 4/6) leaves the bound within 12 s.
     bias = DelayMeasurement(bias_s=0.1)
     shipped, as_told = run_batch([_spec("rates", bias, "table2/variable", 12.0),
@@ -49,9 +49,19 @@ def test_given_a_biased_echo_on_the_variable_row_then_the_landing_offset_keeps_m
     assert as_told.diverged, as_told.outcome
 
 
-def test_given_the_shipped_measured_full_checked_then_its_check_is_on():
-    cfg = load_controller_config(config_file("controllers/measured_full_checked.toml"))
+def test_given_the_full_splits_default_controller_then_its_check_is_on_and_the_as_told_variant_has_none():
+    # The full split's default (up --split full, the kit's split="full", the docker full-* profiles) is the
+    # checked law; the told age as is lives on only as the named variant measured_full_as_told.
+    from qdelay_sitl.delay.site import SPLIT_CONTROLLER
+
+    cfg = load_controller_config(config_file(f"controllers/{SPLIT_CONTROLLER['full']}.toml"))
     assert cfg.motor_predictor.delay_check == "rates" and cfg.delay_info == "measured"
+    assert cfg.motor_predictor.check_while_changing == "landing_offset"
+    as_told = load_controller_config(config_file("controllers/measured_full_as_told.toml"))
+    assert as_told.motor_predictor.delay_check == "off" and as_told.delay_info == "measured"
+    law = {k: v for k, v in cfg.motor_predictor.__dict__.items() if not k.startswith(("check_", "delay_check"))}
+    assert law == {k: v for k, v in as_told.motor_predictor.__dict__.items() if k in law}
+    assert (cfg.position, cfg.attitude, cfg.estimator) == (as_told.position, as_told.attitude, as_told.estimator)
 
 
 def test_given_a_check_without_a_told_age_or_with_too_many_candidates_then_the_config_is_refused():
@@ -72,7 +82,7 @@ def _check_row(dt: float):
     from qdelay_sitl.config.scenarios import CONFIG_DIR, load_vehicle
     from qdelay_sitl.control.api import Controller
 
-    cfg = load_controller_config(config_file("controllers/measured_full_checked.toml"))
+    cfg = load_controller_config(config_file("controllers/measured_full.toml"))
     return Controller(cfg, load_vehicle(CONFIG_DIR / "vehicles" / "paper.toml", 0.0), dt)
 
 

@@ -18,7 +18,8 @@ MOTORS_DELAYED = DELAY_ON_CODES["all"]
 #: The controller each split flies when asked for on the command line (``--split``), nothing names one and the
 #: scenario was made for the other placement (its controller was tuned there: the outer split's
 #: unknown_delay.toml leaves the bound with the delay on the motor commands, ``qdelay-sitl margin``).
-#: full: measured_full, told the plant's echo of the motor command's age (an extension, labelled "measured").
+#: full: measured_full, told the plant's echo of the motor command's age, checked against the delay the body
+#: rates show (control/delay_check.py; an extension, labelled "measured"); measured_full_as_told flies it unchecked.
 #: The full split's bound-only unknown_delay_full flies too but is slow and underdamped at a short delay: over
 #: a ground station's 2 m offboard square with 0.2 s on the motor path it overshot the corners by 0.5-1.1 m
 #: (one session of tests/test_full_split_sitl.py, with its gains before the attitude integral; not re-flown
