@@ -15,6 +15,8 @@ from qdelay_sitl.delay.measurement import DelayMeasurement
 from qdelay_sitl.sim.runner import RunSpec, run_batch
 from qdelay_sitl.strict import ConfigError
 
+VARIABLE_ROW_S = 20.0  # the landing offset alone leaves the bound within this [s] under x1.5 and -0.1 s
+
 
 def _spec(check: str, fault: DelayMeasurement, row: str, duration_s: float, changing: str = "") -> RunSpec:
     cfg = load_controller_config(config_file("controllers/measured_full.toml"))
@@ -40,13 +42,25 @@ def test_given_a_wrong_echo_then_the_rate_check_keeps_measured_full_bounded_wher
 
 def test_given_a_biased_echo_on_the_variable_row_then_the_landing_offset_keeps_measured_full_bounded():
     # Table 2's variable row (the fit stands aside all through the rising delay), the echo told +0.1 s: the
-    # shipped measured_full (the told age shifted by its offset at the first landing) stays bounded; the same
-    # check flying the told age as is while it stands aside (issue 22's 4/6) leaves the bound within 12 s.
+    # shipped measured_full (its affine fit starts from the told age shifted by its offset at the first landing)
+    # stays bounded; the same check flying the told age as is while it stands aside leaves the bound within 12 s.
     bias = DelayMeasurement(bias_s=0.1)
     shipped, as_told = run_batch([_spec("rates", bias, "table2/variable", 12.0),
                                   _spec("rates", bias, "table2/variable", 12.0, changing="as_told")])
     assert not shipped.diverged and max(shipped.rmse_m) < 0.5, (shipped.outcome, shipped.rmse_m)
     assert as_told.diverged, as_told.outcome
+
+
+@pytest.mark.parametrize("fault", [DelayMeasurement(scale=1.5), DelayMeasurement(bias_s=-0.1)], ids=["x1.5", "-0.1s"])
+def test_given_a_scaled_or_negatively_biased_echo_on_the_variable_row_then_the_affine_fit_keeps_it_bounded(fault):
+    # Table 2's variable row (the told age changes all the time, the fit stands aside): the shipped measured_full
+    # (the affine correction of the told age the rates confirm best) stays bounded; the landing offset alone
+    # (issue 22's 4/6: a scale gives no offset at the variable profile's zero first delay, and -0.1 s is clipped
+    # to a told 0 s there) leaves the bound within VARIABLE_ROW_S.
+    shipped, offset = run_batch([_spec("rates", fault, "table2/variable", VARIABLE_ROW_S),
+                                 _spec("rates", fault, "table2/variable", VARIABLE_ROW_S, changing="landing_offset")])
+    assert not shipped.diverged and max(shipped.rmse_m) < 0.2, (shipped.outcome, shipped.rmse_m)
+    assert offset.diverged, offset.outcome
 
 
 def test_given_the_full_splits_default_controller_then_its_check_is_on_and_the_as_told_variant_has_none():
@@ -56,7 +70,7 @@ def test_given_the_full_splits_default_controller_then_its_check_is_on_and_the_a
 
     cfg = load_controller_config(config_file(f"controllers/{SPLIT_CONTROLLER['full']}.toml"))
     assert cfg.motor_predictor.delay_check == "rates" and cfg.delay_info == "measured"
-    assert cfg.motor_predictor.check_while_changing == "landing_offset"
+    assert cfg.motor_predictor.check_while_changing == "affine_fit"
     as_told = load_controller_config(config_file("controllers/measured_full_as_told.toml"))
     assert as_told.motor_predictor.delay_check == "off" and as_told.delay_info == "measured"
     law = {k: v for k, v in cfg.motor_predictor.__dict__.items() if not k.startswith(("check_", "delay_check"))}

@@ -26,6 +26,19 @@ commands in flight are the controller's own, so the data say which delay acts: e
   small first delay a scale gives no offset). Measured and dropped: the offset h_r minus the equally forgotten
   told age while changing: h_r lags the rising delay by up to 0.1-0.2 s (it stayed at 0 until 3.5 s on the
   variable profile), and the exact echo lost both variable rows.
+* **The affine fit while the told age changes** (``check_while_changing = "affine_fit"``): no lagging delay
+  estimate at all. The error of the echo is persistent (a scale, a bias), so each of ``DCHK_HYPOTHESES`` affine
+  corrections ``h = a h_t + b`` (a in ``HYP_SCALES``, b on a ``HYP_BIAS_STEP_S`` grid around 0) says which torque
+  is in force at every step however fast the delay changes; the least squares of the measured angular
+  acceleration on that torque (both low-passed alike, ``HYP_SIGNAL_FILTER_S``), forgotten over ``check_fit_s``,
+  scores each (as the candidates above). The one flown starts at scale 1 and the landing offset (the base), is
+  replaced only by one that explains ``HYP_CONFIDENT`` more of the acceleration's variance, and falls back to
+  the base unless it explains that much more than the base too. A changing told age is what tells a scale from
+  a bias: the fit that stands aside on the variable rows is the one with the most to go on. Measured and
+  dropped (issue 22, the two variable rows, 60 s): the unfiltered scores with echo noise sd 0.05 s put
+  table2/variable's z at 4.8-6.8x the paper (a noisy told age jitters the torque index; a smaller scale jitters
+  less and explained the fast part better); the told age low-passed 0.2 s instead lost both rows under every
+  fault (its lag).
 
 Where the paper is silent (it has no measurement), chosen here: the finite-difference acceleration (the
 sim's state is noise free; a noisy gyro would want the band-pass of ``motor_predictor.inertia_estimate``), the
@@ -55,6 +68,7 @@ from qdelay_sitl.control.layout import (
     CS_MPRED_RATE,
     CS_MPRED_RING,
     DCHK_CANDIDATES,
+    DCHK_HYPOTHESES,
     PRED_RING_LEN,
 )
 from qdelay_sitl.jit import kernel
@@ -74,6 +88,24 @@ _LAND, _LANDED, _TOLDF = 21, 22, 23  # _TOLDF: the told age through the identifi
 _OFF, _ASIDE = 5, 18  # _OFF: the sum of the told age over the warm-up, then the offset at landing; _ASIDE: fit aside
 # _LAND: # the time [s] from the first command to its landing (the first echo), and its flag
 _CAND = 24  # per candidate c: mean phi (3), mean phi^2 (3), mean y phi (3)
+# check_while_changing = "affine_fit": mean y (3), mean y^2 (3), the sums' weight, the hypothesis flown (-1: none),
+# a spare, y low-passed (3); then per hypothesis j (scale HYP_SCALES[j // HYP_NB], bias (j % HYP_NB - HYP_NB // 2)
+# HYP_BIAS_STEP_S) as _CAND and its torque low-passed (3)
+_HYP = _CAND + 9 * DCHK_CANDIDATES
+_HYP_CAND = _HYP + 12
+#: The affine corrections h = scale * told + bias tested while the told age changes: the scales ...
+HYP_SCALES = np.array([0.5, 2.0 / 3.0, 0.8, 1.0, 1.25, 1.5, 2.0])
+HYP_UNIT = 3  # HYP_SCALES[HYP_UNIT] == 1.0
+HYP_NB = DCHK_HYPOTHESES // len(HYP_SCALES)  # ... times this many biases, HYP_BIAS_STEP_S apart around 0
+HYP_BIAS_STEP_S = 0.025
+#: A hypothesis replaces the one flown when it explains this much more of the acceleration's variance, and none
+#: is flown before HYP_MIN_S [s] of data from the first landing.
+HYP_CONFIDENT = 0.05
+HYP_MIN_S = 1.0
+#: The acceleration and each hypothesis's torque are low-passed alike [s] before they are scored: a noisy told
+#: age jitters a hypothesis's torque index, and unfiltered a smaller scale (jittering less) explained the
+#: torque's fast part better (echo noise sd 0.05 s: table2/variable z 4.8x the paper; 0.05 s: 1.8x).
+HYP_SIGNAL_FILTER_S = 0.05
 
 
 @kernel
@@ -174,6 +206,62 @@ def _landing_offset(cp: np.ndarray, cs: np.ndarray) -> None:
 
 
 @kernel
+def _hypothesis_delay(cp: np.ndarray, j: int, h_told: float) -> float:
+    """The delay [s] hypothesis ``j`` makes of the told age: scale x told + bias, clipped to [0, h_max]."""
+    d = HYP_SCALES[j // HYP_NB] * h_told + (j % HYP_NB - HYP_NB // 2) * HYP_BIAS_STEP_S
+    return min(cp[CP_MPRED_HMAX], max(0.0, d))
+
+
+@kernel
+def _update_hypotheses(cp: np.ndarray, cs: np.ndarray, y: np.ndarray) -> None:
+    """One step of the forgotten (``CP_DCHK_FIT``) least squares of y on the torque in force by each affine
+    hypothesis of the told age; the one flown is kept until another explains ``HYP_CONFIDENT`` more of the
+    variance of y, and is the base (scale 1, the bias nearest the landing offset) unless it explains that much
+    more than the base."""
+    b, dt = CS_DCHK, cp[CP_DT]
+    a = dt / (cp[CP_DCHK_FIT] + dt)
+    k, h = int(cs[CS_MPRED_K]), cs[CS_MPRED_H]
+    cs[b + _HYP + 6] += a * (1.0 - cs[b + _HYP + 6])
+    wsum = cs[b + _HYP + 6]
+    var_y = 0.0
+    af = dt / (HYP_SIGNAL_FILTER_S + dt)
+    yf = np.empty(3)
+    for i in range(3):
+        cs[b + _HYP + 9 + i] += af * (y[i] - cs[b + _HYP + 9 + i])
+        yf[i] = cs[b + _HYP + 9 + i]
+        cs[b + _HYP + i] += a * (yf[i] - cs[b + _HYP + i])
+        cs[b + _HYP + 3 + i] += a * (yf[i] * yf[i] - cs[b + _HYP + 3 + i])
+        var_y += max(0.0, cs[b + _HYP + 3 + i] / wsum - (cs[b + _HYP + i] / wsum) ** 2)
+    score = np.zeros(DCHK_HYPOTHESES)
+    for j in range(DCHK_HYPOTHESES):
+        idx = k - 1 - int(round(_hypothesis_delay(cp, j, h) / dt))
+        o = b + _HYP_CAND + 12 * j
+        for i in range(3):
+            raw = cs[CS_MPRED_RING + 4 * (idx % PRED_RING_LEN) + 1 + i] if idx >= 0 else 0.0
+            cs[o + 9 + i] += af * (raw - cs[o + 9 + i])
+            phi = cs[o + 9 + i]
+            cs[o + i] += a * (phi - cs[o + i])
+            cs[o + 3 + i] += a * (phi * phi - cs[o + 3 + i])
+            cs[o + 6 + i] += a * (yf[i] * phi - cs[o + 6 + i])
+            mp = cs[o + i] / wsum
+            var_phi = cs[o + 3 + i] / wsum - mp * mp
+            cov = cs[o + 6 + i] / wsum - cs[b + _HYP + i] / wsum * mp
+            if var_phi > 1e-18 and cov > 0.0:
+                score[j] += cov * cov / var_phi
+    if cs[b + _T] < HYP_MIN_S or var_y <= 0.0:
+        return
+    now = int(cs[b + _HYP + 7])
+    off = _deadband(cs[b + _OFF], cp[CP_DCHK_BIAS_DB])
+    base = HYP_UNIT * HYP_NB + min(HYP_NB - 1, max(0, int(round(off / HYP_BIAS_STEP_S)) + HYP_NB // 2))
+    if now < 0:
+        now = base
+    best = int(np.argmax(score))
+    if score[best] - score[now] >= HYP_CONFIDENT * var_y:
+        now = best
+    cs[b + _HYP + 7] = now if score[now] - score[base] >= HYP_CONFIDENT * var_y else base
+
+
+@kernel
 def delay_check_update(cp: np.ndarray, cs: np.ndarray, w: np.ndarray) -> None:
     """One control step of the check (module docstring): ``w`` (3,) the measured body rates [rad/s]; call
     before the new command is pushed. Leaves the scale and bias for ``corrected_age``."""
@@ -185,6 +273,7 @@ def delay_check_update(cp: np.ndarray, cs: np.ndarray, w: np.ndarray) -> None:
         cs[b + _W : b + _W + 3] = w
         cs[b + _INIT] = 1.0
         cs[b + _A] = 1.0
+        cs[b + _HYP + 7] = -1.0
         return
     y = (w - cs[b + _W : b + _W + 3]) / dt
     cs[b + _W : b + _W + 3] = w
@@ -206,8 +295,19 @@ def delay_check_update(cp: np.ndarray, cs: np.ndarray, w: np.ndarray) -> None:
     if cs[CS_MPRED_ECHO] == 1.0:  # the told age lagged as the identifier's sums lag the delay they show
         h_t = cs[CS_MPRED_H]
         cs[b + _TOLDF] = h_t if cs[b + _TOLDF] == 0.0 else cs[b + _TOLDF] + a * (h_t - cs[b + _TOLDF])
+    if cp[CP_DCHK_STEADY] == 3.0 and cs[b + _LANDED] != 0.0 and cs[CS_MPRED_ECHO] == 1.0:
+        _update_hypotheses(cp, cs, y)
     if cs[b + _T] >= cp[CP_DCHK_WARMUP] and cs[CS_MPRED_ECHO] == 1.0 and conf >= CONFIDENT:
         _fit(cp, cs, cs[b + _TOLDF], dt / (cp[CP_DCHK_FIT] + dt))
+
+
+@kernel
+def _hypothesis_flown(cp: np.ndarray, cs: np.ndarray) -> int:
+    """The affine hypothesis flown (check_while_changing = "affine_fit", the fit aside after the warm-up), or -1."""
+    b = CS_DCHK
+    if cp[CP_DCHK_STEADY] != 3.0 or cs[b + _ASIDE] == 0.0 or cs[b + _T] < cp[CP_DCHK_WARMUP] + 1.5 * cp[CP_DT]:
+        return -1
+    return int(cs[b + _HYP + 7])
 
 
 @kernel
@@ -216,12 +316,19 @@ def corrected_age(cp: np.ndarray, cs: np.ndarray, h_told: float) -> float:
     b = CS_DCHK
     if cs[b + _WFIT] == 0.0:  # before the fit: the first command's age at landing (none of the told value)
         return cs[b + _LAND] if cs[b + _LANDED] == 1.0 else h_told
-    if cp[CP_DCHK_STEADY] == 2.0 and cs[b + _ASIDE] != 0.0 and cs[b + _T] >= cp[CP_DCHK_WARMUP] + 1.5 * cp[CP_DT]:
+    j = _hypothesis_flown(cp, cs)
+    if j >= 0:  # the fit aside: the affine hypothesis the rates confirm best
+        return _hypothesis_delay(cp, j, h_told)
+    if cp[CP_DCHK_STEADY] >= 2.0 and cs[b + _ASIDE] != 0.0 and cs[b + _T] >= cp[CP_DCHK_WARMUP] + 1.5 * cp[CP_DT]:
         return max(0.0, h_told + _deadband(cs[b + _OFF], cp[CP_DCHK_BIAS_DB]))  # the fit aside: the landing's offset
     return max(0.0, cs[b + _A] * h_told + cs[b + _B])
 
 
 @kernel
-def check_scale(cs: np.ndarray) -> float:
-    """The fitted scale of the told age (1 until the fit has run): the told age's rate of change scales by it."""
-    return cs[CS_DCHK + _A] if cs[CS_DCHK + _WFIT] != 0.0 else 1.0
+def check_scale(cp: np.ndarray, cs: np.ndarray) -> float:
+    """The fitted scale of the told age (1 until the fit has run; the affine hypothesis's while it is flown): the
+    told age's rate of change scales by it."""
+    if cs[CS_DCHK + _WFIT] == 0.0:
+        return 1.0
+    j = _hypothesis_flown(cp, cs)
+    return HYP_SCALES[j // HYP_NB] if j >= 0 else cs[CS_DCHK + _A]

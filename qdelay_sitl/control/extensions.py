@@ -60,7 +60,7 @@ MOTOR_PREDICTORS = ("off", "measured", "fixed_horizon")
 INERTIA_ESTIMATES = ("off", "band_pass")
 DELAY_CHECKS = ("off", "rates")
 GAIN_ADAPTATIONS = ("off", "ringing")
-CHECK_WHILE_CHANGING = ("as_told", "landing_offset")
+CHECK_WHILE_CHANGING = ("as_told", "landing_offset", "affine_fit")
 
 
 @dataclass(frozen=True)
@@ -168,7 +168,7 @@ class MotorPredictorConfig:
     check_step_s: float = 0.025
     check_warmup_s: float = 2.0
     check_steady_only: bool = False
-    check_while_changing: str = "as_told"  # "as_told" | "landing_offset": while the fit stands aside (delay_check.py)
+    check_while_changing: str = "as_told"  # "as_told" | "landing_offset" | "affine_fit": while the fit stands aside
 
 
 def motor_predictor_config(sec: Section) -> MotorPredictorConfig:

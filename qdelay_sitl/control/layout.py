@@ -96,7 +96,8 @@ CP_DCHK_BIAS_DB = 153  # dead band [s] of the fitted bias around 0
 CP_DCHK_STEP = 154  # spacing [s] of the candidate delays over [0, CP_MPRED_HMAX]
 CP_DCHK_WARMUP = 155  # time [s] before the fit is used (the told age as is until then)
 CP_DCHK_STEADY = 156  # 1: the check acts on a steady told age only (stands aside while it changes); 2: and then adds
-# the told age's offset at the first landing (check_while_changing = "landing_offset")
+# the told age's offset at the first landing (check_while_changing = "landing_offset"); 3: the affine correction of
+# the told age the rates confirm best, tested over the whole run (check_while_changing = "affine_fit")
 # Extension (not in the paper): response-driven feedback reduction of the outer loop, control/gain_adapt.py
 CP_GA_MODE = 157  # 0: off (eqs 6-7 as they are), 1: the weight rho moves the feedback toward the floor gains
 CP_GA_K1F = 158  # (3,) the floor's K_1p
@@ -152,7 +153,8 @@ CS_EST_AF = CS_EST_AGE + 4  # (3,) [m/s^2]
 CS_IQ = CS_EST_AGE + 7  # (3,) integral of e_1q [rad s] (CP_KI_Q)
 CS_DCHK = CS_IQ + 3  # (DCHK_LEN,) the delay check's filters, sums and fit (control/delay_check.py)
 DCHK_CANDIDATES = 33  # at most this many candidate delays
-DCHK_LEN = 24 + 9 * DCHK_CANDIDATES
+DCHK_HYPOTHESES = 91  # affine corrections of the told age tested while it changes (delay_check.py: 7 x 13)
+DCHK_LEN = 24 + 9 * DCHK_CANDIDATES + 12 + 12 * DCHK_HYPOTHESES
 # response-driven feedback reduction (control/gain_adapt.py): its weight rho, the low-passed s, the energy
 CS_GA_INIT = CS_DCHK + DCHK_LEN  # 1 once it has run
 CS_GA_RHO = CS_GA_INIT + 1  # rho in [0, 1]

@@ -136,7 +136,7 @@ def motor_horizon(cp: np.ndarray, cs: np.ndarray) -> int:
     if cp[CP_MPRED_MODE] != 1.0 or cs[CS_MPRED_ECHO] != 1.0:
         return motor_in_flight(cp, cs)
     h = _told_age(cp, cs)
-    r = cs[CS_MPRED_RATE] * (check_scale(cs) if cp[CP_DCHK_MODE] != 0.0 else 1.0)
+    r = cs[CS_MPRED_RATE] * (check_scale(cp, cs) if cp[CP_DCHK_MODE] != 0.0 else 1.0)
     return _steps(cp, min(cp[CP_MPRED_HMAX], max(0.0, h * (1.0 + r) + r * cp[CP_MPRED_HTAU])))
 
 
