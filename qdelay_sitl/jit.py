@@ -14,12 +14,14 @@ are keyed by numba's own version check.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import importlib
 import re
 import sys
 import types
+from collections.abc import Iterator
 from pathlib import Path
 
 from numba import njit
@@ -226,6 +228,57 @@ class _CacheOnFirstUse:
         return getattr(cache, name)
 
 
+class _KeptInterrupts:
+    """Ctrl-C / SIGTERM (``KeyboardInterrupt``, ``cli.interrupts_raise``) that arrived while numba compiled.
+
+    LLVM hands a compiled object to numba through a ctypes callback; a KeyboardInterrupt raised in it is
+    *unraisable*: Python printed it as a traceback and dropped it, numba then failed to cache the kernel
+    with ``RuntimeError: no compiled object yet``, and an interrupted first ``margin`` or ``reproduce`` ended
+    in a traceback (exit 1) instead of the clean stop (exit 130). Inside ``compiling()`` such an interrupt
+    is kept, not printed, and raised again as a KeyboardInterrupt when numba returns or fails."""
+
+    def __init__(self) -> None:
+        self.depth = 0
+        self.kept = 0
+        self._hook = None
+
+    def _unraisable(self, unraisable) -> None:  # noqa: ANN001 - sys.UnraisableHookArgs
+        if isinstance(unraisable.exc_value, KeyboardInterrupt):
+            self.kept += 1
+        elif self._hook is not None:
+            self._hook(unraisable)
+
+    @contextlib.contextmanager
+    def compiling(self) -> Iterator[None]:
+        if self.depth == 0:
+            self._hook, sys.unraisablehook, self.kept = sys.unraisablehook, self._unraisable, 0
+        self.depth += 1
+        try:
+            yield
+        except RuntimeError:
+            if self.kept:
+                raise KeyboardInterrupt from None
+            raise
+        finally:
+            self.depth -= 1
+            if self.depth == 0:
+                sys.unraisablehook, self._hook = self._hook, None
+        if self.kept and self.depth == 0:
+            raise KeyboardInterrupt
+
+
+_INTERRUPTS = _KeptInterrupts()
+
+
+def _compile_keeping_interrupts(compile_fn):  # noqa: ANN001, ANN202 - a dispatcher's bound compile
+    @functools.wraps(compile_fn)
+    def compile_(sig):  # noqa: ANN001, ANN202 - numba's signature and its entry point
+        with _INTERRUPTS.compiling():
+            return compile_fn(sig)
+
+    return compile_
+
+
 def kernel(fn=None, **options):
     """``@kernel`` / ``@kernel(parallel=True)``: ``numba.njit(cache=True, **options)`` with the cache keyed
     on the sources of every project module the kernel compiles in (see the module docstring)."""
@@ -233,6 +286,7 @@ def kernel(fn=None, **options):
     def wrap(f):
         dispatcher = njit(**options)(f)  # not cache=True: numba's own FunctionCache would be built, then replaced
         dispatcher._cache = _CacheOnFirstUse(dispatcher)
+        dispatcher.compile = _compile_keeping_interrupts(dispatcher.compile)  # numba calls self.compile(sig)
         return dispatcher
 
     return wrap(fn) if fn is not None else wrap
