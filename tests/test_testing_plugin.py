@@ -29,7 +29,11 @@ from qdelay_sitl.testing.tracking import CommandedPath, check_tracks, constant, 
 REPO = Path(__file__).resolve().parent.parent
 CONFIGS = REPO / "qdelay_sitl" / "configs"
 ROBUST = CONFIGS / "controllers" / "robust.toml"
-pytestmark = pytest.mark.timeout(60)
+# Hang guards, not speed limits: an inner run that starts two SITLs took 10-31 s at load 1-10 on the 2-core CI
+# machine and 50.4 s at load 15 (three realtime loops and two builds beside it), where the old 50 s guard
+# killed a run that was working. A run that hangs is still caught, with its output (run_inner).
+INNER_GUARD_S = 180.0
+pytestmark = pytest.mark.timeout(INNER_GUARD_S + 60)
 
 
 # ---------------------------------------------------------------------------------------------- helpers
@@ -49,7 +53,8 @@ def _left_behind(marker: str) -> dict[int, str]:
     return {pid: c for pid, c in _cmdlines().items() if marker in c and pid != me}
 
 
-def run_inner(tmp_path: Path, source: str, *args: str, timeout_s: float = 50.0) -> subprocess.CompletedProcess:
+def run_inner(tmp_path: Path, source: str, *args: str,
+              timeout_s: float = INNER_GUARD_S) -> subprocess.CompletedProcess:
     """Run ``source`` as ``test_inner.py`` with a fresh pytest in ``tmp_path/inner``; afterwards assert no
     process whose command line names that directory (every config and log of the run lives there) is
     alive."""
@@ -61,8 +66,16 @@ def run_inner(tmp_path: Path, source: str, *args: str, timeout_s: float = 50.0) 
            str(d / "test_inner.py"), *args]
     p = subprocess.Popen(cmd, cwd=d, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                          start_new_session=True)
+    hung = False
     try:
         out, _ = p.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        hung = True
+        os.killpg(p.pid, 9)
+        try:
+            out, _ = p.communicate(timeout=10)
+        except subprocess.TimeoutExpired:  # a grandchild still holds the pipe: report without its output
+            out = ""
     finally:
         if p.poll() is None:
             os.killpg(p.pid, 9)
@@ -77,6 +90,7 @@ def run_inner(tmp_path: Path, source: str, *args: str, timeout_s: float = 50.0) 
         except ProcessLookupError:
             pass
     assert not left, f"processes left behind by the inner run: {left}\n{out}"
+    assert not hung, f"the inner run did not end within {timeout_s} s; its output:\n{out}"
     return res
 
 
@@ -286,7 +300,7 @@ EXAMPLE = REPO / "examples" / "user_project" / "tests" / "test_vehicle_with_dela
 def test_the_documented_example_passes_as_a_users_ci_would_run_it(tmp_path):
     """Given the README's example file copied as is, when pytest runs it in a fresh directory, then it passes
     (real plant and gateway, 0.2 s injected delay, MAVLink arm/takeoff/setpoints/land) and leaves nothing."""
-    res = run_inner(tmp_path, EXAMPLE.read_text(), timeout_s=90.0)
+    res = run_inner(tmp_path, EXAMPLE.read_text())
     assert res.returncode == 0 and "1 passed" in res.stdout, res.stdout
 
 
@@ -306,5 +320,5 @@ def test_ardupilot_identity_flies_guided_setpoints_through_the_kit(tmp_path):
             sitl.assert_tracks(rmse_below=0.3, settle_s=3.0)
             sitl.land()
             sitl.wait_landed(timeout_s=30.0)
-    """, timeout_s=100.0)
+    """)
     assert res.returncode == 0 and "1 passed" in res.stdout, res.stdout
