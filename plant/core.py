@@ -1,8 +1,9 @@
 """The plant process's pure core: one vehicle, its command delay line and (split = "outer") the onboard
 attitude loop. No I/O, no clock: times are passed in.
 
-It runs the control step of ``qdelay_sitl.sim.step`` that the batched runner runs, so a lockstep flight
-over Zenoh reproduces the in-process run (same kernels, same order, same floating-point expressions):
+Its control step is the batched runner's: the same plant step (``qdelay_sitl.sim.step.plant_steps``) and
+bound verdict (``bound_verdict``), called, not copied, so a lockstep flight over Zenoh reproduces the
+in-process run:
 
 1. control step k starts at t_k = k * control_dt; the state x(t_k) is sent (``state_for_step``);
 2. the command computed from it (seq k) is pushed into the delay line with send time t_k;
@@ -12,20 +13,23 @@ over Zenoh reproduces the in-process run (same kernels, same order, same floatin
    then the newest command arrived by t_k is applied (``DelayLine.pop_applied(t_k)``; the runner's
    ``schedule`` is the same rule); before any arrived, the controller's trim is held: rotor speeds
    for thrust m_hat g (split "full"), or tau_p = (0, 0, m_hat g), psi_d = initial yaw (split "outer");
-4. split "outer": the onboard attitude loop (16)-(27) and mixer (4) run on x(t_k) with the applied
-   (tau_p, psi_d) -- the network delay hits only the outer loop;
-5. ``substeps`` physics steps with the rotor command held (``plant_step``, RK4), at the runner's times
-   ``t_k + j dt`` (written as the runner writes them);
-6. logging every ``log_every`` control steps, of the state after step k (as the runner does);
-   a run that leaves the divergence bound stops.
+4. the plant step: split "outer": the onboard attitude loop (16)-(27) and mixer (4) on x(t_k) with the
+   applied (tau_p, psi_d) -- the network delay hits only the outer loop; then ``substeps`` physics steps
+   with the rotor command held;
+5. the bound verdict on the distance to the reference: a flight that leaves the divergence bound stops
+   (the runner flies on, to tell "left the bound" from "diverged"); a session that a ground station
+   flies (``divergence_stops`` False) stops only on a non-finite state;
+6. logging every ``log_every`` control steps, of the state after step k (as the runner does).
 
 Realtime mode uses the same core with wall-clock arrival times and pops the delay line every physics
-step (``pop_every_substep``) so the injected delay is honoured to one physics step. In split "outer"
-the onboard attitude loop then ticks when a new outer command is applied (at that physics step, on
-the state of that moment) instead of waiting for the next control step, and otherwise at the latest
-1.5 control periods after its previous tick (commands late or lost), so it keeps the control rate on
-average and its adaptive law integrates once per period as designed; the outer command's delay error
-drops from up to one control period to one physics step. Lockstep is unchanged (steps 1-6).
+step (``pop_every_substep``) so the injected delay is honoured to one physics step: the plant step then
+runs one physics step at a time (``physics``). In split "outer" the onboard attitude loop then ticks
+when a new outer command is applied (at that physics step, on the state of that moment) instead of
+waiting for the next control step, and otherwise at the latest 1.5 control periods after its previous
+tick (commands late or lost), so it keeps the control rate on average and its adaptive law integrates
+once per period as designed; the outer command's delay error drops from up to one control period to one
+physics step. A failsafe (``failsafe``: rotor speeds forced by the watchdog) replaces the held command
+at every physics step. Lockstep is unchanged (steps 1-6).
 """
 
 from __future__ import annotations
@@ -36,11 +40,19 @@ import numpy as np
 
 from qdelay_sitl.config.scenarios import Scenario, controller_airframe
 from qdelay_sitl.control import onboard as onboard_section
-from qdelay_sitl.control.api import Controller, OuterCommand
+from qdelay_sitl.control.api import Controller
+from qdelay_sitl.control.layout import CP_DIM, CS_DIM
 from qdelay_sitl.delay import DelayLine, DelayProfile, profile_from_config
-from qdelay_sitl.delay.site import DELAY_ON_FOR_SPLIT
-from qdelay_sitl.model.dynamics import plant_params, plant_step
-from qdelay_sitl.sim.step import initial_hold, physics_substeps, scenario_disturbance
+from qdelay_sitl.delay.site import DELAY_ON_CODES, DELAY_ON_FOR_SPLIT, MOTORS_DELAYED, POSITION_DELAYED
+from qdelay_sitl.model.dynamics import plant_params
+from qdelay_sitl.sim.step import (
+    IN_BOUND,
+    NON_FINITE,
+    bound_verdict,
+    initial_hold,
+    plant_steps,
+    scenario_disturbance,
+)
 from qdelay_sitl.sim.step import initial_state as runner_initial_state
 from qdelay_sitl.spill import SpillColumn
 from qdelay_sitl.trajectories import REFERENCE_CHUNK_STEPS, ReferenceChunks, control_steps
@@ -160,6 +172,7 @@ class PlantCore:
             raise ValueError(f"split must be 'full' or 'outer', got {split!r}")
         self.scenario = s
         self.split = split
+        self.code = DELAY_ON_CODES[DELAY_ON_FOR_SPLIT[split]]  # the plant step's placement code (delay/site.py)
         self.dtc = s.control_dt_s
         self.dtp = s.physics_dt_s
         self.substeps = s.substeps
@@ -187,10 +200,12 @@ class PlantCore:
         self.events: list[str] = []  # what the core did that the shell should log (drained by it)
         self.k = 0
         self.stopped_at = -1
+        self._bound_m = float(s.divergence_bound_m)
         self.divergence_stops = True  # False: only a non-finite state stops the flight (plant/crash.py)
         self.failsafe: np.ndarray | None = None  # rotor speeds forced by the watchdog, or None
         self.log = PlantLog()
-        self._rotor_cmd = np.zeros(4)
+        self._rotor_cmd = np.zeros(4)  # the rotor command in force [rad/s] (written by the plant step)
+        self._no_loop = (np.zeros(CP_DIM), np.zeros(CS_DIM))  # split "full": no onboard loop (row, state)
         self._applied_n = 0  # line.stats.applied at the last look: a change = a new command applied
         # realtime split "outer": physics steps since the onboard loop's last tick, and the most it waits
         self._tick_timeout = self.substeps + (self.substeps + 1) // 2
@@ -284,53 +299,58 @@ class PlantCore:
         self._applied_n = n
         return fresh
 
-    def _rotor_command(self) -> np.ndarray:
+    def _plant_steps(self, tick: bool, j0: int, j1: int) -> int:
+        """The plant step (``sim.step.plant_steps``) over physics steps ``j0``..``j1`` of control step k:
+        with ``tick`` the applied command becomes the rotor command first (split "outer": the onboard
+        attitude loop ticks); a failsafe is the rotor command at every physics step instead. Returns the
+        bound verdict after them (``sim.step.bound_verdict``)."""
+        code, held = self.code, self.current
         if self.failsafe is not None:
-            return self.failsafe
-        if self.split == "full":
-            self._rotor_cmd[:] = self.current
-        else:  # the onboard attitude loop: Controller.attitude = step.held_rotor_command's code 1
-            c = self.current
-            self._rotor_cmd[:] = self.onboard.attitude(self.t_s, self.x, OuterCommand(c[0:3], c[3]))
+            code, held, tick = MOTORS_DELAYED, self.failsafe, True
+        elif tick and code == POSITION_DELAYED:
             self._since_tick = 0
-        return self._rotor_cmd
+        row, state = self._no_loop if self.onboard is None else (self.onboard.row, self.onboard.state)
+        self._since_tick += j1 - j0
+        return plant_steps(code, tick, row, state, self.x, self.rotor, held, self._rotor_cmd, self.k, j0, j1,
+                           self.substeps, self.dtp, self.pp, 0, self.reference.p(self.k), self._bound_m)
 
-    def _event_ticks(self) -> bool:
-        """Realtime split "outer": the onboard loop ticks on a new command, not on the control grid."""
-        return self.pop_every_substep and self.split == "outer"
-
-    def begin_step(self, t_now_s: float | None = None) -> np.ndarray:
-        """Steps 3-4 of control step k: apply the newest arrived command; returns the rotor command."""
+    def _begin(self, t_now_s: float | None) -> bool:
+        """Step 3 of control step k: the staged onboard config, then the newest arrived command applied.
+        Returns whether the plant step turns it into rotor speeds (in realtime split "outer": only a new
+        command, or the onboard loop's timeout, ticks it)."""
         if self._staged is not None:
             self._apply_onboard_config()
         fresh = self._apply(self.t_s if t_now_s is None else t_now_s)
-        if self._event_ticks() and not fresh and self._since_tick < self._tick_timeout:
-            return self._rotor_cmd if self.failsafe is None else self.failsafe
-        return self._rotor_command()
+        event_ticks = self.pop_every_substep and self.split == "outer"
+        return not (event_ticks and not fresh and self._since_tick < self._tick_timeout)
+
+    def begin_step(self, t_now_s: float | None = None) -> np.ndarray:
+        """Steps 3-4 of control step k, before its first physics step (realtime): apply the newest arrived
+        command; returns the rotor command in force (the plant step with no physics step)."""
+        self._plant_steps(self._begin(t_now_s), 0, 0)
+        return self._rotor_cmd
 
     def physics(self, j: int, rotor_cmd: np.ndarray, t_now_s: float | None = None) -> np.ndarray:
-        """Physics sub-step ``j`` of control step k. With ``pop_every_substep`` (realtime) the delay line
-        is read again at ``t_now_s`` first (split "outer": a new command ticks the onboard loop on the
-        current state); returns the command used."""
+        """Physics step ``j`` of control step k (the plant step over that one) with ``rotor_cmd`` in force.
+        With ``pop_every_substep`` (realtime) the delay line is read again at ``t_now_s`` first (split
+        "full": the applied command is the rotor command; "outer": a new command ticks the onboard loop on
+        the current state); returns the command used."""
+        tick = False
         if j > 0 and self.pop_every_substep and t_now_s is not None:
             fresh = self._apply(t_now_s)
-            if self.split == "full" or fresh or self._since_tick >= self._tick_timeout:
-                rotor_cmd = self._rotor_command()
-            elif self.failsafe is not None:
-                rotor_cmd = self.failsafe
-        t = self.k * self.substeps * self.dtp
-        plant_step(self.x, self.rotor, rotor_cmd, t + j * self.dtp, self.dtp, self.pp, 0)
-        self._since_tick += 1
-        return rotor_cmd
+            tick = self.split == "full" or fresh or self._since_tick >= self._tick_timeout
+        if rotor_cmd is not self._rotor_cmd:
+            self._rotor_cmd[:] = rotor_cmd
+        self._plant_steps(tick, j, j + 1)
+        return self._rotor_cmd
 
-    def end_step(self, err_m: float | None = None) -> None:
-        """Step 6: divergence test (``err_m``: distance to the reference, if already computed), log,
+    def end_step(self, verdict: int | None = None) -> None:
+        """Steps 5-6: the bound verdict (``verdict``: the plant step's, if it gave one for this state), log,
         advance k."""
         k = self.k
-        if err_m is None:
-            d = self.x[0:3] - self.reference.p(k)
-            err_m = math.sqrt(float(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]))
-        if not (err_m <= self.scenario.divergence_bound_m) and (self.divergence_stops or not math.isfinite(err_m)):
+        if verdict is None:
+            verdict = bound_verdict(self.x, self.reference.p(k), self._bound_m)
+        if verdict != IN_BOUND and (self.divergence_stops or verdict == NON_FINITE):
             self.stopped_at = k
         if k % self.log_every == 0:
             lg = self.log
@@ -347,11 +367,9 @@ class PlantCore:
         self.k += 1
 
     def step_lockstep(self) -> None:
-        """One whole control step in sim time (the command for step k must have been pushed)."""
-        cmd = self.begin_step()
-        err = physics_substeps(self.x, self.rotor, cmd, self.k, self.substeps, self.dtp, self.pp, 0,
-                               self.reference.p(self.k))
-        self.end_step(err)
+        """One whole control step in sim time (the command for step k must have been pushed): the runner's
+        plant step over all ``substeps`` physics steps, then its bound verdict."""
+        self.end_step(self._plant_steps(self._begin(None), 0, self.substeps))
 
     def state_for_step(self) -> np.ndarray:
         return self.x.copy()

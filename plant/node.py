@@ -60,13 +60,14 @@ class PlantNode:
             self.core.pp.ground_z[0] = session_ground_z_m(scen.ground_z_m, self.core.ref_p, self.core.x)
             self.core.divergence_stops = divergence_ends_session(cfg.mavlink)
         # load the numba kernels now (a first call costs ~0.3 s warm, tens of seconds cold), not inside the
-        # paced loop, where a cold compile also delayed a Ctrl-C past the launcher's 1.5 s: lockstep's step
-        # and realtime's per-substep physics are different kernels
+        # paced loop, where a cold compile also delayed a Ctrl-C past the launcher's 1.5 s: the plant step and
+        # the bound verdict (lockstep's step), and the distance realtime's end of a step computes
         if warm:  # once per process (the kernels are the process's): a fleet warms with its first vehicle
             w = PlantCore(scen, cfg.split, None, controller_kind=cfg.controller)
             w.push_command(0, w.hold0)
             w.step_lockstep()
             w.physics(0, w.begin_step())
+            w.end_step()
         if ps.delay_path in ("state", "both"):
             state_profile = profile_from_config(ps.state_delay, cfg.source.resolve().parent, source=cfg.source,
                                                 key="plant.state_delay")

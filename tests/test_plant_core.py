@@ -5,10 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import plant.core
 from plant.core import GridProfile, PlantCore
 from qdelay_sitl.config.scenarios import load_scenario
 from qdelay_sitl.delay import DelayProfile
 from qdelay_sitl.delay.noise import DuplicationModel, LossModel, UniformJitter
+from qdelay_sitl.delay.site import POSITION_DELAYED
 from qdelay_sitl.sim.step import initial_hold, initial_state
 
 OVERRIDES = {"duration_s": 1.0, "delay_on": "position", "sim": {"control_dt_s": 0.004}}
@@ -20,15 +22,18 @@ def _outer_core(realtime: bool) -> PlantCore:
                      controller_kind="lee")
 
 
-def _count_ticks(core: PlantCore) -> list[int]:
+def _count_ticks(core: PlantCore, monkeypatch) -> list[int]:
+    """The control step of every onboard attitude-loop tick: a plant step (``sim.step.plant_steps``) asked to
+    turn the applied outer command into rotor speeds (``tick``) through the attitude loop (code 1)."""
     ticks: list[int] = []
-    inner = core.onboard.attitude
+    inner = plant.core.plant_steps
 
-    def counted(t_s, x, outer):
-        ticks.append(core.k)
-        return inner(t_s, x, outer)
+    def counted(code, tick, *rest):
+        if tick and code == POSITION_DELAYED:
+            ticks.append(core.k)
+        return inner(code, tick, *rest)
 
-    core.onboard.attitude = counted
+    monkeypatch.setattr(plant.core, "plant_steps", counted)
     return ticks
 
 
@@ -38,9 +43,11 @@ def _climb(core: PlantCore) -> np.ndarray:
     return hold
 
 
-def test_given_realtime_outer_when_command_arrives_mid_step_then_onboard_loop_applies_it_at_that_physics_step():
+def test_given_realtime_outer_when_command_arrives_mid_step_then_onboard_loop_applies_it_at_that_physics_step(
+    monkeypatch,
+):
     core = _outer_core(realtime=True)
-    ticks = _count_ticks(core)
+    ticks = _count_ticks(core, monkeypatch)
     dtp = core.dtp
     cmd = core.begin_step(0.0)  # ticks once on the held trim
     trim_rotor = cmd.copy()
@@ -53,9 +60,11 @@ def test_given_realtime_outer_when_command_arrives_mid_step_then_onboard_loop_ap
     assert len(ticks) == 2 and np.all(cmd > trim_rotor)  # and the onboard loop turned it into rotor speeds
 
 
-def test_given_realtime_outer_without_new_commands_then_onboard_loop_ticks_every_one_and_a_half_periods():
+def test_given_realtime_outer_without_new_commands_then_onboard_loop_ticks_every_one_and_a_half_periods(
+    monkeypatch,
+):
     core = _outer_core(realtime=True)
-    ticks = _count_ticks(core)
+    ticks = _count_ticks(core, monkeypatch)
     for k in range(10):
         t0 = k * core.dtc
         cmd = core.begin_step(t0)
@@ -66,9 +75,9 @@ def test_given_realtime_outer_without_new_commands_then_onboard_loop_ticks_every
     assert len(ticks) == 1 + (steps - 1) // core._tick_timeout  # never starved, never more than needed
 
 
-def test_given_lockstep_outer_then_onboard_loop_ticks_exactly_once_per_control_step():
+def test_given_lockstep_outer_then_onboard_loop_ticks_exactly_once_per_control_step(monkeypatch):
     core = _outer_core(realtime=False)
-    ticks = _count_ticks(core)
+    ticks = _count_ticks(core, monkeypatch)
     for k in range(25):
         core.push_command(k, core.hold0)
         core.step_lockstep()

@@ -40,19 +40,20 @@ from qdelay_sitl.sim.metrics import SETTLE_S, rmse_per_axis
 from qdelay_sitl.sim.metrics import diverged as diverged_metric
 from qdelay_sitl.sim.results import RunResult
 from qdelay_sitl.sim.step import (
-    held_rotor_command,
+    BLOWN_UP,
+    IN_BOUND,
     initial_hold,
     initial_state,
-    physics_substeps,
+    plant_steps,
     scenario_disturbance,
 )
 from qdelay_sitl.trajectories import reference_grid
 
-#: A run that left its bound keeps flying (its metrics count it out) until its error exceeds this many
-#: bounds or goes non-finite, so that leaving the bound through a steady offset ("left the bound") is told
-#: apart from blowing up ("diverged"); ``RunResult.outcome`` carries the verdict.
-BLOWUP_FACTOR = 5.0
-#: ... or until it has stayed out, within that, for this long [s] ("left the bound": a steady offset).
+#: A run that left its bound keeps flying (its metrics count it out) until its error exceeds
+#: ``BLOWUP_FACTOR`` bounds or goes non-finite (``step.bound_verdict``), so that leaving the bound through a
+#: steady offset ("left the bound") is told apart from blowing up ("diverged"); ``RunResult.outcome``
+#: carries the verdict. ... or until it has stayed out, within that, for this long [s] ("left the bound": a
+#: steady offset).
 OUT_FOR_S = 5.0
 
 
@@ -97,12 +98,13 @@ def _state_seen(n, k, xn, echo, seen, sring, sheld, sinfo) -> int:
 
 
 @kernel
-def _check_bound(n, k, err, bound_m, substeps, dt_phys, stopped_at, blown_at, settled_out) -> None:
-    """Mark run ``n`` at step ``k``: left its bound (``stopped_at``), blew up or stayed out ``OUT_FOR_S``
-    (``blown_at``; ``settled_out`` for the latter). ``err`` [m] is the position error after the step."""
-    if stopped_at[n] < 0 and not (err <= bound_m):  # catches NaN too
+def _check_bound(n, k, verdict, substeps, dt_phys, stopped_at, blown_at, settled_out) -> None:
+    """Mark run ``n`` at step ``k`` by the plant step's ``verdict`` (``step.bound_verdict``): left its bound
+    (``stopped_at``), blew up or stayed out ``OUT_FOR_S`` (``blown_at``; ``settled_out`` for the latter). The run
+    flies on past its bound (the plant process stops there instead)."""
+    if stopped_at[n] < 0 and verdict != IN_BOUND:  # NaN too
         stopped_at[n] = k
-    if not (err <= BLOWUP_FACTOR * bound_m):
+    if verdict >= BLOWN_UP:
         blown_at[n] = k
     elif stopped_at[n] >= 0 and (k - stopped_at[n]) * substeps * dt_phys >= OUT_FOR_S:
         settled_out[n] = 1
@@ -160,6 +162,9 @@ def _fly_runs(n_begin, n_end, x, rotor, cp, cs, delay_on, ref_p, ref_v, ref_a, r
         ring, current, cur_idx, xn = ring_all[n], current_all[n], cur_idx_all[n], x[n]
         rotor_cmd = np.zeros(4)
         echo = -1.0 if cur_idx < 0 else echo_all[n]
+        # a control step's plant step ticks and starts at physics step 0; typed as the plant process passes
+        # them (bool, int64), not as literals, so that plant_steps compiles once for both callers
+        tick, j_first = np.bool_(True), np.int64(0)
         for k in range(k_begin, k_end):
             if blown_at[n] < 0:
                 ks = k if sinfo[n, 0] == 0 else _state_seen(n, k, xn, echo, seen, sring, sheld, sinfo)
@@ -174,9 +179,9 @@ def _fly_runs(n_begin, n_end, x, rotor, cp, cs, delay_on, ref_p, ref_v, ref_a, r
                     current[:] = ring[idx % ring.shape[0]]
                     cur_idx = idx
                     echo = (k - idx) * cp[n, CP_DT]  # age of the command in force when it took effect
-                held_rotor_command(delay_on[n], cp[n], cs[n], xn, current, rotor_cmd)
-                err = physics_substeps(xn, rotor[n], rotor_cmd, k, substeps, dt_phys, pp, n, ref_p[k])
-                _check_bound(n, k, err, bound_m[n], substeps, dt_phys, stopped_at, blown_at, settled_out)
+                verdict = plant_steps(delay_on[n], tick, cp[n], cs[n], xn, rotor[n], current, rotor_cmd, k, j_first,
+                                      substeps, substeps, dt_phys, pp, n, ref_p[k], bound_m[n])
+                _check_bound(n, k, verdict, substeps, dt_phys, stopped_at, blown_at, settled_out)
             if k % log_every == 0 and k // log_every < log_p.shape[1]:
                 _log_sample(n, k // log_every, stopped_at[n] < 0, xn, cs[n], rotor[n], cur_idx,
                             log_p, log_q, log_yaw, log_k, log_rotor, log_idx)

@@ -1,11 +1,17 @@
-"""The one control step of the closed loop, shared by the batched runner (``qdelay_sitl.sim.runner``)
-and the plant process's core (``plant.core.PlantCore``), so that a lockstep flight over Zenoh equals
-the in-process run by construction: both sides call these functions, not copies of them.
+"""The one closed-loop step, shared by the batched runner (``qdelay_sitl.sim.runner``) and the plant
+process's core (``plant.core.PlantCore``), so that a lockstep flight over Zenoh equals the in-process run
+by construction: both sides call these functions, not copies of them. The controller's half is
+``qdelay_sitl.control.step``; this module is the plant's half.
 
 Control step k (t_k = k * control_dt): the command applied is the newest one arrived by t_k, held
-(zero-order hold); ``held_rotor_command`` turns it into rotor speeds (where the delay acts decides
-how), and ``physics_substeps`` integrates the ``substeps`` physics steps with those speeds held and
-returns the distance to the reference for the divergence test.
+(zero-order hold). ``plant_steps`` is the plant step: it turns the held command into rotor speeds
+(``held_rotor_command``: where the delay acts decides how), integrates physics steps with those speeds
+held and returns where the state lies against the divergence bound around the reference
+(``bound_verdict``). The runner flies one control step as ``plant_steps(tick=True, j 0..substeps)``; so
+does the plant process in lockstep, and in realtime, where the delay line is read at every physics step,
+as one ``plant_steps`` a physics step, ``tick`` saying whether the command is turned into rotor speeds
+again first. What a caller does with a verdict is its own: the runner flies on past the bound (to tell
+"left the bound" from "diverged"), the plant process stops there.
 
 Where the delay acts (``delay_on`` / ``split`` / the kernel's code) has its one encoding in
 ``qdelay_sitl.delay.site``.
@@ -40,22 +46,46 @@ def held_rotor_command(
         out[:] = attitude_loop(cp, cs, x, held[0:3], held[3])
 
 
+#: A distance to the reference beyond this many divergence bounds is "blown up" (``bound_verdict``).
+BLOWUP_FACTOR = 5.0
+#: ``bound_verdict``'s answers: within the bound, out of it, out of ``BLOWUP_FACTOR`` bounds, non-finite.
+IN_BOUND, LEFT_BOUND, BLOWN_UP, NON_FINITE = 0, 1, 2, 3
+
+
 @kernel
-def physics_substeps(
-    x: np.ndarray, rotor: np.ndarray, rotor_cmd: np.ndarray, k: int, substeps: int, dt: float,
-    pp: PlantParams, n: int, ref_p_k: np.ndarray,
-) -> float:
-    """The ``substeps`` physics steps (RK4, ``plant_step``) of control step ``k`` with ``rotor_cmd``
-    [rad/s] held, for vehicle ``n`` of ``pp``, at times ``k * substeps * dt + j * dt`` [s]; ``x`` (13,)
-    and ``rotor`` (4,) in/out. Returns the distance [m] to ``ref_p_k`` afterwards (NaN if the state went
-    non-finite)."""
-    t = k * substeps * dt
-    for j in range(substeps):
-        plant_step(x, rotor, rotor_cmd, t + j * dt, dt, pp, n)
+def bound_verdict(x: np.ndarray, ref_p: np.ndarray, bound_m: float) -> int:
+    """Where the position of state ``x`` (13,) lies against the divergence bound ``bound_m`` [m] around
+    ``ref_p`` (3,) [m]: ``IN_BOUND``, ``LEFT_BOUND``, ``BLOWN_UP`` (beyond ``BLOWUP_FACTOR`` bounds) or
+    ``NON_FINITE`` (the state went non-finite)."""
     err = 0.0
     for i in range(3):
-        err += (x[i] - ref_p_k[i]) ** 2
-    return math.sqrt(err)
+        err += (x[i] - ref_p[i]) ** 2
+    err = math.sqrt(err)
+    if err <= bound_m:
+        return IN_BOUND
+    if err <= BLOWUP_FACTOR * bound_m:
+        return LEFT_BOUND
+    return BLOWN_UP if math.isfinite(err) else NON_FINITE
+
+
+@kernel
+def plant_steps(
+    code: int, tick: bool, cp: np.ndarray, cs: np.ndarray, x: np.ndarray, rotor: np.ndarray,
+    held: np.ndarray, rotor_cmd: np.ndarray, k: int, j0: int, j1: int, substeps: int, dt: float,
+    pp: PlantParams, n: int, ref_p_k: np.ndarray, bound_m: float,
+) -> int:
+    """The plant step: physics steps ``j0``..``j1`` (of ``substeps``) of control step ``k`` for vehicle
+    ``n`` of ``pp``. With ``tick`` the held command ``held`` (4,) becomes the rotor command ``rotor_cmd``
+    (4,) [rad/s] first (``held_rotor_command``, code and controller row ``cp`` / state ``cs`` as there);
+    then each physics step (RK4, ``plant_step``) at time ``k * substeps * dt + j * dt`` [s] with
+    ``rotor_cmd`` held; ``x`` (13,) and ``rotor`` (4,) in/out. Returns the ``bound_verdict`` of the state
+    afterwards against ``ref_p_k`` and ``bound_m`` [m]."""
+    if tick:
+        held_rotor_command(code, cp, cs, x, held, rotor_cmd)
+    t = k * substeps * dt
+    for j in range(j0, j1):
+        plant_step(x, rotor, rotor_cmd, t + j * dt, dt, pp, n)
+    return bound_verdict(x, ref_p_k, bound_m)
 
 
 def scenario_disturbance(s: Scenario) -> Disturbance:
