@@ -8,7 +8,6 @@ exits 0; when any child exits non-zero the others are stopped and the launcher e
 
 from __future__ import annotations
 
-import os
 import signal
 import socket
 import subprocess
@@ -16,6 +15,8 @@ import sys
 import threading
 import time
 from dataclasses import dataclass
+
+from qdelay_sitl.procutil import child_env
 
 
 @dataclass
@@ -46,7 +47,7 @@ class Launcher:
         stream.close()
 
     def start(self) -> None:
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        env = child_env()  # a child stops itself if this launcher is killed outright
         for c in self.specs:
             p = subprocess.Popen(c.argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env,
                                  start_new_session=True)

@@ -49,8 +49,64 @@ def settle_heap() -> None:
     gc.freeze()
 
 
+#: The pid of the launcher that started this process and stops it (``child_env``: ``qdelay-sitl up``, the
+#: pytest kit). A launcher killed outright (SIGKILL: a CI job's timeout, the OOM killer) cannot stop its
+#: children; they then stop themselves as on SIGTERM (``stop_event_on_signals``) instead of flying on as
+#: orphans (a kit test's two 3600 s flights ran on for 19 min after their pytest was killed).
+PARENT_PID_ENV = "QDELAY_SITL_PARENT_PID"
+PARENT_POLL_S = 0.5
+
+
+def child_env(base: dict[str, str] | None = None) -> dict[str, str]:
+    """The environment of a child this process starts and stops: ``base`` (default this process's),
+    unbuffered output, and this process as the parent whose end stops the child (``PARENT_PID_ENV``)."""
+    return {**(os.environ if base is None else base), "PYTHONUNBUFFERED": "1", PARENT_PID_ENV: str(os.getpid())}
+
+
+def parent_to_outlive(environ: dict[str, str], ppid: int, alive: Callable[[int], bool]) -> int | None:
+    """The launcher's pid this process must not outlive, from ``environ``: None when none was named, or the
+    one named is alive but not ``ppid`` (an environment inherited through an unrelated process); a named
+    launcher that is gone already is returned (the caller stops at once)."""
+    raw = environ.get(PARENT_PID_ENV, "")
+    if not raw.isdigit():
+        return None
+    pid = int(raw)
+    return pid if pid == ppid or not alive(pid) else None
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def stop_when_parent_gone(ev: threading.Event, poll_s: float = PARENT_POLL_S) -> threading.Thread | None:
+    """Set ``ev`` (and log it once) when the launcher named by ``PARENT_PID_ENV`` is no longer this process's
+    parent: a daemon thread polling ``os.getppid()`` every ``poll_s`` (an orphan is re-parented)."""
+    parent = parent_to_outlive(dict(os.environ), os.getppid(), _alive)
+    if parent is None:
+        return None
+
+    def _watch() -> None:
+        while os.getppid() == parent:
+            if ev.wait(poll_s):
+                return
+        logging.getLogger().warning("the launcher that started this process (pid %d) is gone: stopping as on "
+                                    "SIGTERM", parent)
+        ev.set()
+
+    t = threading.Thread(target=_watch, name="parent-watch", daemon=True)
+    t.start()
+    return t
+
+
 def stop_event_on_signals() -> threading.Event:
-    """An Event set by SIGINT or SIGTERM (main thread only): the process's loops poll it and exit cleanly."""
+    """An Event set by SIGINT or SIGTERM (main thread only), or when the launcher that started this process is
+    gone (``stop_when_parent_gone``): the process's loops poll it and exit cleanly."""
     ev = threading.Event()
 
     def _handler(signum, _frame):
@@ -58,6 +114,7 @@ def stop_event_on_signals() -> threading.Event:
 
     signal.signal(signal.SIGINT, _handler)
     signal.signal(signal.SIGTERM, _handler)
+    stop_when_parent_gone(ev)
     return ev
 
 

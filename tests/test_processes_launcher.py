@@ -114,3 +114,26 @@ def test_given_scenario_when_fly_lockstep_then_results_json_like_run_and_equal_r
     assert entry["scenario"] == "table1/0" and entry["table"] == 1 and entry["diverged"] is False
     np.testing.assert_allclose(entry["rmse_m"], ref.rmse_m, rtol=0, atol=1e-9)
     assert list(out.glob("*.png"))
+
+
+def test_given_running_flight_when_up_is_killed_outright_then_its_children_stop_themselves_and_keep_the_log(
+        tmp_path):
+    """SIGKILL (a CI job's timeout, the OOM killer) gives the launcher no chance to stop its children: they see
+    their parent gone (procutil.stop_when_parent_gone) and stop as on SIGTERM, the plant writing its log."""
+    cfg = loopback_config(tmp_path, "up3", {"duration_s": 600.0, "sim": {"control_dt_s": 0.004}}, mode="realtime")
+    out = tmp_path / "out"
+    with Procs(tmp_path) as procs:
+        up = procs.start("up", [*CLI, "up", "--config", str(cfg), "--out", str(out)])
+        up.wait_for(r"\[plant  \] .*gateway alive", 30)
+        pids = _pids(up.text)
+        assert set(pids) == {"plant", "gateway"}
+        up.signal(signal.SIGKILL)
+        deadline = time.monotonic() + 15.0
+        while not all(_gone(pid) for pid in pids.values()) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        left = [name for name, pid in pids.items() if not _gone(pid)]
+        for pid in pids.values():  # keep the machine clean even when the assertion below fails
+            if not _gone(pid):
+                os.kill(pid, signal.SIGKILL)
+        assert not left, f"still running 15 s after their launcher was killed: {left}"
+    assert list(out.rglob("plant.npz")), f"no flight log under {out}: {sorted(out.rglob('*'))}"

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import signal
 import subprocess
 import sys
 import textwrap
@@ -322,3 +323,45 @@ def test_ardupilot_identity_flies_guided_setpoints_through_the_kit(tmp_path):
             sitl.wait_landed(timeout_s=30.0)
     """)
     assert res.returncode == 0 and "1 passed" in res.stdout, res.stdout
+
+
+def test_given_the_users_pytest_is_killed_outright_then_the_kits_processes_stop_themselves(tmp_path):
+    """A CI job's timeout kills pytest with SIGKILL: no teardown runs. The kit's plant and gateway see their
+    parent gone (procutil.stop_when_parent_gone) and stop as on SIGTERM, saying why in their logs, instead of
+    flying their 3600 s on."""
+    d = tmp_path / "inner"
+    d.mkdir()
+    pidfile = tmp_path / "pids.json"
+    (d / "test_inner.py").write_text(textwrap.dedent(f"""
+        import json, time
+
+        def test_runs_long(sitl_factory):
+            a = sitl_factory(scenario="table2/0", duration_s=3600.0)
+            json.dump(a.pids(), open({str(pidfile)!r}, "w"))
+            time.sleep(600)
+    """))
+    cmd = [sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "-q", f"--basetemp={d / 'basetemp'}",
+           str(d / "test_inner.py")]
+    p = subprocess.Popen(cmd, cwd=d, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    pids: list[int] = []
+    try:
+        deadline = time.monotonic() + INNER_GUARD_S
+        while not pidfile.exists() and p.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.2)
+        time.sleep(0.5)  # the file is written whole by then
+        pids = json.loads(pidfile.read_text())
+        assert len(pids) == 2 and not any(_gone(pid) for pid in pids)
+        os.kill(p.pid, signal.SIGKILL)  # the pytest process alone, as a job runner's timeout does
+        p.wait(5)
+        deadline = time.monotonic() + 15.0
+        while not all(_gone(pid) for pid in pids) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        left = [pid for pid in pids if not _gone(pid)]
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+        for pid in _left_behind(str(d)):
+            os.kill(pid, signal.SIGKILL)
+    assert not left, f"kit processes still running 15 s after their pytest was killed: {left}"
+    logs = "".join(f.read_text(errors="replace") for f in (d / "basetemp").rglob("*.log"))
+    assert "is gone: stopping as on SIGTERM" in logs, logs[-2000:]

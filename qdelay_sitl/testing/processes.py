@@ -13,6 +13,8 @@ import sys
 import time
 from pathlib import Path
 
+from qdelay_sitl.procutil import child_env
+
 
 class ProcessError(AssertionError):
     """A child exited or did not say what it should have; the message carries its log tail."""
@@ -30,7 +32,7 @@ class Child:
         self.argv = list(argv)
         self.log_path = Path(log_path)
         self._fh = open(self.log_path, "wb")  # noqa: SIM115 - closed in stop()
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        env = child_env()  # a child stops itself if this process is killed outright (procutil)
         self.p = subprocess.Popen(self.argv, stdout=self._fh, stderr=subprocess.STDOUT, cwd=cwd, env=env,
                                   start_new_session=True)
         self.pid = self.p.pid
