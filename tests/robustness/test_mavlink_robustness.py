@@ -45,7 +45,9 @@ from ._mav import (
 )
 from ._rob import load_flight_log
 
-pytestmark = pytest.mark.timeout(60)
+# A hang guard, not a speed limit: the fuzz-and-flood test takes 20-29 s at load 1-15 on the 2-core machine; at
+# load 15-19 (three realtime loops, a helper's benchmarks) its flood alone outlasted the old 60 s guard.
+pytestmark = pytest.mark.timeout(180)
 BAD = (math.nan, math.inf, -math.inf, 1e38, -1e38)
 HOVER = (0.0, 0.0, 2.0)  # ENU [m]
 FLOOD_N = 30_000
