@@ -86,7 +86,30 @@ def main(argv: list[str] | None = None) -> int:
     option error (``ConfigError``, naming the file or option and the key) exits 2, Ctrl-C / SIGTERM exits
     130 saying what was kept (``qdelay_sitl.output.Interrupted``)."""
     with interrupts_raise():
-        return _main(argv)
+        code = _main(argv)
+    if argv is None:  # the process's own command line: it exits next
+        _late_interrupts_exit(code)
+    return code
+
+
+def _late_interrupts_exit(code: int) -> None:
+    """The command is done and its output written: a Ctrl-C or SIGTERM that arrives while the interpreter tears
+    down (module and weakref finalisers) ends the process at once with the command's exit code. Python's own
+    handler raised KeyboardInterrupt inside a finaliser there, printed as "Exception ignored in ...
+    Traceback": seen when the hostile-arguments test's SIGINT at 10 s met a ``reproduce --quick`` that had
+    just written its results (CI, 40027a5)."""
+    import os
+
+    def _exit_now(_signum, _frame) -> None:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except BaseException:  # noqa: BLE001, S110 - a stream closed or mid-write: exit regardless
+                pass
+        os._exit(code)
+
+    signal.signal(signal.SIGINT, _exit_now)
+    signal.signal(signal.SIGTERM, _exit_now)
 
 
 def _main(argv: list[str] | None) -> int:
