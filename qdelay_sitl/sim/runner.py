@@ -50,10 +50,9 @@ from qdelay_sitl.sim.step import (
 from qdelay_sitl.trajectories import reference_grid
 
 #: A run that left its bound keeps flying (its metrics count it out) until its error exceeds
-#: ``BLOWUP_FACTOR`` bounds or goes non-finite (``step.bound_verdict``), so that leaving the bound through a
-#: steady offset ("left the bound") is told apart from blowing up ("diverged"); ``RunResult.outcome``
-#: carries the verdict. ... or until it has stayed out, within that, for this long [s] ("left the bound": a
-#: steady offset).
+#: ``BLOWUP_FACTOR`` bounds or goes non-finite (``step.bound_verdict``), or until it has stayed out, within
+#: that, for this long [s]: leaving the bound through a steady offset ("left the bound") is told apart from
+#: blowing up ("diverged"); ``RunResult.outcome`` carries the verdict.
 OUT_FOR_S = 5.0
 
 
