@@ -2,8 +2,9 @@
 
 Rules: children run in their own sessions (the launcher forwards signals itself, so one Ctrl-C is one
 orderly shutdown); on SIGINT/SIGTERM every child gets SIGTERM and, if still alive ``grace_s`` later,
-SIGKILL (total < 2 s); when the *primary* child (the plant) exits 0 the others are stopped and the launcher
-exits 0; when any child exits non-zero the others are stopped and the launcher exits 1.
+SIGKILL (a quiet machine: well under 1 s, no kill; ``grace_s`` = 5 s lets a starved child still write its
+log, since a SIGKILL loses the flight); when the *primary* child (the plant) exits 0 the others are stopped
+and the launcher exits 0; when any child exits non-zero the others are stopped and the launcher exits 1.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ class ChildSpec:
 
 
 class Launcher:
-    def __init__(self, children: list[ChildSpec], out=None, grace_s: float = 1.5) -> None:
+    def __init__(self, children: list[ChildSpec], out=None, grace_s: float = 5.0) -> None:
         self.specs = children
         self.out = out if out is not None else sys.stdout
         self.grace_s = grace_s

@@ -39,7 +39,7 @@ def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
         "up", help="start plant and gateway processes (and a Zenoh router with --router)",
         description="Start qdelay-plant and qdelay-gateway with one SITL config, prefix their logs, stop all "
-        "children within 2 s on Ctrl-C / SIGTERM, exit non-zero if a child fails. Exits when the flight ends.",
+        "children on Ctrl-C / SIGTERM (SIGKILL after 5 s), exit non-zero if a child fails. Exits when the flight ends.",
     )
     p.add_argument("--config",
                    help="SITL config: a name (gcs, default, ...) or a TOML path (default gcs: a ground-station "

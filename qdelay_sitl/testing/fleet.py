@@ -16,9 +16,9 @@ Vehicle i is ``uav{i+1}`` (MAVLink system id i + 1). Its MAVLink links go to the
 ``vehicles[i].close_mavlink()`` frees that port for another client (MAVSDK). Ground truth comes live from one
 passive observer per vehicle on the router and, after the flight, from ``<dir>/uav{i+1}/plant.npz``.
 
-``stop()`` sends SIGTERM to ``up`` (it stops router, plant and gateway within ~2 s; the plant flushes the
-flight logs), SIGKILL after a grace period, then kills whatever process still names this fleet's directory
-on its command line, so nothing is left behind even if ``up`` itself was killed.
+``stop()`` sends SIGTERM to ``up`` (it stops router, plant and gateway, well under 1 s on a quiet machine;
+the plant flushes the flight logs), SIGKILL after a grace period, then kills whatever process still names
+this fleet's directory on its command line, so nothing is left behind even if ``up`` itself was killed.
 """
 
 from __future__ import annotations

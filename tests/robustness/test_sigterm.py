@@ -1,4 +1,4 @@
-"""SIGTERM mid-flight: plant and gateway (directly, or under ``qdelay-sitl up``) exit within ~2 s with exit
+"""SIGTERM mid-flight: plant and gateway (directly, or under ``qdelay-sitl up``) exit within seconds with exit
 code 0, flush their logs (the flight log is a whole, loadable .npz whose arrays agree with its metadata)
 and leave no child behind."""
 
@@ -17,7 +17,10 @@ from _proc_helpers import PY, Procs
 from ._rob import flight_config, load_flight_log, write_scenario
 
 pytestmark = pytest.mark.timeout(30)
-EXIT_BOUND_S = 2.5  # "within ~2 s"; the processes' own shutdown paths are far shorter (printed)
+# "within seconds": a quiet machine stops in well under 1 s (printed); at load 16-19 on 2 cores (loop pass C2)
+# a child of ``up`` took over 1.5 s and the launcher, then giving 1.5 s, SIGKILLed it. The launcher now gives
+# 5 s before a SIGKILL, and a kill fails the test ("did not stop"), so this bound is above that grace.
+EXIT_BOUND_S = 6.0
 
 
 def _children(pid: int) -> list[int]:
