@@ -6,7 +6,6 @@ in ``finally`` (SIGTERM, then SIGKILL after 2 s) so no test leaves a process beh
 
 from __future__ import annotations
 
-import os
 import re
 import signal
 import socket
@@ -17,6 +16,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from qdelay_sitl.config.toml_writer import toml_value  # one TOML writer for configs the tests derive
+from qdelay_sitl.procutil import child_env
 
 REPO = Path(__file__).resolve().parent.parent
 PY = sys.executable
@@ -103,7 +103,7 @@ class Proc:
         self.name = name
         self.log_path = log_dir / f"{name}.log"
         self._fh = open(self.log_path, "wb")  # noqa: SIM115 - closed in stop()
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        env = child_env()  # unbuffered, and the process stops itself if this pytest is killed outright
         self.p = subprocess.Popen((prefix or []) + args, stdout=self._fh, stderr=subprocess.STDOUT, cwd=cwd,
                                   env=env)
 

@@ -66,7 +66,7 @@ def _heartbeats(sock: socket.socket, seconds: float) -> dict[int, set[int]]:
     return seen
 
 
-async def _fly_square(drone: System, port: int, log: dict) -> None:
+async def _fly_square(drone: System, port: int, log: dict, sim_time) -> None:
     await drone.connect(system_address=f"udpin://127.0.0.1:{port}")
     await first_matching(drone.core.connection_state(), lambda s: s.is_connected, 30.0)
     await first_matching(drone.telemetry.health(), lambda h: h.is_armable and h.is_local_position_ok, 30.0)
@@ -81,6 +81,7 @@ async def _fly_square(drone: System, port: int, log: dict) -> None:
     await drone.offboard.start()
     await first_matching(drone.telemetry.flight_mode(), lambda m: m.name == "OFFBOARD", 10.0)
     log["t_square_start"] = time.monotonic()
+    log["sim_t_square_start"] = sim_time()
     errs = []
     for dn, de in SQUARE_NE_M:
         target = (n0 + dn, e0 + de, -V2_ALT_M)
@@ -89,12 +90,23 @@ async def _fly_square(drone: System, port: int, log: dict) -> None:
         pv = await first_matching(drone.telemetry.position_velocity_ned(), lambda _: True, 5.0)
         p = pv.position
         errs.append(math.dist((p.north_m, p.east_m, p.down_m), target))
+        log.setdefault("sim_t_corners", []).append(sim_time())  # where the truth was when the GCS looked
     log["corner_errors_m"] = errs
     await drone.offboard.stop()
     await drone.action.land()
     await first_matching(drone.telemetry.landed_state(), lambda s: s.name == "ON_GROUND", 40.0)
     await first_matching(drone.telemetry.armed(), lambda a: not a, 15.0)
     log["t_landed"] = time.monotonic()
+
+
+def _truth_corner_errors_m(t_s: np.ndarray, x: np.ndarray, log: dict) -> list[float]:
+    """For a failure message: the true distance [m] from each corner when the GCS read its error (so a lagging
+    telemetry view tells itself apart from a vehicle that did not fly), ENU, from the square's start."""
+    def at(ts: float) -> np.ndarray:
+        return x[min(int(np.searchsorted(t_s, ts)), len(t_s) - 1), 0:3]
+    start = at(log["sim_t_square_start"])
+    return [float(np.linalg.norm(at(ts)[0:2] - (start[0:2] + (de, dn))))
+            for (dn, de), ts in zip(SQUARE_NE_M, log.get("sim_t_corners", []), strict=False)]
 
 
 def _deviation_m(v, t0_s: float, t1_s: float, centre) -> float:
@@ -135,14 +147,14 @@ def test_given_four_vehicles_when_mavsdk_flies_vehicle_2_then_gcs_sees_all_and_t
     log: dict = {}
     t_fly0 = v2.sim_time()
     try:
-        asyncio.run(asyncio.wait_for(_fly_square(drone, port2, log), 180.0))
+        asyncio.run(asyncio.wait_for(_fly_square(drone, port2, log, v2.sim_time), 180.0))
     finally:
         drone._stop_mavsdk_server()
     t_fly1 = min(v.sim_time() for v in fleet.vehicles)
 
     # vehicle 2 flew: its corners within 0.5 m, and its truth went round the square and landed
-    assert max(log["corner_errors_m"]) < 0.5, log
     t2, x2 = v2.truth_history()
+    assert max(log["corner_errors_m"]) < 0.5, (log, _truth_corner_errors_m(t2, x2, log))
     flown = x2[(t2 >= t_fly0) & (t2 <= t_fly1), 0:3]
     assert flown[:, 2].max() > V2_ALT_M - 0.3
     # ENU: north -1.5 m is y - 1.5, east +1.5 m is x + 1.5 (from the start, whatever local origin MAVSDK used)
