@@ -219,6 +219,9 @@ def main() -> None:
     args = ap.parse_args()
     for driver in ("event", "tick"):
         lat = latency(args.seconds, driver)
+        if lat.size == 0:  # a figure, not a crash: no setpoint was seen to reach the motors in the window
+            print(f"latency setpoint->motor [{driver:5s}]: n=0, no setpoint reached the motors in {args.seconds} s")
+            continue
         print(
             f"latency setpoint->motor [{driver:5s}]: n={lat.size} p50={np.percentile(lat, 50):.3f} ms "
             f"p99={np.percentile(lat, 99):.3f} ms max={lat.max():.3f} ms"

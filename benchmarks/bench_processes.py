@@ -84,7 +84,7 @@ def _print_lockstep(lock: dict, a) -> None:  # noqa: ANN001
     print(f"lockstep, 1 kHz physics, {a.lockstep_s:.0f} s sim, median of {a.repeats}:")
     for (label, dt, link, src), rows in lock.items():
         ratio = ""
-        if src is None and (label, dt, "zenoh", a.baseline and a.baseline.resolve()) in lock:
+        if src is None and a.baseline is not None and (label, dt, "zenoh", a.baseline.resolve()) in lock:
             base = lock[(label, dt, "zenoh", a.baseline.resolve())]
             ratio = f"  ({_med(rows, 'realtime_factor') / _med(base, 'realtime_factor'):.2f}x the baseline's)"
         who = "baseline " if src is not None else ""
