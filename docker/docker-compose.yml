@@ -39,7 +39,7 @@ x-sitl: &sitl
   image: qdelay-sitl:0.1.0
   init: true
   restart: "no"
-  stop_signal: SIGTERM          # both processes shut down cleanly on SIGTERM within ~2 s
+  stop_signal: SIGTERM          # both processes shut down cleanly on SIGTERM, well within the grace below
   stop_grace_period: 10s
   depends_on:
     router:
