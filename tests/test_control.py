@@ -73,8 +73,11 @@ def test_with_k_and_q_identity_s_is_half_e_plus_e_dot():
 @given(
     direction,
     st.floats(min_value=1e-3, max_value=10.0),
-    st.floats(min_value=0.0, max_value=100.0),
-    st.floats(min_value=0.0, max_value=10.0),
+    # k_hat and alpha 0 or >= 1e-100, so that their product (the scale below) is 0 or a normal float: hypothesis
+    # found alpha = 2.2e-309, k_hat = 7e-7, where the subnormal scale (1.6e-315) keeps too few digits for a
+    # relative bound (a 3.8e-321 difference, one subnormal step, against a 1.1e-321 bound)
+    st.one_of(st.just(0.0), st.floats(min_value=1e-100, max_value=100.0)),
+    st.one_of(st.just(0.0), st.floats(min_value=1e-100, max_value=10.0)),
     st.floats(min_value=1e-12, max_value=1e-6),
 )
 def test_switching_term_is_continuous_at_the_boundary_layer(d, omega, k_hat, alpha, eps):
