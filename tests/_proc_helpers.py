@@ -137,13 +137,17 @@ class Proc:
             self.p.send_signal(sig)
 
     def stop(self) -> None:
+        """SIGTERM, SIGKILL 10 s later, reap: a teardown, not a test of how fast a process stops (test_sigterm
+        bounds that). Loop pass B4 (two cores saturated by SCHED_FIFO SITLs beside it) saw a lockstep gateway
+        still there 2 s after its SIGKILL: the 2 s waits here failed the test after its flight had ended (plant
+        exit 0), before its trajectory was compared."""
         if self.p.poll() is None:
             self.p.send_signal(signal.SIGTERM)
             try:
-                self.p.wait(2.0)
+                self.p.wait(10.0)
             except subprocess.TimeoutExpired:
                 self.p.kill()
-                self.p.wait(2.0)
+                self.p.wait(10.0)
         self._fh.close()
 
 
