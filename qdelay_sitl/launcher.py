@@ -2,8 +2,7 @@
 
 Rules: children run in their own sessions (the launcher forwards signals itself, so one Ctrl-C is one
 orderly shutdown); on SIGINT/SIGTERM every child gets SIGTERM and, if still alive ``grace_s`` later,
-SIGKILL (a quiet machine: well under 1 s, no kill; ``grace_s`` = 5 s lets a starved child still write its
-log, since a SIGKILL loses the flight); when the *primary* child (the plant) exits 0 the others are stopped
+SIGKILL (``STOP_GRACE_S``); when the *primary* child (the plant) exits 0 the others are stopped
 and the launcher exits 0; when any child exits non-zero the others are stopped and the launcher exits 1.
 """
 
@@ -19,6 +18,10 @@ from dataclasses import dataclass
 
 from qdelay_sitl.procutil import child_env
 
+#: How long a child has after SIGTERM before SIGKILL [s]: a quiet stop takes well under 1 s; a starved child
+#: still writes its log (a SIGKILL loses the flight). ``qdelay-sitl up --help`` quotes it.
+STOP_GRACE_S = 5.0
+
 
 @dataclass
 class ChildSpec:
@@ -28,7 +31,7 @@ class ChildSpec:
 
 
 class Launcher:
-    def __init__(self, children: list[ChildSpec], out=None, grace_s: float = 5.0) -> None:
+    def __init__(self, children: list[ChildSpec], out=None, grace_s: float = STOP_GRACE_S) -> None:
         self.specs = children
         self.out = out if out is not None else sys.stdout
         self.grace_s = grace_s

@@ -1,7 +1,7 @@
 """Helpers for tests that start real plant / gateway / relay subprocesses over real Zenoh sessions.
 
 Every process gets its own free loopback ports; every wait is bounded; ``Procs`` kills whatever is left
-in ``finally`` (SIGTERM, then SIGKILL after 2 s) so no test leaves a process behind.
+in ``finally`` (SIGTERM, then SIGKILL after 10 s) so no test leaves a process behind.
 """
 
 from __future__ import annotations

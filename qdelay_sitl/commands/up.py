@@ -32,6 +32,7 @@ GCS_CONFIG = "gcs"  # sitl/gcs.toml through the config layers (qdelay_sitl.confi
 
 def add_parser(subparsers) -> None:
     from qdelay_sitl.cli_args import CONTROLLER_KINDS, number
+    from qdelay_sitl.launcher import STOP_GRACE_S  # stdlib only: no cost to the parser
     from qdelay_sitl.limits import MAX_PAYLOAD_KG
     from qdelay_sitl.procutil import add_delay_arguments, add_fleet_port_arguments, add_split_argument
     from qdelay_sitl.rt_sched import add_rt_priority_argument
@@ -39,7 +40,8 @@ def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
         "up", help="start plant and gateway processes (and a Zenoh router with --router)",
         description="Start qdelay-plant and qdelay-gateway with one SITL config, prefix their logs, stop all "
-        "children on Ctrl-C / SIGTERM (SIGKILL after 5 s), exit non-zero if a child fails. Exits when the flight ends.",
+        f"children on Ctrl-C / SIGTERM (SIGKILL after {STOP_GRACE_S:g} s), exit non-zero if a child fails. "
+        "Exits when the flight ends.",
     )
     p.add_argument("--config",
                    help="SITL config: a name (gcs, default, ...) or a TOML path (default gcs: a ground-station "
