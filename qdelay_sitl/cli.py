@@ -89,6 +89,7 @@ def main(argv: list[str] | None = None) -> int:
         code = _main(argv)
     if argv is None:  # the process's own command line: it exits next
         _late_interrupts_exit(code)
+        _no_collection_at_exit()
     return code
 
 
@@ -110,6 +111,18 @@ def _late_interrupts_exit(code: int) -> None:
 
     signal.signal(signal.SIGINT, _exit_now)
     signal.signal(signal.SIGTERM, _exit_now)
+
+
+def _no_collection_at_exit() -> None:
+    """Spare the interpreter's exit the garbage collections over every object alive (``gc.freeze``): with
+    numpy, numba and LLVM loaded they were ~0.2 s of CPU after a warm 10 s ``run`` had written its results,
+    a fifth of its whole process. The exit still runs the ``atexit`` handlers (and with them every
+    ``weakref.finalize``) and flushes the standard streams; what it no longer does is collect the reference
+    cycles of the objects alive now, which the operating system reclaims with the process. Only for the
+    process's own command line (``main()`` without ``argv``): a test or tool calling ``main([...])`` lives on."""
+    import gc
+
+    gc.freeze()
 
 
 def _main(argv: list[str] | None) -> int:

@@ -122,3 +122,23 @@ def test_a_run_loads_the_serial_kernel_only_and_starts_no_threads(tmp_path):
     got = json.loads(r.stdout.strip().splitlines()[-1])
     assert got == {"rc": 0, "serial": 1, "serial_compiled": 0, "parallel": 0, "threads": False,
                    "numba_impl": []}, r.stdout + r.stderr
+
+
+_FREEZE_PROBE = """
+import gc, sys
+from qdelay_sitl.cli import main
+out = sys.argv[1]
+rc_called = main(["run", "no/such/scenario", "--out", out])
+frozen_called = gc.get_freeze_count()
+sys.argv = ["qdelay-sitl", "run", "no/such/scenario", "--out", out]
+rc_own = main()
+print(rc_called, frozen_called, rc_own, gc.get_freeze_count() > 0)
+"""
+
+
+def test_only_the_processes_own_command_line_skips_the_collections_at_exit(tmp_path):
+    # main() without argv (the console script, python -m) freezes the objects alive at its end, so the exit
+    # does not collect them (~0.2 s of a warm run); main([...]) called by a test or a tool leaves gc alone
+    r = subprocess.run([sys.executable, "-c", _FREEZE_PROBE, str(tmp_path / "o")], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=300)
+    assert r.stdout.strip().splitlines()[-1] == "2 0 2 True", r.stdout + r.stderr
