@@ -133,7 +133,8 @@ def _main(argv: list[str] | None) -> int:
     words = [a for a in argv if not a.startswith("-")]
     name = f"qdelay-sitl {words[0]}" if words else "qdelay-sitl"  # before parsing: a Ctrl-C may come first
     try:
-        args = build_parser(_named_command(argv)).parse_args(argv)
+        with commands.collector_paused():  # bounded work: the command's module and what it imports at the top (numpy)
+            args = build_parser(_named_command(argv)).parse_args(argv)
         return int(args.func(args) or 0)
     except ConfigError as exc:
         print(f"{name}: {exc}", file=sys.stderr)

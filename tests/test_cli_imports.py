@@ -130,6 +130,7 @@ from qdelay_sitl.cli import main
 out = sys.argv[1]
 rc_called = main(["run", "no/such/scenario", "--out", out])
 frozen_called = gc.get_freeze_count()
+assert gc.isenabled(), "run paused the collector and did not restore it"
 sys.argv = ["qdelay-sitl", "run", "no/such/scenario", "--out", out]
 rc_own = main()
 print(rc_called, frozen_called, rc_own, gc.get_freeze_count() > 0)
@@ -138,7 +139,8 @@ print(rc_called, frozen_called, rc_own, gc.get_freeze_count() > 0)
 
 def test_only_the_processes_own_command_line_skips_the_collections_at_exit(tmp_path):
     # main() without argv (the console script, python -m) freezes the objects alive at its end, so the exit
-    # does not collect them (~0.2 s of a warm run); main([...]) called by a test or a tool leaves gc alone
+    # does not collect them (~0.2 s of a warm run); main([...]) called by a test or a tool leaves gc as it was
+    # (the collector paused for the parse and the run is on again)
     r = subprocess.run([sys.executable, "-c", _FREEZE_PROBE, str(tmp_path / "o")], cwd=tmp_path,
                        capture_output=True, text=True, timeout=300)
     assert r.stdout.strip().splitlines()[-1] == "2 0 2 True", r.stdout + r.stderr

@@ -35,6 +35,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
+    """Fly it with the cyclic garbage collector paused: a run's imports (numpy, numba, the project) and its
+    kernel's load make ~10^6 objects, over which the collector ran a full collection and a few hundred young
+    ones (~0.08 s of a warm 10 s run's CPU); the flight itself makes none per step, so what a run leaves in
+    reference cycles is bounded. The collector is as it was on the way out (a caller's ``main([...])``)."""
+    from qdelay_sitl.commands import collector_paused
+
+    with collector_paused():
+        return _fly(args)
+
+
+def _fly(args: argparse.Namespace) -> int:
     from qdelay_sitl.config.scenarios import load_scenario, resolve_controller_config
     from qdelay_sitl.output import check_out_dir, staged
     from qdelay_sitl.sim.runner import RunSpec, run_batch
