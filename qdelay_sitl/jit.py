@@ -214,6 +214,17 @@ class SourceKeyedCache(FunctionCache):
         return (*super()._index_key(sig, codegen), self._digest)
 
 
+def cache_folder(py_func: types.FunctionType) -> Path | None:
+    """The folder numba keeps the cache of ``py_func``'s kernels in, made if missing: ``NUMBA_CACHE_DIR``, the
+    ``__pycache__`` beside its source, or numba's user-wide cache when that one cannot be written (numba's own
+    choice, ``FunctionCache.cache_path``). None if numba finds none. For what is cached beside the kernels
+    (``control/lyapunov.py``: P of a controller's gains)."""
+    try:
+        return Path(FunctionCache(py_func).cache_path)
+    except RuntimeError:  # numba's "no locator available": no folder to cache in
+        return None
+
+
 class _CacheOnFirstUse:
     """A kernel's ``SourceKeyedCache``, built when the dispatcher first asks its cache anything (a compile or a
     load): building one looks for its cache folder and tries a write there, ~0.3 ms per kernel, and a

@@ -10,6 +10,7 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from qdelay_sitl.config.scenarios import CONFIG_DIR, load_vehicle
+from qdelay_sitl.control import lyapunov
 from qdelay_sitl.control.api import Controller, OuterCommand, Reference
 from qdelay_sitl.control.laws import adapt_gain, desired_attitude, switching_term
 from qdelay_sitl.control.layout import CS_DIM
@@ -28,6 +29,16 @@ unit = st.floats(min_value=-1.0, max_value=1.0, allow_nan=False)
 direction = (
     st.tuples(unit, unit, unit).filter(lambda v: np.linalg.norm(v) > 0.1).map(lambda v: np.array(v) / np.linalg.norm(v))
 )
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _p_cache_of_its_own(tmp_path_factory):
+    """The P of the random gains below kept in a folder of this module's (control/lyapunov.py), not beside the
+    checkout's numba cache: a file per set of gains solved."""
+    folder = tmp_path_factory.mktemp("lyapunov")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(lyapunov, "cache_file", lambda key: folder / f"{key.hex()}.bin")
+        yield
 
 
 def _a_matrix(k1, k2):

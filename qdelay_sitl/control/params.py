@@ -130,21 +130,11 @@ from qdelay_sitl.control.layout import (
     KIND_CODES,
     PRED_RING_LEN,
 )
+from qdelay_sitl.control.lyapunov import lyapunov_p
 from qdelay_sitl.model.airframe import VehicleParams, vehicle_mixer
 from qdelay_sitl.strict import Section, load_toml
 
 KINDS = tuple(KIND_CODES)
-def lyapunov_p(k1: np.ndarray, k2: np.ndarray, q_diag: np.ndarray) -> np.ndarray:
-    """P > 0 solving ``A^T P + P A = -Q`` for ``A = A_1 + B_1 = [[0, I], [-K1, -K2]]`` (eqs 12-13, 24-25)."""
-    a = np.zeros((6, 6))
-    a[0:3, 3:6] = np.eye(3)
-    a[3:6, 0:3] = -np.diag(k1)
-    a[3:6, 3:6] = -np.diag(k2)
-    import scipy.linalg  # here: a process that never builds a controller row (a launcher, --help) skips it
-
-    # scipy solves A X + X A^H = Q; with A -> A^T this is A^T P + P A = -Q.
-    p = scipy.linalg.solve_continuous_lyapunov(a.T, -np.diag(q_diag))
-    return 0.5 * (p + p.T)
 
 
 @dataclass(frozen=True)
