@@ -179,40 +179,6 @@ def _same_parameters(f, g) -> bool:
         return False
 
 
-_BLAS = "scipy.linalg.cython_blas"
-
-
-def load_blas() -> None:
-    """SciPy's BLAS extension module ``scipy.linalg.cython_blas``, loaded under that name without importing the
-    ``scipy.linalg`` package. Numba's C helpers import it by name at a kernel's first matrix product (``@`` of
-    float arrays: dgemm, dgemv) to take the function pointers it exports, and the import ran the package's
-    ``__init__`` first, which loads most of ``scipy.linalg``, ``scipy._lib._array_api`` and NumPy's f2py, ma and
-    testing: more CPU than the flight of a warm 10 s ``run``, for BLAS the kernel already had. Loaded from
-    SciPy's own folder, the helpers find it in ``sys.modules``; SciPy's BLAS still does the products, the
-    same module a normal import gives. Nothing is done if it or the package is imported already or SciPy is
-    laid out otherwise (then numba's own import, as before). A later ``import scipy.linalg`` imports the
-    package as usual, and ``from scipy.linalg import cython_blas`` or ``import scipy.linalg.cython_blas as b``
-    give this module; the package's attribute is not set by that import (``scipy.linalg.cython_blas`` after
-    ``import scipy.linalg.cython_blas`` alone: AttributeError), which nothing of this project reads."""
-    import importlib.machinery
-    import importlib.util
-
-    if _BLAS in sys.modules or "scipy.linalg" in sys.modules:
-        return
-    top = importlib.util.find_spec("scipy")  # finds the package, imports nothing
-    folders = [str(Path(f) / "linalg") for f in (top.submodule_search_locations or [])] if top else []
-    spec = importlib.machinery.PathFinder.find_spec(_BLAS, folders)
-    if spec is None or not isinstance(spec.loader, importlib.machinery.ExtensionFileLoader):
-        return
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[_BLAS] = module
-    try:
-        spec.loader.exec_module(module)
-    except BaseException:
-        del sys.modules[_BLAS]
-        raise
-
-
 class SourceKeyedCache(FunctionCache):
     """Numba's function cache with the dependency sources' digest added to every index key.
 
@@ -227,12 +193,10 @@ class SourceKeyedCache(FunctionCache):
         """Numba's load, without its ``target_context.refresh()`` first: that imports and installs every
         implementation registry numba has (~0.3 s of a warm 10 s ``run``'s whole process, a third of it),
         which only a compile needs (numba's compiler refreshes the context itself). Loading machine code
-        needs the runtime (NRT) the cached code calls, initialised here as the refresh would have, and the BLAS
-        its matrix products call (``load_blas``)."""
+        needs the runtime (NRT) the cached code calls, initialised here as the refresh would have."""
         from numba.core import environment
         from numba.core.runtime import rtsys
 
-        load_blas()
         rtsys.initialize(target_context)
         rebuild = environment._rebuild_env
         if _same_parameters(rebuild, _rebuild_env_unimported):  # a numba whose pickle calls it as we know

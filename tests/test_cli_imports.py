@@ -104,7 +104,6 @@ from qdelay_sitl.sim import runner
 print(json.dumps({"rc": rc, "serial": runner._fly_runs.stats.cache_hits.total(),
                   "serial_compiled": runner._fly_runs.stats.cache_misses.total(),
                   "parallel": len(runner._simulate.signatures), "threads": bool(parallel._is_initialized),
-                  "scipy_linalg": "scipy.linalg" in sys.modules,
                   "numba_impl": sorted(m for m in sys.modules if m.startswith(("numba.np.", "numba.cpython."))
                                        and m.endswith(("arraymath", "arrayobj", "linalg", "unicode")))}))
 """
@@ -114,9 +113,7 @@ def test_a_run_loads_the_serial_kernel_only_and_starts_no_threads(tmp_path):
     # Given a warm cache (the first run fills it), when `run` flies a batch of one, then it loads one kernel,
     # runner._fly_runs, from the cache: not the parallel _simulate (nothing compiled or loaded for it, no
     # threading layer started), and the loaded kernel's environments did not import numba's implementation
-    # modules (jit._rebuild_env_unimported: their import was a third of the load), nor did it import the
-    # scipy.linalg package (P of the gains read from its cache, control/lyapunov.py; the kernel's BLAS loaded
-    # without the package, jit.load_blas)
+    # modules (jit._rebuild_env_unimported: their import was a third of the load)
     argv = ["run", "table1/0", "--duration", "0.5", "--out", str(tmp_path / "o")]
     subprocess.run([sys.executable, "-m", "qdelay_sitl.cli", *argv], cwd=tmp_path, check=True,
                    capture_output=True, timeout=600)
@@ -124,7 +121,7 @@ def test_a_run_loads_the_serial_kernel_only_and_starts_no_threads(tmp_path):
                        text=True, timeout=600)
     got = json.loads(r.stdout.strip().splitlines()[-1])
     assert got == {"rc": 0, "serial": 1, "serial_compiled": 0, "parallel": 0, "threads": False,
-                   "scipy_linalg": False, "numba_impl": []}, r.stdout + r.stderr
+                   "numba_impl": []}, r.stdout + r.stderr
 
 
 _FREEZE_PROBE = """

@@ -6,7 +6,6 @@ the project's control law module and runs a cached probe kernel (in another modu
 as a user would re-run after an edit.
 """
 
-import json
 import shutil
 import subprocess
 import sys
@@ -171,69 +170,23 @@ print(json.dumps({"solved": outcome(2, a, b), "negative": outcome(-1, a, b), "si
 '''
 
 
-def _runs(tmp_path: Path, name: str, probe: str, *argvs: list[str]) -> list[dict]:
-    """Run the probe ``name`` in a fresh process per ``argvs`` entry, one after the other (the first compiles and
-    caches, the next load); the JSON each printed last."""
-    (tmp_path / name).write_text(probe)
-    out = []
-    for argv in argvs:
-        r = subprocess.run([sys.executable, str(tmp_path / name), *argv], cwd=tmp_path,
-                           env={"PYTHONPATH": f"{tmp_path}:{REPO}", "PATH": ""}, capture_output=True, text=True,
-                           timeout=240, check=True)
-        out.append(json.loads(r.stdout.strip().splitlines()[-1]))
-    return out
-
-
 @pytest.mark.timeout(300)
 def test_given_a_cached_kernel_with_numbas_own_implementations_then_a_fresh_process_loads_it_and_raises_as_compiled(
         tmp_path):
     # jit._rebuild_env_unimported gives the environments of numba's implementation modules (arrayobj, linalg)
     # their constants but not their module dictionary, so loading does not import those modules; the loaded
     # kernel must still compute and raise exactly what the freshly compiled one did.
-    compiled, loaded = _runs(tmp_path, "probe_impl.py", NUMBA_IMPL_PROBE, [], [])
+    (tmp_path / "probe_impl.py").write_text(NUMBA_IMPL_PROBE)
+
+    def run() -> dict:
+        out = subprocess.run([sys.executable, str(tmp_path / "probe_impl.py")], cwd=tmp_path,
+                             env={"PYTHONPATH": f"{tmp_path}:{REPO}", "PATH": ""}, capture_output=True, text=True,
+                             timeout=240, check=True)
+        return __import__("json").loads(out.stdout.strip().splitlines()[-1])
+
+    compiled, loaded = run(), run()
     assert compiled["loaded"] == 0 and loaded["loaded"] == 1
     assert loaded["imported"] == [] and compiled["imported"] == ["numba.np.arrayobj", "numba.np.linalg"]
     assert loaded["solved"] == compiled["solved"] == pytest.approx([0.2, 0.6])
     assert loaded["negative"] == compiled["negative"] and compiled["negative"].startswith("ValueError")
     assert loaded["singular"] == compiled["singular"] and compiled["singular"].startswith("LinAlgError")
-
-
-BLAS_PROBE = '''
-import json, sys
-if sys.argv[1:] == ["package-first"]:
-    import scipy.linalg  # the package imported before any kernel: numba's helpers import the BLAS as usual
-import numpy as np
-from qdelay_sitl.jit import kernel
-
-
-@kernel
-def products(a, b, v):
-    return a @ b, a @ v, a.T @ b  # float64 matrix products: numba calls SciPy's BLAS (dgemm, dgemv)
-
-
-rng = np.random.default_rng(7)
-a, b, v = rng.normal(size=(4, 4)), rng.normal(size=(4, 4)), rng.normal(size=4)
-bits = [x.tobytes().hex() for x in products(a, b, v)]
-linalg_by_kernel = "scipy.linalg" in sys.modules
-blas = sys.modules["scipy.linalg.cython_blas"]
-import scipy.linalg
-from scipy.linalg import cython_blas
-
-print(json.dumps({"bits": bits, "loaded": products.stats.cache_hits.total(), "scipy_linalg": linalg_by_kernel,
-                  "blas_file": blas.__file__, "same_module_after": cython_blas is blas}))
-'''
-
-
-@pytest.mark.timeout(400)
-def test_given_a_cached_kernel_with_matrix_products_then_a_fresh_process_runs_scipys_blas_without_scipy_linalg(
-        tmp_path):
-    # jit.load_blas: a loaded kernel's products call SciPy's BLAS, the extension module numba's C helpers import
-    # by name, loaded without the scipy.linalg package; the products are to the bit those of a process that
-    # imported the package first (numba's own import of the module), and a later import of the package gives
-    # that very module
-    compiled, loaded, usual = _runs(tmp_path, "probe_blas.py", BLAS_PROBE, [], [], ["package-first"])
-    assert [compiled["loaded"], loaded["loaded"], usual["loaded"]] == [0, 1, 1]
-    assert loaded["scipy_linalg"] is False and usual["scipy_linalg"] is True
-    assert loaded["bits"] == usual["bits"] == compiled["bits"]
-    assert loaded["blas_file"] == usual["blas_file"] == compiled["blas_file"]
-    assert loaded["same_module_after"] is True and usual["same_module_after"] is True
