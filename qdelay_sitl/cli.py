@@ -89,6 +89,7 @@ def main(argv: list[str] | None = None) -> int:
         code = _main(argv)
     if argv is None:  # the process's own command line: it exits next
         _late_interrupts_exit(code)
+        _no_collection_at_exit()
     return code
 
 
@@ -112,6 +113,18 @@ def _late_interrupts_exit(code: int) -> None:
     signal.signal(signal.SIGTERM, _exit_now)
 
 
+def _no_collection_at_exit() -> None:
+    """Spare the interpreter's exit the garbage collections over every object alive (``gc.freeze``): with
+    numpy, numba and LLVM loaded they were ~0.2 s of CPU after a warm 10 s ``run`` had written its results,
+    a fifth of its whole process. The exit still runs the ``atexit`` handlers (and with them every
+    ``weakref.finalize``) and flushes the standard streams; what it no longer does is collect the reference
+    cycles of the objects alive now, which the operating system reclaims with the process. Only for the
+    process's own command line (``main()`` without ``argv``): a test or tool calling ``main([...])`` lives on."""
+    import gc
+
+    gc.freeze()
+
+
 def _main(argv: list[str] | None) -> int:
     from qdelay_sitl.output import Interrupted
     from qdelay_sitl.strict import ConfigError
@@ -120,7 +133,8 @@ def _main(argv: list[str] | None) -> int:
     words = [a for a in argv if not a.startswith("-")]
     name = f"qdelay-sitl {words[0]}" if words else "qdelay-sitl"  # before parsing: a Ctrl-C may come first
     try:
-        args = build_parser(_named_command(argv)).parse_args(argv)
+        with commands.collector_paused():  # bounded work: the command's module and what it imports at the top (numpy)
+            args = build_parser(_named_command(argv)).parse_args(argv)
         return int(args.func(args) or 0)
     except ConfigError as exc:
         print(f"{name}: {exc}", file=sys.stderr)
