@@ -28,7 +28,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from gateway.mavlink.config import MavlinkConfig  # noqa: E402
-from gateway.mavlink.flight import Health  # noqa: E402
+from gateway.mavlink.flight import Health, tick  # noqa: E402
 from gateway.mavlink.modes import Identity, Mode  # noqa: E402
 from gateway.mavlink.transport import mavlink as M  # noqa: E402
 from gateway.mavlink.vehicle import MavlinkVehicle  # noqa: E402
@@ -51,7 +51,7 @@ def _airborne_vehicle(port: int):
     fm.takeoff(t, backend.plant.x, ok, 2.0)
     for _ in range(int(6.0 / CONTROL_DT)):
         t += CONTROL_DT
-        backend.apply(fm.reference(t, backend.plant.x, ok))
+        backend.apply(tick.reference(fm.state, t, backend.plant.x, ok))
         backend.advance()
     return vehicle, backend, t
 

@@ -19,6 +19,7 @@ from gateway.mavlink.flight import (
     LandedState,
     MissionItem,
     Setpoint,
+    tick,
 )
 from gateway.mavlink.modes import Identity, Mode
 from gateway.mavlink.shaper import SetpointShaper, ShaperLimits
@@ -48,7 +49,7 @@ class Follower:
             self.t += DT
             if each is not None:
                 each(self)
-            ref = self.fm.reference(self.t, self.x, health)
+            ref = tick.reference(self.fm.state, self.t, self.x, health)
             self.refs.append(ref)
             if ref is None:
                 self.x[3:6] = 0.0
@@ -132,7 +133,7 @@ def test_given_plant_dead_or_state_stale_when_arming_then_denied_and_stays_disar
     assert fm.arm(0.0, state(), Health(False, True)).result == DENIED
     assert fm.arm(0.0, state(), Health(True, False)).result == DENIED
     assert not fm.armed
-    assert fm.reference(0.1, state(), OK) is None
+    assert tick.reference(fm.state, 0.1, state(), OK) is None
 
 
 def test_given_armed_on_ground_without_takeoff_then_auto_disarms():

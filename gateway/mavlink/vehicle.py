@@ -37,7 +37,8 @@ from gateway.mavlink.backend import BackendSnapshot, LiveTuning
 from gateway.mavlink.commands import CommandProtocol
 from gateway.mavlink.common import REJECT_TEXT_PERIOD_S
 from gateway.mavlink.config import MavlinkConfig
-from gateway.mavlink.flight import FlightManager
+from gateway.mavlink.flight import FlightManager, tick
+from gateway.mavlink.flight.state import FlightState
 from gateway.mavlink.flight.types import SEV_WARNING, Health
 from gateway.mavlink.missions import MissionProtocol
 from gateway.mavlink.modes import Identity, custom_mode
@@ -90,7 +91,9 @@ class MavlinkVehicle:
         self.clock = clock
         self.identity = Identity(cfg.identity)
         self.sysid = cfg.sysid
-        self.manager = FlightManager(self.identity)
+        # the flight state the commands change (the manager) and the control tick reads (``tick.reference``)
+        self.flight = FlightState.initial(self.identity)
+        self.manager = FlightManager(state=self.flight)
         self.geo = frames.GeoReference(cfg.home_lat_deg, cfg.home_lon_deg, cfg.home_alt_m, cfg.geo_method)
         self.params = ParamStore()
         bind_flight_settings(self.params, self.manager)
@@ -167,7 +170,7 @@ class MavlinkVehicle:
     # ================================================================== driving
     def tick(self, now_s: float, snap: BackendSnapshot | None):
         """One non-blocking step at gateway time ``now_s`` [s] on status ``snap`` (None: nothing known
-        yet): health, MAVLink in, the flight manager's reference, MAVLink out; returns the reference
+        yet): health, MAVLink in, the flight tick's reference, MAVLink out; returns the reference
         (None: motors off, i.e. disarmed or landed waiting to disarm). The caller holds ``lock``."""
         self.stats.polls += 1
         self._last_snap, self._last_tick_s = snap, now_s
@@ -181,9 +184,9 @@ class MavlinkVehicle:
         x = None if snap is None else snap.x
         ref = None
         if x is not None and np.all(np.isfinite(x)):
-            ref = self.manager.reference(now_s, x, self._health)
-        elif self.manager.armed:
-            ref = self.manager.reference(now_s, self.manager.last_x, Health(self._health.plant_alive, False))
+            ref = tick.reference(self.flight, now_s, x, self._health)
+        elif self.flight.armed:
+            ref = tick.reference(self.flight, now_s, self.flight.last_x, Health(self._health.plant_alive, False))
         self._after_tick(now_s)
         return ref
 

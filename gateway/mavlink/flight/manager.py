@@ -1,9 +1,10 @@
 """Flight manager: modes, arming, takeoff / land / RTL, offboard rules, geofence, missions (pure, no I/O).
 
-It turns commands (already converted to ENU by ``vehicle.py`` through ``frames.py``) into the
-controller's ``Reference`` each control tick::
+It turns commands (already converted to ENU by ``vehicle.py`` through ``frames.py``) into changes of the
+``FlightState`` it is given; the control tick that turns that state into the controller's ``Reference`` is
+not the manager's but ``tick.py``'s, which the vehicle calls on the same state::
 
-    ref = manager.reference(t_s, x, health)   # Reference(p_enu, v_enu, a_enu, yaw_rad) or None (motors off)
+    ref = tick.reference(state, t_s, x, health)   # Reference(p_enu, v_enu, a_enu, yaw_rad) or None (motors off)
 
 Rules follow the autopilots the vehicle imitates (see ``docs`` in ``mavlink-clients.md``):
 
@@ -20,10 +21,11 @@ Rules follow the autopilots the vehicle imitates (see ``docs`` in ``mavlink-clie
 - Geofence: a cylinder about home (radius, max height). Setpoints or targets outside it are rejected;
   a breach by the vehicle triggers the configured action once (warn, hold, RTL or land).
 
-Home is the position at arming (as PX4 sets it); ground height is the height at arming. The manager owns
-one ``FlightState`` (``state.py``: a dataclass, the small objects it owns and the mode actions); the
-control tick is ``tick.reference`` over that state (what each mode does: ``modes/``); fence, landing / RTL
-and the mission plan are ``fence.py``, ``landing.py``, ``mission_plan.py``; results and settings ``types.py``.
+Home is the position at arming (as PX4 sets it); ground height is the height at arming. The manager works
+on one ``FlightState`` (``state.py``: a dataclass, the small objects it owns and the mode actions), its own
+or the one its vehicle made and ticks; the control tick is ``tick.reference`` over that state (what each
+mode does: ``modes/``); fence, landing / RTL and the mission plan are ``fence.py``, ``landing.py``,
+``mission_plan.py``; results and settings ``types.py``.
 """
 
 from __future__ import annotations
@@ -32,7 +34,6 @@ import math
 
 import numpy as np
 
-from gateway.mavlink.flight import tick
 from gateway.mavlink.flight.modes import MODE_OF
 from gateway.mavlink.flight.state import (
     FlightState,
@@ -59,23 +60,24 @@ from gateway.mavlink.flight.types import (
 )
 from gateway.mavlink.modes import Identity, Mode, modes_of
 from gateway.mavlink.shaper import SetpointShaper, ShaperLimits
-from qdelay_sitl.control.api import Reference
 from qdelay_sitl.model.rotations import yaw_enu_of_state
 
 
 class FlightManager:
     """Pure flight logic for one vehicle: the commands (arm, modes, takeoff, land, RTL, reposition,
-    setpoints, missions) on the ``FlightState`` it owns (``state``), and the control tick
-    (``reference``, ``tick.py``). What a mode does when entered is its object's ``enter``
-    (``modes/``). All positions ENU [m], times [s] (sim/gateway clock)."""
+    setpoints, missions) on a ``FlightState`` (``state``: given, or a fresh one of ``identity`` and
+    ``settings``); the control tick over the same state is ``tick.reference``, not a method here. What a
+    mode does when entered is its object's ``enter`` (``modes/``). All positions ENU [m], times [s]
+    (sim/gateway clock)."""
 
     ARMABLE = {
         Identity.PX4: {Mode.HOLD, Mode.POSITION, Mode.TAKEOFF, Mode.OFFBOARD, Mode.MISSION},
         Identity.ARDUPILOT: {Mode.GUIDED, Mode.LOITER, Mode.MISSION},
     }
 
-    def __init__(self, identity: Identity | str = Identity.PX4, settings: FlightSettings | None = None) -> None:
-        self.state = FlightState.initial(identity, settings)
+    def __init__(self, identity: Identity | str = Identity.PX4, settings: FlightSettings | None = None,
+                 state: FlightState | None = None) -> None:
+        self.state = FlightState.initial(identity, settings) if state is None else state
 
     # ------------------------------------------------------------------ what the vehicle reads
     identity = property(lambda self: self.state.identity)
@@ -120,11 +122,6 @@ class FlightManager:
     def inside_fence(self, p_enu) -> bool:
         """True when ``p_enu`` is inside the geofence cylinder about home (or the fence is off)."""
         return self.state.inside_fence(p_enu)
-
-    # ------------------------------------------------------------------ the control tick
-    def reference(self, t_s: float, x: np.ndarray, health: Health | None = None) -> Reference | None:
-        """The controller's reference at ``t_s`` for state ``x`` (13,), or None when disarmed."""
-        return tick.reference(self.state, t_s, x, health)
 
     # ------------------------------------------------------------------ commands
     def _arm_denied(self, x: np.ndarray, health: Health, force: bool) -> Outcome | None:
