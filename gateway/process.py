@@ -1,12 +1,13 @@
 """``qdelay-gateway --config FILE``: the controller as a Zenoh process (issue 3).
 
-Subscribes to ``qdelay/<vehicle>/state``, runs the controller (``gateway/core.py``) on every new state
-sample and publishes rotor speeds on ``.../motors`` (split "full") or tau_p and psi_d on ``.../outer``
-(split "outer"). Watches the plant's liveliness token ``.../alive/plant``: when it goes, the gateway stops
-commanding and says so; when it comes back it starts over with a fresh controller (resync) without a
-restart. The reference is the scenario's trajectory (``ScenarioReference``), or, with
-``[gateway] mavlink = "px4" | "ardupilot"`` (realtime only), a ground station's through the MAVLink vehicle
-(``gateway/mavlink_adapter.py``: QGroundControl, MAVSDK, MAVProxy; .tlog beside the plant's log).
+Subscribes to ``qdelay/<vehicle>/state``, runs the controller (``gateway/core.py``) on every new state sample
+and publishes rotor speeds on ``.../motors`` (split "full") or tau_p and psi_d on ``.../outer`` (split
+"outer") through the node's ``CommandPublisher`` (``gateway/publishing.py``). Watches the plant's liveliness
+token ``.../alive/plant``: when it goes, the gateway stops commanding and says so; when it comes back it
+starts over with a fresh controller (resync) without a restart. The reference is the scenario's trajectory
+(``ScenarioReference``), or, with ``[gateway] mavlink = "px4" | "ardupilot"`` (realtime only), a ground
+station's through the MAVLink vehicle (``gateway/mavlink_adapter.py``: QGroundControl, MAVSDK, MAVProxy; .tlog
+beside the plant's log).
 
 Split "outer": the attitude loop runs onboard in the plant, so the gateway publishes its controller's
 attitude parameters on ``.../onboard/config`` (``gateway/onboard_sync.py`` says when: (re)sync, retune,
@@ -37,6 +38,7 @@ from gateway.core import GatewayCore, ScenarioReference
 from gateway.mavlink.backend import LiveTuning
 from gateway.mavlink_adapter import MavlinkSide
 from gateway.onboard_sync import OnboardSync
+from gateway.publishing import CommandPublisher
 from gateway.settings import check_gateway_files, check_gateway_outputs, with_gateway_settings
 from qdelay_sitl import wire
 from qdelay_sitl.affinity import colocate_lockstep
@@ -95,9 +97,8 @@ class GatewayNode:
         self.plant_seen = False
         self._plant_lost_mono = math.inf  # when its liveliness last went (monotonic [s])
         self.ignored_while_gone = 0
-        self.sent = 0
         self.decode = wire.DecodeCounter(log)
-        self.pub = None
+        self.commands = CommandPublisher(self.vh)  # the command out: encoded and sent (gateway/publishing.py)
         self.config_pub = None
         self.configs_sent = 0
         self._t_s = 0.0  # sim time of the newest state (stamps onboard config samples)
@@ -115,10 +116,11 @@ class GatewayNode:
             return None
 
     def _on_state(self, sample: zenoh.Sample) -> None:
-        self.on_state_bytes(sample.payload, sample.key_expr, self.pub.put)
+        self.on_state_bytes(sample.payload, sample.key_expr, self.commands.put)
 
     def on_state_bytes(self, payload, key, send: Callable[[bytes], None]) -> None:
-        """A state sample (wire bytes) from ``key`` (Zenoh, or the local lockstep link): its command to ``send``."""
+        """A state sample (wire bytes) from ``key`` (Zenoh, or the local lockstep link): decoded here, its command
+        published by ``self.commands`` to ``send``."""
         msg = self._decode(payload, key, wire.Kind.STATE)
         if msg is None:
             return
@@ -134,12 +136,7 @@ class GatewayNode:
                 cmd = self.core.on_state(msg.seq, msg.t_s, msg.values, delay_echo_s=msg.delay_echo_s)
             if cmd is None:
                 return
-            if cmd.kind == wire.Kind.ROTOR:
-                buf = wire.encode_rotor(self.vh, cmd.seq, cmd.t_s, cmd.values)
-            else:
-                buf = wire.encode_outer(self.vh, cmd.seq, cmd.t_s, cmd.values[0:3], cmd.values[3])
-            send(buf)
-            self.sent += 1
+            self.commands.publish(cmd, send)
             self._t_s = msg.t_s
             if self.onboard is not None:
                 self._sync_onboard(time.monotonic())
@@ -204,8 +201,7 @@ class GatewayNode:
         vehicle and log its ready line (``gateway up: vehicle <id>``)."""
         cfg = self.cfg
         vid = cfg.vehicle_id
-        self.pub = s.declare_publisher(keys.command(vid, cfg.split),
-                                       congestion_control=zenoh.CongestionControl.BLOCK, express=True)
+        self.commands.declare(s, vid, cfg.split)
         if self.onboard is not None:
             self.config_pub = s.declare_publisher(keys.onboard_config(vid),
                                                   congestion_control=zenoh.CongestionControl.BLOCK)
@@ -244,7 +240,7 @@ class GatewayNode:
     def finish(self, flight_over: bool) -> int:
         """After the session closed: the summary line, gateway.npz and (--result) results.json; the exit code."""
         self.log.info("gateway stopped: %d commands sent, %d states ignored while the plant was gone, "
-                      "%d malformed samples dropped, %d onboard configs sent", self.sent,
+                      "%d malformed samples dropped, %d onboard configs sent", self.commands.sent,
                       self.ignored_while_gone, self.decode.count, self.configs_sent)
         self._write_log()
         if self.result and not flight_over:
@@ -300,7 +296,7 @@ class GatewayNode:
         path = self.cfg.gateway.log
         if path is None:
             return
-        meta = {"sent": self.sent, "decode_errors": self.decode.count, "split": self.cfg.split}
+        meta = {"sent": self.commands.sent, "decode_errors": self.decode.count, "split": self.cfg.split}
 
         def write(p: Path) -> None:
             p.parent.mkdir(parents=True, exist_ok=True)
