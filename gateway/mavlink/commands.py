@@ -37,9 +37,9 @@ from gateway.mavlink.flight import (
 )
 from gateway.mavlink.modes import Identity, Mode, mode_from_ardupilot, mode_from_custom, mode_from_px4
 from gateway.mavlink.param_store import ParamError, ParamStore
+from gateway.mavlink.sender import LinkSender
 from gateway.mavlink.streams import StreamSchedule
 from gateway.mavlink.telemetry import Telemetry
-from gateway.mavlink.transport import Link
 from gateway.mavlink.transport import mavlink as M
 
 log = logging.getLogger("gateway.mavlink.vehicle")  # one logger for the whole vehicle
@@ -91,7 +91,7 @@ class CommandProtocol:
         self._statustext, self._reject_text = statustext, reject_text
         self._state, self._health, self._telemetry = state, health, telemetry
 
-    def on_command(self, link: Link, peer, msg, now: float) -> None:
+    def on_command(self, link: LinkSender, peer, msg, now: float) -> None:
         is_int = msg.get_type() == "COMMAND_INT"
         self.stats.commands += 1
         self.stats.by_command[msg.command] = self.stats.by_command.get(msg.command, 0) + 1
@@ -111,7 +111,7 @@ class CommandProtocol:
         for m in after:
             link.send(m, peer)
 
-    def _command(self, link: Link, msg, is_int: bool, now: float, after: list) -> Outcome:
+    def _command(self, link: LinkSender, msg, is_int: bool, now: float, after: list) -> Outcome:
         c = msg.command
         p = cmd_params(msg, is_int)
         fm, health = self.manager, self._health()

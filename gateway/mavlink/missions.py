@@ -23,7 +23,7 @@ from gateway.mavlink.common import (
 from gateway.mavlink.flight import FlightManager
 from gateway.mavlink.flight.types import SEV_WARNING, MissionItem
 from gateway.mavlink.modes import Identity
-from gateway.mavlink.transport import Link
+from gateway.mavlink.sender import LinkSender
 from gateway.mavlink.transport import mavlink as M
 
 MISSION_RETRY_S = 0.5
@@ -41,7 +41,7 @@ FLIGHT_COMMANDS = (
 class Upload:
     """A mission upload in progress (one per mission type)."""
 
-    link: Link
+    link: LinkSender
     peer: object
     sysid: int
     compid: int

@@ -18,7 +18,7 @@ from gateway.mavlink.param_store import (
     decode_value,
     encode_value,
 )
-from gateway.mavlink.transport import Link
+from gateway.mavlink.sender import LinkSender
 from gateway.mavlink.transport import mavlink as M
 
 PARAMS_PER_POLL = 40
@@ -50,7 +50,7 @@ class ParamProtocol:
         self._on_sent = on_sent
         self._queue: dict[int, deque] = {}
 
-    def add_link(self, link: Link) -> None:
+    def add_link(self, link: LinkSender) -> None:
         self._queue[id(link)] = deque()
 
     def value_message(self, name: str, value: float, index: int):
@@ -60,7 +60,7 @@ class ParamProtocol:
             name.encode(), encode_value(value, spec.kind, self.bytewise), spec.kind, len(self.store), index
         )
 
-    def send(self, link: Link, index: int, everywhere: bool = False) -> None:
+    def send(self, link: LinkSender, index: int, everywhere: bool = False) -> None:
         """PARAM_VALUE of parameter ``index`` on ``link`` (or on every link)."""
         name, value = self.store.by_index(index)
         msg = self.value_message(name, value, index)
@@ -70,18 +70,18 @@ class ParamProtocol:
         else:
             link.send(msg)
 
-    def pump(self, link: Link) -> None:
+    def pump(self, link: LinkSender) -> None:
         """Send the next ``PARAMS_PER_POLL`` values of a running PARAM_REQUEST_LIST on ``link``."""
         q = self._queue[id(link)]
         for _ in range(min(PARAMS_PER_POLL, len(q))):
             self.send(link, q.popleft())
 
-    def on_request_list(self, link: Link, peer, msg, now: float) -> None:
+    def on_request_list(self, link: LinkSender, peer, msg, now: float) -> None:
         q = self._queue[id(link)]
         q.clear()
         q.extend(range(len(self.store)))
 
-    def on_request_read(self, link: Link, peer, msg, now: float) -> None:
+    def on_request_read(self, link: LinkSender, peer, msg, now: float) -> None:
         try:
             if msg.param_index >= 0:
                 index = msg.param_index
@@ -92,7 +92,7 @@ class ParamProtocol:
             return  # unknown: no answer, as PX4 and ArduPilot do
         self.send(link, index)
 
-    def on_set(self, link: Link, peer, msg, now: float) -> None:
+    def on_set(self, link: LinkSender, peer, msg, now: float) -> None:
         name = param_name(msg.param_id)
         try:
             spec = self.store.spec(name)

@@ -1,5 +1,6 @@
 """The MAVLink vehicle's telemetry stream schedule: REQUEST_DATA_STREAM and MAV_CMD_SET_MESSAGE_INTERVAL /
-GET_MESSAGE_INTERVAL (the messages themselves are built in ``telemetry.py``).
+GET_MESSAGE_INTERVAL, and each tick the messages that fell due sent on their link (``send_due``: built by
+``telemetry.py``, sent by ``sender.py``).
 
 ``StreamSchedule`` is owned by ``MavlinkVehicle`` (``vehicle.py``): one interval per message id and link,
 from the configured rates until a ground station asks for others.
@@ -8,10 +9,11 @@ from the configured rates until a ground station asks for others.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 from gateway.mavlink.flight.types import ACCEPTED, UNSUPPORTED, Outcome
+from gateway.mavlink.sender import LinkSender
 from gateway.mavlink.telemetry import DATA_STREAM_GROUPS, Telemetry
-from gateway.mavlink.transport import Link
 
 MIN_INTERVAL_S = 0.002  # the fastest stream a client may ask for (500 Hz)
 
@@ -29,11 +31,11 @@ class StreamSchedule:
         self._start_s = start_s
         self._sched: dict[int, dict[int, list[float]]] = {}
 
-    def add_link(self, link: Link) -> None:
+    def add_link(self, link: LinkSender) -> None:
         """Give ``link`` the configured rates."""
         self._sched[id(link)] = {mid: [iv, self._start_s] for mid, iv in self.default_interval_s.items()}
 
-    def set_interval(self, link: Link, mid: int, interval_us: float, now: float) -> Outcome:
+    def set_interval(self, link: LinkSender, mid: int, interval_us: float, now: float) -> Outcome:
         """MAV_CMD_SET_MESSAGE_INTERVAL: ``interval_us`` < 0 off, 0 the default, else that interval [us]."""
         if not Telemetry.supports(mid) or not math.isfinite(interval_us):
             return Outcome(UNSUPPORTED)
@@ -46,13 +48,13 @@ class StreamSchedule:
         self._sched[id(link)][mid] = [iv, now]
         return Outcome(ACCEPTED)
 
-    def interval_us(self, link: Link, mid: int) -> int:
+    def interval_us(self, link: LinkSender, mid: int) -> int:
         """MESSAGE_INTERVAL's answer: the interval [us], -1 when off or never scheduled, 0 unsupported."""
         slot = self._sched[id(link)].get(mid)
         iv = -1 if slot is None or slot[0] == math.inf else int(slot[0] * 1e6)
         return iv if Telemetry.supports(mid) else 0
 
-    def on_request_data_stream(self, link: Link, peer, msg, now: float) -> None:
+    def on_request_data_stream(self, link: LinkSender, peer, msg, now: float) -> None:
         """REQUEST_DATA_STREAM: start (at ``req_message_rate`` [Hz]) or stop a legacy group (0: all)."""
         groups = list(DATA_STREAM_GROUPS) if msg.req_stream_id == 0 else [msg.req_stream_id]
         sched = self._sched[id(link)]
@@ -63,7 +65,7 @@ class StreamSchedule:
                 elif not msg.start_stop:
                     sched[mid] = [math.inf, now]
 
-    def due(self, link: Link, now: float) -> list[int]:
+    def due(self, link: LinkSender, now: float) -> list[int]:
         """The message ids due on ``link`` at ``now`` [s], each rescheduled one interval on (never behind)."""
         out = []
         for mid, slot in self._sched[id(link)].items():
@@ -72,3 +74,14 @@ class StreamSchedule:
             slot[1] = max(slot[1] + slot[0], now)
             out.append(mid)
         return out
+
+    def send_due(self, senders: list[LinkSender], now: float, telemetry: Callable[[float], Telemetry]) -> None:
+        """Send each link the stream messages due at ``now`` [s], built by ``telemetry(now)`` (once, when the
+        first one is due)."""
+        tele = None
+        for sender in senders:
+            for mid in self.due(sender, now):
+                if tele is None:
+                    tele = telemetry(now)
+                for msg in tele.build(mid):
+                    sender.send(msg)

@@ -1,7 +1,8 @@
 """The MAVLink vehicle (thin shell): endpoints, protocols and telemetry around the pure flight manager.
 
-Driven one way: ``ref = vehicle.tick(now_s, status)`` (non-blocking: drains every link, handles the
-messages, sends due telemetry and returns this tick's ``Reference``, None: motors off), with ``status``
+Driven one way: ``ref = vehicle.tick(now_s, status)`` (non-blocking: MAVLink in drains every link and
+routes each message to its handler (``receiver.py``), the flight tick gives this tick's ``Reference`` (None:
+motors off), MAVLink out sends the due telemetry (``streams.py`` -> ``sender.py``)), with ``status``
 a ``BackendSnapshot`` its driver built, under the driver's lock (``lock``). Between the driver's
 ticks (e.g. no state arrives) the vehicle's own thread (``start()`` / ``stop()``) takes that lock and
 ticks on the last status, aged to now. ``close()`` flushes the .tlog and closes the sockets.
@@ -49,6 +50,8 @@ from gateway.mavlink.param_store import (
     bind_controller,
     bind_flight_settings,
 )
+from gateway.mavlink.receiver import TO_ANYONE, TO_COMPONENT, TO_SYSTEM, Receiver
+from gateway.mavlink.sender import LinkSender
 from gateway.mavlink.setpoints import SetpointProtocol
 from gateway.mavlink.streams import StreamSchedule
 from gateway.mavlink.telemetry import STREAMS, Telemetry
@@ -57,8 +60,6 @@ from gateway.mavlink.transport import mavlink as M
 from qdelay_sitl.strict import ConfigError
 
 log = logging.getLogger(__name__)
-
-_TO_ANYONE, _TO_SYSTEM, _TO_COMPONENT = 0, 1, 2  # how a message must be addressed to reach a handler
 
 @dataclass
 class VehicleStats:
@@ -107,7 +108,7 @@ class MavlinkVehicle:
         self.bytewise = self.identity == Identity.PX4
         self.stats = VehicleStats()
         self.tlog = TlogWriter(cfg.tlog_path) if cfg.tlog_path else None
-        self.links: list[Link] = []
+        self.links: list[Link] = []  # the endpoints (sockets); what goes out goes through their senders
         try:
             for i, url in enumerate(cfg.links):
                 self.links.append(
@@ -116,6 +117,7 @@ class MavlinkVehicle:
         except OSError:
             self.close()
             raise
+        self.senders = [LinkSender(link) for link in self.links]  # MAVLink out (sender.py)
         default_interval = {STREAMS[name]: (1.0 / hz if hz > 0 else math.inf) for name, hz in cfg.rates_hz.items()}
         self._boot_s = clock()
         self.streams = StreamSchedule(default_interval, self._boot_s)
@@ -123,15 +125,17 @@ class MavlinkVehicle:
                                             self._count_param_sent)
         self.missions = MissionProtocol(self.manager, self.geo, self.identity, self.statustext,
                                         lambda now: self._telemetry(now).build(M.MAVLINK_MSG_ID_MISSION_CURRENT)[0])
-        for link in self.links:
-            self.streams.add_link(link)
-            self.param_protocol.add_link(link)
+        for sender in self.senders:
+            self.streams.add_link(sender)
+            self.param_protocol.add_link(sender)
         self.commands = CommandProtocol(
             manager=self.manager, identity=self.identity, sysid=self.sysid, geo=self.geo, params=self.params,
             streams=self.streams, stats=self.stats, statustext=self.statustext, reject_text=self._reject_text,
             state=self._x, health=lambda: self._health, telemetry=self._telemetry)
         self.setpoints = SetpointProtocol(self.manager, self.geo, self.stats, self._x, self._reject_text)
-        self._dispatch = self._dispatch_table()
+        self.receiver = Receiver(self.sysid, self._dispatch_table())  # MAVLink in (receiver.py)
+        for link, sender in zip(self.links, self.senders, strict=True):
+            self.receiver.add_link(link, sender)
         self._reject_texts: dict[str, float] = {}
         self._last_snap: BackendSnapshot | None = None
         self._last_tick_s = 0.0  # gateway time of the last tick (ages _last_snap for the thread)
@@ -140,8 +144,8 @@ class MavlinkVehicle:
         self._stop = threading.Event()
 
     def _dispatch_table(self) -> dict[str, tuple[int, Callable]]:
-        """Message type -> (how it must be addressed to us, handler(link, peer, msg, now))."""
-        comp, system = _TO_COMPONENT, _TO_SYSTEM
+        """Message type -> (how it must be addressed to us, handler(sender, peer, msg, now))."""
+        comp, system = TO_COMPONENT, TO_SYSTEM
         commands, setpoints, params, missions = self.commands, self.setpoints, self.param_protocol, self.missions
         return {
             "COMMAND_LONG": (comp, commands.on_command),
@@ -161,7 +165,7 @@ class MavlinkVehicle:
             "MISSION_ITEM": (comp, missions.on_item),
             "MISSION_CLEAR_ALL": (comp, missions.on_clear_all),
             "MISSION_SET_CURRENT": (comp, missions.on_set_current),
-            "TIMESYNC": (_TO_ANYONE, self._on_timesync),
+            "TIMESYNC": (TO_ANYONE, self._on_timesync),
         }
 
     def _count_param_sent(self) -> None:
@@ -178,9 +182,7 @@ class MavlinkVehicle:
             self._health = Health(False, False)
         else:
             self._health = Health(bool(snap.plant_alive), snap.state_age_s <= self.cfg.state_timeout_s)
-        for link in self.links:
-            for peer, msg in link.receive():
-                self._handle(link, peer, msg, now_s)
+        self.receiver.poll(now_s)
         x = None if snap is None else snap.x
         ref = None
         if x is not None and np.all(np.isfinite(x)):
@@ -244,7 +246,7 @@ class MavlinkVehicle:
                      "no" if self.tlog is None else self.tlog.count)
         for link in self.links:
             link.close()
-        self.links = []
+        self.links, self.senders = [], []
         if self.tlog is not None:
             self.tlog.close()
 
@@ -269,8 +271,8 @@ class MavlinkVehicle:
 
     # ================================================================== outgoing helpers
     def _send_all(self, msg) -> None:
-        for link in self.links:
-            link.send(msg)
+        for sender in self.senders:
+            sender.send(msg)
 
     def statustext(self, severity: int, text: str) -> None:
         """STATUSTEXT to every link (text cut to 50 characters)."""
@@ -302,38 +304,12 @@ class MavlinkVehicle:
         for sev, text in self.manager.drain_events():
             self.statustext(sev, text)
         self.missions.send_reached(self._send_all)
-        for link in self.links:
-            self.param_protocol.pump(link)
+        for sender in self.senders:
+            self.param_protocol.pump(sender)
         self.missions.retry_uploads(now)
-        tele = None
-        for link in self.links:
-            for mid in self.streams.due(link, now):
-                if tele is None:
-                    tele = self._telemetry(now)
-                for msg in tele.build(mid):
-                    link.send(msg)
+        self.streams.send_due(self.senders, now, self._telemetry)
 
-    # ================================================================== dispatch
-    def _for_us(self, target_system: int, target_component: int | None = None) -> bool:
-        if target_system not in (0, self.sysid):
-            return False
-        return target_component is None or target_component in (M.MAV_COMP_ID_ALL, M.MAV_COMP_ID_AUTOPILOT1)
-
-    def _handle(self, link: Link, peer, msg, now: float) -> None:
-        t = msg.get_type()
-        entry = self._dispatch.get(t)
-        if entry is None:
-            return
-        to, handler = entry
-        if to == _TO_COMPONENT and not self._for_us(msg.target_system, msg.target_component):
-            return
-        if to == _TO_SYSTEM and not self._for_us(msg.target_system):
-            return
-        try:
-            handler(link, peer, msg, now)
-        except Exception:
-            log.exception("MAVLink: handling %s failed", t)  # a command's ack was sent by on_command's finally
-
+    # ================================================================== what the handlers read
     def _x(self) -> np.ndarray | None:
         s = self._last_snap
         if s is None or not np.all(np.isfinite(s.x)):
