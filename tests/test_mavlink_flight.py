@@ -21,8 +21,8 @@ from gateway.mavlink.flight import (
     Setpoint,
     tick,
 )
+from gateway.mavlink.flight.shaper import SetpointShaper, ShaperLimits
 from gateway.mavlink.modes import Identity, Mode
-from gateway.mavlink.shaper import SetpointShaper, ShaperLimits
 
 OK = Health(True, True)
 DT = 0.01

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gateway.mavlink.shaper import SetpointShaper, ShaperLimits
+from gateway.mavlink.flight.shaper import SetpointShaper, ShaperLimits
 
 LIM = ShaperLimits()
 

@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from gateway.mavlink.flight.shaper import SetpointShaper
 from gateway.mavlink.flight.types import FlightSettings
-from gateway.mavlink.shaper import SetpointShaper
 
 LAND_DETECT_SPEED_M_S = 0.15
 LAND_DETECT_TIME_S = 0.8

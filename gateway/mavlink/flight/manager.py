@@ -35,6 +35,7 @@ import math
 import numpy as np
 
 from gateway.mavlink.flight.modes import MODE_OF
+from gateway.mavlink.flight.shaper import SetpointShaper, ShaperLimits
 from gateway.mavlink.flight.state import (
     FlightState,
     apply_setpoint,
@@ -59,7 +60,6 @@ from gateway.mavlink.flight.types import (
     finite,
 )
 from gateway.mavlink.modes import Identity, Mode, modes_of
-from gateway.mavlink.shaper import SetpointShaper, ShaperLimits
 from qdelay_sitl.model.rotations import yaw_enu_of_state
 
 

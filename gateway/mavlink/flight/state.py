@@ -13,6 +13,7 @@ import numpy as np
 from gateway.mavlink.flight.fence import Geofence
 from gateway.mavlink.flight.landing import ReturnToLaunch, TouchdownDetector
 from gateway.mavlink.flight.mission_plan import MissionPlan
+from gateway.mavlink.flight.shaper import SetpointShaper
 from gateway.mavlink.flight.types import (
     ACCEPTED,
     DENIED,
@@ -24,7 +25,6 @@ from gateway.mavlink.flight.types import (
     finite,
 )
 from gateway.mavlink.modes import INITIAL_MODE, Identity, Mode, mode_name
-from gateway.mavlink.shaper import SetpointShaper
 from qdelay_sitl.control.api import Reference
 from qdelay_sitl.model.rotations import yaw_enu_of_state
 

@@ -11,7 +11,7 @@ from enum import IntEnum
 
 import numpy as np
 
-from gateway.mavlink.shaper import ShaperLimits
+from gateway.mavlink.flight.shaper import ShaperLimits
 from gateway.mavlink.transport import mavlink as M
 
 # MAV_RESULT
