@@ -21,7 +21,8 @@ from gateway.mavlink.flight import (
     Setpoint,
     tick,
 )
-from gateway.mavlink.flight.shaper import SetpointShaper, ShaperLimits
+from gateway.mavlink.flight.shaper import ShaperLimits, shape
+from gateway.mavlink.flight.target import Target
 from gateway.mavlink.modes import Identity, Mode
 
 OK = Health(True, True)
@@ -66,7 +67,7 @@ class Follower:
 def _run_shaper(sh, seconds, dt=DT):
     out = []
     for k in range(int(round(seconds / dt))):
-        out.append(sh.step((k + 1) * dt, dt))
+        out.append(shape(sh, (k + 1) * dt, dt))
     p = np.array([o[0] for o in out])
     v = np.array([o[1] for o in out])
     a = np.array([o[2] for o in out])
@@ -82,7 +83,7 @@ def _run_shaper(sh, seconds, dt=DT):
 )
 def test_shaper_given_position_step_then_limits_hold_and_target_reached(target, vmax, amax, bw):
     lim = ShaperLimits(vmax, vmax, vmax, amax, amax, bw)
-    sh = SetpointShaper(lim, np.zeros(3), 0.0)
+    sh = Target(lim, np.zeros(3), 0.0)
     sh.go_to(target)
     dist = np.linalg.norm(target)
     seconds = dist / vmax + 2 * vmax / amax + 4 * math.sqrt(dist / amax) + 12.0 / bw + 2.0
@@ -100,7 +101,7 @@ def test_shaper_given_position_step_then_limits_hold_and_target_reached(target, 
 
 
 def test_shaper_given_small_step_then_no_overshoot():
-    sh = SetpointShaper(ShaperLimits(), np.zeros(3), 0.0)
+    sh = Target(ShaperLimits(), np.zeros(3), 0.0)
     sh.go_to([0.5, 0.0, 0.0])
     p, _, _ = _run_shaper(sh, 10.0)
     assert p[:, 0].max() <= 0.5 + 1e-3
@@ -108,22 +109,22 @@ def test_shaper_given_small_step_then_no_overshoot():
 
 
 def test_shaper_given_full_pva_then_passes_through_unchanged():
-    sh = SetpointShaper(ShaperLimits(), np.zeros(3), 0.0)
+    sh = Target(ShaperLimits(), np.zeros(3), 0.0)
     p0, v0, a0 = np.array([1.0, 2, 3]), np.array([0.5, 0, -0.1]), np.array([0.1, 0.2, 0.0])
     sh.pass_through(10.0, p0, v0, a0, yaw_rad=0.0)
-    p, v, a, _ = sh.step(10.0, 0.0)
+    p, v, a, _ = shape(sh, 10.0, 0.0)
     assert np.allclose(p, p0) and np.allclose(v, v0) and np.allclose(a, a0)
-    p, v, a, _ = sh.step(10.1, 0.1)  # extrapolated at constant acceleration until the next setpoint
+    p, v, a, _ = shape(sh, 10.1, 0.1)  # extrapolated at constant acceleration until the next setpoint
     assert np.allclose(p, p0 + v0 * 0.1 + 0.5 * a0 * 0.01) and np.allclose(v, v0 + a0 * 0.1)
 
 
 def test_shaper_yaw_slews_at_limited_rate_the_short_way():
-    sh = SetpointShaper(ShaperLimits(yaw_rate_max_rad_s=0.5), np.zeros(3), math.radians(170))
+    sh = Target(ShaperLimits(yaw_rate_max_rad_s=0.5), np.zeros(3), math.radians(170))
     sh.go_to(np.zeros(3), yaw_rad=math.radians(-170))
-    _, _, _, yaw = sh.step(0.1, 0.1)
+    _, _, _, yaw = shape(sh, 0.1, 0.1)
     assert math.isclose(yaw, math.radians(170) + 0.05, abs_tol=1e-9)  # crosses +-180, not through 0
     for k in range(10):
-        _, _, _, yaw = sh.step(0.2 + k * 0.1, 0.1)
+        _, _, _, yaw = shape(sh, 0.2 + k * 0.1, 0.1)
     assert math.isclose(math.cos(yaw - math.radians(-170)), 1.0, abs_tol=1e-9)
 
 

@@ -76,7 +76,7 @@ def test_flight_settings_are_live():
     store.set("MPC_XY_VEL_MAX", 1.5)
     assert fm.settings.takeoff_alt_m == 7.0 and fm.settings.offboard_loss_timeout_s == 0.5
     assert fm.settings.fence_action == 2 and isinstance(fm.settings.fence_action, int)
-    assert fm.settings.limits.v_xy_max_m_s == 1.5 and fm.state.shaper.limits.v_xy_max_m_s == 1.5
+    assert fm.settings.limits.v_xy_max_m_s == 1.5 and fm.state.target.limits.v_xy_max_m_s == 1.5
     assert store.by_index(store.index("MIS_TAKEOFF_ALT")) == ("MIS_TAKEOFF_ALT", 7.0)
 
 

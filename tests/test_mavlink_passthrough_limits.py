@@ -8,7 +8,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gateway.mavlink.flight.shaper import SetpointShaper, ShaperLimits
+from gateway.mavlink.flight.shaper import ShaperLimits, shape
+from gateway.mavlink.flight.target import Target
 
 LIM = ShaperLimits()
 
@@ -16,10 +17,10 @@ LIM = ShaperLimits()
 @pytest.mark.parametrize("v, a", [((1e38, 0, 0), (0, 0, 0)), ((0, -1e38, 1e38), (0, 0, 0)),
                                   ((0, 0, 0), (1e38, -1e38, -1e38)), ((0, 0, -1e38), (0, 0, 1e38))])
 def test_given_absurd_feedforward_when_passed_through_then_reference_within_limits(v, a):
-    sh = SetpointShaper(LIM, np.array([0.0, 0.0, 2.0]), 0.0)
+    sh = Target(LIM, np.array([0.0, 0.0, 2.0]), 0.0)
     sh.pass_through(0.0, [0.0, 0.0, 2.0], v, a)
     for t in (0.0, 0.1, 0.5, 1.0):
-        p, vv, aa, _ = sh.step(t, 0.004)
+        p, vv, aa, _ = shape(sh, t, 0.004)
         assert np.hypot(vv[0], vv[1]) <= LIM.v_xy_max_m_s + 1e-9 + LIM.a_xy_max_m_s2 * LIM.hold_extrapolation_s
         assert -LIM.v_down_max_m_s - LIM.a_z_max_m_s2 * 0.5 - 1e-9 <= vv[2] <= LIM.v_up_max_m_s + LIM.a_z_max_m_s2 * 0.5
         assert np.hypot(aa[0], aa[1]) <= LIM.a_xy_max_m_s2 + 1e-9 and abs(aa[2]) <= LIM.a_z_max_m_s2 + 1e-9
@@ -27,9 +28,9 @@ def test_given_absurd_feedforward_when_passed_through_then_reference_within_limi
 
 
 def test_given_feasible_trajectory_point_when_passed_through_then_unchanged():
-    sh = SetpointShaper(LIM, np.array([0.0, 0.0, 2.0]), 0.0)
+    sh = Target(LIM, np.array([0.0, 0.0, 2.0]), 0.0)
     sh.pass_through(0.0, [1.0, 0.5, 2.0], [0.5, -0.25, 0.1], [-0.25, 0.1, 0.0])
-    p, v, a, _ = sh.step(0.0, 0.004)
+    p, v, a, _ = shape(sh, 0.0, 0.004)
     assert np.allclose(p, [1.0, 0.5, 2.0]) and np.allclose(v, [0.5, -0.25, 0.1]) and np.allclose(a, [-0.25, 0.1, 0])
 
 
@@ -38,10 +39,10 @@ def test_given_a_full_setpoint_far_from_the_reference_when_passed_through_then_i
     """Issue 26: the fuzz's SET_POSITION_TARGET_LOCAL_NED with every field used and z = 1e38 (NED) was a
     reference 1e38 m below the vehicle for one control step: the adaptive gain wound up to -3e33 and the
     vehicle fell in Offboard. A full setpoint that is no continuation of the reference is shaped instead."""
-    sh = SetpointShaper(LIM, np.array([0.0, 0.0, 2.0]), 0.0)
+    sh = Target(LIM, np.array([0.0, 0.0, 2.0]), 0.0)
     sh.pass_through(0.0, p, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
     assert sh.kind == sh.POSITION
     for k in range(1, 26):
-        q, vv, aa, _ = sh.step(0.004 * k, 0.004)
+        q, vv, aa, _ = shape(sh, 0.004 * k, 0.004)
         assert np.hypot(vv[0], vv[1]) <= LIM.v_xy_max_m_s + 1e-9 and abs(aa[2]) <= LIM.a_z_max_m_s2 + 1e-9
     assert np.linalg.norm(q - [0.0, 0.0, 2.0]) < 0.1  # 0.1 s later: moving off within the limits, no jump

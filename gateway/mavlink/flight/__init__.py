@@ -1,10 +1,13 @@
 """The flight logic of one vehicle (pure, no I/O): commands, the control tick, one object per flight mode.
 
 - ``manager.py``: ``FlightManager``, the commands (arm, modes, takeoff, land, RTL, reposition, setpoints,
-  missions) on the ``FlightState`` it owns;
+  missions) on a ``FlightState`` (given, or its own);
 - ``state.py``: ``FlightState``, a dataclass with the small objects it owns, and the mode actions the
   commands and the tick share;
-- ``tick.py``: the control tick, ``reference(state, t_s, x, health)`` -> the controller's ``Reference``;
+- ``target.py``: ``Target``, what the reference aims at (set by setpoints, commands, modes), data in the state;
+- ``tick.py``: the control tick, ``reference(state, t_s, x, health)`` -> the controller's ``Reference``,
+  which the vehicle calls on the state it made;
+- ``shaper.py``: ``shape(target, t_s, dt_s)``, the setpoint shaper the tick calls once (and its limits);
 - ``modes/``: one small object per flight mode (``enter`` / ``tick``, as PX4's flight tasks);
 - ``fence.py``, ``landing.py`` (touchdown detector, RTL phases), ``mission_plan.py``: what the state owns;
 - ``types.py``: results, settings, setpoints, the MAV_RESULT / MAV_SEVERITY / fence-action numbers.

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gateway.mavlink.flight.shaper import SetpointShaper
+from gateway.mavlink.flight.target import Target
 from gateway.mavlink.flight.types import FlightSettings
 
 LAND_DETECT_SPEED_M_S = 0.15
@@ -83,9 +83,10 @@ class ReturnToLaunch:
         return bool(self.phase) and self.phase != "land"
 
     def step(
-        self, sh: SetpointShaper, home_enu: np.ndarray, settings: FlightSettings, on_ground: bool
+        self, sh: Target, home_enu: np.ndarray, settings: FlightSettings, on_ground: bool
     ) -> np.ndarray | None:
-        """Advance the phase on the shaper's progress; returns where to land when the landing starts."""
+        """Advance the phase on the reference's progress (``sh``: the target); returns where to land when the
+        landing starts."""
         acc = settings.acceptance_radius_m
         if self.phase == "mission_land_approach":
             if sh.arrived(acc):

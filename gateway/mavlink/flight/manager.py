@@ -35,7 +35,7 @@ import math
 import numpy as np
 
 from gateway.mavlink.flight.modes import MODE_OF
-from gateway.mavlink.flight.shaper import SetpointShaper, ShaperLimits
+from gateway.mavlink.flight.shaper import ShaperLimits
 from gateway.mavlink.flight.state import (
     FlightState,
     apply_setpoint,
@@ -44,6 +44,7 @@ from gateway.mavlink.flight.state import (
     start_mission,
     start_takeoff,
 )
+from gateway.mavlink.flight.target import Target
 from gateway.mavlink.flight.types import (
     ACCEPTED,
     DENIED,
@@ -161,7 +162,7 @@ class FlightManager:
         s.landed_t = None
         s.fence.breached = False
         s.health_lost = False
-        s.shaper = SetpointShaper(s.settings.limits, x[0:3], s.home_yaw_rad)
+        s.target = Target(s.settings.limits, x[0:3], s.home_yaw_rad)
         s.last_t = t_s
         s.event(SEV_INFO, "Armed")
         if s.mode == Mode.TAKEOFF:
@@ -238,7 +239,7 @@ class FlightManager:
                 self.state.switch(Mode.GUIDED)
         elif self.state.mode != Mode.HOLD:
             self.state.switch(Mode.HOLD)
-        self.state.shaper.go_to(p_enu, yaw_rad)
+        self.state.target.go_to(p_enu, yaw_rad)
         return Outcome(ACCEPTED)
 
     def _setpoint_rejected(self, sp: Setpoint) -> Outcome | None:
@@ -299,7 +300,7 @@ class FlightManager:
     def set_limits(self, limits: ShaperLimits) -> None:
         """New shaping limits, effective from the next tick."""
         self.state.settings.limits = limits
-        self.state.shaper.limits = limits
+        self.state.target.limits = limits
 
     def set_mission_current(self, seq: int) -> None:
         """MISSION_SET_CURRENT: the item to fly next (0 <= ``seq`` < items; the caller checks)."""

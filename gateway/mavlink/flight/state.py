@@ -1,5 +1,5 @@
 """One vehicle's flight state (pure): a dataclass of what the flight manager knows, the small objects it
-owns (setpoint shaper, geofence, mission plan, touchdown detector, RTL phases), and the mode actions both
+owns (the setpoint target, geofence, mission plan, touchdown detector, RTL phases), and the mode actions both
 the commands (``manager.py``) and the control tick (``tick.py``) take: start a takeoff, a landing, a
 mission or its next item, apply a setpoint, land, disarm. ENU [m], times [s]."""
 
@@ -13,7 +13,7 @@ import numpy as np
 from gateway.mavlink.flight.fence import Geofence
 from gateway.mavlink.flight.landing import ReturnToLaunch, TouchdownDetector
 from gateway.mavlink.flight.mission_plan import MissionPlan
-from gateway.mavlink.flight.shaper import SetpointShaper
+from gateway.mavlink.flight.target import Target
 from gateway.mavlink.flight.types import (
     ACCEPTED,
     DENIED,
@@ -37,7 +37,7 @@ class FlightState:
     identity: Identity
     settings: FlightSettings
     mode: Mode
-    shaper: SetpointShaper
+    target: Target  # what the reference aims at: set by setpoints, commands and modes, shaped by the tick
     fence: Geofence
     plan: MissionPlan = field(default_factory=MissionPlan)
     touchdown: TouchdownDetector = field(default_factory=TouchdownDetector)
@@ -68,7 +68,7 @@ class FlightState:
         """Disarmed on the ground in the identity's initial mode, home unknown."""
         identity = Identity(identity)
         settings = settings or FlightSettings()
-        return cls(identity, settings, INITIAL_MODE[identity], SetpointShaper(settings.limits, np.zeros(3), 0.0),
+        return cls(identity, settings, INITIAL_MODE[identity], Target(settings.limits, np.zeros(3), 0.0),
                    Geofence(settings))
 
     @property
@@ -113,12 +113,12 @@ def start_takeoff(s: FlightState, height_m: float | None) -> None:
     x = s.last_x
     xy = s.home_enu[0:2] if x is None else x[0:2]
     s.takeoff_target = np.array([xy[0], xy[1], s.home_enu[2] + h])
-    s.shaper.go_to(s.takeoff_target)
+    s.target.go_to(s.takeoff_target)
     s.event(SEV_INFO, f"Takeoff to {h:.1f} m")
 
 
 def start_land(s: FlightState, xy=None) -> None:
-    s.shaper.land(s.shaper.hold_point() if xy is None else xy, s.settings.land_speed_m_s)
+    s.target.land(s.target.hold_point() if xy is None else xy, s.settings.land_speed_m_s)
     s.touchdown.reset()
     if s.in_air:
         s.landed_state = LandedState.LANDING
@@ -133,7 +133,7 @@ def goto_mission_item(s: FlightState) -> None:
     it = s.plan.current()
     if it is None:
         return
-    sh = s.shaper
+    sh = s.target
     if it.kind == "takeoff":
         z = it.p_enu[2] if it.p_enu is not None else s.home_enu[2] + s.settings.takeoff_alt_m
         x = s.last_x if s.last_x is not None else s.home_enu
@@ -151,7 +151,7 @@ def goto_mission_item(s: FlightState) -> None:
 
 
 def apply_setpoint(s: FlightState, t_s: float, sp: Setpoint) -> None:
-    sh = s.shaper
+    sh = s.target
     if sp.p_enu is not None and sp.v_enu is not None:
         sh.pass_through(t_s, sp.p_enu, sp.v_enu, sp.a_enu, sp.yaw_rad, sp.yaw_rate_rad_s)
     elif sp.p_enu is not None:

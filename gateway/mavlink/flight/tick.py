@@ -1,7 +1,7 @@
 """The flight manager's control tick (pure): what happens each tick in the mode flown.
 
 ``reference(state, t_s, x, health)`` turns one vehicle's ``FlightState`` (``state.py``: the state and
-the small objects it owns: setpoint shaper, geofence, mission plan, touchdown detector, RTL phases) into the
+the small objects it owns: the setpoint target, geofence, mission plan, touchdown detector, RTL phases) into the
 controller's ``Reference`` each tick; what the mode flown does each tick is its object's ``tick``
 (``modes/``). The commands that change the state from MAVLink are ``FlightManager`` (``manager.py``),
 which owns the state.
@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from gateway.mavlink.flight.modes import MODE_OF
+from gateway.mavlink.flight.shaper import shape
 from gateway.mavlink.flight.state import FlightState, disarm, land, start_land
 from gateway.mavlink.flight.types import (
     FENCE_HOLD,
@@ -76,13 +77,13 @@ def _health_check(s: FlightState, t_s: float, health: Health) -> bool:
 
 
 def _shaped_reference(s: FlightState, t_s: float, dt: float, x: np.ndarray) -> Reference:
-    """The shaper advanced by ``dt`` [s]; while landing, the reference is kept at most
-    ``LAND_LEAD_M`` below the vehicle, so that on the ground it pushes only a little (no
-    adaptive-gain wind-up)."""
-    sh = s.shaper
+    """The reference shaped towards the target (``shaper.shape``, once a tick) by ``dt`` [s]; while
+    landing, the reference is kept at most ``LAND_LEAD_M`` below the vehicle, so that on the ground it pushes
+    only a little (no adaptive-gain wind-up)."""
+    sh = s.target
     sh.set_descent_speed(s.settings.land_speed_m_s)
     z_prev = float(sh.p[2])
-    p, v, a, yaw = sh.step(t_s, dt)
+    p, v, a, yaw = shape(sh, t_s, dt)
     if sh.descending and p[2] < x[2] - LAND_LEAD_M:
         # the vehicle stopped (touchdown): the reference waits LAND_LEAD_M below it, and never rises
         # (a vehicle climbing away must not drag its landing reference up)
@@ -114,7 +115,7 @@ def _update_landed(s: FlightState, t_s: float, x: np.ndarray) -> None:
         elif not _wants_up(s) and height < 0.1:
             s.landed_state = LandedState.ON_GROUND
     elif ls in (LandedState.IN_AIR, LandedState.LANDING):
-        sh = s.shaper
+        sh = s.target
         descending = sh.landing and sh.p[2] < x[2] - 0.05
         landed, contact = s.touchdown.touchdown(t_s, x, height, descending)
         if landed:
@@ -131,7 +132,7 @@ def _update_landed(s: FlightState, t_s: float, x: np.ndarray) -> None:
 
 def _wants_up(s: FlightState) -> bool:
     """True when the reference aims above the in-air height (a takeoff is under way)."""
-    return s.shaper.aim_z() > s.ground_z_m + IN_AIR_HEIGHT_M
+    return s.target.aim_z() > s.ground_z_m + IN_AIR_HEIGHT_M
 
 
 def _mode_logic(s: FlightState, t_s: float, x: np.ndarray) -> None:
@@ -147,7 +148,7 @@ def _check_fence(s: FlightState, t_s: float, x: np.ndarray) -> None:
     s.event(SEV_CRITICAL, "Geofence breached")
     if action == FENCE_HOLD:
         s.mode = HOLD_MODE[s.identity]
-        s.shaper.go_to(s.fence.clamp(s.home_enu, s.shaper.stopping_point()))
+        s.target.go_to(s.fence.clamp(s.home_enu, s.target.stopping_point()))
     elif action == FENCE_RTL:
         s.mode = Mode.RTL
         s.rtl.start()

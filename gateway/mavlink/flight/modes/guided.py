@@ -12,9 +12,9 @@ class Guided:
     stops into a hold."""
 
     def enter(self, s: FlightState, t_s: float) -> None:
-        s.shaper.hold_here()
+        s.target.hold_here()
 
     def tick(self, s: FlightState, t_s: float, x: np.ndarray) -> None:
-        sh = s.shaper
+        sh = s.target
         if sh.kind == sh.VELOCITY and t_s - s.velocity_mode_t > s.settings.guided_velocity_timeout_s:
             sh.hold_here()

@@ -8,10 +8,10 @@ from gateway.mavlink.flight.state import FlightState
 
 
 class Hold:
-    """Enter: hold the stopping point; each tick: nothing (the shaper holds)."""
+    """Enter: hold the stopping point; each tick: nothing (the target holds)."""
 
     def enter(self, s: FlightState, t_s: float) -> None:
-        s.shaper.hold_here()
+        s.target.hold_here()
 
     def tick(self, s: FlightState, t_s: float, x: np.ndarray) -> None:
         pass

@@ -26,7 +26,7 @@ class Mission:
         it = s.plan.current()
         if it is None or it.kind in ("land", "rtl"):
             return  # past the end, or it ends in a landing; the land detector disarms
-        sh = s.shaper
+        sh = s.target
         acc = s.settings.acceptance_radius_m
         reached = sh.arrived(acc) and float(np.linalg.norm(x[0:3] - sh.p_target)) <= acc
         if not reached or not s.plan.held(t_s, it.hold_s):

@@ -20,5 +20,5 @@ class Offboard:
     def tick(self, s: FlightState, t_s: float, x: np.ndarray) -> None:
         if t_s - s.last_sp_t > s.settings.offboard_loss_timeout_s:
             s.mode = HOLD_MODE[s.identity]
-            s.shaper.hold_here()
+            s.target.hold_here()
             s.event(SEV_WARNING, "Offboard lost: holding")

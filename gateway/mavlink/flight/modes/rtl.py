@@ -16,6 +16,6 @@ class Rtl:
 
     def tick(self, s: FlightState, t_s: float, x: np.ndarray) -> None:
         on_ground = s.landed_state == LandedState.ON_GROUND
-        land_at = s.rtl.step(s.shaper, s.home_enu, s.settings, on_ground)
+        land_at = s.rtl.step(s.target, s.home_enu, s.settings, on_ground)
         if land_at is not None:
             start_land(s, land_at)
