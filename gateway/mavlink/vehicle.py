@@ -1,7 +1,8 @@
 """The MAVLink vehicle (thin shell): endpoints, protocols and telemetry around the pure flight manager.
 
-Driven one way: ``ref = vehicle.tick(now_s, status)`` (non-blocking: drains every link, handles the
-messages, sends due telemetry and returns this tick's ``Reference``, None: motors off), with ``status``
+Driven one way: ``ref = vehicle.tick(now_s, status)`` (non-blocking: MAVLink in drains every link and
+routes each message to its handler (``receiver.py``), the flight tick gives this tick's ``Reference`` (None:
+motors off), MAVLink out sends the due telemetry (``streams.py`` -> ``sender.py``)), with ``status``
 a ``BackendSnapshot`` its driver built, under the driver's lock (``lock``). Between the driver's
 ticks (e.g. no state arrives) the vehicle's own thread (``start()`` / ``stop()``) takes that lock and
 ticks on the last status, aged to now. ``close()`` flushes the .tlog and closes the sockets.
@@ -37,7 +38,8 @@ from gateway.mavlink.backend import BackendSnapshot, LiveTuning
 from gateway.mavlink.commands import CommandProtocol
 from gateway.mavlink.common import REJECT_TEXT_PERIOD_S
 from gateway.mavlink.config import MavlinkConfig
-from gateway.mavlink.flight import FlightManager
+from gateway.mavlink.flight import FlightManager, tick
+from gateway.mavlink.flight.state import FlightState
 from gateway.mavlink.flight.types import SEV_WARNING, Health
 from gateway.mavlink.missions import MissionProtocol
 from gateway.mavlink.modes import Identity, custom_mode
@@ -48,6 +50,8 @@ from gateway.mavlink.param_store import (
     bind_controller,
     bind_flight_settings,
 )
+from gateway.mavlink.receiver import TO_ANYONE, TO_COMPONENT, TO_SYSTEM, Receiver
+from gateway.mavlink.sender import LinkSender
 from gateway.mavlink.setpoints import SetpointProtocol
 from gateway.mavlink.streams import StreamSchedule
 from gateway.mavlink.telemetry import STREAMS, Telemetry
@@ -56,8 +60,6 @@ from gateway.mavlink.transport import mavlink as M
 from qdelay_sitl.strict import ConfigError
 
 log = logging.getLogger(__name__)
-
-_TO_ANYONE, _TO_SYSTEM, _TO_COMPONENT = 0, 1, 2  # how a message must be addressed to reach a handler
 
 @dataclass
 class VehicleStats:
@@ -90,7 +92,9 @@ class MavlinkVehicle:
         self.clock = clock
         self.identity = Identity(cfg.identity)
         self.sysid = cfg.sysid
-        self.manager = FlightManager(self.identity)
+        # the flight state the commands change (the manager) and the control tick reads (``tick.reference``)
+        self.flight = FlightState.initial(self.identity)
+        self.manager = FlightManager(state=self.flight)
         self.geo = frames.GeoReference(cfg.home_lat_deg, cfg.home_lon_deg, cfg.home_alt_m, cfg.geo_method)
         self.params = ParamStore()
         bind_flight_settings(self.params, self.manager)
@@ -104,7 +108,7 @@ class MavlinkVehicle:
         self.bytewise = self.identity == Identity.PX4
         self.stats = VehicleStats()
         self.tlog = TlogWriter(cfg.tlog_path) if cfg.tlog_path else None
-        self.links: list[Link] = []
+        self.links: list[Link] = []  # the endpoints (sockets); what goes out goes through their senders
         try:
             for i, url in enumerate(cfg.links):
                 self.links.append(
@@ -113,6 +117,7 @@ class MavlinkVehicle:
         except OSError:
             self.close()
             raise
+        self.senders = [LinkSender(link) for link in self.links]  # MAVLink out (sender.py)
         default_interval = {STREAMS[name]: (1.0 / hz if hz > 0 else math.inf) for name, hz in cfg.rates_hz.items()}
         self._boot_s = clock()
         self.streams = StreamSchedule(default_interval, self._boot_s)
@@ -120,15 +125,17 @@ class MavlinkVehicle:
                                             self._count_param_sent)
         self.missions = MissionProtocol(self.manager, self.geo, self.identity, self.statustext,
                                         lambda now: self._telemetry(now).build(M.MAVLINK_MSG_ID_MISSION_CURRENT)[0])
-        for link in self.links:
-            self.streams.add_link(link)
-            self.param_protocol.add_link(link)
+        for sender in self.senders:
+            self.streams.add_link(sender)
+            self.param_protocol.add_link(sender)
         self.commands = CommandProtocol(
             manager=self.manager, identity=self.identity, sysid=self.sysid, geo=self.geo, params=self.params,
             streams=self.streams, stats=self.stats, statustext=self.statustext, reject_text=self._reject_text,
             state=self._x, health=lambda: self._health, telemetry=self._telemetry)
         self.setpoints = SetpointProtocol(self.manager, self.geo, self.stats, self._x, self._reject_text)
-        self._dispatch = self._dispatch_table()
+        self.receiver = Receiver(self.sysid, self._dispatch_table())  # MAVLink in (receiver.py)
+        for link, sender in zip(self.links, self.senders, strict=True):
+            self.receiver.add_link(link, sender)
         self._reject_texts: dict[str, float] = {}
         self._last_snap: BackendSnapshot | None = None
         self._last_tick_s = 0.0  # gateway time of the last tick (ages _last_snap for the thread)
@@ -137,8 +144,8 @@ class MavlinkVehicle:
         self._stop = threading.Event()
 
     def _dispatch_table(self) -> dict[str, tuple[int, Callable]]:
-        """Message type -> (how it must be addressed to us, handler(link, peer, msg, now))."""
-        comp, system = _TO_COMPONENT, _TO_SYSTEM
+        """Message type -> (how it must be addressed to us, handler(sender, peer, msg, now))."""
+        comp, system = TO_COMPONENT, TO_SYSTEM
         commands, setpoints, params, missions = self.commands, self.setpoints, self.param_protocol, self.missions
         return {
             "COMMAND_LONG": (comp, commands.on_command),
@@ -158,7 +165,7 @@ class MavlinkVehicle:
             "MISSION_ITEM": (comp, missions.on_item),
             "MISSION_CLEAR_ALL": (comp, missions.on_clear_all),
             "MISSION_SET_CURRENT": (comp, missions.on_set_current),
-            "TIMESYNC": (_TO_ANYONE, self._on_timesync),
+            "TIMESYNC": (TO_ANYONE, self._on_timesync),
         }
 
     def _count_param_sent(self) -> None:
@@ -167,7 +174,7 @@ class MavlinkVehicle:
     # ================================================================== driving
     def tick(self, now_s: float, snap: BackendSnapshot | None):
         """One non-blocking step at gateway time ``now_s`` [s] on status ``snap`` (None: nothing known
-        yet): health, MAVLink in, the flight manager's reference, MAVLink out; returns the reference
+        yet): health, MAVLink in, the flight tick's reference, MAVLink out; returns the reference
         (None: motors off, i.e. disarmed or landed waiting to disarm). The caller holds ``lock``."""
         self.stats.polls += 1
         self._last_snap, self._last_tick_s = snap, now_s
@@ -175,15 +182,13 @@ class MavlinkVehicle:
             self._health = Health(False, False)
         else:
             self._health = Health(bool(snap.plant_alive), snap.state_age_s <= self.cfg.state_timeout_s)
-        for link in self.links:
-            for peer, msg in link.receive():
-                self._handle(link, peer, msg, now_s)
+        self.receiver.poll(now_s)
         x = None if snap is None else snap.x
         ref = None
         if x is not None and np.all(np.isfinite(x)):
-            ref = self.manager.reference(now_s, x, self._health)
-        elif self.manager.armed:
-            ref = self.manager.reference(now_s, self.manager.last_x, Health(self._health.plant_alive, False))
+            ref = tick.reference(self.flight, now_s, x, self._health)
+        elif self.flight.armed:
+            ref = tick.reference(self.flight, now_s, self.flight.last_x, Health(self._health.plant_alive, False))
         self._after_tick(now_s)
         return ref
 
@@ -241,7 +246,7 @@ class MavlinkVehicle:
                      "no" if self.tlog is None else self.tlog.count)
         for link in self.links:
             link.close()
-        self.links = []
+        self.links, self.senders = [], []
         if self.tlog is not None:
             self.tlog.close()
 
@@ -266,8 +271,8 @@ class MavlinkVehicle:
 
     # ================================================================== outgoing helpers
     def _send_all(self, msg) -> None:
-        for link in self.links:
-            link.send(msg)
+        for sender in self.senders:
+            sender.send(msg)
 
     def statustext(self, severity: int, text: str) -> None:
         """STATUSTEXT to every link (text cut to 50 characters)."""
@@ -299,38 +304,12 @@ class MavlinkVehicle:
         for sev, text in self.manager.drain_events():
             self.statustext(sev, text)
         self.missions.send_reached(self._send_all)
-        for link in self.links:
-            self.param_protocol.pump(link)
+        for sender in self.senders:
+            self.param_protocol.pump(sender)
         self.missions.retry_uploads(now)
-        tele = None
-        for link in self.links:
-            for mid in self.streams.due(link, now):
-                if tele is None:
-                    tele = self._telemetry(now)
-                for msg in tele.build(mid):
-                    link.send(msg)
+        self.streams.send_due(self.senders, now, self._telemetry)
 
-    # ================================================================== dispatch
-    def _for_us(self, target_system: int, target_component: int | None = None) -> bool:
-        if target_system not in (0, self.sysid):
-            return False
-        return target_component is None or target_component in (M.MAV_COMP_ID_ALL, M.MAV_COMP_ID_AUTOPILOT1)
-
-    def _handle(self, link: Link, peer, msg, now: float) -> None:
-        t = msg.get_type()
-        entry = self._dispatch.get(t)
-        if entry is None:
-            return
-        to, handler = entry
-        if to == _TO_COMPONENT and not self._for_us(msg.target_system, msg.target_component):
-            return
-        if to == _TO_SYSTEM and not self._for_us(msg.target_system):
-            return
-        try:
-            handler(link, peer, msg, now)
-        except Exception:
-            log.exception("MAVLink: handling %s failed", t)  # a command's ack was sent by on_command's finally
-
+    # ================================================================== what the handlers read
     def _x(self) -> np.ndarray | None:
         s = self._last_snap
         if s is None or not np.all(np.isfinite(s.x)):

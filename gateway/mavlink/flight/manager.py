@@ -1,9 +1,10 @@
 """Flight manager: modes, arming, takeoff / land / RTL, offboard rules, geofence, missions (pure, no I/O).
 
-It turns commands (already converted to ENU by ``vehicle.py`` through ``frames.py``) into the
-controller's ``Reference`` each control tick::
+It turns commands (already converted to ENU by ``vehicle.py`` through ``frames.py``) into changes of the
+``FlightState`` it is given; the control tick that turns that state into the controller's ``Reference`` is
+not the manager's but ``tick.py``'s, which the vehicle calls on the same state::
 
-    ref = manager.reference(t_s, x, health)   # Reference(p_enu, v_enu, a_enu, yaw_rad) or None (motors off)
+    ref = tick.reference(state, t_s, x, health)   # Reference(p_enu, v_enu, a_enu, yaw_rad) or None (motors off)
 
 Rules follow the autopilots the vehicle imitates (see ``docs`` in ``mavlink-clients.md``):
 
@@ -20,10 +21,11 @@ Rules follow the autopilots the vehicle imitates (see ``docs`` in ``mavlink-clie
 - Geofence: a cylinder about home (radius, max height). Setpoints or targets outside it are rejected;
   a breach by the vehicle triggers the configured action once (warn, hold, RTL or land).
 
-Home is the position at arming (as PX4 sets it); ground height is the height at arming. The manager owns
-one ``FlightState`` (``state.py``: a dataclass, the small objects it owns and the mode actions); the
-control tick is ``tick.reference`` over that state (what each mode does: ``modes/``); fence, landing / RTL
-and the mission plan are ``fence.py``, ``landing.py``, ``mission_plan.py``; results and settings ``types.py``.
+Home is the position at arming (as PX4 sets it); ground height is the height at arming. The manager works
+on one ``FlightState`` (``state.py``: a dataclass, the small objects it owns and the mode actions), its own
+or the one its vehicle made and ticks; the control tick is ``tick.reference`` over that state (what each
+mode does: ``modes/``); fence, landing / RTL and the mission plan are ``fence.py``, ``landing.py``,
+``mission_plan.py``; results and settings ``types.py``.
 """
 
 from __future__ import annotations
@@ -32,8 +34,8 @@ import math
 
 import numpy as np
 
-from gateway.mavlink.flight import tick
 from gateway.mavlink.flight.modes import MODE_OF
+from gateway.mavlink.flight.shaper import ShaperLimits
 from gateway.mavlink.flight.state import (
     FlightState,
     apply_setpoint,
@@ -42,6 +44,7 @@ from gateway.mavlink.flight.state import (
     start_mission,
     start_takeoff,
 )
+from gateway.mavlink.flight.target import Target
 from gateway.mavlink.flight.types import (
     ACCEPTED,
     DENIED,
@@ -58,24 +61,24 @@ from gateway.mavlink.flight.types import (
     finite,
 )
 from gateway.mavlink.modes import Identity, Mode, modes_of
-from gateway.mavlink.shaper import SetpointShaper, ShaperLimits
-from qdelay_sitl.control.api import Reference
 from qdelay_sitl.model.rotations import yaw_enu_of_state
 
 
 class FlightManager:
     """Pure flight logic for one vehicle: the commands (arm, modes, takeoff, land, RTL, reposition,
-    setpoints, missions) on the ``FlightState`` it owns (``state``), and the control tick
-    (``reference``, ``tick.py``). What a mode does when entered is its object's ``enter``
-    (``modes/``). All positions ENU [m], times [s] (sim/gateway clock)."""
+    setpoints, missions) on a ``FlightState`` (``state``: given, or a fresh one of ``identity`` and
+    ``settings``); the control tick over the same state is ``tick.reference``, not a method here. What a
+    mode does when entered is its object's ``enter`` (``modes/``). All positions ENU [m], times [s]
+    (sim/gateway clock)."""
 
     ARMABLE = {
         Identity.PX4: {Mode.HOLD, Mode.POSITION, Mode.TAKEOFF, Mode.OFFBOARD, Mode.MISSION},
         Identity.ARDUPILOT: {Mode.GUIDED, Mode.LOITER, Mode.MISSION},
     }
 
-    def __init__(self, identity: Identity | str = Identity.PX4, settings: FlightSettings | None = None) -> None:
-        self.state = FlightState.initial(identity, settings)
+    def __init__(self, identity: Identity | str = Identity.PX4, settings: FlightSettings | None = None,
+                 state: FlightState | None = None) -> None:
+        self.state = FlightState.initial(identity, settings) if state is None else state
 
     # ------------------------------------------------------------------ what the vehicle reads
     identity = property(lambda self: self.state.identity)
@@ -121,11 +124,6 @@ class FlightManager:
         """True when ``p_enu`` is inside the geofence cylinder about home (or the fence is off)."""
         return self.state.inside_fence(p_enu)
 
-    # ------------------------------------------------------------------ the control tick
-    def reference(self, t_s: float, x: np.ndarray, health: Health | None = None) -> Reference | None:
-        """The controller's reference at ``t_s`` for state ``x`` (13,), or None when disarmed."""
-        return tick.reference(self.state, t_s, x, health)
-
     # ------------------------------------------------------------------ commands
     def _arm_denied(self, x: np.ndarray, health: Health, force: bool) -> Outcome | None:
         """Why arming is refused (health always; mode, motion and mission unless ``force``), or None."""
@@ -164,7 +162,7 @@ class FlightManager:
         s.landed_t = None
         s.fence.breached = False
         s.health_lost = False
-        s.shaper = SetpointShaper(s.settings.limits, x[0:3], s.home_yaw_rad)
+        s.target = Target(s.settings.limits, x[0:3], s.home_yaw_rad)
         s.last_t = t_s
         s.event(SEV_INFO, "Armed")
         if s.mode == Mode.TAKEOFF:
@@ -241,7 +239,7 @@ class FlightManager:
                 self.state.switch(Mode.GUIDED)
         elif self.state.mode != Mode.HOLD:
             self.state.switch(Mode.HOLD)
-        self.state.shaper.go_to(p_enu, yaw_rad)
+        self.state.target.go_to(p_enu, yaw_rad)
         return Outcome(ACCEPTED)
 
     def _setpoint_rejected(self, sp: Setpoint) -> Outcome | None:
@@ -302,7 +300,7 @@ class FlightManager:
     def set_limits(self, limits: ShaperLimits) -> None:
         """New shaping limits, effective from the next tick."""
         self.state.settings.limits = limits
-        self.state.shaper.limits = limits
+        self.state.target.limits = limits
 
     def set_mission_current(self, seq: int) -> None:
         """MISSION_SET_CURRENT: the item to fly next (0 <= ``seq`` < items; the caller checks)."""
