@@ -123,8 +123,8 @@ def test_heading_rotation_keeps_length_and_forward_means_nose_direction(v, yaw):
 @settings(deadline=None)  # the first example loads the kernel from numba's cache
 @given(unit_quat)
 def test_given_a_quaternion_then_the_telemetry_euler_angles_are_the_models_zyx_angles(q):
-    # frames.euler_from_quat is the model's quat_to_euler_zyx in plain Python (no numba compile in the
-    # MAVLink thread): the two must not drift apart
+    # frames.euler_from_quat is the model's quat_to_euler_zyx run as plain Python (no numba compile in the
+    # MAVLink thread): the same functions, so the same numbers to the bit
     from qdelay_sitl.model.rotations import quat_to_euler_zyx
 
-    assert np.allclose(fr.euler_from_quat(q), quat_to_euler_zyx(q), rtol=0.0, atol=1e-12)
+    assert np.array_equal(np.array(fr.euler_from_quat(q)).view(np.int64), quat_to_euler_zyx(q).view(np.int64))

@@ -90,9 +90,10 @@ def quat_enu_flu_from_ned_frd(q_ned_frd) -> np.ndarray:
     return _canonical(quat_mul(quat_mul(Q_NED_ENU, np.asarray(q_ned_frd, dtype=float)), Q_FLU_FRD))
 
 
-# The model's own function, run as plain Python (``py_func``: the same source, no numba compile or
+# The model's own functions, run as plain Python (``py_func``: the same source, no numba compile or
 # cache load at the MAVLink edge's first call).
 _quat_to_matrix = rotations.quat_to_matrix.py_func
+_euler_zyx_from_matrix = rotations.euler_zyx_from_matrix.py_func
 
 
 def quat_to_matrix(q) -> np.ndarray:
@@ -101,12 +102,11 @@ def quat_to_matrix(q) -> np.ndarray:
 
 
 def euler_from_quat(q) -> tuple[float, float, float]:
-    """Z-Y-X Euler angles (roll, pitch, yaw) [rad] of a body->world quaternion (any frame pair), as
-    ``rotations.quat_to_euler_zyx`` takes them from the rotation matrix (here in plain Python)."""
-    r = quat_to_matrix(q)
-    roll = math.atan2(r[2, 1], r[2, 2])
-    pitch = -math.asin(max(-1.0, min(1.0, r[2, 0])))
-    yaw = math.atan2(r[1, 0], r[0, 0])
+    """Z-Y-X Euler angles (roll, pitch, yaw) [rad] of a body->world quaternion: the model's
+    ``rotations.quat_to_euler_zyx`` (its two functions, run as plain Python). No frame conversion here:
+    the angles are those of the frame pair ``q`` rotates between, so the FRD->NED quaternion of
+    :func:`quat_ned_frd_from_enu_flu` gives MAVLink's ATTITUDE angles (yaw from north, clockwise)."""
+    roll, pitch, yaw = _euler_zyx_from_matrix(quat_to_matrix(q))
     return float(roll), float(pitch), float(yaw)
 
 

@@ -103,14 +103,21 @@ def matrix_to_quat(r: np.ndarray) -> np.ndarray:
 
 
 @kernel
-def quat_to_euler_zyx(q: np.ndarray) -> np.ndarray:
-    """Unit quaternion -> (roll phi, pitch theta, yaw psi) [rad], the inverse of eq (3)."""
-    r = quat_to_matrix(q)
+def euler_zyx_from_matrix(r: np.ndarray) -> np.ndarray:
+    """Rotation matrix ``R_B^W`` -> (roll phi, pitch theta, yaw psi) [rad], the inverse of eq (3) (the sine
+    of the pitch clamped to [-1, 1] against rounding). The angles are those of the frame pair ``r`` maps:
+    ENU/FLU inside, NED/FRD for the MAVLink edge's (``gateway/mavlink/frames.py``)."""
     out = np.empty(3)
     out[0] = math.atan2(r[2, 1], r[2, 2])
     out[1] = -math.asin(min(1.0, max(-1.0, r[2, 0])))
     out[2] = math.atan2(r[1, 0], r[0, 0])
     return out
+
+
+@kernel
+def quat_to_euler_zyx(q: np.ndarray) -> np.ndarray:
+    """Unit quaternion -> (roll phi, pitch theta, yaw psi) [rad], the inverse of eq (3)."""
+    return euler_zyx_from_matrix(quat_to_matrix(q))
 
 
 def yaw_enu_of_state(x: np.ndarray) -> float:
