@@ -18,8 +18,10 @@ in-process run:
    with the rotor command held;
 5. the bound verdict on the distance to the reference: a flight that leaves the divergence bound stops
    (the runner flies on, to tell "left the bound" from "diverged"); a session that a ground station
-   flies (``divergence_stops`` False) stops only on a non-finite state;
-6. logging every ``log_every`` control steps, of the state after step k (as the runner does).
+   flies (``divergence_stops`` False) stops only on a non-finite state (``sim.step.left_bound_at``, the
+   runner's rule);
+6. logging every ``log_every`` control steps, of the state after step k (``sim.step.log_sample_index``, the
+   runner's log grid).
 
 Realtime mode uses the same core with wall-clock arrival times and pops the delay line every physics
 step (``pop_every_substep``) so the injected delay is honoured to one physics step: the plant step then
@@ -46,10 +48,10 @@ from qdelay_sitl.delay import DelayLine, DelayProfile, profile_from_config
 from qdelay_sitl.delay.site import DELAY_ON_CODES, DELAY_ON_FOR_SPLIT, MOTORS_DELAYED, POSITION_DELAYED
 from qdelay_sitl.model.dynamics import plant_params
 from qdelay_sitl.sim.step import (
-    IN_BOUND,
-    NON_FINITE,
     bound_verdict,
     initial_hold,
+    left_bound_at,
+    log_sample_index,
     plant_steps,
     scenario_disturbance,
 )
@@ -57,6 +59,11 @@ from qdelay_sitl.sim.step import initial_state as runner_initial_state
 from qdelay_sitl.spill import SpillColumn
 from qdelay_sitl.trajectories import REFERENCE_CHUNK_STEPS, ReferenceChunks, control_steps
 from qdelay_sitl.wire import OnboardConfig, OnboardStatus
+
+# The runner's rules of steps 5-6 (``sim/step.py``), run as plain Python (``py_func``: the same source, for
+# two integers a step, without a kernel call's dispatch or its compile and cache load in the plant process).
+_left_bound_at = left_bound_at.py_func
+_log_sample_index = log_sample_index.py_func
 
 
 def _any(flags) -> bool:
@@ -350,9 +357,8 @@ class PlantCore:
         k = self.k
         if verdict is None:
             verdict = bound_verdict(self.x, self.reference.p(k), self._bound_m)
-        if verdict != IN_BOUND and (self.divergence_stops or verdict == NON_FINITE):
-            self.stopped_at = k
-        if k % self.log_every == 0:
+        self.stopped_at = _left_bound_at(self.stopped_at, k, verdict, self.divergence_stops)
+        if _log_sample_index(k, self.log_every) >= 0:
             lg = self.log
             lg.step.append(k)
             ok = self.stopped_at < 0

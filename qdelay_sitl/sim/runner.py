@@ -41,9 +41,10 @@ from qdelay_sitl.sim.metrics import diverged as diverged_metric
 from qdelay_sitl.sim.results import RunResult
 from qdelay_sitl.sim.step import (
     BLOWN_UP,
-    IN_BOUND,
     initial_hold,
     initial_state,
+    left_bound_at,
+    log_sample_index,
     plant_steps,
     scenario_disturbance,
 )
@@ -99,10 +100,10 @@ def _state_seen(n, k, xn, echo, seen, sring, sheld, sinfo) -> int:
 @kernel
 def _check_bound(n, k, verdict, substeps, dt_phys, stopped_at, blown_at, settled_out) -> None:
     """Mark run ``n`` at step ``k`` by the plant step's ``verdict`` (``step.bound_verdict``): left its bound
-    (``stopped_at``), blew up or stayed out ``OUT_FOR_S`` (``blown_at``; ``settled_out`` for the latter). The run
-    flies on past its bound (the plant process stops there instead)."""
-    if stopped_at[n] < 0 and verdict != IN_BOUND:  # NaN too
-        stopped_at[n] = k
+    (``stopped_at``: ``step.left_bound_at``, the plant process's rule), blew up or stayed out ``OUT_FOR_S``
+    (``blown_at``; ``settled_out`` for the latter). The run flies on past its bound (the plant process stops
+    there instead)."""
+    stopped_at[n] = left_bound_at(stopped_at[n], k, verdict, True)  # NaN too (a non-IN_BOUND verdict)
     if verdict >= BLOWN_UP:
         blown_at[n] = k
     elif stopped_at[n] >= 0 and (k - stopped_at[n]) * substeps * dt_phys >= OUT_FOR_S:
@@ -181,8 +182,9 @@ def _fly_runs(n_begin, n_end, x, rotor, cp, cs, delay_on, ref_p, ref_v, ref_a, r
                 verdict = plant_steps(delay_on[n], tick, cp[n], cs[n], xn, rotor[n], current, rotor_cmd, k, j_first,
                                       substeps, substeps, dt_phys, pp, n, ref_p[k], bound_m[n])
                 _check_bound(n, k, verdict, substeps, dt_phys, stopped_at, blown_at, settled_out)
-            if k % log_every == 0 and k // log_every < log_p.shape[1]:
-                _log_sample(n, k // log_every, stopped_at[n] < 0, xn, cs[n], rotor[n], cur_idx,
+            li = log_sample_index(k, log_every)  # the plant process's log grid (step.py)
+            if 0 <= li < log_p.shape[1]:
+                _log_sample(n, li, stopped_at[n] < 0, xn, cs[n], rotor[n], cur_idx,
                             log_p, log_q, log_yaw, log_k, log_rotor, log_idx)
         cur_idx_all[n] = cur_idx
         echo_all[n] = echo

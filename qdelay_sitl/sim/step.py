@@ -7,7 +7,8 @@ Control step k (t_k = k * control_dt): the command applied is the newest one arr
 (zero-order hold). ``plant_steps`` is the plant step: it turns the held command into rotor speeds
 (``held_rotor_command``: where the delay acts decides how), integrates physics steps with those speeds
 held and returns where the state lies against the divergence bound around the reference
-(``bound_verdict``). The runner flies one control step as ``plant_steps(tick=True, j 0..substeps)``; so
+(``bound_verdict``); ``left_bound_at`` and ``log_sample_index`` are what both make of the verdicts and
+when both log (steps 5-6). The runner flies one control step as ``plant_steps(tick=True, j 0..substeps)``; so
 does the plant process in lockstep, and in realtime, where the delay line is read at every physics step,
 as one ``plant_steps`` a physics step, ``tick`` saying whether the command is turned into rotor speeds
 again first. What a caller does with a verdict is its own: the runner flies on past the bound (to tell
@@ -66,6 +67,25 @@ def bound_verdict(x: np.ndarray, ref_p: np.ndarray, bound_m: float) -> int:
     if err <= BLOWUP_FACTOR * bound_m:
         return LEFT_BOUND
     return BLOWN_UP if math.isfinite(err) else NON_FINITE
+
+
+@kernel
+def left_bound_at(stopped_at: int, k: int, verdict: int, divergence_stops: bool) -> int:
+    """The control step where the flight left its bound, after step ``k``'s ``verdict`` (``bound_verdict``):
+    ``k`` at the first verdict out of the bound, else ``stopped_at`` as it was (-1: not yet). With
+    ``divergence_stops`` False (a session a ground station flies) only a non-finite state counts. What
+    follows is the caller's: the runner flies on past it, the plant process stops there."""
+    if stopped_at < 0 and verdict != IN_BOUND and (divergence_stops or verdict == NON_FINITE):
+        return k
+    return stopped_at
+
+
+@kernel
+def log_sample_index(k: int, log_every: int) -> int:
+    """The log sample control step ``k`` writes after its plant step: ``k // log_every`` every ``log_every``
+    steps, else -1. A sample holds the state while the flight is within its bound (``left_bound_at`` still
+    -1) and NaN (an index -1) after it left it: both loops log so."""
+    return k // log_every if k % log_every == 0 else -1
 
 
 @kernel
