@@ -3,13 +3,16 @@
 
 Loop per control tick (``control_dt_s``), under the vehicle's lock: ``ref = vehicle.tick(now,
 backend.status())`` -> ``backend.apply(ref)`` computes the rotor command with ``Controller.step`` (no
-delay line here) -> the plant advances ``control_dt_s`` with that command held. Disarmed (reference
-None) means rotors at zero and the controller reset, so adaptive gains do not wind up on the ground.
+delay line here) -> the plant advances ``control_dt_s`` with that command held: the closed loop's plant
+step (``sim.step.plant_steps``, the runner's and the plant process's, motor commands as in split
+"full"). Disarmed (reference None) means rotors at zero and the controller reset, so adaptive gains do not
+wind up on the ground.
 The vehicle is built with ``backend.tuning`` (its QD_* parameters retune ``backend.ctrl`` live).
 """
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from pathlib import Path
@@ -20,8 +23,11 @@ from gateway.mavlink.backend import BackendSnapshot, LiveTuning
 from qdelay_sitl.config.paths import config_file
 from qdelay_sitl.config.scenarios import load_vehicle
 from qdelay_sitl.control.api import Controller, Reference
+from qdelay_sitl.control.layout import CP_DIM, CS_DIM
 from qdelay_sitl.control.params import load_controller_config
+from qdelay_sitl.delay.site import MOTORS_DELAYED
 from qdelay_sitl.model.dynamics import Plant, hover_state
+from qdelay_sitl.sim.step import plant_steps
 
 
 class InProcessBackend:
@@ -60,6 +66,12 @@ class InProcessBackend:
         self.state_age_s = 0.0
         self.link_delay_s = 0.0
         self.t_rotor_out: float | None = None  # perf_counter() when the last rotor command was computed
+        # the plant step's arguments that this side has none of, typed as PlantCore passes them (so the one
+        # compiled plant step serves all three): no onboard loop (row, state), the rotor command written by
+        # the step, and no divergence bound (its verdict is not used here)
+        self._no_loop = (np.zeros(CP_DIM), np.zeros(CS_DIM))
+        self._rotor_cmd = np.zeros(4)
+        self._origin = np.zeros(3)
 
     # ------------------------------------------------------------------ the vehicle's seam
     def status(self) -> BackendSnapshot:
@@ -87,9 +99,19 @@ class InProcessBackend:
 
     # ------------------------------------------------------------------ stepping
     def advance(self) -> None:
-        """One control period of physics with the current rotor command held."""
-        for _ in range(self.substeps):
-            self.plant.step(self.rotor)
+        """One control period of physics with the current rotor command held: the plant step
+        (``sim.step.plant_steps``) over ``substeps`` physics steps of control step k, the command being rotor
+        speeds (``MOTORS_DELAYED``). ``self.plant`` keeps the state, the actual rotor speeds and the clock.
+
+        The physics time of step j is ``k * substeps * dt + j * dt`` there and ``steps * dt`` in
+        ``Plant.step``: they may differ in the last bit, and time enters only the disturbance, which is none
+        here (a zero amplitude at frequency 0: the same zero at any finite time)."""
+        p, n = self.plant, self.substeps
+        row, state = self._no_loop
+        plant_steps(MOTORS_DELAYED, True, row, state, p.x, p.rotor_rad_s, self.rotor, self._rotor_cmd,
+                    p.steps // n, 0, n, n, p.dt_s, p.params, 0, self._origin, math.inf)
+        p.steps += n
+        p.t_s = p.steps * p.dt_s
 
 
 class SimLoop:
