@@ -33,9 +33,9 @@ def test_given_scenario_when_flown_lockstep_over_zenoh_then_trajectory_equals_in
     ref = run_batch([RunSpec(load_scenario(scenario, overrides=overrides), "adaptive")])[0]
     p = log["p_enu_m"]
     assert p.shape == ref.p_enu_m.shape
-    assert np.max(np.abs(p - ref.p_enu_m)) <= 1e-9
+    assert np.max(np.abs(p - ref.p_enu_m)) == 0.0  # bit for bit (issue 21: the closed loop is one code)
     gwlog = np.load(tmp_path / "gateway.npz")
-    np.testing.assert_allclose(gwlog["k_hat_p"][:: meta["log_every"]], ref.k_hat_p, rtol=0, atol=1e-12)
+    assert np.array_equal(gwlog["k_hat_p"][:: meta["log_every"]], ref.k_hat_p)
     # it really moved (a plant that never received a command would not follow the reference)
     assert np.ptp(p[:, 0]) > 0.5
     # both processes pinned themselves to one and the same CPU (lockstep_cpu = "auto")
