@@ -104,16 +104,65 @@ def stop_when_parent_gone(ev: threading.Event, poll_s: float = PARENT_POLL_S) ->
     return t
 
 
+class _SignalRelay:
+    """SIGINT / SIGTERM as an Event set by a thread, never by a Python signal handler.
+
+    ``Event.set`` takes the Event's lock. Python runs a signal handler in the main thread between two
+    bytecodes, and a main thread polling ``stop.wait(0.05)`` holds that very lock for a few bytecodes each
+    turn; a signal landing there made the handler wait for a lock its own thread held: the process hung for
+    good, deaf to every later signal (loop pass A1 of session 14: ``up`` took neither SIGTERM, wrote nothing
+    more, and its children flew on until it was SIGKILLed 20 s later). The window is a few bytecodes in 50 ms
+    (200 signals to the bare loop at load 3 all stopped it), but a thread preempted inside it widens it, and a
+    signal that lands there is lost for good (tests/test_signal_relay.py makes it land there). So the C-level
+    handler only writes the signal number to a pipe
+    (``signal.set_wakeup_fd``, async-signal-safe), and this daemon thread reads it and sets the Event: no
+    lock is ever taken in signal context. The Python handler left in place does nothing (it only keeps the
+    default action, death, away). One relay a process; each ``stop_event_on_signals`` call gets a fresh
+    Event, and a signal sets the newest (as re-installing a handler did)."""
+
+    def __init__(self) -> None:
+        self.event = threading.Event()
+        self._r, self._w = os.pipe()
+        os.set_blocking(self._w, False)  # a full pipe drops the byte (the event is set already), never blocks
+        threading.Thread(target=self._run, name="signal-relay", daemon=True).start()
+
+    def arm(self) -> None:
+        """The C handler writes to our pipe again (an asyncio loop in the same process may have taken the
+        wakeup fd since the last call)."""
+        signal.set_wakeup_fd(self._w, warn_on_full_buffer=False)
+
+    def _run(self) -> None:
+        while True:
+            try:
+                got = os.read(self._r, 64)
+            except InterruptedError:
+                continue
+            except OSError:
+                return
+            if not got:
+                return
+            if signal.SIGINT in got or signal.SIGTERM in got:  # one byte per signal: its number
+                self.event.set()
+
+
+_relay: _SignalRelay | None = None
+
+
+def _ignore_signal(signum, _frame) -> None:
+    """The Python-level handler: nothing (the relay thread sets the stop event)."""
+
+
 def stop_event_on_signals() -> threading.Event:
-    """An Event set by SIGINT or SIGTERM (main thread only), or when the launcher that started this process is
-    gone (``stop_when_parent_gone``): the process's loops poll it and exit cleanly."""
-    ev = threading.Event()
-
-    def _handler(signum, _frame):
-        ev.set()
-
-    signal.signal(signal.SIGINT, _handler)
-    signal.signal(signal.SIGTERM, _handler)
+    """An Event set on SIGINT or SIGTERM (by ``_SignalRelay``'s thread: call this from the main thread), or when
+    the launcher that started this process is gone (``stop_when_parent_gone``): the process's loops poll it
+    and exit cleanly."""
+    global _relay
+    if _relay is None:
+        _relay = _SignalRelay()
+    ev = _relay.event = threading.Event()
+    _relay.arm()
+    signal.signal(signal.SIGINT, _ignore_signal)
+    signal.signal(signal.SIGTERM, _ignore_signal)
     stop_when_parent_gone(ev)
     return ev
 
