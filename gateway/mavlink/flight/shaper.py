@@ -68,7 +68,7 @@ def shape(tg, t_s: float, dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarr
     (sub-stepped at <= 5 ms) to time ``t_s``; returns (p, v, a, yaw)."""
     dt_s = max(0.0, min(dt_s, 0.5))
     if tg.kind == tg.PASSTHROUGH:
-        p0, v0, a0 = _held_within(tg.pt, tg.pt_limits)
+        p0, v0, a0 = tg.pt  # held within the limits at its arrival (``Target.pass_through``)
         tau = min(max(0.0, t_s - tg.pt_t0), tg.limits.hold_extrapolation_s)
         tg.p = p0 + v0 * tau + 0.5 * a0 * tau * tau
         tg.v = v0 + a0 * tau
@@ -83,7 +83,7 @@ def shape(tg, t_s: float, dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarr
     return tg.p.copy(), tg.v.copy(), tg.a.copy(), wrap_pi(tg.yaw)
 
 
-def _held_within(pt, lim: ShaperLimits) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def held_within(pt, lim: ShaperLimits) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A passed-through (p, v, a) with v and a within the speed / acceleration limits (as PX4 constrains
     offboard setpoints): a finite but absurd feedforward (1e38 m/s) would otherwise fly as is and be
     extrapolated into the position."""

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gateway.mavlink.flight.shaper import ShaperLimits
+from gateway.mavlink.flight.shaper import ShaperLimits, held_within
 
 PASSTHROUGH_MAX_JUMP_M = 5.0  # a full setpoint farther than this from the reference is shaped, not jumped to
 
@@ -41,9 +41,8 @@ class Target:
         self.yaw_rate_target: float | None = None
         self.v_down_override: float | None = None
         self.xy_hold: np.ndarray | None = None  # velocity mode: hold this horizontal position (landing)
-        self.pt_t0 = 0.0  # passed through: the setpoint's time [s], (p, v, a) as given, the limits then
+        self.pt_t0 = 0.0  # passed through: the setpoint's time [s], its (p, v, a) within the limits then
         self.pt = (self.p.copy(), np.zeros(3), np.zeros(3))
-        self.pt_limits = limits
 
     # --- targets
     def reset(self, p_enu, yaw_rad: float, v_enu=None) -> None:
@@ -105,9 +104,8 @@ class Target:
         self.pt_t0 = t_s
         v = np.array(v_enu, dtype=float)
         a = np.zeros(3) if a_enu is None else np.array(a_enu, dtype=float)
-        # stored as given, with the limits of now: the shaper holds v and a within them when it flies it
-        self.pt = (p, v, a)
-        self.pt_limits = self.limits
+        # v and a held within the limits of now, once at arrival (the shaper flies it as stored)
+        self.pt = held_within((p, v, a), self.limits)
         self.set_yaw(yaw_rad, yaw_rate_rad_s)
 
     def set_yaw(self, yaw_rad: float | None, yaw_rate_rad_s: float | None) -> None:
