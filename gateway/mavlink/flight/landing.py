@@ -83,26 +83,26 @@ class ReturnToLaunch:
         return bool(self.phase) and self.phase != "land"
 
     def step(
-        self, sh: Target, home_enu: np.ndarray, settings: FlightSettings, on_ground: bool
+        self, tg: Target, home_enu: np.ndarray, settings: FlightSettings, on_ground: bool
     ) -> np.ndarray | None:
-        """Advance the phase on the reference's progress (``sh``: the target); returns where to land when the
+        """Advance the phase on the reference's progress (``tg``: the target); returns where to land when the
         landing starts."""
         acc = settings.acceptance_radius_m
         if self.phase == "mission_land_approach":
-            if sh.arrived(acc):
+            if tg.arrived(acc):
                 self.phase = "land"
-                return sh.p_target
+                return tg.p_target
             return None
         if on_ground and self.phase in ("", "climb"):
             return None
-        alt = max(home_enu[2] + settings.rtl_alt_m, float(sh.p[2]))
+        alt = max(home_enu[2] + settings.rtl_alt_m, float(tg.p[2]))
         if self.phase in ("", "climb"):
             self.phase = "climbing"
-            sh.go_to([sh.p[0], sh.p[1], alt])
-        elif self.phase == "climbing" and sh.arrived(acc, 0.5):
+            tg.go_to([tg.p[0], tg.p[1], alt])
+        elif self.phase == "climbing" and tg.arrived(acc, 0.5):
             self.phase = "return"
-            sh.go_to([home_enu[0], home_enu[1], sh.p_target[2]])
-        elif self.phase == "return" and sh.arrived(acc, 0.5):
+            tg.go_to([home_enu[0], home_enu[1], tg.p_target[2]])
+        elif self.phase == "return" and tg.arrived(acc, 0.5):
             self.phase = "land"
             return home_enu
         return None

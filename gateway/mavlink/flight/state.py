@@ -133,16 +133,16 @@ def goto_mission_item(s: FlightState) -> None:
     it = s.plan.current()
     if it is None:
         return
-    sh = s.target
+    tg = s.target
     if it.kind == "takeoff":
         z = it.p_enu[2] if it.p_enu is not None else s.home_enu[2] + s.settings.takeoff_alt_m
         x = s.last_x if s.last_x is not None else s.home_enu
-        sh.go_to([x[0], x[1], z], it.yaw_rad)
+        tg.go_to([x[0], x[1], z], it.yaw_rad)
     elif it.kind == "waypoint":
-        sh.go_to(it.p_enu, it.yaw_rad)
+        tg.go_to(it.p_enu, it.yaw_rad)
     elif it.kind == "land":
         if it.p_enu is not None:
-            sh.go_to([it.p_enu[0], it.p_enu[1], sh.p[2]])
+            tg.go_to([it.p_enu[0], it.p_enu[1], tg.p[2]])
             s.rtl.approach_landing()
         else:
             start_land(s)
@@ -151,18 +151,18 @@ def goto_mission_item(s: FlightState) -> None:
 
 
 def apply_setpoint(s: FlightState, t_s: float, sp: Setpoint) -> None:
-    sh = s.target
+    tg = s.target
     if sp.p_enu is not None and sp.v_enu is not None:
-        sh.pass_through(t_s, sp.p_enu, sp.v_enu, sp.a_enu, sp.yaw_rad, sp.yaw_rate_rad_s)
+        tg.pass_through(t_s, sp.p_enu, sp.v_enu, sp.a_enu, sp.yaw_rad, sp.yaw_rate_rad_s)
     elif sp.p_enu is not None:
-        sh.go_to(sp.p_enu, sp.yaw_rad)
+        tg.go_to(sp.p_enu, sp.yaw_rad)
         if sp.yaw_rad is None and sp.yaw_rate_rad_s is not None:
-            sh.set_yaw(None, sp.yaw_rate_rad_s)
+            tg.set_yaw(None, sp.yaw_rate_rad_s)
     elif sp.v_enu is not None:
-        sh.fly_velocity(sp.v_enu, sp.yaw_rad, sp.yaw_rate_rad_s)
+        tg.fly_velocity(sp.v_enu, sp.yaw_rad, sp.yaw_rate_rad_s)
         s.velocity_mode_t = t_s
     else:
-        sh.set_yaw(sp.yaw_rad, sp.yaw_rate_rad_s)
+        tg.set_yaw(sp.yaw_rad, sp.yaw_rate_rad_s)
 
 
 def disarm(s: FlightState, t_s: float, force: bool = False, reason: str = "Disarmed") -> Outcome:

@@ -80,15 +80,15 @@ def _shaped_reference(s: FlightState, t_s: float, dt: float, x: np.ndarray) -> R
     """The reference shaped towards the target (``shaper.shape``, once a tick) by ``dt`` [s]; while
     landing, the reference is kept at most ``LAND_LEAD_M`` below the vehicle, so that on the ground it pushes
     only a little (no adaptive-gain wind-up)."""
-    sh = s.target
-    sh.set_descent_speed(s.settings.land_speed_m_s)
-    z_prev = float(sh.p[2])
-    p, v, a, yaw = shape(sh, t_s, dt)
-    if sh.descending and p[2] < x[2] - LAND_LEAD_M:
+    tg = s.target
+    tg.set_descent_speed(s.settings.land_speed_m_s)
+    z_prev = float(tg.p[2])
+    p, v, a, yaw = shape(tg, t_s, dt)
+    if tg.descending and p[2] < x[2] - LAND_LEAD_M:
         # the vehicle stopped (touchdown): the reference waits LAND_LEAD_M below it, and never rises
         # (a vehicle climbing away must not drag its landing reference up)
-        sh.pin_height(min(z_prev, float(x[2]) - LAND_LEAD_M))
-        p[2] = sh.p[2]
+        tg.pin_height(min(z_prev, float(x[2]) - LAND_LEAD_M))
+        p[2] = tg.p[2]
         v[2] = 0.0
         a[2] = 0.0
     return Reference(p_enu=p, v_enu=v, a_enu=a, yaw_rad=yaw)
@@ -115,14 +115,14 @@ def _update_landed(s: FlightState, t_s: float, x: np.ndarray) -> None:
         elif not _wants_up(s) and height < 0.1:
             s.landed_state = LandedState.ON_GROUND
     elif ls in (LandedState.IN_AIR, LandedState.LANDING):
-        sh = s.target
-        descending = sh.landing and sh.p[2] < x[2] - 0.05
+        tg = s.target
+        descending = tg.landing and tg.p[2] < x[2] - 0.05
         landed, contact = s.touchdown.touchdown(t_s, x, height, descending)
         if landed:
             s.landed_state = LandedState.ON_GROUND
             s.landed_t = t_s
             s.ground_z_m = min(s.ground_z_m, float(x[2])) if contact else float(x[2])
-            sh.reset([x[0], x[1], x[2]], sh.yaw)
+            tg.reset([x[0], x[1], x[2]], tg.yaw)
             s.event(SEV_INFO, "Landing detected")
     if s.landed_t is not None and s.landed_state == LandedState.ON_GROUND:
         if t_s - s.landed_t >= s.settings.disarm_after_land_s:

@@ -15,6 +15,6 @@ class Guided:
         s.target.hold_here()
 
     def tick(self, s: FlightState, t_s: float, x: np.ndarray) -> None:
-        sh = s.target
-        if sh.kind == sh.VELOCITY and t_s - s.velocity_mode_t > s.settings.guided_velocity_timeout_s:
-            sh.hold_here()
+        tg = s.target
+        if tg.kind == tg.VELOCITY and t_s - s.velocity_mode_t > s.settings.guided_velocity_timeout_s:
+            tg.hold_here()

@@ -26,9 +26,9 @@ class Mission:
         it = s.plan.current()
         if it is None or it.kind in ("land", "rtl"):
             return  # past the end, or it ends in a landing; the land detector disarms
-        sh = s.target
+        tg = s.target
         acc = s.settings.acceptance_radius_m
-        reached = sh.arrived(acc) and float(np.linalg.norm(x[0:3] - sh.p_target)) <= acc
+        reached = tg.arrived(acc) and float(np.linalg.norm(x[0:3] - tg.p_target)) <= acc
         if not reached or not s.plan.held(t_s, it.hold_s):
             return
         if s.plan.advance():
@@ -36,4 +36,4 @@ class Mission:
         else:
             s.event(SEV_INFO, "Mission finished")
             s.mode = HOLD_MODE[s.identity]
-            sh.hold_here()
+            tg.hold_here()
