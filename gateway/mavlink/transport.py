@@ -132,8 +132,7 @@ class Link:
         self.sysid, self.compid = sysid, compid
         self.stats = LinkStats()
         self.tlog = tlog
-        self.signing = (signing_key, signing_required, link_id)
-        self.signing_required = signing_required
+        self.signing_key, self.signing_required, self.link_id = signing_key, signing_required, link_id
         self.parsers: dict[object, mavlink.MAVLink] = {}
         self.peers: dict[object, float] = {}  # destinations: addr -> last accepted packet (monotonic s)
         self.refused: set[object] = set()  # signing required: addresses that sent only rejected data
@@ -178,10 +177,10 @@ def new_mav(link: Link, sink) -> mavlink.MAVLink:
     identity, ``robust_parsing``, and its signing settings (with signing required, unsigned data refused)."""
     mav = mavlink.MAVLink(sink, link.sysid, link.compid)
     mav.robust_parsing = True
-    key, required, link_id = link.signing
+    key, required = link.signing_key, link.signing_required
     if key is not None:
         mav.signing.secret_key = key
-        mav.signing.link_id = link_id
+        mav.signing.link_id = link.link_id
         mav.signing.sign_outgoing = True
         mav.signing.timestamp = int((time.time() - 1420070400) * 1e5)  # 10 us since 2015-01-01
         mav.signing.allow_unsigned_callback = (lambda _m, _id: False) if required else (lambda _m, _id: True)
